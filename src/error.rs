@@ -1,0 +1,118 @@
+//! The library's one error type.
+//!
+//! Every variant that a user can cause names the offending value and what is allowed, in one
+//! sentence, so that `main` can print it as it is. [`Error::is_invalid_input`] tells `main` which
+//! exit status to use (2 for bad input, 1 for everything else).
+
+use std::path::PathBuf;
+
+/// Errors of `phasedp`.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// A scenario key was given a value outside its allowed range or of the wrong type.
+    #[error("scenario key `{key}` = {value} is not allowed: {allowed}")]
+    InvalidValue {
+        /// Dotted key, e.g. `contact.friction`.
+        key: String,
+        /// The value as the user wrote it.
+        value: String,
+        /// What is allowed, e.g. "must be positive and finite".
+        allowed: String,
+    },
+    /// A scenario key that does not exist (a typo must not fall back to a default).
+    #[error("unknown scenario key `{key}`; known keys are {known}")]
+    UnknownKey {
+        /// The key as written.
+        key: String,
+        /// The list of known keys.
+        known: String,
+    },
+    /// A scenario file or `--set` override that is not valid TOML.
+    #[error("{source_name} is not valid TOML: {message}")]
+    Toml {
+        /// The file name or the `--set` text.
+        source_name: String,
+        /// The parser's message, on one line.
+        message: String,
+    },
+    /// A command-line option with a malformed or out-of-range value.
+    #[error("option `{option}` = {value} is not allowed: {allowed}")]
+    InvalidOption {
+        /// The option, e.g. `--grid`.
+        option: String,
+        /// The value as the user wrote it.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+    /// A grid too large for host memory or for the GPU's limits.
+    #[error("grid {nt}x{nd} is too large: {reason}")]
+    GridTooLarge {
+        /// Nodes along θ.
+        nt: usize,
+        /// Nodes along θ̇.
+        nd: usize,
+        /// Why, with the numbers.
+        reason: String,
+    },
+    /// `--backend gpu` was asked for but no wgpu adapter was found.
+    #[error("no GPU adapter found (asked for with --backend gpu); install a Vulkan driver (for a software one: apt-get install mesa-vulkan-drivers) or use --backend cpu")]
+    NoAdapter,
+    /// The GPU device failed (request, validation, mapping).
+    #[error("GPU error: {0}")]
+    Gpu(String),
+    /// Reading or writing a file failed.
+    #[error("cannot {action} {path}: {source}")]
+    Io {
+        /// "write", "read", "create directory", ...
+        action: &'static str,
+        /// The file concerned.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// Rendering a plot failed.
+    #[error("cannot render {what}: {message}")]
+    Plot {
+        /// The figure.
+        what: String,
+        /// The drawing backend's message.
+        message: String,
+    },
+}
+
+impl Error {
+    /// Whether the error is the user's input (exit status 2) rather than a failure (exit status 1).
+    pub fn is_invalid_input(&self) -> bool {
+        matches!(
+            self,
+            Error::InvalidValue { .. }
+                | Error::UnknownKey { .. }
+                | Error::Toml { .. }
+                | Error::InvalidOption { .. }
+                | Error::GridTooLarge { .. }
+        )
+    }
+
+    /// Shorthand for [`Error::InvalidValue`].
+    pub fn invalid(key: &str, value: impl std::fmt::Display, allowed: impl Into<String>) -> Self {
+        Error::InvalidValue {
+            key: key.to_string(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Io`].
+    pub fn io(action: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            action,
+            path: path.into(),
+            source,
+        }
+    }
+}
+
+/// The library's result type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,202 @@
+//! The GPU context: adapter selection, device, and one pipeline per stage, made once.
+
+use crate::error::{Error, Result};
+use crate::stages::{self, Access, Stage};
+use std::collections::HashMap;
+
+/// Workgroup size of the 1-D-per-row stages (WGSL `override WG_SIZE`).
+pub const WG_SIZE: u32 = 64;
+
+/// A stage's compiled pipeline and the bind-group layout derived from its description.
+#[derive(Debug)]
+pub struct StagePipeline {
+    /// The stage this pipeline runs.
+    pub stage: Stage,
+    /// The compute pipeline.
+    pub pipeline: wgpu::ComputePipeline,
+    /// Group 0's layout, derived from `stage.bindings`.
+    pub layout: wgpu::BindGroupLayout,
+}
+
+/// Instance, adapter, device, queue and pipelines: create once, reuse for every dispatch.
+#[derive(Debug)]
+pub struct GpuContext {
+    /// The device.
+    pub device: wgpu::Device,
+    /// Its queue.
+    pub queue: wgpu::Queue,
+    /// The adapter's name, backend and device type.
+    pub info: wgpu::AdapterInfo,
+    /// The limits the device was created with (the adapter's real limits).
+    pub limits: wgpu::Limits,
+    pipelines: HashMap<&'static str, StagePipeline>,
+}
+
+/// Which adapters [`GpuContext::new`] accepts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AdapterChoice {
+    /// Hardware GPUs only (not software rasterisers such as llvmpipe).
+    Hardware,
+    /// Any adapter, hardware preferred.
+    Any,
+}
+
+impl GpuContext {
+    /// Finds an adapter (honouring `WGPU_BACKEND` and `WGPU_ADAPTER_NAME`) and builds the context;
+    /// `Ok(None)` when no acceptable adapter exists.
+    pub fn new(choice: AdapterChoice) -> Result<Option<GpuContext>> {
+        // GL is left out unless WGPU_BACKEND asks for it: its compute support is partial, and
+        // probing EGL on a headless machine prints noise.
+        let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY);
+        let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        descriptor.backends = backends;
+        let instance = wgpu::Instance::new(descriptor);
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
+        if let Ok(wanted) = std::env::var("WGPU_ADAPTER_NAME") {
+            let wanted = wanted.to_lowercase();
+            adapters.retain(|a| a.get_info().name.to_lowercase().contains(&wanted));
+        }
+        adapters.retain(|a| {
+            let info = a.get_info();
+            let compute = a
+                .get_downlevel_capabilities()
+                .flags
+                .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS);
+            compute && (choice == AdapterChoice::Any || is_hardware(info.device_type))
+        });
+        adapters.sort_by_key(|a| rank(a.get_info().device_type));
+        let Some(adapter) = adapters.into_iter().next() else {
+            return Ok(None);
+        };
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("phasedp"),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| Error::Gpu(format!("cannot open device on adapter {}: {e}", info.name)))?;
+        log::info!(
+            "GPU adapter: {} ({:?}, {:?})",
+            info.name,
+            info.backend,
+            info.device_type
+        );
+        GpuContext::from_device(device, queue, info, limits).map(Some)
+    }
+
+    /// The seam for tests and embedders: builds the pipelines on a given device.
+    pub fn from_device(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        info: wgpu::AdapterInfo,
+        limits: wgpu::Limits,
+    ) -> Result<GpuContext> {
+        let mut pipelines = HashMap::new();
+        for stage in stages::ALL {
+            pipelines.insert(stage.name, build_pipeline(&device, stage)?);
+        }
+        Ok(GpuContext {
+            device,
+            queue,
+            info,
+            limits,
+            pipelines,
+        })
+    }
+
+    /// The pipeline of a stage.
+    pub fn pipeline(&self, stage: &Stage) -> &StagePipeline {
+        &self.pipelines[stage.name]
+    }
+
+    /// The most bytes one storage binding (and one buffer) may hold on this device.
+    pub fn max_binding_bytes(&self) -> u64 {
+        (self.limits.max_storage_buffer_binding_size as u64).min(self.limits.max_buffer_size)
+    }
+
+    /// Blocks until the queue is idle.
+    pub fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))
+    }
+}
+
+fn is_hardware(t: wgpu::DeviceType) -> bool {
+    matches!(
+        t,
+        wgpu::DeviceType::DiscreteGpu
+            | wgpu::DeviceType::IntegratedGpu
+            | wgpu::DeviceType::VirtualGpu
+    )
+}
+
+fn rank(t: wgpu::DeviceType) -> u8 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+fn build_pipeline(device: &wgpu::Device, stage: &Stage) -> Result<StagePipeline> {
+    let entries: Vec<wgpu::BindGroupLayoutEntry> = stage
+        .bindings
+        .iter()
+        .enumerate()
+        .map(|(k, b)| wgpu::BindGroupLayoutEntry {
+            binding: k as u32,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: match b.access {
+                    Access::Uniform => wgpu::BufferBindingType::Uniform,
+                    Access::ReadOnly => wgpu::BufferBindingType::Storage { read_only: true },
+                    Access::ReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
+                },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        })
+        .collect();
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some(stage.name),
+        entries: &entries,
+    });
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(stage.name),
+        source: wgpu::ShaderSource::Wgsl(stage.module_source().into()),
+    });
+    let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some(stage.name),
+        bind_group_layouts: &[Some(&layout)],
+        immediate_size: 0,
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(stage.name),
+        layout: Some(&pipeline_layout),
+        module: &module,
+        entry_point: Some(stage.entry_point),
+        compilation_options: wgpu::PipelineCompilationOptions {
+            constants: &[("WG_SIZE", WG_SIZE as f64)],
+            zero_initialize_workgroup_memory: false,
+        },
+        cache: None,
+    });
+    if let Some(e) = pollster::block_on(scope.pop()) {
+        return Err(Error::Gpu(format!(
+            "stage {} does not compile: {e}",
+            stage.name
+        )));
+    }
+    Ok(StagePipeline {
+        stage: *stage,
+        pipeline,
+        layout,
+    })
+}

@@ -1,0 +1,7 @@
+//! The wgpu side: one context (instance, adapter, device, pipelines) made once and reused, and one
+//! module per stage that uploads, dispatches and reads back.
+
+pub mod cone;
+pub mod context;
+
+pub use context::{GpuContext, StagePipeline};

@@ -1,0 +1,34 @@
+//! # phasedp
+//!
+//! A dynamic-programming and reachability explorer for dynamic contact manipulation in the
+//! projected `(θ, θ̇)` plane, after Srinivasa, Erdmann and Mason, "Using projected dynamics to plan
+//! dynamic contact manipulation" (IROS 2005). A block on a flat palm is tipped from lying (θ = 0)
+//! to standing (θ = π/2) while the pivot keeps rolling inside the friction cone.
+//!
+//! The grid work runs as WGSL compute stages through wgpu ([`gpu`]), each with a CPU twin
+//! ([`cpu`]) that computes the same thing where there is no GPU; [`backend::Backend`] hides which.
+//!
+//! ```
+//! use phasedp::{model::TippingModel, scenario::Scenario};
+//!
+//! let model = TippingModel::new(&Scenario::default());
+//! let b = model.bounds(0.0, 0.0).expect("rest is feasible in the canonical scenario");
+//! assert!((b.lower + 237.2476).abs() < 1e-3 && (b.upper - 61.22449).abs() < 1e-4);
+//! assert!(model.bounds(0.0, 19.0).is_none()); // spinning too fast: contact is lost
+//! ```
+
+pub mod backend;
+pub mod cli;
+pub mod cone;
+pub mod cpu;
+pub mod error;
+pub mod gpu;
+pub mod grid;
+pub mod model;
+pub mod npy;
+pub mod output;
+pub mod plot;
+pub mod scenario;
+pub mod stages;
+
+pub use error::{Error, Result};

@@ -1,0 +1,207 @@
+//! The block-tipping problem of MODEL.md in f64: the reference every fast path is checked against.
+//!
+//! For a state `(θ, θ̇)` the allowed "shifted accelerations" `s = q̈ − θ̇² r + (0, g)` form a convex
+//! polygon `S(θ, θ̇)`: the palm-acceleration box shifted by `c0 = −θ̇² r + (0, g)`, clipped by the
+//! friction cone pulled back through the contact map `f/m = M s`, `M = I − ¾ ν νᵀ` (ν = n/|n|).
+//! `θ̈ = −(3 / (4d)) ν·s` is linear in `s`, so its range `[L, U]` is found at the polygon's vertices.
+//!
+//! The f32 twin of [`TippingModel::polygon`] and [`TippingModel::bounds`] is
+//! `cpu::common::cone_clip` (and `cone_clip` in `shaders/common.wgsl`): the same steps in the same
+//! order, so the three can be read side by side.
+
+use crate::scenario::Scenario;
+use glam::DVec2;
+
+/// The geometry and bounds of one tipping scenario (mass cancels and is kept only for forces).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TippingModel {
+    /// Coulomb friction coefficient μ.
+    pub friction: f64,
+    /// Gravity g, m/s².
+    pub gravity: f64,
+    /// Palm acceleration bounds `(a1, a2)`, m/s².
+    pub max_accel: DVec2,
+    /// `d = ½ √(l² + w²)`, m: pivot to centre of mass.
+    pub half_diag: f64,
+    /// MODEL.md's geometric `β = atan2(w, l)`, rad: the angle of the diagonal at θ = 0.
+    pub corner_angle: f64,
+    /// Block mass, kg.
+    pub mass: f64,
+}
+
+/// The interval of allowed θ̈ at a feasible state, rad/s².
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bounds {
+    /// `L`, rad/s².
+    pub lower: f64,
+    /// `U`, rad/s².
+    pub upper: f64,
+}
+
+/// The body-fixed directions at angle θ.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Frame {
+    /// `r̂ = r/|r| = (cos(θ+β), sin(θ+β))`: pivot towards the centre of mass.
+    pub radial: DVec2,
+    /// `ν = n/|n| = (−sin(θ+β), cos(θ+β))`: the left normal of `r̂`.
+    pub normal: DVec2,
+}
+
+impl TippingModel {
+    /// The model of a scenario.
+    pub fn new(scenario: &Scenario) -> Self {
+        let (l, w) = (scenario.block.length, scenario.block.width);
+        TippingModel {
+            friction: scenario.contact.friction,
+            gravity: scenario.world.gravity,
+            max_accel: DVec2::from(scenario.palm.max_accel),
+            half_diag: 0.5 * l.hypot(w),
+            corner_angle: w.atan2(l),
+            mass: scenario.block.mass,
+        }
+    }
+
+    /// `3 / (4d)`, 1/m: `θ̈ = −accel_gain · ν·s` and `θ̈ = accel_gain · α`.
+    pub fn accel_gain(&self) -> f64 {
+        0.75 / self.half_diag
+    }
+
+    /// The body frame at angle θ (rad).
+    pub fn frame(&self, theta: f64) -> Frame {
+        let (sin, cos) = (theta + self.corner_angle).sin_cos();
+        Frame {
+            radial: DVec2::new(cos, sin),
+            normal: DVec2::new(-sin, cos),
+        }
+    }
+
+    /// The centre of the shifted palm box, `c0 = −θ̇² r + (0, g)`, m/s².
+    pub fn box_centre(&self, frame: &Frame, theta_dot: f64) -> DVec2 {
+        DVec2::new(0.0, self.gravity) - (theta_dot * theta_dot * self.half_diag) * frame.radial
+    }
+
+    /// The friction half-planes in `s`: `h · s >= 0` for both returned `h`.
+    ///
+    /// `|fx| <= μ fy` is `(∓1, μ) · f >= 0`; with `f/m = M s` and `M` symmetric, `h = M (∓1, μ)`.
+    pub fn friction_normals(&self, frame: &Frame) -> [DVec2; 2] {
+        [
+            contact_map(frame.normal, DVec2::new(-1.0, self.friction)),
+            contact_map(frame.normal, DVec2::new(1.0, self.friction)),
+        ]
+    }
+
+    /// `θ̈ = −(3/(4d)) ν·s`, rad/s².
+    pub fn theta_ddot(&self, frame: &Frame, s: DVec2) -> f64 {
+        -self.accel_gain() * frame.normal.dot(s)
+    }
+
+    /// The polygon `S(θ, θ̇)` of allowed `s` (m/s²), counter-clockwise; empty when infeasible.
+    pub fn polygon(&self, theta: f64, theta_dot: f64) -> Vec<DVec2> {
+        let frame = self.frame(theta);
+        let centre = self.box_centre(&frame, theta_dot);
+        let a = self.max_accel;
+        let mut poly = vec![
+            centre + DVec2::new(-a.x, -a.y),
+            centre + DVec2::new(a.x, -a.y),
+            centre + DVec2::new(a.x, a.y),
+            centre + DVec2::new(-a.x, a.y),
+        ];
+        for h in self.friction_normals(&frame) {
+            poly = clip_half_plane(&poly, h);
+        }
+        poly
+    }
+
+    /// `[L, U]` at `(θ rad, θ̇ rad/s)`, or `None` where rolling contact cannot be kept.
+    pub fn bounds(&self, theta: f64, theta_dot: f64) -> Option<Bounds> {
+        let frame = self.frame(theta);
+        let poly = self.polygon(theta, theta_dot);
+        if poly.is_empty() {
+            return None;
+        }
+        let mut bounds = Bounds {
+            lower: f64::INFINITY,
+            upper: f64::NEG_INFINITY,
+        };
+        for s in poly {
+            let theta_ddot = self.theta_ddot(&frame, s);
+            bounds.lower = bounds.lower.min(theta_ddot);
+            bounds.upper = bounds.upper.max(theta_ddot);
+        }
+        Some(bounds)
+    }
+
+    /// The shifted acceleration `s = α â + β r̂` (m/s²), with `â = −ν`.
+    pub fn nullspace_point(&self, frame: &Frame, alpha: f64, beta: f64) -> DVec2 {
+        -alpha * frame.normal + beta * frame.radial
+    }
+
+    /// The interval of nullspace coordinate β (m/s²) that keeps `s = α â + β r̂` in `S(θ, θ̇)`.
+    ///
+    /// `α` (m/s²) fixes θ̈ = `accel_gain · α`; β moves `s` along the line through the centre of
+    /// mass and changes nothing of θ̈. `None` if no β works (α outside `[L, U] / accel_gain`).
+    pub fn beta_interval(&self, theta: f64, theta_dot: f64, alpha: f64) -> Option<(f64, f64)> {
+        let frame = self.frame(theta);
+        let centre = self.box_centre(&frame, theta_dot);
+        let base = self.nullspace_point(&frame, alpha, 0.0);
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        // Each constraint is h·s >= k, i.e. h·base + β h·r̂ >= k.
+        let mut constraints: Vec<(DVec2, f64)> = self
+            .friction_normals(&frame)
+            .iter()
+            .map(|&h| (h, 0.0))
+            .collect();
+        let a = self.max_accel;
+        constraints.extend([
+            (DVec2::X, centre.x - a.x),
+            (-DVec2::X, -centre.x - a.x),
+            (DVec2::Y, centre.y - a.y),
+            (-DVec2::Y, -centre.y - a.y),
+        ]);
+        for (h, k) in constraints {
+            let slope = h.dot(frame.radial);
+            let slack = h.dot(base) - k;
+            if slope.abs() < 1e-12 {
+                if slack < 0.0 {
+                    return None;
+                }
+            } else if slope > 0.0 {
+                lo = lo.max(-slack / slope);
+            } else {
+                hi = hi.min(-slack / slope);
+            }
+        }
+        (lo <= hi).then_some((lo, hi))
+    }
+
+    /// Contact force per unit mass `f/m = M s` (m/s²).
+    pub fn force_per_mass(&self, frame: &Frame, s: DVec2) -> DVec2 {
+        contact_map(frame.normal, s)
+    }
+
+    /// The palm acceleration `q̈ = s + θ̇² r − (0, g)` (m/s²) that realises `s`.
+    pub fn palm_accel(&self, frame: &Frame, theta_dot: f64, s: DVec2) -> DVec2 {
+        s + (theta_dot * theta_dot * self.half_diag) * frame.radial - DVec2::new(0.0, self.gravity)
+    }
+}
+
+/// The contact map `M v = v − ¾ (ν·v) ν`, symmetric, eigenvalues 1 (along r̂) and ¼ (along ν).
+pub fn contact_map(normal: DVec2, v: DVec2) -> DVec2 {
+    v - (0.75 * normal.dot(v)) * normal
+}
+
+/// Sutherland–Hodgman: the part of a convex polygon where `h · s >= 0`.
+pub fn clip_half_plane(poly: &[DVec2], h: DVec2) -> Vec<DVec2> {
+    let mut out = Vec::with_capacity(poly.len() + 1);
+    for (k, &a) in poly.iter().enumerate() {
+        let b = poly[(k + 1) % poly.len()];
+        let (da, db) = (h.dot(a), h.dot(b));
+        if da >= 0.0 {
+            out.push(a);
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            out.push(a + (b - a) * (da / (da - db)));
+        }
+    }
+    out
+}

@@ -1,0 +1,73 @@
+//! NumPy `.npy` (format 1.0, little-endian) writing: what users load with `numpy.load`.
+
+use std::io::Write;
+
+/// An element type `.npy` can describe.
+pub trait NpyElement: bytemuck::Pod {
+    /// The dtype string, e.g. `<f4`.
+    const DESCR: &'static str;
+}
+
+impl NpyElement for f32 {
+    const DESCR: &'static str = "<f4";
+}
+impl NpyElement for u8 {
+    const DESCR: &'static str = "|u1";
+}
+impl NpyElement for i32 {
+    const DESCR: &'static str = "<i4";
+}
+
+/// The header of a C-ordered array of `shape`, padded so the data starts at a multiple of 64.
+pub fn header<T: NpyElement>(shape: &[usize]) -> Vec<u8> {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let shape = match dims.len() {
+        1 => format!("({},)", dims[0]),
+        _ => format!("({})", dims.join(", ")),
+    };
+    let mut dict = format!(
+        "{{'descr': '{}', 'fortran_order': False, 'shape': {shape}, }}",
+        T::DESCR
+    );
+    let unpadded = 10 + dict.len() + 1;
+    dict.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
+    dict.push('\n');
+    let mut out = Vec::with_capacity(10 + dict.len());
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+    out.extend_from_slice(dict.as_bytes());
+    out
+}
+
+/// Writes `data` (C order, `shape`) as an `.npy` stream. Little-endian hosts only (x86, ARM).
+pub fn write<T: NpyElement>(
+    mut out: impl Write,
+    shape: &[usize],
+    data: &[T],
+) -> std::io::Result<()> {
+    assert_eq!(
+        shape.iter().product::<usize>(),
+        data.len(),
+        "shape does not match data"
+    );
+    out.write_all(&header::<T>(shape))?;
+    out.write_all(bytemuck::cast_slice(data))?;
+    out.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_is_aligned_and_readable() {
+        let h = header::<f32>(&[3, 5]);
+        assert_eq!(h.len() % 64, 0);
+        assert_eq!(&h[..8], b"\x93NUMPY\x01\x00");
+        let len = u16::from_le_bytes([h[8], h[9]]) as usize;
+        assert_eq!(len + 10, h.len());
+        let text = std::str::from_utf8(&h[10..]).unwrap();
+        assert!(text.starts_with("{'descr': '<f4', 'fortran_order': False, 'shape': (3, 5), }"));
+        assert!(text.ends_with('\n'));
+    }
+}

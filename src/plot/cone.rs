@@ -1,0 +1,186 @@
+//! `cone.png`: the feasible region shaded by the cone's width `U − L`, the infeasible region
+//! hatched, and a lattice of wedges showing the allowed tangent directions (the paper's Fig. 1(ii)).
+
+use super::{
+    colour_bar, infeasible_colour, plot_error, render_png, viridis, Area, PhasePixels, FONT,
+};
+use crate::cone::ConeField;
+use crate::error::Result;
+use crate::scenario::Scenario;
+use plotters::prelude::*;
+
+/// Figure size in pixels.
+pub const SIZE: (u32, u32) = (1200, 820);
+
+/// Wedges along θ and along θ̇.
+const WEDGES: (usize, usize) = (13, 14);
+/// Wedge radius, pixels.
+const WEDGE_RADIUS: f64 = 13.0;
+
+/// Renders `cone.png`.
+pub fn render(field: &ConeField, scenario: &Scenario) -> Result<Vec<u8>> {
+    render_png("cone.png", SIZE.0, SIZE.1, |root| {
+        draw(root, field, scenario)
+    })
+}
+
+fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
+    let err = |e| plot_error("cone.png", e);
+    let grid = &field.grid;
+    let (main, bar) = root.split_horizontally(SIZE.0 - 130);
+    let width_max = field
+        .lower
+        .iter()
+        .zip(&field.upper)
+        .map(|(l, u)| u - l)
+        .filter(|w| w.is_finite())
+        .fold(0.0f32, f32::max)
+        .max(1e-6) as f64;
+
+    let title = format!(
+        "Feasible tangent cone, θ'' ∈ [L, U]:  l = {} m, w = {} m, μ = {}, a = ({}, {}) m/s², g = {} m/s²",
+        scenario.block.length,
+        scenario.block.width,
+        scenario.contact.friction,
+        scenario.palm.max_accel[0],
+        scenario.palm.max_accel[1],
+        scenario.world.gravity
+    );
+    let mut chart = ChartBuilder::on(&main)
+        .caption(title, (FONT, 20))
+        .margin(12)
+        .margin_right(20)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            grid.theta.min..grid.theta.max,
+            grid.theta_dot.min..grid.theta_dot.max,
+        )
+        .map_err(err)?;
+    let (x, y) = chart.plotting_area().get_pixel_range();
+    let pixels = PhasePixels {
+        x,
+        y,
+        theta: grid.theta.min..grid.theta.max,
+        theta_dot: grid.theta_dot.min..grid.theta_dot.max,
+    };
+    pixels.raster(root, grid, |k, px, py| {
+        if field.feasible[k] == 0 {
+            infeasible_colour(px, py)
+        } else {
+            viridis((field.upper[k] - field.lower[k]) as f64 / width_max)
+        }
+    });
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(super::THETA_LABEL)
+        .y_desc(super::THETA_DOT_LABEL)
+        .label_style((FONT, 15))
+        .axis_desc_style((FONT, 17))
+        .draw()
+        .map_err(err)?;
+
+    draw_wedges(root, field, &pixels)?;
+
+    // The goal set and the start state.
+    let [g0, g1] = scenario.goal.theta_dot;
+    let goal = Rectangle::new(
+        [(scenario.goal.theta_min, g0), (grid.theta.max, g1)],
+        ShapeStyle::from(&RED).stroke_width(3),
+    );
+    chart
+        .draw_series(std::iter::once(goal))
+        .map_err(err)?
+        .label("goal set")
+        .legend(|(x, y)| {
+            Rectangle::new(
+                [(x, y - 6), (x + 16, y + 6)],
+                ShapeStyle::from(&RED).stroke_width(3),
+            )
+        });
+    let [s0, s1] = scenario.start.state;
+    chart
+        .draw_series(std::iter::once(Circle::new(
+            (s0, s1),
+            7,
+            ShapeStyle::from(&RED).filled(),
+        )))
+        .map_err(err)?
+        .label("start")
+        .legend(|(x, y)| Circle::new((x + 8, y), 6, ShapeStyle::from(&RED).filled()));
+    chart
+        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+        .map_err(err)?
+        .label("infeasible: rolling contact is lost")
+        .legend(|(x, y)| {
+            Rectangle::new(
+                [(x, y - 7), (x + 16, y + 7)],
+                RGBColor(175, 175, 175).filled(),
+            )
+        });
+    chart
+        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+        .map_err(err)?
+        .label("allowed directions (dθ/dt, θ'') of motion")
+        .legend(|(x, y)| {
+            Polygon::new(
+                vec![(x, y), (x + 16, y - 7), (x + 16, y + 7)],
+                WHITE.filled(),
+            )
+        });
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperMiddle)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font((FONT, 15))
+        .draw()
+        .map_err(err)?;
+
+    colour_bar(&bar, 0.0..width_max, "cone width U − L (rad/s²)")
+}
+
+/// A lattice of wedges: at each sample state, the fan of directions `(θ̇, u)` for `u` in `[L, U]`,
+/// drawn in pixel space so the fan shows the directions a trajectory may take on the figure.
+fn draw_wedges(root: &Area, field: &ConeField, pixels: &PhasePixels) -> Result<()> {
+    let grid = &field.grid;
+    let (sx, sy) = (pixels.px_per_theta(), pixels.px_per_theta_dot());
+    for a in 0..WEDGES.0 {
+        for b in 0..WEDGES.1 {
+            // Cell centres, so no sample sits on θ̇ = 0 where the fan degenerates to a line.
+            let theta = grid.theta.min
+                + (a as f64 + 0.5) / WEDGES.0 as f64 * (grid.theta.max - grid.theta.min);
+            let theta_dot = grid.theta_dot.min
+                + (b as f64 + 0.5) / WEDGES.1 as f64 * (grid.theta_dot.max - grid.theta_dot.min);
+            let (i, j) = grid.nearest([theta, theta_dot]);
+            let k = grid.index(i, j);
+            if field.feasible[k] == 0 {
+                continue;
+            }
+            let (theta, theta_dot) = (grid.theta.coord(i), grid.theta_dot.coord(j));
+            let (lo, hi) = (field.lower[k] as f64, field.upper[k] as f64);
+            let centre = pixels.pixel(theta, theta_dot);
+            let mut fan = vec![centre];
+            let steps = 16;
+            for s in 0..=steps {
+                let u = lo + (hi - lo) * s as f64 / steps as f64;
+                let (dx, dy) = (theta_dot * sx, -u * sy);
+                let norm = dx.hypot(dy).max(1e-12);
+                fan.push((
+                    centre.0 + (WEDGE_RADIUS * dx / norm).round() as i32,
+                    centre.1 + (WEDGE_RADIUS * dy / norm).round() as i32,
+                ));
+            }
+            let err = |e| plot_error("cone.png", e);
+            root.draw(&Polygon::new(fan.clone(), WHITE.mix(0.85).filled()))
+                .map_err(err)?;
+            fan.push(centre);
+            root.draw(&PathElement::new(fan, BLACK.stroke_width(1)))
+                .map_err(err)?;
+            root.draw(&Circle::new(centre, 2, BLACK.filled()))
+                .map_err(err)?;
+        }
+    }
+    Ok(())
+}

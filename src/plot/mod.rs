@@ -1,0 +1,196 @@
+//! Figures: a phase-plane canvas (axes, raster fields, colour bar, legend) shared by every plot,
+//! and one module per figure.
+
+pub mod cone;
+
+use crate::error::{Error, Result};
+use crate::grid::Grid;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::ops::Range;
+use std::sync::Once;
+
+/// The font every figure uses (DejaVu Sans, embedded so a bare machine renders the same).
+const FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+/// The family name figures ask for.
+pub const FONT: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The bytes are a valid TrueType font, checked by the plotting tests.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
+    });
+}
+
+/// A drawing area over an RGB buffer.
+pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+/// Renders a `width × height` figure through `draw` and encodes it as PNG bytes.
+pub fn render_png(
+    what: &str,
+    width: u32,
+    height: u32,
+    draw: impl FnOnce(&Area) -> Result<()>,
+) -> Result<Vec<u8>> {
+    register_font();
+    let mut rgb = vec![255u8; (width * height * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(|e| plot_error(what, e))?;
+    }
+    let image = image::RgbImage::from_raw(width, height, rgb)
+        .ok_or_else(|| plot_error(what, "buffer size mismatch"))?;
+    let mut png = Vec::new();
+    image
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .map_err(|e| plot_error(what, e))?;
+    Ok(png)
+}
+
+/// Wraps a drawing backend's error.
+pub fn plot_error(what: &str, e: impl std::fmt::Display) -> Error {
+    Error::Plot {
+        what: what.to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Viridis, sampled at 9 points, for `t` in [0, 1].
+pub fn viridis(t: f64) -> RGBColor {
+    const STOPS: [(u8, u8, u8); 9] = [
+        (68, 1, 84),
+        (71, 44, 122),
+        (59, 81, 139),
+        (44, 113, 142),
+        (33, 144, 141),
+        (39, 173, 129),
+        (92, 200, 99),
+        (170, 220, 50),
+        (253, 231, 37),
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let x = t * (STOPS.len() - 1) as f64;
+    let k = (x.floor() as usize).min(STOPS.len() - 2);
+    let f = x - k as f64;
+    let mix = |a: u8, b: u8| (a as f64 + (b as f64 - a as f64) * f).round() as u8;
+    let (a, b) = (STOPS[k], STOPS[k + 1]);
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Colour of infeasible states: a light grey hatched with darker diagonal lines.
+pub fn infeasible_colour(px: i32, py: i32) -> RGBColor {
+    if (px + py).rem_euclid(9) < 2 {
+        RGBColor(150, 150, 150)
+    } else {
+        RGBColor(222, 222, 222)
+    }
+}
+
+/// The plotting rectangle of a phase-plane chart in pixels, with the data ranges it shows.
+#[derive(Clone, Debug)]
+pub struct PhasePixels {
+    /// Pixel columns of the plotting area.
+    pub x: Range<i32>,
+    /// Pixel rows of the plotting area (top to bottom).
+    pub y: Range<i32>,
+    /// θ range shown, rad.
+    pub theta: Range<f64>,
+    /// θ̇ range shown, rad/s.
+    pub theta_dot: Range<f64>,
+}
+
+impl PhasePixels {
+    /// The state at the centre of pixel `(px, py)`.
+    pub fn state(&self, px: i32, py: i32) -> (f64, f64) {
+        let fx = (px - self.x.start) as f64 + 0.5;
+        let fy = (py - self.y.start) as f64 + 0.5;
+        let theta = self.theta.start + fx / self.width() * (self.theta.end - self.theta.start);
+        let theta_dot =
+            self.theta_dot.end - fy / self.height() * (self.theta_dot.end - self.theta_dot.start);
+        (theta, theta_dot)
+    }
+
+    /// The pixel of a state.
+    pub fn pixel(&self, theta: f64, theta_dot: f64) -> (i32, i32) {
+        let fx = (theta - self.theta.start) / (self.theta.end - self.theta.start) * self.width();
+        let fy = (self.theta_dot.end - theta_dot) / (self.theta_dot.end - self.theta_dot.start)
+            * self.height();
+        (
+            self.x.start + fx.round() as i32,
+            self.y.start + fy.round() as i32,
+        )
+    }
+
+    /// Pixels per rad along θ.
+    pub fn px_per_theta(&self) -> f64 {
+        self.width() / (self.theta.end - self.theta.start)
+    }
+
+    /// Pixels per rad/s along θ̇.
+    pub fn px_per_theta_dot(&self) -> f64 {
+        self.height() / (self.theta_dot.end - self.theta_dot.start)
+    }
+
+    fn width(&self) -> f64 {
+        (self.x.end - self.x.start) as f64
+    }
+
+    fn height(&self) -> f64 {
+        (self.y.end - self.y.start) as f64
+    }
+
+    /// Paints every pixel with `colour(node)` of the grid node nearest its centre.
+    pub fn raster(&self, area: &Area, grid: &Grid, colour: impl Fn(usize, i32, i32) -> RGBColor) {
+        for py in self.y.clone() {
+            for px in self.x.clone() {
+                let (theta, theta_dot) = self.state(px, py);
+                let (i, j) = grid.nearest([theta, theta_dot]);
+                let _ = area.draw_pixel((px, py), &colour(grid.index(i, j), px, py));
+            }
+        }
+    }
+}
+
+/// A vertical colour bar in `area` for values `range` with a label, viridis from bottom to top.
+pub fn colour_bar(area: &Area, range: Range<f64>, label: &str) -> Result<()> {
+    let mut chart = ChartBuilder::on(area)
+        .margin_top(60)
+        .margin_bottom(70)
+        .margin_right(10)
+        .x_label_area_size(0)
+        .y_label_area_size(0)
+        .right_y_label_area_size(60)
+        .build_cartesian_2d(0.0..1.0, range.clone())
+        .map_err(|e| plot_error("colour bar", e))?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc(label)
+        .label_style((FONT, 15))
+        .axis_desc_style((FONT, 16))
+        .draw()
+        .map_err(|e| plot_error("colour bar", e))?;
+    let (lo, hi) = (range.start, range.end);
+    let steps = 200;
+    chart
+        .draw_series((0..steps).map(|k| {
+            let a = lo + (hi - lo) * k as f64 / steps as f64;
+            let b = lo + (hi - lo) * (k + 1) as f64 / steps as f64;
+            let t = (k as f64 + 0.5) / steps as f64;
+            Rectangle::new([(0.0, a), (1.0, b)], viridis(t).filled())
+        }))
+        .map_err(|e| plot_error("colour bar", e))?;
+    Ok(())
+}
+
+/// Axis label of θ̇ (the combining dot does not render reliably; write it out).
+pub const THETA_DOT_LABEL: &str = "angular velocity  dθ/dt  (rad/s)";
+/// Axis label of θ.
+pub const THETA_LABEL: &str = "block angle  θ  (rad)";

@@ -1,0 +1,456 @@
+//! The scenario: every physical and numerical setting of a run, with the defaults of MODEL.md.
+//!
+//! A scenario is read from a TOML file (every key optional), then `--set KEY=VALUE` overrides are
+//! applied on top, then the whole is validated. Keys are handled one by one in [`Scenario::set`],
+//! so an unknown key or a value of the wrong type is rejected with a sentence that names it.
+
+use crate::error::{Error, Result};
+use serde::Serialize;
+use std::f64::consts::FRAC_PI_2;
+use std::path::Path;
+
+/// The block: a uniform rectangle.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Block {
+    /// `l`, m: its side along the palm when lying flat.
+    pub length: f64,
+    /// `w`, m: its height when lying flat.
+    pub width: f64,
+    /// `m`, kg (only forces depend on it).
+    pub mass: f64,
+}
+
+/// The contact between block and palm.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Contact {
+    /// Coulomb friction coefficient `μ` (dimensionless).
+    pub friction: f64,
+}
+
+/// The palm: a horizontal line that cannot rotate.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Palm {
+    /// `(a1, a2)`, m/s²: `|q̈1| <= a1`, `|q̈2| <= a2`.
+    pub max_accel: [f64; 2],
+}
+
+/// The world.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct World {
+    /// `g`, m/s², pointing down.
+    pub gravity: f64,
+}
+
+/// The start state.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Start {
+    /// `(θ rad, θ̇ rad/s)`.
+    pub state: [f64; 2],
+}
+
+/// The goal set: `θ >= theta_min` and `theta_dot[0] <= θ̇ <= theta_dot[1]`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Goal {
+    /// rad.
+    pub theta_min: f64,
+    /// rad/s.
+    pub theta_dot: [f64; 2],
+}
+
+/// The vertex-centred grid over the (θ, θ̇) plane.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GridSpec {
+    /// `[θmin, θmax]`, rad.
+    pub theta: [f64; 2],
+    /// `[θ̇min, θ̇max]`, rad/s.
+    pub theta_dot: [f64; 2],
+    /// Nodes along θ, along θ̇.
+    pub size: [usize; 2],
+}
+
+/// Dynamic-programming settings.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Dp {
+    /// Number of discrete controls spread evenly over `[L, U]` at each state.
+    pub controls: usize,
+}
+
+/// A whole scenario, in the nesting of the TOML file.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Scenario {
+    /// The block.
+    pub block: Block,
+    /// The contact.
+    pub contact: Contact,
+    /// The palm.
+    pub palm: Palm,
+    /// The world.
+    pub world: World,
+    /// The start state.
+    pub start: Start,
+    /// The goal set.
+    pub goal: Goal,
+    /// The grid.
+    pub grid: GridSpec,
+    /// The DP settings.
+    pub dp: Dp,
+}
+
+impl Default for Scenario {
+    /// The canonical scenario of MODEL.md.
+    fn default() -> Self {
+        Scenario {
+            block: Block {
+                length: 0.10,
+                width: 0.08,
+                mass: 0.2,
+            },
+            contact: Contact { friction: 1.5 },
+            palm: Palm {
+                max_accel: [15.0, 5.0],
+            },
+            world: World { gravity: 9.81 },
+            start: Start { state: [0.0, 0.0] },
+            goal: Goal {
+                theta_min: FRAC_PI_2 - 0.02,
+                theta_dot: [0.0, 1.0],
+            },
+            grid: GridSpec {
+                theta: [0.0, FRAC_PI_2],
+                theta_dot: [-20.0, 20.0],
+                size: [1024, 1024],
+            },
+            dp: Dp { controls: 10 },
+        }
+    }
+}
+
+/// Every key a scenario may set, dotted as in `--set`.
+pub const KEYS: &[&str] = &[
+    "block.length",
+    "block.width",
+    "block.mass",
+    "contact.friction",
+    "palm.max_accel",
+    "world.gravity",
+    "start.state",
+    "goal.theta_min",
+    "goal.theta_dot",
+    "grid.theta",
+    "grid.theta_dot",
+    "grid.size",
+    "dp.controls",
+];
+
+/// The most nodes along one grid axis (keeps every index in `u32` on the GPU).
+pub const MAX_AXIS_NODES: usize = 1 << 20;
+
+impl Scenario {
+    /// The canonical scenario with a TOML file (if any) and `--set` overrides applied, validated.
+    pub fn load(config: Option<&Path>, overrides: &[String]) -> Result<Scenario> {
+        let mut scenario = Scenario::default();
+        if let Some(path) = config {
+            let text = std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))?;
+            scenario.apply_toml(&text, &path.display().to_string())?;
+        }
+        for assignment in overrides {
+            scenario.apply_override(assignment)?;
+        }
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// Applies every key of a TOML document (unvalidated; call [`Scenario::validate`] after).
+    pub fn apply_toml(&mut self, text: &str, source_name: &str) -> Result<()> {
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| Error::Toml {
+            source_name: source_name.to_string(),
+            message: one_line(e.message()),
+        })?;
+        self.apply_table("", &table)
+    }
+
+    fn apply_table(&mut self, prefix: &str, table: &toml::Table) -> Result<()> {
+        for (name, value) in table {
+            let key = if prefix.is_empty() {
+                name.clone()
+            } else {
+                format!("{prefix}.{name}")
+            };
+            match value {
+                toml::Value::Table(inner) if !KEYS.contains(&key.as_str()) => {
+                    self.apply_table(&key, inner)?
+                }
+                _ => self.set(&key, value)?,
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies one `KEY=VALUE` override; VALUE is TOML (`1.3`, `[2048, 2048]`).
+    pub fn apply_override(&mut self, assignment: &str) -> Result<()> {
+        let Some((key, text)) = assignment.split_once('=') else {
+            return Err(Error::InvalidOption {
+                option: "--set".into(),
+                value: format!("`{assignment}`"),
+                allowed: "write KEY=VALUE, e.g. --set contact.friction=1.3".into(),
+            });
+        };
+        let key = key.trim();
+        let value = parse_value(text.trim()).ok_or_else(|| {
+            Error::invalid(
+                key,
+                format!("`{}`", text.trim()),
+                "the value must be a number or an array of numbers, e.g. 1.3 or [2048, 2048]",
+            )
+        })?;
+        self.set(key, &value)
+    }
+
+    /// Sets one dotted key from a TOML value, checking only its type (ranges: [`Scenario::validate`]).
+    pub fn set(&mut self, key: &str, value: &toml::Value) -> Result<()> {
+        match key {
+            "block.length" => self.block.length = float(key, value)?,
+            "block.width" => self.block.width = float(key, value)?,
+            "block.mass" => self.block.mass = float(key, value)?,
+            "contact.friction" => self.contact.friction = float(key, value)?,
+            "palm.max_accel" => self.palm.max_accel = float_pair(key, value)?,
+            "world.gravity" => self.world.gravity = float(key, value)?,
+            "start.state" => self.start.state = float_pair(key, value)?,
+            "goal.theta_min" => self.goal.theta_min = float(key, value)?,
+            "goal.theta_dot" => self.goal.theta_dot = float_pair(key, value)?,
+            "grid.theta" => self.grid.theta = float_pair(key, value)?,
+            "grid.theta_dot" => self.grid.theta_dot = float_pair(key, value)?,
+            "grid.size" => self.grid.size = count_pair(key, value)?,
+            "dp.controls" => self.dp.controls = count(key, value)?,
+            _ => {
+                return Err(Error::UnknownKey {
+                    key: key.to_string(),
+                    known: KEYS.join(", "),
+                })
+            }
+        }
+        Ok(())
+    }
+
+    /// Checks every range rule; the first violation is returned, naming its key.
+    pub fn validate(&self) -> Result<()> {
+        positive("block.length", self.block.length)?;
+        positive("block.width", self.block.width)?;
+        positive("block.mass", self.block.mass)?;
+        positive("contact.friction", self.contact.friction)?;
+        for a in self.palm.max_accel {
+            if !(a.is_finite() && a > 0.0) {
+                return Err(Error::invalid(
+                    "palm.max_accel",
+                    fmt_pair(self.palm.max_accel),
+                    "both bounds must be positive and finite (m/s²)",
+                ));
+            }
+        }
+        positive("world.gravity", self.world.gravity)?;
+
+        ordered("grid.theta", self.grid.theta, "rad")?;
+        ordered("grid.theta_dot", self.grid.theta_dot, "rad/s")?;
+        for n in self.grid.size {
+            if !(2..=MAX_AXIS_NODES).contains(&n) {
+                return Err(Error::invalid(
+                    "grid.size",
+                    format!("[{}, {}]", self.grid.size[0], self.grid.size[1]),
+                    format!("each size must be between 2 and {MAX_AXIS_NODES} nodes"),
+                ));
+            }
+        }
+        if self.dp.controls < 2 {
+            return Err(Error::invalid(
+                "dp.controls",
+                self.dp.controls,
+                "at least 2 controls are needed (the two ends L and U)",
+            ));
+        }
+
+        let [t0, t1] = self.grid.theta;
+        let [d0, d1] = self.grid.theta_dot;
+        let [s_theta, s_theta_dot] = self.start.state;
+        if !(s_theta.is_finite() && s_theta >= t0 && s_theta <= t1)
+            || !(s_theta_dot.is_finite() && s_theta_dot >= d0 && s_theta_dot <= d1)
+        {
+            return Err(Error::invalid(
+                "start.state",
+                fmt_pair(self.start.state),
+                format!("the start must lie inside the grid, θ in [{t0}, {t1}] rad and θ̇ in [{d0}, {d1}] rad/s"),
+            ));
+        }
+        let g = self.goal.theta_min;
+        if !(g.is_finite() && g >= t0 && g <= t1) {
+            return Err(Error::invalid(
+                "goal.theta_min",
+                g,
+                format!("the goal must lie inside the grid, θ in [{t0}, {t1}] rad"),
+            ));
+        }
+        let [g0, g1] = self.goal.theta_dot;
+        if !(g0.is_finite() && g1.is_finite() && g0 <= g1 && g0 >= d0 && g1 <= d1) {
+            return Err(Error::invalid(
+                "goal.theta_dot",
+                fmt_pair(self.goal.theta_dot),
+                format!("must be an ordered pair [low, high] inside the grid's θ̇ range [{d0}, {d1}] rad/s"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Parses the right-hand side of `--set` as a TOML value.
+fn parse_value(text: &str) -> Option<toml::Value> {
+    let doc: toml::Table = format!("v = {text}").parse().ok()?;
+    doc.get("v").cloned()
+}
+
+fn one_line(message: &str) -> String {
+    message.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+fn float(key: &str, value: &toml::Value) -> Result<f64> {
+    match value {
+        toml::Value::Float(x) => Ok(*x),
+        toml::Value::Integer(i) => Ok(*i as f64),
+        other => Err(Error::invalid(key, other, "must be a number")),
+    }
+}
+
+fn float_pair(key: &str, value: &toml::Value) -> Result<[f64; 2]> {
+    let wrong = || {
+        Error::invalid(
+            key,
+            value,
+            "must be an array of two numbers, e.g. [0.0, 1.0]",
+        )
+    };
+    let toml::Value::Array(items) = value else {
+        return Err(wrong());
+    };
+    match items.as_slice() {
+        [a, b] => Ok([
+            float(key, a).map_err(|_| wrong())?,
+            float(key, b).map_err(|_| wrong())?,
+        ]),
+        _ => Err(wrong()),
+    }
+}
+
+fn count(key: &str, value: &toml::Value) -> Result<usize> {
+    match value {
+        toml::Value::Integer(i) if *i >= 0 => Ok(*i as usize),
+        other => Err(Error::invalid(key, other, "must be a whole number >= 0")),
+    }
+}
+
+fn count_pair(key: &str, value: &toml::Value) -> Result<[usize; 2]> {
+    let wrong = || {
+        Error::invalid(
+            key,
+            value,
+            "must be an array of two whole numbers, e.g. [1024, 1024]",
+        )
+    };
+    let toml::Value::Array(items) = value else {
+        return Err(wrong());
+    };
+    match items.as_slice() {
+        [a, b] => Ok([
+            count(key, a).map_err(|_| wrong())?,
+            count(key, b).map_err(|_| wrong())?,
+        ]),
+        _ => Err(wrong()),
+    }
+}
+
+fn positive(key: &str, x: f64) -> Result<()> {
+    if x.is_finite() && x > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(key, x, "must be positive and finite"))
+    }
+}
+
+fn ordered(key: &str, pair: [f64; 2], unit: &str) -> Result<()> {
+    if pair[0].is_finite() && pair[1].is_finite() && pair[0] < pair[1] {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            key,
+            fmt_pair(pair),
+            format!("must be an ordered range [min, max] of finite values ({unit}) with min < max"),
+        ))
+    }
+}
+
+fn fmt_pair(p: [f64; 2]) -> String {
+    format!("[{}, {}]", p[0], p[1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn canonical_defaults_validate() {
+        Scenario::default().validate().unwrap();
+    }
+
+    #[test]
+    fn file_and_overrides_apply_in_order() {
+        let mut s = Scenario::default();
+        s.apply_toml(
+            "[contact]\nfriction = 1.3\n[grid]\nsize = [65, 33]\n",
+            "test",
+        )
+        .unwrap();
+        s.apply_override("contact.friction=1.25").unwrap();
+        s.apply_override("palm.max_accel=[10, 4.5]").unwrap();
+        assert_eq!(s.contact.friction, 1.25);
+        assert_eq!(s.grid.size, [65, 33]);
+        assert_eq!(s.palm.max_accel, [10.0, 4.5]);
+        s.validate().unwrap();
+    }
+
+    #[test]
+    fn unknown_keys_are_named() {
+        let mut s = Scenario::default();
+        let e = s.apply_toml("[contact]\nfrction = 1.3\n", "f").unwrap_err();
+        assert!(e.to_string().contains("contact.frction"), "{e}");
+        let e = s.apply_override("blok.length=0.1").unwrap_err();
+        assert!(e.to_string().contains("blok.length"), "{e}");
+    }
+
+    #[test]
+    fn range_violations_are_named() {
+        for (set, key) in [
+            ("block.length=-0.1", "block.length"),
+            ("contact.friction=0", "contact.friction"),
+            ("palm.max_accel=[15, nan]", "palm.max_accel"),
+            ("world.gravity=inf", "world.gravity"),
+            ("grid.theta=[1, 0]", "grid.theta"),
+            ("grid.size=[1, 64]", "grid.size"),
+            ("goal.theta_min=2.0", "goal.theta_min"),
+            ("goal.theta_dot=[-30, 1]", "goal.theta_dot"),
+            ("start.state=[0, 25]", "start.state"),
+            ("dp.controls=1", "dp.controls"),
+        ] {
+            let mut s = Scenario::default();
+            s.apply_override(set).unwrap();
+            let e = s.validate().unwrap_err();
+            assert!(e.is_invalid_input());
+            assert!(e.to_string().contains(key), "{set}: {e}");
+        }
+    }
+
+    #[test]
+    fn wrong_types_are_named() {
+        let mut s = Scenario::default();
+        let e = s.apply_override("grid.size=[1024]").unwrap_err();
+        assert!(e.to_string().contains("grid.size"), "{e}");
+        let e = s.apply_override("contact.friction=abc").unwrap_err();
+        assert!(e.to_string().contains("contact.friction"), "{e}");
+    }
+}

@@ -1,0 +1,118 @@
+//! Each compute stage's bindings, described once as data.
+//!
+//! The wgpu bind-group layout is derived from [`Stage::bindings`] (`gpu::context`), and the CPU
+//! twin of the stage (`cpu::<stage>`) takes its arguments in the same order. A test checks that the
+//! WGSL source declares exactly these bindings, so the description cannot drift from the shader.
+
+/// How a stage uses one binding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Access {
+    /// A uniform buffer (small parameters).
+    Uniform,
+    /// A read-only storage buffer.
+    ReadOnly,
+    /// A read-write storage buffer (an output).
+    ReadWrite,
+}
+
+/// One binding of a stage, at `@group(0) @binding(k)` where `k` is its position.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Binding {
+    /// The WGSL variable name (and the CPU twin's argument name).
+    pub name: &'static str,
+    /// How the stage uses it.
+    pub access: Access,
+}
+
+/// A compute stage: a WGSL file in `shaders/` with its CPU twin in `src/cpu/` under the same stem.
+#[derive(Clone, Copy, Debug)]
+pub struct Stage {
+    /// File stem, e.g. `cone`.
+    pub name: &'static str,
+    /// The `@compute` entry point and the CPU twin's function name.
+    pub entry_point: &'static str,
+    /// The stage's WGSL, without the shared prelude.
+    pub source: &'static str,
+    /// The bindings, in `@binding` order.
+    pub bindings: &'static [Binding],
+}
+
+/// `shaders/common.wgsl`: prepended to every stage.
+pub const COMMON_WGSL: &str = include_str!("../shaders/common.wgsl");
+
+impl Stage {
+    /// The complete WGSL module: the shared prelude, then the stage.
+    pub fn module_source(&self) -> String {
+        format!("{COMMON_WGSL}\n{}", self.source)
+    }
+}
+
+const fn binding(name: &'static str, access: Access) -> Binding {
+    Binding { name, access }
+}
+
+/// The cone field: `[L, U]` and feasibility at every node of a band of rows.
+pub const CONE_FIELD: Stage = Stage {
+    name: "cone",
+    entry_point: "cone_field",
+    source: include_str!("../shaders/cone.wgsl"),
+    bindings: &[
+        binding("cone", Access::Uniform),
+        binding("grid", Access::Uniform),
+        binding("radial", Access::ReadOnly),
+        binding("lower", Access::ReadWrite),
+        binding("upper", Access::ReadWrite),
+        binding("feasible", Access::ReadWrite),
+    ],
+};
+
+/// Every stage, for tests and pipeline creation.
+pub const ALL: &[Stage] = &[CONE_FIELD];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The `@binding(k) var<...> name` declarations of a WGSL source, in order of k.
+    fn declared_bindings(source: &str) -> Vec<(usize, Access, String)> {
+        let mut out = Vec::new();
+        for line in source.lines().map(str::trim) {
+            let Some(rest) = line.strip_prefix("@group(0) @binding(") else {
+                continue;
+            };
+            let (k, rest) = rest.split_once(')').unwrap();
+            let access = if rest.contains("var<uniform>") {
+                Access::Uniform
+            } else if rest.contains("read_write") {
+                Access::ReadWrite
+            } else {
+                Access::ReadOnly
+            };
+            let name = rest
+                .split('>')
+                .nth(1)
+                .unwrap()
+                .split(':')
+                .next()
+                .unwrap()
+                .trim();
+            out.push((k.parse().unwrap(), access, name.to_string()));
+        }
+        out
+    }
+
+    #[test]
+    fn shaders_declare_the_described_bindings() {
+        for stage in ALL {
+            let declared = declared_bindings(stage.source);
+            let described: Vec<_> = stage
+                .bindings
+                .iter()
+                .enumerate()
+                .map(|(k, b)| (k, b.access, b.name.to_string()))
+                .collect();
+            assert_eq!(declared, described, "stage {}", stage.name);
+            assert!(stage.source.contains(&format!("fn {}(", stage.entry_point)));
+        }
+    }
+}
