@@ -36,6 +36,14 @@ pub enum Error {
         /// The parser's message, on one line.
         message: String,
     },
+    /// The scenario file given with `--config` cannot be read.
+    #[error("cannot read scenario file {path}: {source}")]
+    ScenarioFile {
+        /// The path as given.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
     /// A command-line option with a malformed or out-of-range value.
     #[error("option `{option}` = {value} is not allowed: {allowed}")]
     InvalidOption {
@@ -91,6 +99,7 @@ impl Error {
                 | Error::UnknownKey { .. }
                 | Error::Toml { .. }
                 | Error::InvalidOption { .. }
+                | Error::ScenarioFile { .. }
                 | Error::GridTooLarge { .. }
         )
     }

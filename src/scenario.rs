@@ -150,7 +150,10 @@ impl Scenario {
     pub fn load(config: Option<&Path>, overrides: &[String]) -> Result<Scenario> {
         let mut scenario = Scenario::default();
         if let Some(path) = config {
-            let text = std::fs::read_to_string(path).map_err(|e| Error::io("read", path, e))?;
+            let text = std::fs::read_to_string(path).map_err(|source| Error::ScenarioFile {
+                path: path.to_path_buf(),
+                source,
+            })?;
             scenario.apply_toml(&text, &path.display().to_string())?;
         }
         for assignment in overrides {
@@ -271,9 +274,8 @@ impl Scenario {
         let [t0, t1] = self.grid.theta;
         let [d0, d1] = self.grid.theta_dot;
         let [s_theta, s_theta_dot] = self.start.state;
-        if !(s_theta.is_finite() && s_theta >= t0 && s_theta <= t1)
-            || !(s_theta_dot.is_finite() && s_theta_dot >= d0 && s_theta_dot <= d1)
-        {
+        let inside = |x: f64, lo: f64, hi: f64| x.is_finite() && x >= lo && x <= hi;
+        if !(inside(s_theta, t0, t1) && inside(s_theta_dot, d0, d1)) {
             return Err(Error::invalid(
                 "start.state",
                 fmt_pair(self.start.state),

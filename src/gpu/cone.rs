@@ -49,9 +49,23 @@ pub fn cone_field(
     upper: &mut [f32],
     feasible: &mut [u32],
 ) -> Result<()> {
+    let rows_per_band = band_rows(gpu, grid)?;
+    cone_field_in_bands(gpu, model, grid, rows_per_band, lower, upper, feasible)
+}
+
+/// [`cone_field`] in bands of `rows_per_band` rows (at most what [`band_rows`] allows).
+pub fn cone_field_in_bands(
+    gpu: &GpuContext,
+    model: &TippingModel,
+    grid: &Grid,
+    rows_per_band: usize,
+    lower: &mut [f32],
+    upper: &mut [f32],
+    feasible: &mut [u32],
+) -> Result<()> {
     let device = &gpu.device;
     let stage = gpu.pipeline(&CONE_FIELD);
-    let rows_per_band = band_rows(gpu, grid)?;
+    let rows_per_band = rows_per_band.clamp(1, band_rows(gpu, grid)?);
     let nt = grid.nt();
     let band_bytes = (rows_per_band * nt * 4) as u64;
 

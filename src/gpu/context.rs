@@ -112,7 +112,9 @@ impl GpuContext {
 
     /// The most bytes one storage binding (and one buffer) may hold on this device.
     pub fn max_binding_bytes(&self) -> u64 {
-        (self.limits.max_storage_buffer_binding_size as u64).min(self.limits.max_buffer_size)
+        self.limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size)
     }
 
     /// Blocks until the queue is idle.

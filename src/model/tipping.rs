@@ -171,7 +171,16 @@ impl TippingModel {
                 hi = hi.min(-slack / slope);
             }
         }
-        (lo <= hi).then_some((lo, hi))
+        // At α = L or U the interval is one point; let rounding not make it empty.
+        let slop = 1e-9 * (1.0 + lo.abs().max(hi.abs()));
+        if lo <= hi {
+            Some((lo, hi))
+        } else if lo <= hi + slop {
+            let mid = 0.5 * (lo + hi);
+            Some((mid, mid))
+        } else {
+            None
+        }
     }
 
     /// Contact force per unit mass `f/m = M s` (m/s²).

@@ -1,0 +1,221 @@
+//! The built binary, run in a temporary directory: what it writes, and how it refuses bad input.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+mod common;
+
+fn phasedp(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_phasedp"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("run phasedp")
+}
+
+fn read_npy<T: npyz::Deserialize>(path: &Path) -> (Vec<u64>, String, Vec<T>) {
+    let bytes = std::fs::read(path).unwrap();
+    let npy = npyz::NpyFile::new(&bytes[..]).unwrap();
+    let shape = npy.shape().to_vec();
+    let dtype = npy.dtype().descr().trim_matches('\'').to_string();
+    assert_eq!(npy.order(), npyz::Order::C);
+    (shape, dtype, npy.into_vec().unwrap())
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+fn check_cone_outputs(out: &Path, backend_kind: &str) {
+    let s = summary(out);
+    for key in [
+        "command",
+        "version",
+        "scenario",
+        "grid",
+        "backend",
+        "timings_s",
+    ] {
+        assert!(s.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert_eq!(s["command"], "cone");
+    assert_eq!(s["backend"]["kind"], backend_kind);
+    assert_eq!(s["scenario"]["contact"]["friction"], 1.5);
+    assert_eq!(s["grid"]["theta"][2], 65);
+    assert_eq!(s["grid"]["theta_dot"][2], 33);
+    for phase in ["cone", "render", "total"] {
+        assert!(s["timings_s"][phase].as_f64().unwrap() >= 0.0);
+    }
+    let fraction = s["feasible_fraction"].as_f64().unwrap();
+    assert!(fraction > 0.5 && fraction < 1.0, "{fraction}");
+    // At the exact start state (0, 0): the LP values.
+    assert!((s["lower_at_start"].as_f64().unwrap() + 237.2476).abs() < 1e-3);
+    assert!((s["upper_at_start"].as_f64().unwrap() - 61.22449).abs() < 1e-4);
+
+    let (shape, dtype, lower) = read_npy::<f32>(&out.join("lower.npy"));
+    assert_eq!((shape, dtype.as_str()), (vec![33, 65], "<f4"));
+    let (_, _, upper) = read_npy::<f32>(&out.join("upper.npy"));
+    let (shape, dtype, feasible) = read_npy::<u8>(&out.join("feasible.npy"));
+    assert_eq!((shape, dtype.as_str()), (vec![33, 65], "|u1"));
+    // The start (0, 0) is node (0, 16) of a 33-row grid over [-20, 20]: row 16 is θ̇ = 0.
+    let k = 16 * 65;
+    assert_eq!(s["start_node"]["index"], serde_json::json!([0, 16]));
+    assert_eq!(feasible[k], 1);
+    assert!((lower[k] + 237.2476).abs() < 1e-3 && (upper[k] - 61.22449).abs() < 1e-3);
+    assert_eq!(s["start_node"]["lower"].as_f64().unwrap() as f32, lower[k]);
+    // Row 0 is θ̇ = -20: infeasible everywhere (the feasible band is about |θ̇| < 18), NaN bounds.
+    assert!(feasible[..65].iter().all(|&f| f == 0));
+    assert!(lower[..65].iter().all(|x| x.is_nan()));
+    let count = feasible.iter().filter(|&&f| f == 1).count() as f64 / feasible.len() as f64;
+    assert!((count - fraction).abs() < 1e-12);
+
+    let png = image::open(out.join("cone.png")).unwrap().to_rgb8();
+    assert_eq!(png.dimensions(), (1200, 820));
+    let non_white = png.pixels().filter(|p| p.0 != [255, 255, 255]).count() as f64;
+    assert!(
+        non_white / (1200.0 * 820.0) > 0.5,
+        "cone.png is mostly blank"
+    );
+    let colours: std::collections::HashSet<[u8; 3]> = png.pixels().map(|p| p.0).collect();
+    assert!(
+        colours.len() > 100,
+        "cone.png has only {} colours",
+        colours.len()
+    );
+}
+
+#[test]
+fn cone_writes_every_file_cpu() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = phasedp(
+        dir.path(),
+        &["cone", "--grid", "65x33", "--backend", "cpu", "--quiet"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.stderr.is_empty(),
+        "--quiet printed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    check_cone_outputs(&dir.path().join("out"), "cpu");
+}
+
+#[test]
+fn cone_writes_every_file_gpu() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let o = phasedp(
+        dir.path(),
+        &["cone", "--grid", "65x33", "--backend", "gpu", "--out", "g"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    check_cone_outputs(&dir.path().join("g"), "gpu");
+}
+
+#[test]
+fn config_file_and_set_are_applied() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("s.toml"),
+        "[contact]\nfriction = 1.3\n[grid]\nsize = [40, 30]\n",
+    )
+    .unwrap();
+    let o = phasedp(
+        dir.path(),
+        &[
+            "cone",
+            "--config",
+            "s.toml",
+            "--set",
+            "palm.max_accel=[12, 4]",
+            "--backend",
+            "cpu",
+            "--quiet",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = summary(&dir.path().join("out"));
+    assert_eq!(s["scenario"]["contact"]["friction"], 1.3);
+    assert_eq!(
+        s["scenario"]["palm"]["max_accel"],
+        serde_json::json!([12.0, 4.0])
+    );
+    assert_eq!(s["grid"]["theta"][2], 40);
+}
+
+fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            let bytes = std::fs::read(&p).unwrap();
+            (p, bytes)
+        })
+        .collect()
+}
+
+#[test]
+fn bad_input_exits_2_names_the_key_and_keeps_earlier_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = phasedp(
+        dir.path(),
+        &["cone", "--grid", "33x17", "--backend", "cpu", "--quiet"],
+    );
+    assert!(o.status.success());
+    let out = dir.path().join("out");
+    let before = snapshot(&out);
+    std::fs::write(dir.path().join("typo.toml"), "[contact]\nfrction = 1.3\n").unwrap();
+    std::fs::write(dir.path().join("broken.toml"), "[contact\nfriction = 1.3\n").unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["--set", "block.length=-0.1"], "block.length"),
+        (&["--set", "block.width=0"], "block.width"),
+        (&["--set", "block.mass=nan"], "block.mass"),
+        (&["--set", "contact.friction=-1"], "contact.friction"),
+        (&["--set", "palm.max_accel=[15, 0]"], "palm.max_accel"),
+        (&["--set", "world.gravity=inf"], "world.gravity"),
+        (&["--set", "grid.theta=[1.0, 0.5]"], "grid.theta"),
+        (&["--set", "grid.theta_dot=[5, 5]"], "grid.theta_dot"),
+        (&["--set", "grid.size=[1, 100]"], "grid.size"),
+        (&["--grid", "64x1"], "grid.size"),
+        (&["--grid", "64by64"], "--grid"),
+        (&["--set", "goal.theta_min=3.0"], "goal.theta_min"),
+        (&["--set", "goal.theta_dot=[1, 0]"], "goal.theta_dot"),
+        (&["--set", "goal.theta_dot=[0, 25]"], "goal.theta_dot"),
+        (&["--set", "start.state=[-1, 0]"], "start.state"),
+        (&["--set", "contact.fricton=1.3"], "contact.fricton"),
+        (&["--set", "contact.friction"], "--set"),
+        (&["--set", "contact.friction=fast"], "contact.friction"),
+        (&["--set", "grid.size=[10.5, 10]"], "grid.size"),
+        (&["--config", "typo.toml"], "contact.frction"),
+        (&["--config", "broken.toml"], "broken.toml"),
+        (&["--config", "missing.toml"], "missing.toml"),
+        (&["--grid", "200000x200000"], "200000x200000"),
+        (&["--backend", "quantum"], "quantum"),
+    ];
+    for (args, key) in cases {
+        let mut all = vec!["cone", "--quiet"];
+        if !args.contains(&"--backend") {
+            all.extend(["--backend", "cpu"]);
+        }
+        all.extend_from_slice(args);
+        let o = phasedp(dir.path(), &all);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(key),
+            "{args:?}: message does not name {key}: {stderr}"
+        );
+        assert!(
+            stderr.lines().filter(|l| !l.trim().is_empty()).count() <= 3,
+            "{args:?}: not one clear sentence: {stderr}"
+        );
+        assert_eq!(
+            snapshot(&out),
+            before,
+            "{args:?} changed the earlier output"
+        );
+    }
+}

@@ -1,0 +1,88 @@
+//! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+use phasedp::gpu::context::{AdapterChoice, GpuContext};
+use phasedp::model::TippingModel;
+use phasedp::scenario::Scenario;
+use rand::Rng;
+
+/// A GPU context on any adapter (llvmpipe counts). Without an adapter: a panic when
+/// `PHASEDP_REQUIRE_GPU=1` (CI), else `None` with a printed notice so the test skips.
+pub fn gpu() -> Option<GpuContext> {
+    let required = std::env::var("PHASEDP_REQUIRE_GPU").is_ok_and(|v| v == "1");
+    match GpuContext::new(AdapterChoice::Any).expect("GPU context") {
+        Some(gpu) => {
+            println!(
+                "GPU adapter: {} ({:?})",
+                gpu.info.name, gpu.info.device_type
+            );
+            Some(gpu)
+        }
+        None if required => panic!("PHASEDP_REQUIRE_GPU=1 but no wgpu adapter was found"),
+        None => {
+            println!("notice: no wgpu adapter found; GPU test skipped (set PHASEDP_REQUIRE_GPU=1 to fail instead)");
+            None
+        }
+    }
+}
+
+/// A random scenario that can tip from rest: μ > l/w and a1 > (l/w)(g − a2), a2 < g.
+pub fn random_scenario(rng: &mut impl Rng) -> Scenario {
+    let mut s = Scenario::default();
+    s.block.length = rng.random_range(0.05..0.2);
+    s.block.width = rng.random_range(0.04..0.15);
+    let ratio = s.block.length / s.block.width;
+    s.contact.friction = ratio * rng.random_range(1.05..2.0);
+    s.world.gravity = rng.random_range(5.0..15.0);
+    s.palm.max_accel[1] = rng.random_range(0.2..0.9) * s.world.gravity;
+    s.palm.max_accel[0] =
+        ratio * (s.world.gravity - s.palm.max_accel[1]) * rng.random_range(1.1..3.0);
+    s
+}
+
+/// A seeded RNG whose seed is printed (rerun a failure with `PHASEDP_SEED=<seed>`).
+pub fn rng() -> rand::rngs::StdRng {
+    use rand::SeedableRng;
+    let seed = std::env::var("PHASEDP_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| rand::rng().random());
+    println!("seed {seed} (rerun with PHASEDP_SEED={seed})");
+    rand::rngs::StdRng::seed_from_u64(seed)
+}
+
+/// True where node `(i, j)` or one of its 8 neighbours has a different flag: within one grid
+/// cell of the feasibility boundary.
+pub fn near_boundary(flags: &[u8], nt: usize, nd: usize, i: usize, j: usize) -> bool {
+    let f = flags[j * nt + i];
+    for dj in -1i64..=1 {
+        for di in -1i64..=1 {
+            let (ii, jj) = (i as i64 + di, j as i64 + dj);
+            if ii >= 0
+                && jj >= 0
+                && (ii as usize) < nt
+                && (jj as usize) < nd
+                && flags[jj as usize * nt + ii as usize] != f
+            {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// The scale `ε k S κ` (rad/s²) of f32 rounding error in the cone bounds at a state, where
+/// ε = 2⁻²⁴, k = 3/(4d), S = |c0| + |a| bounds the size of every vertex of the polygon (m/s²),
+/// and κ = max over both friction lines of |h| / min(|h_x|, |h_y|) is 1 / sin of the angle at which
+/// a friction line cuts an axis-aligned box edge: a vertex on a line that grazes an edge slides
+/// along it by κ times the line's error, so the value itself is κ-conditioned.
+pub fn f32_error_scale(model: &TippingModel, theta: f64, theta_dot: f64) -> f64 {
+    let frame = model.frame(theta);
+    let kappa = model
+        .friction_normals(&frame)
+        .iter()
+        .map(|h| h.length() / h.x.abs().min(h.y.abs()).max(1e-300))
+        .fold(1.0, f64::max);
+    let size = theta_dot * theta_dot * model.half_diag + model.gravity + model.max_accel.length();
+    f32::EPSILON as f64 / 2.0 * model.accel_gain() * size * kappa
+}

@@ -1,0 +1,135 @@
+//! The f32 CPU twin of the cone clip against the f64 reference on a fine grid.
+//!
+//! Error bound. Every vertex of the polygon is a box corner `c0 ± a` or a box edge cut by a
+//! friction line; θ̈ = −k ν·s with k = 3/(4d). The f32 path rounds its inputs (the radial unit
+//! vector, θ̇ of the node) and each of its ~30 operations with relative error ε = 2⁻²⁴, on
+//! quantities of size at most S = |c0| + |a| (m/s²). A vertex where a friction line cuts a box
+//! edge at a shallow angle ψ slides along the edge by 1/sin ψ times the line's rounding error, so
+//! |Δθ̈| ≲ C ε k S κ with κ = 1/sin ψ (see `common::f32_error_scale`) and C of order the operation count.
+//! We assert C = 16; the measured worst case over the grids below is printed (1.3 to 2.8 in
+//! eight runs).
+//! except at nodes within one grid cell of the feasibility boundary, where the polygon has
+//! nearly collapsed and the flag itself may flip.
+
+use phasedp::cone::{cone_params, grid_params, radial_table};
+use phasedp::cpu;
+use phasedp::grid::Grid;
+use phasedp::model::TippingModel;
+use phasedp::scenario::Scenario;
+
+mod common;
+
+const C: f64 = 16.0;
+
+fn compare(scenario: &Scenario) -> f64 {
+    let model = TippingModel::new(scenario);
+    let grid = Grid::new(scenario);
+    let n = grid.len();
+    let (mut lower, mut upper, mut flags) = (vec![0.0f32; n], vec![0.0f32; n], vec![0u32; n]);
+    cpu::cone::cone_field(
+        &cone_params(&model),
+        &grid_params(&grid, 0, grid.nd()),
+        &radial_table(&model, &grid),
+        &mut lower,
+        &mut upper,
+        &mut flags,
+    );
+    let mut reference = vec![0u8; n];
+    let mut exact = vec![None; n];
+    for j in 0..grid.nd() {
+        for i in 0..grid.nt() {
+            let k = grid.index(i, j);
+            exact[k] = model.bounds(grid.theta.coord(i), grid.theta_dot.coord(j));
+            reference[k] = exact[k].is_some() as u8;
+        }
+    }
+    let mut worst = 0.0f64;
+    let mut flipped = 0;
+    for j in 0..grid.nd() {
+        let theta_dot = grid.theta_dot.coord(j);
+        for i in 0..grid.nt() {
+            let k = grid.index(i, j);
+            let boundary = common::near_boundary(&reference, grid.nt(), grid.nd(), i, j);
+            match exact[k] {
+                Some(b) if flags[k] == 1 => {
+                    let scale = common::f32_error_scale(&model, grid.theta.coord(i), theta_dot);
+                    let err = (lower[k] as f64 - b.lower)
+                        .abs()
+                        .max((upper[k] as f64 - b.upper).abs());
+                    if !boundary {
+                        worst = worst.max(err / scale);
+                        assert!(
+                            err <= C * scale,
+                            "node ({i}, {j}): f32 [{}, {}] vs f64 [{}, {}], error {err:.3e} > {:.3e}",
+                            lower[k],
+                            upper[k],
+                            b.lower,
+                            b.upper,
+                            C * scale
+                        );
+                    }
+                }
+                None if flags[k] == 0 => assert!(lower[k].is_nan() && upper[k].is_nan()),
+                _ => {
+                    flipped += 1;
+                    assert!(
+                        boundary,
+                        "node ({i}, {j}) flag differs away from the boundary"
+                    );
+                }
+            }
+        }
+    }
+    println!("worst error {worst:.2} ε k S κ; {flipped} flags differ, all at the boundary");
+    worst
+}
+
+#[test]
+fn twin_matches_reference_on_canonical_fine_grid() {
+    let mut s = Scenario::default();
+    s.grid.size = [1025, 1025];
+    compare(&s);
+}
+
+#[test]
+fn twin_matches_reference_on_random_scenarios() {
+    let mut rng = common::rng();
+    for _ in 0..4 {
+        let mut s = common::random_scenario(&mut rng);
+        s.grid.size = [513, 513];
+        s.grid.theta_dot = [-30.0, 30.0];
+        compare(&s);
+    }
+}
+
+#[test]
+fn twin_cone_clip_exact_on_a_tiny_case() {
+    // At θ + β = π/2 and θ̇ = 0: ν = (−1, 0), the box is [−a1, a1] × [g − a2, g + a2], M maps
+    // (x, y) to (x/4, y), the friction cone is |x| <= 4 μ y, and θ̈ = k x. With μ = 1, a = (2, 1),
+    // g = 3: x in [−2, 2] (the cone |x| <= 8 holds on the whole box), so [L, U] = k [−2, 2].
+    let params = phasedp::cpu::common::ConeParams {
+        friction: 1.0,
+        gravity: 3.0,
+        accel_x: 2.0,
+        accel_y: 1.0,
+        half_diag: 0.75,
+        accel_gain: 1.0,
+        _pad0: 0.0,
+        _pad1: 0.0,
+    };
+    let b = cpu::common::cone_clip(&params, glam::Vec2::new(0.0, 1.0), 0.0);
+    assert_eq!((b.lower, b.upper, b.feasible), (-2.0, 2.0, 1));
+    // μ = 0.1: the cone is |x| <= 0.4 y, widest at the box's top y = 4: |x| <= 1.6.
+    let b = cpu::common::cone_clip(
+        &phasedp::cpu::common::ConeParams {
+            friction: 0.1,
+            ..params
+        },
+        glam::Vec2::new(0.0, 1.0),
+        0.0,
+    );
+    assert!(
+        (b.lower + 1.6).abs() < 1e-6 && (b.upper - 1.6).abs() < 1e-6,
+        "{b:?}"
+    );
+}
