@@ -10,9 +10,12 @@ struct ConeParams {
     accel_y: f32,       // a2, m/s²
     half_diag: f32,     // d, m
     accel_gain: f32,    // 3 / (4d), 1/m
-    _pad0: f32,
+    model: u32,         // MODEL_TIPPING or MODEL_DOUBLE_INTEGRATOR
     _pad1: f32,
 }
+
+const MODEL_TIPPING: u32 = 0u;
+const MODEL_DOUBLE_INTEGRATOR: u32 = 1u;
 
 // Keep in sync with src/cpu/common.rs: GridParams.
 struct GridParams {
@@ -79,6 +82,9 @@ fn nan_f32() -> f32 {
 // [L, U] at a state: the shifted palm box clipped by the pulled-back friction cone.
 // radial is (cos(θ+β), sin(θ+β)) of the node's column (computed once per column in f64).
 fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds {
+    if (cone.model == MODEL_DOUBLE_INTEGRATOR) {
+        return ConeBounds(-cone.accel_x, cone.accel_x, 1u);
+    }
     let normal = vec2<f32>(-radial.y, radial.x);
     let centre = vec2<f32>(0.0, cone.gravity) - (theta_dot * theta_dot * cone.half_diag) * radial;
     let accel = vec2<f32>(cone.accel_x, cone.accel_y);
@@ -101,4 +107,96 @@ fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds 
         upper = max(upper, theta_ddot);
     }
     return ConeBounds(lower, upper, 1u);
+}
+
+// Keep in sync with src/cpu/common.rs: DpParams.
+struct DpParams {
+    goal_theta: f32,        // goal: θ >= goal_theta, rad
+    goal_theta_dot_lo: f32, // goal: θ̇ >= lo, rad/s
+    goal_theta_dot_hi: f32, // goal: θ̇ <= hi, rad/s
+    dt: f32,                // value iteration's time step, s
+    controls: u32,          // K >= 2
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
+}
+
+struct Landing {
+    dcol: i32,  // column offset of the landing point (−1, 0 for a reversal, +1)
+    v1: f32,    // θ̇ there, rad/s
+    time: f32,  // s; +inf when it never gets there
+}
+
+fn inf_f32() -> f32 {
+    return bitcast<f32>(0x7f800000u);
+}
+
+fn control(lower: f32, upper: f32, k: u32, controls: u32) -> f32 {
+    return lower + (upper - lower) * (f32(k) / f32(controls - 1u));
+}
+
+// 2 dθ / (speed0 + speed1): the time to cover dθ while the speed changes linearly in time.
+fn stage_time(dtheta: f32, speed0: f32, speed1: f32) -> f32 {
+    return 2.0 * dtheta / (speed0 + speed1);
+}
+
+// One march stage from (θ, v0) under constant u to the next column dtheta away in the direction
+// of motion, or, when the motion reverses first, back to (θ, −v0).
+fn march_stage(v0: f32, u: f32, dtheta: f32) -> Landing {
+    if (v0 > 0.0 || (v0 == 0.0 && u > 0.0)) {
+        let disc = v0 * v0 + 2.0 * u * dtheta;
+        if (disc >= 0.0) {
+            let v1 = sqrt(disc);
+            return Landing(1, v1, stage_time(dtheta, v0, v1));
+        }
+        return Landing(0, -v0, 2.0 * v0 / -u);
+    }
+    if (v0 < 0.0 || (v0 == 0.0 && u < 0.0)) {
+        let disc = v0 * v0 - 2.0 * u * dtheta;
+        if (disc >= 0.0) {
+            let v1 = -sqrt(disc);
+            return Landing(-1, v1, stage_time(dtheta, -v0, -v1));
+        }
+        return Landing(0, -v0, 2.0 * -v0 / u);
+    }
+    return Landing(0, 0.0, inf_f32());
+}
+
+fn in_goal(dp: DpParams, theta: f32, theta_dot: f32) -> bool {
+    return theta >= dp.goal_theta && theta_dot >= dp.goal_theta_dot_lo && theta_dot <= dp.goal_theta_dot_hi;
+}
+
+// The first time in [0, t_end] at which θ(t) = θ0 + v0 t + ½ u t², θ̇(t) = v0 + u t is in the
+// goal set, or −1: the earliest of the candidate times (0, θ̇ crossing a goal bound, θ crossing
+// the goal's θ) that lies in the goal within rounding.
+fn goal_entry(dp: DpParams, theta0: f32, v0: f32, u: f32, t_end: f32) -> f32 {
+    var candidates = array<f32, 5>(0.0, -1.0, -1.0, -1.0, -1.0);
+    if (u != 0.0) {
+        candidates[1] = (dp.goal_theta_dot_lo - v0) / u;
+        candidates[2] = (dp.goal_theta_dot_hi - v0) / u;
+        let disc = v0 * v0 - 2.0 * u * (theta0 - dp.goal_theta);
+        if (disc >= 0.0) {
+            let root = sqrt(disc);
+            candidates[3] = (-v0 - root) / u;
+            candidates[4] = (-v0 + root) / u;
+        }
+    } else if (v0 != 0.0) {
+        candidates[3] = (dp.goal_theta - theta0) / v0;
+    }
+    let theta_tol = 1e-6 * (1.0 + abs(dp.goal_theta));
+    var best = -1.0;
+    for (var k = 0u; k < 5u; k++) {
+        let t = candidates[k];
+        if (t >= 0.0 && t <= t_end && (best < 0.0 || t < best)) {
+            let theta = theta0 + v0 * t + 0.5 * u * t * t;
+            let theta_dot = v0 + u * t;
+            let dot_tol = 1e-5 * (1.0 + abs(theta_dot));
+            if (theta >= dp.goal_theta - theta_tol
+                && theta_dot >= dp.goal_theta_dot_lo - dot_tol
+                && theta_dot <= dp.goal_theta_dot_hi + dot_tol) {
+                best = t;
+            }
+        }
+    }
+    return best;
 }

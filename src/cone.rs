@@ -38,7 +38,7 @@ pub fn cone_params(model: &TippingModel) -> ConeParams {
         accel_y: model.max_accel.y as f32,
         half_diag: model.half_diag as f32,
         accel_gain: model.accel_gain() as f32,
-        _pad0: 0.0,
+        model: crate::cpu::common::MODEL_TIPPING,
         _pad1: 0.0,
     }
 }

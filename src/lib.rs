@@ -21,6 +21,7 @@ pub mod backend;
 pub mod cli;
 pub mod cone;
 pub mod cpu;
+pub mod dp;
 pub mod error;
 pub mod gpu;
 pub mod grid;
@@ -28,6 +29,7 @@ pub mod model;
 pub mod npy;
 pub mod output;
 pub mod plot;
+pub mod rollout;
 pub mod scenario;
 pub mod stages;
 

@@ -114,7 +114,7 @@ fn twin_cone_clip_exact_on_a_tiny_case() {
         accel_y: 1.0,
         half_diag: 0.75,
         accel_gain: 1.0,
-        _pad0: 0.0,
+        model: 0,
         _pad1: 0.0,
     };
     let b = cpu::common::cone_clip(&params, glam::Vec2::new(0.0, 1.0), 0.0);

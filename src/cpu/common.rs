@@ -21,12 +21,18 @@ pub struct ConeParams {
     pub half_diag: f32,
     /// 3 / (4d), 1/m.
     pub accel_gain: f32,
-    /// Padding to 16 bytes.
-    pub _pad0: f32,
+    /// [`MODEL_TIPPING`], or [`MODEL_DOUBLE_INTEGRATOR`] (`|u| <= accel_x` everywhere, for tests
+    /// of the solvers against closed forms).
+    pub model: u32,
     /// Padding to 16 bytes.
     pub _pad1: f32,
 }
 const _: () = assert!(std::mem::size_of::<ConeParams>() == 32);
+
+/// [`ConeParams::model`]: the block-tipping problem.
+pub const MODEL_TIPPING: u32 = 0;
+/// [`ConeParams::model`]: the double integrator `θ̈ = u`, `|u| <= accel_x`.
+pub const MODEL_DOUBLE_INTEGRATOR: u32 = 1;
 
 /// The grid, or the band of rows of it that one dispatch covers.
 /// Keep in sync with shaders/common.wgsl: GridParams.
@@ -114,6 +120,13 @@ pub fn clip_half_plane(poly: &Polygon, h: Vec2) -> Polygon {
 ///
 /// `radial` is `(cos(θ+β), sin(θ+β))` of the node's column (computed once per column in f64).
 pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds {
+    if cone.model == MODEL_DOUBLE_INTEGRATOR {
+        return ConeBounds {
+            lower: -cone.accel_x,
+            upper: cone.accel_x,
+            feasible: 1,
+        };
+    }
     let normal = Vec2::new(-radial.y, radial.x);
     let centre = Vec2::new(0.0, cone.gravity) - (theta_dot * theta_dot * cone.half_diag) * radial;
     let accel = Vec2::new(cone.accel_x, cone.accel_y);
@@ -146,4 +159,137 @@ pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds 
         upper,
         feasible: 1,
     }
+}
+
+/// The goal set and DP settings every Bellman stage reads.
+/// Keep in sync with shaders/common.wgsl: DpParams.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct DpParams {
+    /// Goal: θ >= goal_theta, rad.
+    pub goal_theta: f32,
+    /// Goal: θ̇ >= goal_theta_dot_lo, rad/s.
+    pub goal_theta_dot_lo: f32,
+    /// Goal: θ̇ <= goal_theta_dot_hi, rad/s.
+    pub goal_theta_dot_hi: f32,
+    /// Value iteration's time step, s (unused by the march).
+    pub dt: f32,
+    /// Number of discrete controls K >= 2.
+    pub controls: u32,
+    /// Padding to 16 bytes.
+    pub _pad0: u32,
+    /// Padding to 16 bytes.
+    pub _pad1: u32,
+    /// Padding to 16 bytes.
+    pub _pad2: u32,
+}
+const _: () = assert!(std::mem::size_of::<DpParams>() == 32);
+
+/// Where a stage under constant θ̈ ends: `dcol` columns over (−1, 0 for a reversal, +1), at
+/// velocity `v1` (rad/s), after `time` seconds (+inf when it never gets there).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Landing {
+    /// Column offset of the landing point.
+    pub dcol: i32,
+    /// θ̇ at the landing point, rad/s.
+    pub v1: f32,
+    /// Duration of the stage, s.
+    pub time: f32,
+}
+
+/// Control `k` of `controls` spread evenly over `[lower, upper]`, rad/s².
+pub fn control(lower: f32, upper: f32, k: u32, controls: u32) -> f32 {
+    lower + (upper - lower) * (k as f32 / (controls - 1) as f32)
+}
+
+/// The stage time: covering `dtheta` (rad) while the speed goes linearly in time from `speed0`
+/// to `speed1` (rad/s) takes `2 dθ / (speed0 + speed1)` seconds.
+pub fn stage_time(dtheta: f32, speed0: f32, speed1: f32) -> f32 {
+    2.0 * dtheta / (speed0 + speed1)
+}
+
+/// One march stage from `(θ, v0)` under constant `u` (rad/s²) to the next column `dtheta` (rad)
+/// away in the direction of motion, or, when the motion reverses first, back to `(θ, −v0)`.
+pub fn march_stage(v0: f32, u: f32, dtheta: f32) -> Landing {
+    if v0 > 0.0 || (v0 == 0.0 && u > 0.0) {
+        let disc = v0 * v0 + 2.0 * u * dtheta;
+        if disc >= 0.0 {
+            let v1 = disc.sqrt();
+            return Landing {
+                dcol: 1,
+                v1,
+                time: stage_time(dtheta, v0, v1),
+            };
+        }
+        return Landing {
+            dcol: 0,
+            v1: -v0,
+            time: 2.0 * v0 / -u,
+        };
+    }
+    if v0 < 0.0 || (v0 == 0.0 && u < 0.0) {
+        let disc = v0 * v0 - 2.0 * u * dtheta;
+        if disc >= 0.0 {
+            let v1 = -disc.sqrt();
+            return Landing {
+                dcol: -1,
+                v1,
+                time: stage_time(dtheta, -v0, -v1),
+            };
+        }
+        return Landing {
+            dcol: 0,
+            v1: -v0,
+            time: 2.0 * -v0 / u,
+        };
+    }
+    Landing {
+        dcol: 0,
+        v1: 0.0,
+        time: f32::INFINITY,
+    }
+}
+
+/// Whether a state is in the goal set.
+pub fn in_goal(dp: &DpParams, theta: f32, theta_dot: f32) -> bool {
+    theta >= dp.goal_theta && theta_dot >= dp.goal_theta_dot_lo && theta_dot <= dp.goal_theta_dot_hi
+}
+
+/// The first time in `[0, t_end]` at which the motion `θ(t) = θ0 + v0 t + ½ u t²`,
+/// `θ̇(t) = v0 + u t` is in the goal set, or −1 if it never is.
+///
+/// The set of such times is a union of intervals whose ends are among: 0, the times θ̇ crosses
+/// the goal's θ̇ bounds, and the times θ crosses the goal's θ; the earliest candidate that lies in
+/// the goal (within rounding) is the entry.
+pub fn goal_entry(dp: &DpParams, theta0: f32, v0: f32, u: f32, t_end: f32) -> f32 {
+    let mut candidates = [-1.0f32; 5];
+    candidates[0] = 0.0;
+    if u != 0.0 {
+        candidates[1] = (dp.goal_theta_dot_lo - v0) / u;
+        candidates[2] = (dp.goal_theta_dot_hi - v0) / u;
+        let disc = v0 * v0 - 2.0 * u * (theta0 - dp.goal_theta);
+        if disc >= 0.0 {
+            let root = disc.sqrt();
+            candidates[3] = (-v0 - root) / u;
+            candidates[4] = (-v0 + root) / u;
+        }
+    } else if v0 != 0.0 {
+        candidates[3] = (dp.goal_theta - theta0) / v0;
+    }
+    let theta_tol = 1e-6 * (1.0 + dp.goal_theta.abs());
+    let mut best = -1.0f32;
+    for t in candidates {
+        if t >= 0.0 && t <= t_end && (best < 0.0 || t < best) {
+            let theta = theta0 + v0 * t + 0.5 * u * t * t;
+            let theta_dot = v0 + u * t;
+            let dot_tol = 1e-5 * (1.0 + theta_dot.abs());
+            if theta >= dp.goal_theta - theta_tol
+                && theta_dot >= dp.goal_theta_dot_lo - dot_tol
+                && theta_dot <= dp.goal_theta_dot_hi + dot_tol
+            {
+                best = t;
+            }
+        }
+    }
+    best
 }

@@ -4,3 +4,4 @@
 
 pub mod common;
 pub mod cone;
+pub mod march;

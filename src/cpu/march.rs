@@ -1,0 +1,553 @@
+//! Twin of `shaders/march.wgsl`: stage `march_column`, the fast Bellman solver's backup of one
+//! half-column, with the same bindings in the same order.
+//!
+//! θ is the stage variable: for θ̇ > 0 every trajectory moves right, so column `i` depends only on
+//! column `i + 1` (and, through a motion that reverses before reaching it, on its own mirror node
+//! `(θ_i, −θ̇)`); for θ̇ < 0, on column `i − 1`. A positive pass marches the columns right to left
+//! updating the θ̇ >= 0 nodes, a negative pass left to right updating the θ̇ < 0 nodes.
+//!
+//! Each column also carries a [`Rim`]: special points of the column computed exactly by the same
+//! stage kinematics, between which values are interpolated linearly (see [`sample_column`]):
+//! - the outer edges of the reachable set in each half (the fastest state that can still brake into
+//!   the set reachable at the next column), so the edge is never smeared to the nearest node;
+//! - the crease of the cost-to-go along the full-`L` arc into the goal corner `(θg, θ̇max_goal)`,
+//!   which the optimal path rides;
+//! - the value at θ̇ = 0, where the two halves meet.
+//!
+//! Values are stored column-major (`value[i · ND + j]`), so a column is contiguous.
+
+use super::common::{
+    cone_clip, control, goal_entry, grid_coord, in_goal, march_stage, ConeParams, DpParams,
+    GridParams, Landing,
+};
+use bytemuck::{Pod, Zeroable};
+use glam::Vec2;
+
+/// Which half-column a pass updates.
+/// Keep in sync with shaders/march.wgsl: MarchStep.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct MarchStep {
+    /// The column updated.
+    pub column: u32,
+    /// [`HALF_POSITIVE`] or [`HALF_NEGATIVE`].
+    pub half: u32,
+    /// Padding.
+    pub _pad0: u32,
+    /// Padding.
+    pub _pad1: u32,
+}
+const _: () = assert!(std::mem::size_of::<MarchStep>() == 16);
+
+/// The θ̇ >= 0 nodes (marched right to left).
+pub const HALF_POSITIVE: u32 = 0;
+/// The θ̇ < 0 nodes (marched left to right).
+pub const HALF_NEGATIVE: u32 = 1;
+/// `policy` of a node with no control (goal, infeasible or unreachable).
+pub const NO_CONTROL: u32 = u32::MAX;
+
+/// The special points of one column (θ̇ in rad/s, values in s; +inf: unreachable, NaN: absent).
+/// Keep in sync with shaders/march.wgsl: Rim.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub struct Rim {
+    /// Largest reachable θ̇ >= 0 (0 if none).
+    pub edge_pos: f32,
+    /// The value there.
+    pub edge_pos_value: f32,
+    /// θ̇ of the crease (the full-`L` arc into the goal corner), or NaN.
+    pub crease: f32,
+    /// The value there.
+    pub crease_value: f32,
+    /// Most negative reachable θ̇ (0 if none).
+    pub edge_neg: f32,
+    /// The value there.
+    pub edge_neg_value: f32,
+    /// The value at θ̇ = 0.
+    pub zero_value: f32,
+    /// Padding.
+    pub _pad: f32,
+}
+const _: () = assert!(std::mem::size_of::<Rim>() == 32);
+
+impl Rim {
+    /// Nothing reachable yet.
+    pub const UNREACHED: Rim = Rim {
+        edge_pos: 0.0,
+        edge_pos_value: f32::INFINITY,
+        crease: f32::NAN,
+        crease_value: f32::INFINITY,
+        edge_neg: 0.0,
+        edge_neg_value: f32::INFINITY,
+        zero_value: f32::INFINITY,
+        _pad: 0.0,
+    };
+}
+
+/// Bisection steps for the rim's edges (f32 resolution of a 40 rad/s range after ~24).
+const RIM_BISECTIONS: u32 = 32;
+
+/// The read-only inputs of the march, in the shader's binding order.
+#[derive(Clone, Copy, Debug)]
+pub struct MarchInputs<'a> {
+    /// Scenario constants.
+    pub cone: &'a ConeParams,
+    /// The grid.
+    pub grid: &'a GridParams,
+    /// Goal and controls.
+    pub dp: &'a DpParams,
+    /// `(cos(θ_i+β), sin(θ_i+β))` per column.
+    pub radial: &'a [[f32; 2]],
+    /// `L` per node, column-major, NaN where infeasible.
+    pub lower: &'a [f32],
+    /// `U` per node, column-major.
+    pub upper: &'a [f32],
+}
+
+/// Read access to the values and rims while a column is written.
+pub trait MarchState {
+    /// Value of node `(i, j)`.
+    fn value(&self, i: u32, j: u32) -> f32;
+    /// Rim of column `i`.
+    fn rim(&self, i: u32) -> Rim;
+}
+
+impl MarchInputs<'_> {
+    fn theta(&self, i: u32) -> f32 {
+        grid_coord(self.grid.theta_min, self.grid.theta_step, i)
+    }
+
+    fn theta_dot(&self, j: u32) -> f32 {
+        grid_coord(self.grid.theta_dot_min, self.grid.theta_dot_step, j)
+    }
+
+    fn theta_dot_max(&self) -> f32 {
+        self.theta_dot(self.grid.nd - 1)
+    }
+
+    /// The value at `(θ_c, v)` by linear interpolation between the column's nodes and its rim
+    /// points; +inf outside the rim's edges, outside the grid, or next to an unreachable node.
+    pub fn sample_column(&self, state: &impl MarchState, c: i32, rim: &Rim, v: f32) -> f32 {
+        if c < 0 || c >= self.grid.nt as i32 || v > rim.edge_pos || v < rim.edge_neg {
+            return f32::INFINITY;
+        }
+        let x = (v - self.grid.theta_dot_min) / self.grid.theta_dot_step;
+        if !(x >= 0.0 && x <= (self.grid.nd - 1) as f32) {
+            return f32::INFINITY;
+        }
+        let j = (x.floor() as u32).min(self.grid.nd - 2);
+        let c = c as u32;
+        let (mut va, mut value_a) = (self.theta_dot(j), state.value(c, j));
+        let (mut vb, mut value_b) = (self.theta_dot(j + 1), state.value(c, j + 1));
+        if v >= 0.0 {
+            if va < 0.0 {
+                (va, value_a) = (0.0, rim.zero_value);
+            }
+            if vb > rim.edge_pos {
+                (vb, value_b) = (rim.edge_pos, rim.edge_pos_value);
+            }
+            if rim.crease > va && rim.crease < vb {
+                if v < rim.crease {
+                    (vb, value_b) = (rim.crease, rim.crease_value);
+                } else {
+                    (va, value_a) = (rim.crease, rim.crease_value);
+                }
+            }
+        } else {
+            if vb > 0.0 {
+                (vb, value_b) = (0.0, rim.zero_value);
+            }
+            if va < rim.edge_neg {
+                (va, value_a) = (rim.edge_neg, rim.edge_neg_value);
+            }
+        }
+        if value_a == f32::INFINITY || value_b == f32::INFINITY {
+            return f32::INFINITY;
+        }
+        if vb - va <= 0.0 {
+            return value_a.max(value_b);
+        }
+        value_a + (value_b - value_a) * ((v - va) / (vb - va))
+    }
+
+    /// Cost of control `u` from `(θ_i, v0)`: to the goal if the stage enters it, else the stage
+    /// time plus the value where it lands (`rim_i`: this column's fresh rim).
+    pub fn stage_cost(
+        &self,
+        state: &impl MarchState,
+        i: u32,
+        rim_i: &Rim,
+        v0: f32,
+        u: f32,
+    ) -> (f32, Landing) {
+        let theta = self.theta(i);
+        let land = march_stage(v0, u, self.grid.theta_step);
+        if theta + self.grid.theta_step >= self.dp.goal_theta {
+            let t = goal_entry(self.dp, theta, v0, u, land.time);
+            if t >= 0.0 {
+                return (t, land);
+            }
+        }
+        if land.time == f32::INFINITY {
+            return (f32::INFINITY, land);
+        }
+        let c = i as i32 + land.dcol;
+        // A reversal at the first or last column leaves the grid before it returns.
+        if land.dcol == 0 && ((v0 > 0.0 && i == self.grid.nt - 1) || (v0 < 0.0 && i == 0)) {
+            return (f32::INFINITY, land);
+        }
+        let rim = if land.dcol == 0 {
+            *rim_i
+        } else {
+            state.rim(c.max(0) as u32)
+        };
+        (
+            land.time + self.sample_column(state, c, &rim, land.v1),
+            land,
+        )
+    }
+
+    /// The best of the K controls at `(θ_i, v0)` with cone `[lower, upper]`: (value, control index).
+    pub fn backup(
+        &self,
+        state: &impl MarchState,
+        i: u32,
+        rim_i: &Rim,
+        v0: f32,
+        lower: f32,
+        upper: f32,
+    ) -> (f32, u32) {
+        let mut best = (f32::INFINITY, super::march::NO_CONTROL);
+        for k in 0..self.dp.controls {
+            let u = control(lower, upper, k, self.dp.controls);
+            let (cost, _) = self.stage_cost(state, i, rim_i, v0, u);
+            if cost < best.0 {
+                best = (cost, k);
+            }
+        }
+        best
+    }
+
+    /// The largest speed `s` in `[0, s_max]` at column `i` with `ok(s)`, assuming `ok` holds below
+    /// some threshold and fails above it (bisection).
+    fn largest_speed(&self, s_max: f32, ok: impl Fn(f32) -> bool) -> f32 {
+        if ok(s_max) {
+            return s_max;
+        }
+        let (mut lo, mut hi) = (0.0f32, s_max);
+        for _ in 0..RIM_BISECTIONS {
+            let mid = 0.5 * (lo + hi);
+            if ok(mid) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
+    }
+
+    /// Column `i`'s rim for a pass over `half`; the other half's points come from `old`.
+    ///
+    /// Only the other half's points are read from `old` (they are not written during this pass),
+    /// so concurrent workers never read what one of them is writing.
+    pub fn column_rim(&self, state: &impl MarchState, i: u32, half: u32, old: &Rim) -> Rim {
+        let mut rim = Rim::UNREACHED;
+        if half == HALF_POSITIVE {
+            rim.edge_neg = old.edge_neg;
+            rim.edge_neg_value = old.edge_neg_value;
+        } else {
+            rim.edge_pos = old.edge_pos;
+            rim.edge_pos_value = old.edge_pos_value;
+            rim.crease = old.crease;
+            rim.crease_value = old.crease_value;
+        }
+        let theta = self.theta(i);
+        let radial = Vec2::from(self.radial[i as usize]);
+        let dp = self.dp;
+        let last = self.grid.nt - 1;
+        let goal_column = theta >= dp.goal_theta;
+        let bounds = |v: f32| cone_clip(self.cone, radial, v);
+
+        // θ̇ = 0: both directions are open; the other half's values are the latest known.
+        let zero = bounds(0.0);
+        rim.zero_value = if in_goal(dp, theta, 0.0) {
+            0.0
+        } else if zero.feasible == 1 {
+            self.backup(state, i, &rim, 0.0, zero.lower, zero.upper).0
+        } else {
+            f32::INFINITY
+        };
+
+        if half == HALF_POSITIVE {
+            let top = self.theta_dot_max().max(0.0);
+            let next = if i < last {
+                state.rim(i + 1)
+            } else {
+                Rim::UNREACHED
+            };
+            // Fastest state that can brake (u = L) into the reachable part of the next column.
+            let brakes_into = |v: f32, target: f32, dtheta: f32| {
+                let b = bounds(v);
+                if b.feasible == 0 {
+                    return false;
+                }
+                // A motion that reverses before the next column does not bound the edge from above.
+                let land = march_stage(v, b.lower, dtheta);
+                land.dcol == 0 || land.v1 <= target
+            };
+            let mut edge = if i < last {
+                self.largest_speed(top, |v| brakes_into(v, next.edge_pos, self.grid.theta_step))
+            } else {
+                0.0
+            };
+            if goal_column && dp.goal_theta_dot_hi >= 0.0 {
+                edge = edge.max(dp.goal_theta_dot_hi.min(top));
+            }
+            rim.edge_pos = edge;
+            rim.edge_pos_value = self.point_value(state, i, &rim, edge);
+
+            // The crease: the full-L arc that enters the goal exactly at its corner.
+            rim.crease = f32::NAN;
+            rim.crease_value = f32::INFINITY;
+            if !goal_column && dp.goal_theta_dot_hi > 0.0 && i < last {
+                let theta_next = self.theta(i + 1);
+                let (target, dtheta) = if theta_next >= dp.goal_theta {
+                    (dp.goal_theta_dot_hi, dp.goal_theta - theta)
+                } else {
+                    (next.crease, self.grid.theta_step)
+                };
+                if target == target {
+                    let c = self.largest_speed(top, |v| brakes_into(v, target, dtheta));
+                    let b = bounds(c);
+                    let land = march_stage(c, b.lower, dtheta);
+                    // A crease that ends at the feasibility boundary or above the edge is no crease.
+                    if c < top
+                        && c < edge
+                        && land.dcol == 1
+                        && (land.v1 - target).abs() <= 1e-3 * (1.0 + target)
+                    {
+                        rim.crease = c;
+                        rim.crease_value = self.point_value(state, i, &rim, c);
+                    }
+                }
+            }
+        } else {
+            let bottom = (-self.grid.theta_dot_min).max(0.0);
+            let prev = if i > 0 {
+                state.rim(i - 1)
+            } else {
+                Rim::UNREACHED
+            };
+            // Fastest leftward state that can brake (u = U) into the reachable part of column i − 1.
+            let brakes_into = |s: f32| {
+                let b = bounds(-s);
+                if b.feasible == 0 {
+                    return false;
+                }
+                let land = march_stage(-s, b.upper, self.grid.theta_step);
+                land.dcol == 0 || land.v1 >= prev.edge_neg
+            };
+            let mut edge = if i > 0 {
+                -self.largest_speed(bottom, brakes_into)
+            } else {
+                0.0
+            };
+            if goal_column && dp.goal_theta_dot_lo <= 0.0 {
+                edge = edge.min(dp.goal_theta_dot_lo.max(-bottom));
+            }
+            rim.edge_neg = edge;
+            rim.edge_neg_value = self.point_value(state, i, &rim, edge);
+        }
+        rim
+    }
+
+    /// The value of the state `(θ_i, v)` on the rim: in the goal, or the best control there.
+    fn point_value(&self, state: &impl MarchState, i: u32, rim: &Rim, v: f32) -> f32 {
+        let theta = self.theta(i);
+        if in_goal(self.dp, theta, v) {
+            return 0.0;
+        }
+        let b = cone_clip(self.cone, Vec2::from(self.radial[i as usize]), v);
+        if b.feasible == 0 {
+            return f32::INFINITY;
+        }
+        self.backup(state, i, rim, v, b.lower, b.upper).0
+    }
+
+    /// Stage `march_column` for the nodes `rows` of column `step.column` in `step.half`: writes
+    /// their values and policies through `write`, returns the largest change of value.
+    pub fn march_column(
+        &self,
+        state: &impl MarchState,
+        step: &MarchStep,
+        rim_i: &Rim,
+        rows: std::ops::Range<u32>,
+        mut write: impl FnMut(u32, f32, u32),
+    ) -> f32 {
+        let i = step.column;
+        let theta = self.theta(i);
+        let nd = self.grid.nd as usize;
+        let mut residual = 0.0f32;
+        for j in rows {
+            let v0 = self.theta_dot(j);
+            if (v0 >= 0.0) != (step.half == HALF_POSITIVE) {
+                continue;
+            }
+            let k = i as usize * nd + j as usize;
+            let (lower, upper) = (self.lower[k], self.upper[k]);
+            let (value, policy) = if in_goal(self.dp, theta, v0) {
+                (0.0, NO_CONTROL)
+            } else if lower.is_nan() {
+                (f32::INFINITY, NO_CONTROL)
+            } else {
+                self.backup(state, i, rim_i, v0, lower, upper)
+            };
+            let old = state.value(i, j);
+            if old != value {
+                let change = if old.is_finite() && value.is_finite() {
+                    (old - value).abs()
+                } else {
+                    f32::INFINITY
+                };
+                residual = residual.max(change);
+            }
+            write(j, value, policy);
+        }
+        residual
+    }
+}
+
+/// The march's outputs, column-major.
+#[derive(Clone, Debug)]
+pub struct MarchOutput {
+    /// Cost-to-go per node, s (+inf: goal unreachable).
+    pub value: Vec<f32>,
+    /// Index of the chosen control per node ([`NO_CONTROL`] where none).
+    pub policy: Vec<u32>,
+    /// The rim of every column.
+    pub rims: Vec<Rim>,
+    /// Passes over the whole grid (one positive and one negative half-pass each).
+    pub passes: u32,
+    /// Largest change of value in the last pass, s.
+    pub residual: f32,
+}
+
+/// Raw views of the march's arrays shared by the worker threads.
+///
+/// Between two barriers, worker `w` writes only its own rows of the current column (and worker 0
+/// the column's rim, after every worker has read it); every read is of another column, of the
+/// other half of this column, or of a rim not written in this phase.
+struct Shared {
+    value: *mut f32,
+    policy: *mut u32,
+    rims: *mut Rim,
+    nd: usize,
+}
+// SAFETY: see the type's comment: accesses of different workers never overlap between barriers.
+unsafe impl Sync for Shared {}
+
+impl MarchState for Shared {
+    fn value(&self, i: u32, j: u32) -> f32 {
+        // SAFETY: in bounds (i < NT, j < ND), and not written concurrently (type comment).
+        unsafe { *self.value.add(i as usize * self.nd + j as usize) }
+    }
+    fn rim(&self, i: u32) -> Rim {
+        // SAFETY: as above.
+        unsafe { *self.rims.add(i as usize) }
+    }
+}
+
+/// Runs the march to convergence on `threads` persistent workers with a barrier per column.
+///
+/// `value` comes in initialised (0 on goal nodes, +inf elsewhere) or warm from an earlier solve.
+pub fn march(inputs: &MarchInputs, threads: usize, max_passes: u32, tolerance: f32) -> MarchOutput {
+    let nt = inputs.grid.nt;
+    let nd = inputs.grid.nd;
+    let n = nt as usize * nd as usize;
+    let mut value = vec![f32::INFINITY; n];
+    let mut policy = vec![NO_CONTROL; n];
+    let mut rims = vec![Rim::UNREACHED; nt as usize];
+    for i in 0..nt {
+        for j in 0..nd {
+            if in_goal(inputs.dp, inputs.theta(i), inputs.theta_dot(j)) {
+                value[i as usize * nd as usize + j as usize] = 0.0;
+            }
+        }
+    }
+    let threads = threads.clamp(1, (nd as usize / 64).max(1));
+    let shared = Shared {
+        value: value.as_mut_ptr(),
+        policy: policy.as_mut_ptr(),
+        rims: rims.as_mut_ptr(),
+        nd: nd as usize,
+    };
+    let barrier = std::sync::Barrier::new(threads);
+    let chunk = nd.div_ceil(threads as u32);
+    let mut passes = 0;
+    let mut residual = f32::INFINITY;
+    while passes < max_passes && !(residual <= tolerance) {
+        passes += 1;
+        let residuals: Vec<f32> = std::thread::scope(|scope| {
+            let workers: Vec<_> = (0..threads as u32)
+                .map(|w| {
+                    let (shared, barrier) = (&shared, &barrier);
+                    scope.spawn(move || {
+                        let rows = (w * chunk).min(nd)..((w + 1) * chunk).min(nd);
+                        let mut residual = 0.0f32;
+                        for half in [HALF_POSITIVE, HALF_NEGATIVE] {
+                            let columns: Box<dyn Iterator<Item = u32>> = if half == HALF_POSITIVE {
+                                Box::new((0..nt).rev())
+                            } else {
+                                Box::new(0..nt)
+                            };
+                            for column in columns {
+                                let step = MarchStep {
+                                    column,
+                                    half,
+                                    _pad0: 0,
+                                    _pad1: 0,
+                                };
+                                let rim =
+                                    inputs.column_rim(shared, column, half, &shared.rim(column));
+                                barrier.wait();
+                                let r = inputs.march_column(
+                                    shared,
+                                    &step,
+                                    &rim,
+                                    rows.clone(),
+                                    |j, v, p| {
+                                        let k = column as usize * shared.nd + j as usize;
+                                        // SAFETY: row j is this worker's own (type comment).
+                                        unsafe {
+                                            *shared.value.add(k) = v;
+                                            *shared.policy.add(k) = p;
+                                        }
+                                    },
+                                );
+                                residual = residual.max(r);
+                                if w == 0 {
+                                    // SAFETY: no worker reads this rim until the next barrier.
+                                    unsafe { *shared.rims.add(column as usize) = rim };
+                                }
+                                barrier.wait();
+                            }
+                        }
+                        residual
+                    })
+                })
+                .collect();
+            workers
+                .into_iter()
+                .map(|h| h.join().expect("march worker panicked"))
+                .collect()
+        });
+        residual = residuals.into_iter().fold(0.0, f32::max);
+    }
+    MarchOutput {
+        value,
+        policy,
+        rims,
+        passes,
+        residual,
+    }
+}

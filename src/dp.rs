@@ -1,0 +1,237 @@
+//! The time-optimal cost-to-go by Bellman backups: the problem both solvers read, and their
+//! solution.
+
+use crate::cone::{cone_params, grid_params, radial_table, ConeField};
+use crate::cpu::common::{ConeParams, DpParams, GridParams, MODEL_DOUBLE_INTEGRATOR};
+use crate::cpu::march::{MarchInputs, MarchState, Rim, NO_CONTROL};
+use crate::error::{Error, Result};
+use crate::grid::Grid;
+use crate::model::TippingModel;
+use crate::scenario::Scenario;
+use serde::Serialize;
+
+/// Which Bellman solver runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// θ as the stage variable: a few passes of column marches with exact edges and crease.
+    #[default]
+    March,
+    /// The paper's method: Jacobi sweeps of fixed-dt backups with bilinear interpolation.
+    ValueIteration,
+}
+
+/// Everything a Bellman stage reads: scenario constants, grid, goal, and the cone field stored
+/// column-major (`k = i · ND + j`), so that a column is contiguous.
+#[derive(Clone, Debug)]
+pub struct Problem {
+    /// Scenario constants (or the double integrator's bound).
+    pub cone: ConeParams,
+    /// The grid.
+    pub grid: Grid,
+    /// The grid as the stages read it.
+    pub grid_params: GridParams,
+    /// Goal set, number of controls, value iteration's dt.
+    pub dp: DpParams,
+    /// `(cos(θ_i+β), sin(θ_i+β))` per column.
+    pub radial: Vec<[f32; 2]>,
+    /// `L` per node, column-major, NaN where infeasible.
+    pub lower: Vec<f32>,
+    /// `U` per node, column-major.
+    pub upper: Vec<f32>,
+    /// MODEL.md's geometric β (rad), to evaluate the cone between columns (0 for other models).
+    pub corner_angle: f64,
+}
+
+/// Transposes a row-major `(ND, NT)` field to column-major.
+pub fn to_column_major<T: Copy + Send + Sync>(grid: &Grid, row_major: &[T]) -> Vec<T> {
+    use rayon::prelude::*;
+    let (nt, nd) = (grid.nt(), grid.nd());
+    let mut out = Vec::with_capacity(nt * nd);
+    out.par_extend(
+        (0..nt * nd)
+            .into_par_iter()
+            .map(|k| row_major[(k % nd) * nt + k / nd]),
+    );
+    out
+}
+
+/// Transposes a column-major field to row-major `(ND, NT)`, mapping each element.
+pub fn to_row_major<T: Copy + Send + Sync, U: Send>(
+    grid: &Grid,
+    column_major: &[T],
+    f: impl Fn(usize, T) -> U + Sync,
+) -> Vec<U> {
+    use rayon::prelude::*;
+    let (nt, nd) = (grid.nt(), grid.nd());
+    let mut out = Vec::with_capacity(nt * nd);
+    out.par_extend((0..nt * nd).into_par_iter().map(|k| {
+        let c = (k % nt) * nd + k / nt;
+        f(c, column_major[c])
+    }));
+    out
+}
+
+impl Problem {
+    /// The tipping problem of a scenario over its cone field.
+    pub fn tipping(
+        scenario: &Scenario,
+        model: &TippingModel,
+        field: &ConeField,
+    ) -> Result<Problem> {
+        let grid = field.grid;
+        let problem = Problem {
+            cone: cone_params(model),
+            grid,
+            grid_params: grid_params(&grid, 0, grid.nd()),
+            dp: dp_params(scenario),
+            radial: radial_table(model, &grid),
+            lower: to_column_major(&grid, &field.lower),
+            upper: to_column_major(&grid, &field.upper),
+            corner_angle: model.corner_angle,
+        };
+        problem.check_goal_covers_a_node()?;
+        Ok(problem)
+    }
+
+    /// The double integrator `θ̈ = u`, `|u| <= accel`, on `grid`, with the scenario's goal form.
+    pub fn double_integrator(
+        grid: Grid,
+        accel: f32,
+        goal_theta: f64,
+        goal_theta_dot: [f64; 2],
+        controls: u32,
+    ) -> Problem {
+        let cone = ConeParams {
+            accel_x: accel,
+            model: MODEL_DOUBLE_INTEGRATOR,
+            ..Default::default()
+        };
+        let n = grid.len();
+        Problem {
+            cone,
+            grid,
+            grid_params: grid_params(&grid, 0, grid.nd()),
+            dp: DpParams {
+                goal_theta: goal_theta as f32,
+                goal_theta_dot_lo: goal_theta_dot[0] as f32,
+                goal_theta_dot_hi: goal_theta_dot[1] as f32,
+                controls,
+                ..Default::default()
+            },
+            radial: vec![[1.0, 0.0]; grid.nt()],
+            lower: vec![-accel; n],
+            upper: vec![accel; n],
+            corner_angle: 0.0,
+        }
+    }
+
+    /// `[L, U]` at any state (between columns too), by the same f32 cone clip as the nodes.
+    pub fn bounds_at(&self, theta: f32, theta_dot: f32) -> crate::cpu::common::ConeBounds {
+        let (sin, cos) = (theta as f64 + self.corner_angle).sin_cos();
+        let radial = glam::Vec2::new(cos as f32, sin as f32);
+        crate::cpu::common::cone_clip(&self.cone, radial, theta_dot)
+    }
+
+    /// The march's view of the problem.
+    pub fn march_inputs(&self) -> MarchInputs<'_> {
+        MarchInputs {
+            cone: &self.cone,
+            grid: &self.grid_params,
+            dp: &self.dp,
+            radial: &self.radial,
+            lower: &self.lower,
+            upper: &self.upper,
+        }
+    }
+
+    fn check_goal_covers_a_node(&self) -> Result<()> {
+        let g = &self.grid;
+        let covered = (0..g.nt()).any(|i| g.theta.coord(i) as f32 >= self.dp.goal_theta)
+            && (0..g.nd()).any(|j| {
+                let v = g.theta_dot.coord(j) as f32;
+                v >= self.dp.goal_theta_dot_lo && v <= self.dp.goal_theta_dot_hi
+            });
+        if covered {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                "goal",
+                format!(
+                    "θ >= {}, θ̇ in [{}, {}]",
+                    self.dp.goal_theta, self.dp.goal_theta_dot_lo, self.dp.goal_theta_dot_hi
+                ),
+                "the goal set must contain at least one grid node; widen goal.theta_dot or refine grid.size",
+            ))
+        }
+    }
+}
+
+/// The goal and control settings of a scenario.
+pub fn dp_params(scenario: &Scenario) -> DpParams {
+    DpParams {
+        goal_theta: scenario.goal.theta_min as f32,
+        goal_theta_dot_lo: scenario.goal.theta_dot[0] as f32,
+        goal_theta_dot_hi: scenario.goal.theta_dot[1] as f32,
+        dt: 0.0,
+        controls: scenario.dp.controls as u32,
+        ..Default::default()
+    }
+}
+
+/// A solved cost-to-go, column-major.
+#[derive(Clone, Debug)]
+pub struct Solution {
+    /// The method that produced it.
+    pub method: Method,
+    /// Cost-to-go per node, s (+inf: the goal cannot be reached).
+    pub value: Vec<f32>,
+    /// Index of the chosen control per node ([`NO_CONTROL`] where none).
+    pub policy: Vec<u32>,
+    /// The march's per-column rims (empty for value iteration).
+    pub rims: Vec<Rim>,
+    /// Passes (march: rounds of both halves; value iteration: sweeps).
+    pub passes: u32,
+    /// Largest change of value in the last pass, s.
+    pub residual: f32,
+    /// Whether the residual fell below the tolerance.
+    pub converged: bool,
+}
+
+impl Solution {
+    /// The chosen θ̈ per node (rad/s², NaN where none), row-major `(ND, NT)` as policy.npy holds it.
+    pub fn policy_theta_ddot(&self, problem: &Problem) -> Vec<f32> {
+        let k_max = problem.dp.controls;
+        to_row_major(&problem.grid, &self.policy, |c, k| {
+            if k == NO_CONTROL {
+                f32::NAN
+            } else {
+                crate::cpu::common::control(problem.lower[c], problem.upper[c], k, k_max)
+            }
+        })
+    }
+
+    /// The cost-to-go row-major `(ND, NT)`, as cost_to_go.npy holds it.
+    pub fn value_row_major(&self, problem: &Problem) -> Vec<f32> {
+        to_row_major(&problem.grid, &self.value, |_, v| v)
+    }
+}
+
+/// A solution's values and rims as the march's stages read them.
+pub struct SolutionState<'a> {
+    /// Column-major values.
+    pub value: &'a [f32],
+    /// Rims per column.
+    pub rims: &'a [Rim],
+    /// Nodes per column.
+    pub nd: usize,
+}
+
+impl MarchState for SolutionState<'_> {
+    fn value(&self, i: u32, j: u32) -> f32 {
+        self.value[i as usize * self.nd + j as usize]
+    }
+    fn rim(&self, i: u32) -> Rim {
+        self.rims[i as usize]
+    }
+}

@@ -1,0 +1,221 @@
+//! The feedback controller rolled out from the start with continuous state: at each state the
+//! control is chosen by the same backup the solver uses, evaluated at that state (not at the
+//! nearest node), and applied with exact constant-acceleration kinematics.
+
+use crate::cpu::common::{control, goal_entry, grid_coord, in_goal, march_stage};
+use crate::cpu::march::MarchState;
+use crate::dp::{Problem, Solution, SolutionState};
+
+/// One row of `trajectory.csv`: the state at `t` and the θ̈ applied from there on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    /// s.
+    pub t: f64,
+    /// rad.
+    pub theta: f64,
+    /// rad/s.
+    pub theta_dot: f64,
+    /// rad/s² (NaN on the last row).
+    pub theta_ddot: f64,
+}
+
+/// A rollout: its samples and whether it entered the goal.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rollout {
+    /// The samples, from the start.
+    pub samples: Vec<Sample>,
+    /// Whether the goal set was entered.
+    pub reached_goal: bool,
+}
+
+impl Rollout {
+    /// Duration, s.
+    pub fn duration(&self) -> f64 {
+        self.samples.last().map_or(0.0, |s| s.t)
+    }
+}
+
+/// What the best control at a state does.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Choice {
+    /// Cost-to-go from the state, s (+inf: unreachable).
+    pub cost: f32,
+    /// The control, rad/s².
+    pub theta_ddot: f32,
+    /// Time to the next decision point (the next column, the reversal, or the goal entry), s.
+    pub time: f32,
+    /// The state there.
+    pub next: (f32, f32),
+    /// Whether the goal is entered at the next point.
+    pub enters_goal: bool,
+}
+
+/// The march's backup at a continuous state `(θ, v0)`.
+pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32) -> Option<Choice> {
+    let inputs = problem.march_inputs();
+    let g = &problem.grid_params;
+    let state = SolutionState {
+        value: &solution.value,
+        rims: &solution.rims,
+        nd: g.nd as usize,
+    };
+    let dp = &problem.dp;
+    if in_goal(dp, theta, v0) {
+        return Some(Choice {
+            cost: 0.0,
+            theta_ddot: 0.0,
+            time: 0.0,
+            next: (theta, v0),
+            enters_goal: true,
+        });
+    }
+    let bounds = problem.bounds_at(theta, v0);
+    if bounds.feasible == 0 {
+        return None;
+    }
+    let col = |c: i64| grid_coord(g.theta_min, g.theta_step, c as u32);
+    // The column at or left of θ; a state within 1e-4 of a cell of a column is on it (the
+    // rollout lands on columns up to f32 rounding).
+    let x = (theta - g.theta_min) / g.theta_step;
+    let on_column = (x - x.round()).abs() <= 1e-4;
+    let c_left = (if on_column { x.round() } else { x.floor() } as i64).clamp(0, g.nt as i64 - 1);
+    let theta = if on_column { col(c_left) } else { theta };
+    let mut best: Option<Choice> = None;
+    for k in 0..dp.controls {
+        let u = control(bounds.lower, bounds.upper, k, dp.controls);
+        let right = v0 > 0.0 || (v0 == 0.0 && u > 0.0);
+        let target = if right {
+            c_left + 1
+        } else if on_column {
+            c_left - 1
+        } else {
+            c_left
+        };
+        let dtheta = if target < 0 || target >= g.nt as i64 {
+            g.theta_step
+        } else {
+            (col(target) - theta).abs()
+        };
+        let land = march_stage(v0, u, dtheta);
+        let t_goal = goal_entry(dp, theta, v0, u, land.time);
+        let choice = if t_goal >= 0.0 {
+            let next = (
+                theta + v0 * t_goal + 0.5 * u * t_goal * t_goal,
+                v0 + u * t_goal,
+            );
+            Choice {
+                cost: t_goal,
+                theta_ddot: u,
+                time: t_goal,
+                next,
+                enters_goal: true,
+            }
+        } else if land.time == f32::INFINITY {
+            continue;
+        } else if land.dcol == 0 {
+            // Back to (θ, −v0), between columns unless θ is on one.
+            let sample = |c: i64| {
+                inputs.sample_column(
+                    &state,
+                    c as i32,
+                    &state.rim(c.clamp(0, g.nt as i64 - 1) as u32),
+                    land.v1,
+                )
+            };
+            let value = if on_column {
+                sample(c_left)
+            } else {
+                let f = (theta - col(c_left)) / g.theta_step;
+                let (a, b) = (sample(c_left), sample(c_left + 1));
+                if a.is_finite() && b.is_finite() {
+                    a + (b - a) * f
+                } else {
+                    f32::INFINITY
+                }
+            };
+            Choice {
+                cost: land.time + value,
+                theta_ddot: u,
+                time: land.time,
+                next: (theta, land.v1),
+                enters_goal: false,
+            }
+        } else {
+            if target < 0 || target >= g.nt as i64 {
+                continue;
+            }
+            let value =
+                inputs.sample_column(&state, target as i32, &state.rim(target as u32), land.v1);
+            Choice {
+                cost: land.time + value,
+                theta_ddot: u,
+                time: land.time,
+                next: (col(target), land.v1),
+                enters_goal: false,
+            }
+        };
+        if choice.cost < best.map_or(f32::INFINITY, |b| b.cost) {
+            best = Some(choice);
+        }
+    }
+    best
+}
+
+/// Rolls the controller out from `start` until the goal is entered, contact would be lost, or
+/// `max_steps` decisions were made.
+pub fn rollout(
+    start: [f64; 2],
+    max_steps: usize,
+    choose: impl Fn(f32, f32) -> Option<Choice>,
+) -> Rollout {
+    let (mut theta, mut v) = (start[0] as f32, start[1] as f32);
+    let mut t = 0.0f64;
+    let mut samples = Vec::new();
+    for _ in 0..max_steps {
+        let Some(choice) = choose(theta, v).filter(|c| c.cost.is_finite()) else {
+            break;
+        };
+        if choice.time == 0.0 && choice.enters_goal {
+            samples.push(Sample {
+                t,
+                theta: theta as f64,
+                theta_dot: v as f64,
+                theta_ddot: f64::NAN,
+            });
+            return Rollout {
+                samples,
+                reached_goal: true,
+            };
+        }
+        samples.push(Sample {
+            t,
+            theta: theta as f64,
+            theta_dot: v as f64,
+            theta_ddot: choice.theta_ddot as f64,
+        });
+        t += choice.time as f64;
+        (theta, v) = choice.next;
+        if choice.enters_goal {
+            samples.push(Sample {
+                t,
+                theta: theta as f64,
+                theta_dot: v as f64,
+                theta_ddot: f64::NAN,
+            });
+            return Rollout {
+                samples,
+                reached_goal: true,
+            };
+        }
+    }
+    samples.push(Sample {
+        t,
+        theta: theta as f64,
+        theta_dot: v as f64,
+        theta_ddot: f64::NAN,
+    });
+    Rollout {
+        samples,
+        reached_goal: false,
+    }
+}
