@@ -74,10 +74,11 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
         return None;
     }
     let col = |c: i64| grid_coord(g.theta_min, g.theta_step, c as u32);
-    // The column at or left of θ; a state within 1e-4 of a cell of a column is on it (the
-    // rollout lands on columns up to f32 rounding).
+    // The column at or left of θ; a state within 1e-4 of a cell (or 8 ulp) of a column is on it
+    // (the rollout lands on columns up to f32 rounding).
     let x = (theta - g.theta_min) / g.theta_step;
-    let on_column = (x - x.round()).abs() <= 1e-4;
+    let on_column = (x - x.round()).abs() * g.theta_step
+        <= (1e-4 * g.theta_step).max(8.0 * f32::EPSILON * theta.abs());
     let c_left = (if on_column { x.round() } else { x.floor() } as i64).clamp(0, g.nt as i64 - 1);
     let theta = if on_column { col(c_left) } else { theta };
     let mut best: Option<Choice> = None;

@@ -84,8 +84,8 @@ impl Rim {
     };
 }
 
-/// Bisection steps for the rim's edges (f32 resolution of a 40 rad/s range after ~24).
-const RIM_BISECTIONS: u32 = 32;
+/// Bisection steps for the rim's edges (2⁻²⁶ of the θ̇ range: below f32 resolution of θ̇).
+const RIM_BISECTIONS: u32 = 26;
 
 /// The read-only inputs of the march, in the shader's binding order.
 #[derive(Clone, Copy, Debug)]
@@ -131,14 +131,16 @@ impl MarchInputs<'_> {
         if c < 0 || c >= self.grid.nt as i32 || v > rim.edge_pos || v < rim.edge_neg {
             return f32::INFINITY;
         }
-        let x = (v - self.grid.theta_dot_min) / self.grid.theta_dot_step;
+        let inv_step = 1.0 / self.grid.theta_dot_step;
+        let x = (v - self.grid.theta_dot_min) * inv_step;
         if !(x >= 0.0 && x <= (self.grid.nd - 1) as f32) {
             return f32::INFINITY;
         }
-        let j = (x.floor() as u32).min(self.grid.nd - 2);
+        let j = (x as u32).min(self.grid.nd - 2); // x >= 0: truncation is floor
         let c = c as u32;
         let (mut va, mut value_a) = (self.theta_dot(j), state.value(c, j));
         let (mut vb, mut value_b) = (self.theta_dot(j + 1), state.value(c, j + 1));
+        let (node_a, node_b) = (va, vb);
         if v >= 0.0 {
             if va < 0.0 {
                 (va, value_a) = (0.0, rim.zero_value);
@@ -164,19 +166,24 @@ impl MarchInputs<'_> {
         if value_a == f32::INFINITY || value_b == f32::INFINITY {
             return f32::INFINITY;
         }
-        if vb - va <= 0.0 {
+        let weight = if va == node_a && vb == node_b {
+            (v - va) * inv_step
+        } else if vb - va > 0.0 {
+            (v - va) / (vb - va)
+        } else {
             return value_a.max(value_b);
-        }
-        value_a + (value_b - value_a) * ((v - va) / (vb - va))
+        };
+        value_a + (value_b - value_a) * weight
     }
 
     /// Cost of control `u` from `(θ_i, v0)`: to the goal if the stage enters it, else the stage
-    /// time plus the value where it lands (`rim_i`: this column's fresh rim).
+    /// time plus the value where it lands. `rims` are those of columns `i − 1, i, i + 1`
+    /// (`rims[1]`: this column's fresh rim).
     pub fn stage_cost(
         &self,
         state: &impl MarchState,
         i: u32,
-        rim_i: &Rim,
+        rims: &[Rim; 3],
         v0: f32,
         u: f32,
     ) -> (f32, Landing) {
@@ -191,20 +198,28 @@ impl MarchInputs<'_> {
         if land.time == f32::INFINITY {
             return (f32::INFINITY, land);
         }
-        let c = i as i32 + land.dcol;
         // A reversal at the first or last column leaves the grid before it returns.
         if land.dcol == 0 && ((v0 > 0.0 && i == self.grid.nt - 1) || (v0 < 0.0 && i == 0)) {
             return (f32::INFINITY, land);
         }
-        let rim = if land.dcol == 0 {
-            *rim_i
+        let c = i as i32 + land.dcol;
+        let rim = &rims[(land.dcol + 1) as usize];
+        (land.time + self.sample_column(state, c, rim, land.v1), land)
+    }
+
+    /// The rims of columns `i − 1, i, i + 1`, with this column's own `rim_i`.
+    pub fn neighbour_rims(&self, state: &impl MarchState, i: u32, rim_i: &Rim) -> [Rim; 3] {
+        let prev = if i > 0 {
+            state.rim(i - 1)
         } else {
-            state.rim(c.max(0) as u32)
+            Rim::UNREACHED
         };
-        (
-            land.time + self.sample_column(state, c, &rim, land.v1),
-            land,
-        )
+        let next = if i + 1 < self.grid.nt {
+            state.rim(i + 1)
+        } else {
+            Rim::UNREACHED
+        };
+        [prev, *rim_i, next]
     }
 
     /// The best of the K controls at `(θ_i, v0)` with cone `[lower, upper]`: (value, control index).
@@ -212,15 +227,15 @@ impl MarchInputs<'_> {
         &self,
         state: &impl MarchState,
         i: u32,
-        rim_i: &Rim,
+        rims: &[Rim; 3],
         v0: f32,
         lower: f32,
         upper: f32,
     ) -> (f32, u32) {
-        let mut best = (f32::INFINITY, super::march::NO_CONTROL);
+        let mut best = (f32::INFINITY, NO_CONTROL);
         for k in 0..self.dp.controls {
             let u = control(lower, upper, k, self.dp.controls);
-            let (cost, _) = self.stage_cost(state, i, rim_i, v0, u);
+            let (cost, _) = self.stage_cost(state, i, rims, v0, u);
             if cost < best.0 {
                 best = (cost, k);
             }
@@ -273,7 +288,15 @@ impl MarchInputs<'_> {
         rim.zero_value = if in_goal(dp, theta, 0.0) {
             0.0
         } else if zero.feasible == 1 {
-            self.backup(state, i, &rim, 0.0, zero.lower, zero.upper).0
+            self.backup(
+                state,
+                i,
+                &self.neighbour_rims(state, i, &rim),
+                0.0,
+                zero.lower,
+                zero.upper,
+            )
+            .0
         } else {
             f32::INFINITY
         };
@@ -371,23 +394,34 @@ impl MarchInputs<'_> {
         if b.feasible == 0 {
             return f32::INFINITY;
         }
-        self.backup(state, i, rim, v, b.lower, b.upper).0
+        self.backup(
+            state,
+            i,
+            &self.neighbour_rims(state, i, rim),
+            v,
+            b.lower,
+            b.upper,
+        )
+        .0
     }
 
     /// Stage `march_column` for the nodes `rows` of column `step.column` in `step.half`: writes
-    /// their values and policies through `write`, returns the largest change of value.
+    /// the value and policy of each node through `write` (which also sees the old value). Nodes
+    /// for which `unchanged(j, v0, lower, upper)` holds are left as they are (the CPU driver's shortcut
+    /// in later passes: their inputs did not change, so neither would they).
     pub fn march_column(
         &self,
         state: &impl MarchState,
         step: &MarchStep,
         rim_i: &Rim,
-        rows: std::ops::Range<u32>,
-        mut write: impl FnMut(u32, f32, u32),
-    ) -> f32 {
+        rows: impl Iterator<Item = u32>,
+        unchanged: impl Fn(u32, f32, f32, f32) -> bool,
+        mut write: impl FnMut(u32, f32, u32, f32),
+    ) {
         let i = step.column;
         let theta = self.theta(i);
         let nd = self.grid.nd as usize;
-        let mut residual = 0.0f32;
+        let rims = self.neighbour_rims(state, i, rim_i);
         for j in rows {
             let v0 = self.theta_dot(j);
             if (v0 >= 0.0) != (step.half == HALF_POSITIVE) {
@@ -395,27 +429,23 @@ impl MarchInputs<'_> {
             }
             let k = i as usize * nd + j as usize;
             let (lower, upper) = (self.lower[k], self.upper[k]);
+            if unchanged(j, v0, lower, upper) {
+                continue;
+            }
             let (value, policy) = if in_goal(self.dp, theta, v0) {
                 (0.0, NO_CONTROL)
             } else if lower.is_nan() {
                 (f32::INFINITY, NO_CONTROL)
             } else {
-                self.backup(state, i, rim_i, v0, lower, upper)
+                self.backup(state, i, &rims, v0, lower, upper)
             };
-            let old = state.value(i, j);
-            if old != value {
-                let change = if old.is_finite() && value.is_finite() {
-                    (old - value).abs()
-                } else {
-                    f32::INFINITY
-                };
-                residual = residual.max(change);
-            }
-            write(j, value, policy);
+            write(j, value, policy, state.value(i, j));
         }
-        residual
     }
 }
+
+/// Rows per block dealt to one march worker.
+const ROW_BLOCK: u32 = 16;
 
 /// The march's outputs, column-major.
 #[derive(Clone, Debug)]
@@ -481,20 +511,45 @@ pub fn march(inputs: &MarchInputs, threads: usize, max_passes: u32, tolerance: f
         rims: rims.as_mut_ptr(),
         nd: nd as usize,
     };
-    let barrier = std::sync::Barrier::new(threads);
-    let chunk = nd.div_ceil(threads as u32);
+    let barrier = SpinBarrier::new(threads);
+    // The first row with θ̇ >= 0. Each half's rows are dealt to the workers in blocks of
+    // ROW_BLOCK, round robin: the work per row varies (infeasible rows are cheap), blocks balance it.
+    let first_positive = (0..nd).find(|&j| inputs.theta_dot(j) >= 0.0).unwrap_or(nd);
+    let split = |half: u32, w: u32| {
+        let (start, end) = if half == HALF_POSITIVE {
+            (first_positive, nd)
+        } else {
+            (0, first_positive)
+        };
+        (start..end).filter(move |j| ((j - start) / ROW_BLOCK) % threads as u32 == w)
+    };
+    // What each worker changed in each (half, column) at its latest computation, for the shortcut
+    // of later passes: a node whose sources did not change keeps its value.
+    let changes = SharedChanges::new(2 * nt as usize * threads);
+    let slot = |half: u32, column: u32, w: usize| {
+        (half as usize * nt as usize + column as usize) * threads + w
+    };
+    let union = |half: u32, column: u32| {
+        (0..threads).fold(Change::NONE, |acc, w| {
+            acc.union(&changes.get(slot(half, column, w)))
+        })
+    };
+    let dtheta = inputs.grid.theta_step;
+    let cell = inputs.grid.theta_dot_step;
     let mut passes = 0;
     let mut residual = f32::INFINITY;
     while passes < max_passes && !(residual <= tolerance) {
         passes += 1;
+        let first_pass = passes == 1;
         let residuals: Vec<f32> = std::thread::scope(|scope| {
-            let workers: Vec<_> = (0..threads as u32)
+            let workers: Vec<_> = (0..threads)
                 .map(|w| {
-                    let (shared, barrier) = (&shared, &barrier);
+                    let (shared, barrier, split, changes) = (&shared, &barrier, &split, &changes);
+                    let (slot, union) = (&slot, &union);
                     scope.spawn(move || {
-                        let rows = (w * chunk).min(nd)..((w + 1) * chunk).min(nd);
                         let mut residual = 0.0f32;
                         for half in [HALF_POSITIVE, HALF_NEGATIVE] {
+                            let other = 1 - half;
                             let columns: Box<dyn Iterator<Item = u32>> = if half == HALF_POSITIVE {
                                 Box::new((0..nt).rev())
                             } else {
@@ -507,24 +562,83 @@ pub fn march(inputs: &MarchInputs, threads: usize, max_passes: u32, tolerance: f
                                     _pad0: 0,
                                     _pad1: 0,
                                 };
-                                let rim =
-                                    inputs.column_rim(shared, column, half, &shared.rim(column));
+                                let old_rim = shared.rim(column);
+                                let rim = inputs.column_rim(shared, column, half, &old_rim);
+                                let source = if half == HALF_POSITIVE {
+                                    column + 1
+                                } else {
+                                    column.wrapping_sub(1)
+                                };
+                                let landing = if source < nt {
+                                    union(half, source)
+                                } else {
+                                    Change::NONE
+                                };
+                                let mirror = union(other, column);
+                                let rim_changed =
+                                    bytemuck::bytes_of(&rim) != bytemuck::bytes_of(&old_rim);
+                                // A landing column's rim reaches every node; this column's own rim and
+                                // the mirror half reach only nodes whose motion can reverse.
+                                let everything = first_pass || landing.rim;
+                                let mirror_all = rim_changed || mirror.rim;
                                 barrier.wait();
-                                let r = inputs.march_column(
+                                let unchanged = |_j: u32, v0: f32, lower: f32, upper: f32| {
+                                    if everything {
+                                        return false;
+                                    }
+                                    if lower.is_nan() {
+                                        return true; // infeasible: +inf whatever changed
+                                    }
+                                    // The velocities the K controls land at, and whether one reverses.
+                                    let sign = if half == HALF_POSITIVE { 1.0 } else { -1.0 };
+                                    let (brake, push) = if half == HALF_POSITIVE {
+                                        (lower, upper)
+                                    } else {
+                                        (upper, lower)
+                                    };
+                                    let slow = v0 * v0 + sign * 2.0 * brake * dtheta;
+                                    let fast = v0 * v0 + sign * 2.0 * push * dtheta;
+                                    let (a, b) = (slow.max(0.0).sqrt(), fast.max(0.0).sqrt());
+                                    let (lo, hi) = if half == HALF_POSITIVE {
+                                        (a, b)
+                                    } else {
+                                        (-b, -a)
+                                    };
+                                    let lands_on_change =
+                                        fast >= 0.0 && landing.meets(lo - cell, hi + cell);
+                                    let reverses_on_change = slow < 0.0
+                                        && (mirror_all || mirror.meets(-v0 - cell, -v0 + cell));
+                                    !(lands_on_change || reverses_on_change)
+                                };
+                                let mut change = Change {
+                                    rim: rim_changed,
+                                    ..Change::NONE
+                                };
+                                inputs.march_column(
                                     shared,
                                     &step,
                                     &rim,
-                                    rows.clone(),
-                                    |j, v, p| {
+                                    split(half, w as u32),
+                                    unchanged,
+                                    |j, v, p, old| {
                                         let k = column as usize * shared.nd + j as usize;
                                         // SAFETY: row j is this worker's own (type comment).
                                         unsafe {
                                             *shared.value.add(k) = v;
                                             *shared.policy.add(k) = p;
                                         }
+                                        if old != v {
+                                            let d = if old.is_finite() && v.is_finite() {
+                                                (old - v).abs()
+                                            } else {
+                                                f32::INFINITY
+                                            };
+                                            residual = residual.max(d);
+                                            change.add(inputs.theta_dot(j));
+                                        }
                                     },
                                 );
-                                residual = residual.max(r);
+                                changes.set(slot(half, column, w), change);
                                 if w == 0 {
                                     // SAFETY: no worker reads this rim until the next barrier.
                                     unsafe { *shared.rims.add(column as usize) = rim };
@@ -549,5 +663,96 @@ pub fn march(inputs: &MarchInputs, threads: usize, max_passes: u32, tolerance: f
         rims,
         passes,
         residual,
+    }
+}
+
+/// The θ̇ range of nodes whose value changed in one worker's part of a half-column, and whether
+/// the column's rim changed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Change {
+    lo: f32,
+    hi: f32,
+    rim: bool,
+}
+
+impl Change {
+    const NONE: Change = Change {
+        lo: f32::INFINITY,
+        hi: f32::NEG_INFINITY,
+        rim: false,
+    };
+
+    fn add(&mut self, v: f32) {
+        self.lo = self.lo.min(v);
+        self.hi = self.hi.max(v);
+    }
+
+    fn union(&self, other: &Change) -> Change {
+        Change {
+            lo: self.lo.min(other.lo),
+            hi: self.hi.max(other.hi),
+            rim: self.rim || other.rim,
+        }
+    }
+
+    /// Whether a changed node lies in `[a, b]`.
+    fn meets(&self, a: f32, b: f32) -> bool {
+        self.lo <= b && self.hi >= a
+    }
+}
+
+/// One [`Change`] slot per (half, column, worker), each written by its worker only.
+struct SharedChanges(Vec<std::sync::Mutex<Change>>);
+
+impl SharedChanges {
+    fn new(n: usize) -> Self {
+        SharedChanges(
+            (0..n)
+                .map(|_| std::sync::Mutex::new(Change::NONE))
+                .collect(),
+        )
+    }
+    fn get(&self, k: usize) -> Change {
+        *self.0[k].lock().unwrap_or_else(|e| e.into_inner())
+    }
+    fn set(&self, k: usize, c: Change) {
+        *self.0[k].lock().unwrap_or_else(|e| e.into_inner()) = c;
+    }
+}
+
+/// A barrier that spins (then yields) instead of sleeping: the march meets it twice per column,
+/// thousands of times per solve, and a futex sleep and wake-up costs as much as a column's work.
+struct SpinBarrier {
+    threads: usize,
+    arrived: std::sync::atomic::AtomicUsize,
+    generation: std::sync::atomic::AtomicUsize,
+}
+
+impl SpinBarrier {
+    fn new(threads: usize) -> Self {
+        SpinBarrier {
+            threads,
+            arrived: 0.into(),
+            generation: 0.into(),
+        }
+    }
+
+    fn wait(&self) {
+        use std::sync::atomic::Ordering::{AcqRel, Acquire, Release};
+        let generation = self.generation.load(Acquire);
+        if self.arrived.fetch_add(1, AcqRel) + 1 == self.threads {
+            self.arrived.store(0, Release);
+            self.generation.fetch_add(1, Release);
+            return;
+        }
+        let mut spins = 0u32;
+        while self.generation.load(Acquire) == generation {
+            if spins < 1 << 12 {
+                std::hint::spin_loop();
+                spins += 1;
+            } else {
+                std::thread::yield_now();
+            }
+        }
     }
 }
