@@ -75,6 +75,11 @@ fn clip_half_plane(poly_in: Polygon, h: vec2<f32>) -> Polygon {
     return out;
 }
 
+// By the bits: a compiler may fold `x != x` to false.
+fn is_nan(x: f32) -> bool {
+    return (bitcast<u32>(x) & 0x7fffffffu) > 0x7f800000u;
+}
+
 fn nan_f32() -> f32 {
     return bitcast<f32>(0x7fc00000u);
 }

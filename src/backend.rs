@@ -110,3 +110,58 @@ impl Backend {
         })
     }
 }
+
+impl Backend {
+    /// Solves the cost-to-go of `problem`, calling `on_pass(passes, residual_s)` after each pass.
+    pub fn solve(
+        &self,
+        problem: &crate::dp::Problem,
+        options: &crate::dp::SolveOptions,
+        mut on_pass: impl FnMut(u32, f32),
+    ) -> Result<crate::dp::Solution> {
+        use crate::dp::{Method, Solution};
+        check_host_memory(&problem.grid, crate::dp::SOLVE_BYTES_PER_NODE, "the solve")?;
+        match (self, options.method) {
+            (Backend::Cpu, Method::March) => {
+                let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+                let out = cpu::march::march(
+                    &problem.march_inputs(),
+                    threads,
+                    options.max_passes,
+                    options.tolerance,
+                    &mut on_pass,
+                );
+                Ok(Solution {
+                    method: Method::March,
+                    converged: out.residual <= options.tolerance,
+                    value: out.value,
+                    policy: out.policy,
+                    rims: out.rims,
+                    passes: out.passes,
+                    residual: out.residual,
+                })
+            }
+            (Backend::Cpu, Method::ValueIteration) => {
+                let (value, policy, passes, residual) = cpu::value_iteration::value_iteration(
+                    problem,
+                    options.tolerance,
+                    options.max_passes,
+                    on_pass,
+                );
+                Ok(Solution {
+                    method: Method::ValueIteration,
+                    converged: residual <= options.tolerance,
+                    value,
+                    policy,
+                    rims: Vec::new(),
+                    passes,
+                    residual,
+                })
+            }
+            (Backend::Gpu(gpu), Method::March) => gpu::march::march(gpu, problem, options, on_pass),
+            (Backend::Gpu(gpu), Method::ValueIteration) => {
+                gpu::value_iteration::value_iteration(gpu, problem, options, on_pass)
+            }
+        }
+    }
+}

@@ -235,3 +235,48 @@ impl MarchState for SolutionState<'_> {
         self.rims[i as usize]
     }
 }
+
+/// Bytes of host memory per node a solve holds besides the cone field: L and U again
+/// (column-major), the value, the policy index, and the two output arrays while they are written.
+pub const SOLVE_BYTES_PER_NODE: usize = 4 + 4 + 4 + 4 + 4 + 4;
+
+/// How a solve runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveOptions {
+    /// Which solver.
+    pub method: Method,
+    /// Converged when the largest change of value in a pass is at most this, s.
+    pub tolerance: f32,
+    /// Stop after this many passes (march rounds, or value-iteration sweeps) even if not converged.
+    pub max_passes: u32,
+    /// Value iteration's time step, s (None: the default rule of [`default_dt`]).
+    pub dt: Option<f32>,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        SolveOptions {
+            method: Method::March,
+            tolerance: 1e-7,
+            max_passes: 50,
+            dt: None,
+        }
+    }
+}
+
+/// Value iteration's default time step for a grid: the step that moves the fastest state of the
+/// grid by `2 sqrt(NT)` cells of θ. Bilinear interpolation smears the value by a fraction of a
+/// cell at every step, so the step must span many cells, but holding a control for `dt` costs
+/// O(dt) at the switch; growing the step like the square root of the resolution lets both errors
+/// fall as the grid is refined (canonical scenario, V(0,0) − T*: +2.8% at 257², +1.6% at 513²,
+/// +0.96% at 1025²; with half this step +4.9%, +2.8%, +1.5%).
+pub fn default_dt(grid: &Grid) -> f32 {
+    let speed = grid
+        .theta_dot
+        .min
+        .abs()
+        .max(grid.theta_dot.max.abs())
+        .max(1e-9);
+    let cells = 2.0 * (grid.nt() as f64).sqrt();
+    (cells * grid.theta.step() / speed) as f32
+}

@@ -220,3 +220,27 @@ pub fn rollout(
         reached_goal: false,
     }
 }
+
+/// The solver's backup at a continuous state, for the solution's method.
+pub fn choice(
+    problem: &Problem,
+    solution: &Solution,
+    theta: f32,
+    theta_dot: f32,
+) -> Option<Choice> {
+    match solution.method {
+        crate::dp::Method::March => march_choice(problem, solution, theta, theta_dot),
+        crate::dp::Method::ValueIteration => {
+            crate::cpu::value_iteration::vi_choice(problem, solution, theta, theta_dot)
+        }
+    }
+}
+
+/// Rolls the solution's feedback controller out from `start`.
+pub fn rollout_solution(problem: &Problem, solution: &Solution, start: [f64; 2]) -> Rollout {
+    let steps = match solution.method {
+        crate::dp::Method::March => 8 * (problem.grid.nt() + problem.grid.nd()),
+        crate::dp::Method::ValueIteration => 200_000,
+    };
+    rollout(start, steps, |theta, v| choice(problem, solution, theta, v))
+}

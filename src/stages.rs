@@ -9,6 +9,8 @@
 pub enum Access {
     /// A uniform buffer (small parameters).
     Uniform,
+    /// A uniform buffer bound at a different offset for each dispatch (a per-dispatch step).
+    UniformPerDispatch,
     /// A read-only storage buffer.
     ReadOnly,
     /// A read-write storage buffer (an output).
@@ -66,8 +68,46 @@ pub const CONE_FIELD: Stage = Stage {
     ],
 };
 
+/// The march: the backup of one half-column (`step` changes per dispatch).
+pub const MARCH_COLUMN: Stage = Stage {
+    name: "march",
+    entry_point: "march_column",
+    source: include_str!("../shaders/march.wgsl"),
+    bindings: &[
+        binding("cone", Access::Uniform),
+        binding("grid", Access::Uniform),
+        binding("dp", Access::Uniform),
+        binding("step", Access::UniformPerDispatch),
+        binding("radial", Access::ReadOnly),
+        binding("lower", Access::ReadOnly),
+        binding("upper", Access::ReadOnly),
+        binding("value", Access::ReadWrite),
+        binding("policy", Access::ReadWrite),
+        binding("rim", Access::ReadWrite),
+        binding("residual", Access::ReadWrite),
+    ],
+};
+
+/// Value iteration: one Jacobi sweep.
+pub const VI_SWEEP: Stage = Stage {
+    name: "value_iteration",
+    entry_point: "vi_sweep",
+    source: include_str!("../shaders/value_iteration.wgsl"),
+    bindings: &[
+        binding("cone", Access::Uniform),
+        binding("grid", Access::Uniform),
+        binding("dp", Access::Uniform),
+        binding("lower", Access::ReadOnly),
+        binding("upper", Access::ReadOnly),
+        binding("value_in", Access::ReadOnly),
+        binding("value_out", Access::ReadWrite),
+        binding("policy", Access::ReadWrite),
+        binding("residual", Access::ReadWrite),
+    ],
+};
+
 /// Every stage, for tests and pipeline creation.
-pub const ALL: &[Stage] = &[CONE_FIELD];
+pub const ALL: &[Stage] = &[CONE_FIELD, MARCH_COLUMN, VI_SWEEP];
 
 #[cfg(test)]
 mod tests {
@@ -109,7 +149,13 @@ mod tests {
                 .bindings
                 .iter()
                 .enumerate()
-                .map(|(k, b)| (k, b.access, b.name.to_string()))
+                .map(|(k, b)| {
+                    let access = match b.access {
+                        Access::UniformPerDispatch => Access::Uniform,
+                        a => a,
+                    };
+                    (k, access, b.name.to_string())
+                })
                 .collect();
             assert_eq!(declared, described, "stage {}", stage.name);
             assert!(stage.source.contains(&format!("fn {}(", stage.entry_point)));

@@ -32,10 +32,10 @@ pub struct MarchStep {
     pub column: u32,
     /// [`HALF_POSITIVE`] or [`HALF_NEGATIVE`].
     pub half: u32,
-    /// Padding.
-    pub _pad0: u32,
-    /// Padding.
-    pub _pad1: u32,
+    /// The half's first row.
+    pub row_start: u32,
+    /// The half's number of rows.
+    pub rows: u32,
 }
 const _: () = assert!(std::mem::size_of::<MarchStep>() == 16);
 
@@ -243,16 +243,38 @@ impl MarchInputs<'_> {
         best
     }
 
-    /// The largest speed `s` in `[0, s_max]` at column `i` with `ok(s)`, assuming `ok` holds below
-    /// some threshold and fails above it (bisection).
-    fn largest_speed(&self, s_max: f32, ok: impl Fn(f32) -> bool) -> f32 {
-        if ok(s_max) {
+    /// Whether the state at column `i` moving in `half`'s direction at `speed` (rad/s) can brake
+    /// (u = L rightward, u = U leftward) over `dtheta` to a velocity no faster than `limit`
+    /// (a signed θ̇). A motion that reverses first does not bound the edge and counts as braking.
+    pub fn brakes_into(&self, i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
+        let radial = Vec2::from(self.radial[i as usize]);
+        let v = if half == HALF_POSITIVE { speed } else { -speed };
+        let b = cone_clip(self.cone, radial, v);
+        if b.feasible == 0 {
+            return false;
+        }
+        let brake = if half == HALF_POSITIVE {
+            b.lower
+        } else {
+            b.upper
+        };
+        let land = march_stage(v, brake, dtheta);
+        land.dcol == 0
+            || (half == HALF_POSITIVE && land.v1 <= limit)
+            || (half == HALF_NEGATIVE && land.v1 >= limit)
+    }
+
+    /// The largest speed in `[0, s_max]` for which [`MarchInputs::brakes_into`] holds (it holds
+    /// below a threshold and fails above it), by bisection.
+    pub fn largest_speed(&self, i: u32, half: u32, s_max: f32, limit: f32, dtheta: f32) -> f32 {
+        if self.brakes_into(i, half, s_max, limit, dtheta) {
             return s_max;
         }
-        let (mut lo, mut hi) = (0.0f32, s_max);
+        let mut lo = 0.0f32;
+        let mut hi = s_max;
         for _ in 0..RIM_BISECTIONS {
             let mid = 0.5 * (lo + hi);
-            if ok(mid) {
+            if self.brakes_into(i, half, mid, limit, dtheta) {
                 lo = mid;
             } else {
                 hi = mid;
@@ -261,7 +283,7 @@ impl MarchInputs<'_> {
         lo
     }
 
-    /// Column `i`'s rim for a pass over `half`; the other half's points come from `old`.
+    /// Column `i`'s rim for a pass over `half`.
     ///
     /// Only the other half's points are read from `old` (they are not written during this pass),
     /// so concurrent workers never read what one of them is writing.
@@ -277,52 +299,21 @@ impl MarchInputs<'_> {
             rim.crease_value = old.crease_value;
         }
         let theta = self.theta(i);
-        let radial = Vec2::from(self.radial[i as usize]);
         let dp = self.dp;
         let last = self.grid.nt - 1;
+        let dtheta = self.grid.theta_step;
         let goal_column = theta >= dp.goal_theta;
-        let bounds = |v: f32| cone_clip(self.cone, radial, v);
 
         // θ̇ = 0: both directions are open; the other half's values are the latest known.
-        let zero = bounds(0.0);
-        rim.zero_value = if in_goal(dp, theta, 0.0) {
-            0.0
-        } else if zero.feasible == 1 {
-            self.backup(
-                state,
-                i,
-                &self.neighbour_rims(state, i, &rim),
-                0.0,
-                zero.lower,
-                zero.upper,
-            )
-            .0
-        } else {
-            f32::INFINITY
-        };
+        rim.zero_value = self.point_value(state, i, &rim, 0.0);
 
         if half == HALF_POSITIVE {
             let top = self.theta_dot_max().max(0.0);
-            let next = if i < last {
-                state.rim(i + 1)
-            } else {
-                Rim::UNREACHED
-            };
-            // Fastest state that can brake (u = L) into the reachable part of the next column.
-            let brakes_into = |v: f32, target: f32, dtheta: f32| {
-                let b = bounds(v);
-                if b.feasible == 0 {
-                    return false;
-                }
-                // A motion that reverses before the next column does not bound the edge from above.
-                let land = march_stage(v, b.lower, dtheta);
-                land.dcol == 0 || land.v1 <= target
-            };
-            let mut edge = if i < last {
-                self.largest_speed(top, |v| brakes_into(v, next.edge_pos, self.grid.theta_step))
-            } else {
-                0.0
-            };
+            // The fastest state that can brake into the reachable part of the next column.
+            let mut edge = 0.0f32;
+            if i < last {
+                edge = self.largest_speed(i, half, top, state.rim(i + 1).edge_pos, dtheta);
+            }
             if goal_column && dp.goal_theta_dot_hi >= 0.0 {
                 edge = edge.max(dp.goal_theta_dot_hi.min(top));
             }
@@ -330,51 +321,35 @@ impl MarchInputs<'_> {
             rim.edge_pos_value = self.point_value(state, i, &rim, edge);
 
             // The crease: the full-L arc that enters the goal exactly at its corner.
-            rim.crease = f32::NAN;
-            rim.crease_value = f32::INFINITY;
             if !goal_column && dp.goal_theta_dot_hi > 0.0 && i < last {
-                let theta_next = self.theta(i + 1);
-                let (target, dtheta) = if theta_next >= dp.goal_theta {
-                    (dp.goal_theta_dot_hi, dp.goal_theta - theta)
-                } else {
-                    (next.crease, self.grid.theta_step)
-                };
-                if target == target {
-                    let c = self.largest_speed(top, |v| brakes_into(v, target, dtheta));
-                    let b = bounds(c);
-                    let land = march_stage(c, b.lower, dtheta);
+                let mut limit = state.rim(i + 1).crease;
+                let mut reach = dtheta;
+                if self.theta(i + 1) >= dp.goal_theta {
+                    limit = dp.goal_theta_dot_hi;
+                    reach = dp.goal_theta - theta;
+                }
+                if !limit.is_nan() {
+                    let crease = self.largest_speed(i, half, top, limit, reach);
+                    let b = cone_clip(self.cone, Vec2::from(self.radial[i as usize]), crease);
+                    let land = march_stage(crease, b.lower, reach);
                     // A crease that ends at the feasibility boundary or above the edge is no crease.
-                    if c < top
-                        && c < edge
+                    if crease < top
+                        && crease < edge
                         && land.dcol == 1
-                        && (land.v1 - target).abs() <= 1e-3 * (1.0 + target)
+                        && (land.v1 - limit).abs() <= 1e-3 * (1.0 + limit)
                     {
-                        rim.crease = c;
-                        rim.crease_value = self.point_value(state, i, &rim, c);
+                        rim.crease = crease;
+                        rim.crease_value = self.point_value(state, i, &rim, crease);
                     }
                 }
             }
         } else {
             let bottom = (-self.grid.theta_dot_min).max(0.0);
-            let prev = if i > 0 {
-                state.rim(i - 1)
-            } else {
-                Rim::UNREACHED
-            };
-            // Fastest leftward state that can brake (u = U) into the reachable part of column i − 1.
-            let brakes_into = |s: f32| {
-                let b = bounds(-s);
-                if b.feasible == 0 {
-                    return false;
-                }
-                let land = march_stage(-s, b.upper, self.grid.theta_step);
-                land.dcol == 0 || land.v1 >= prev.edge_neg
-            };
-            let mut edge = if i > 0 {
-                -self.largest_speed(bottom, brakes_into)
-            } else {
-                0.0
-            };
+            // The fastest leftward state that can brake into the reachable part of column i − 1.
+            let mut edge = 0.0f32;
+            if i > 0 {
+                edge = -self.largest_speed(i, half, bottom, state.rim(i - 1).edge_neg, dtheta);
+            }
             if goal_column && dp.goal_theta_dot_lo <= 0.0 {
                 edge = edge.min(dp.goal_theta_dot_lo.max(-bottom));
             }
@@ -444,6 +419,22 @@ impl MarchInputs<'_> {
     }
 }
 
+/// The step of column `column` over `half`, whose rows are `[0, first_positive)` (θ̇ < 0) or
+/// `[first_positive, nd)`.
+pub fn half_step(column: u32, half: u32, first_positive: u32, nd: u32) -> MarchStep {
+    let (row_start, end) = if half == HALF_POSITIVE {
+        (first_positive, nd)
+    } else {
+        (0, first_positive)
+    };
+    MarchStep {
+        column,
+        half,
+        row_start,
+        rows: end - row_start,
+    }
+}
+
 /// Rows per block dealt to one march worker.
 const ROW_BLOCK: u32 = 16;
 
@@ -490,7 +481,13 @@ impl MarchState for Shared {
 /// Runs the march to convergence on `threads` persistent workers with a barrier per column.
 ///
 /// `value` comes in initialised (0 on goal nodes, +inf elsewhere) or warm from an earlier solve.
-pub fn march(inputs: &MarchInputs, threads: usize, max_passes: u32, tolerance: f32) -> MarchOutput {
+pub fn march(
+    inputs: &MarchInputs,
+    threads: usize,
+    max_passes: u32,
+    tolerance: f32,
+    on_pass: &mut impl FnMut(u32, f32),
+) -> MarchOutput {
     let nt = inputs.grid.nt;
     let nd = inputs.grid.nd;
     let n = nt as usize * nd as usize;
@@ -556,12 +553,7 @@ pub fn march(inputs: &MarchInputs, threads: usize, max_passes: u32, tolerance: f
                                 Box::new(0..nt)
                             };
                             for column in columns {
-                                let step = MarchStep {
-                                    column,
-                                    half,
-                                    _pad0: 0,
-                                    _pad1: 0,
-                                };
+                                let step = half_step(column, half, first_positive, nd);
                                 let old_rim = shared.rim(column);
                                 let rim = inputs.column_rim(shared, column, half, &old_rim);
                                 let source = if half == HALF_POSITIVE {
@@ -656,6 +648,7 @@ pub fn march(inputs: &MarchInputs, threads: usize, max_passes: u32, tolerance: f
                 .collect()
         });
         residual = residuals.into_iter().fold(0.0, f32::max);
+        on_pass(passes, residual);
     }
     MarchOutput {
         value,

@@ -5,3 +5,4 @@
 pub mod common;
 pub mod cone;
 pub mod march;
+pub mod value_iteration;

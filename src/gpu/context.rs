@@ -155,11 +155,13 @@ fn build_pipeline(device: &wgpu::Device, stage: &Stage) -> Result<StagePipeline>
             visibility: wgpu::ShaderStages::COMPUTE,
             ty: wgpu::BindingType::Buffer {
                 ty: match b.access {
-                    Access::Uniform => wgpu::BufferBindingType::Uniform,
+                    Access::Uniform | Access::UniformPerDispatch => {
+                        wgpu::BufferBindingType::Uniform
+                    }
                     Access::ReadOnly => wgpu::BufferBindingType::Storage { read_only: true },
                     Access::ReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
                 },
-                has_dynamic_offset: false,
+                has_dynamic_offset: b.access == Access::UniformPerDispatch,
                 min_binding_size: None,
             },
             count: None,

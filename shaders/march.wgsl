@@ -1,0 +1,334 @@
+// Stage `march_column`: the fast solver's Bellman backup of one half-column (θ as the stage
+// variable; see src/cpu/march.rs for the method). One dispatch per column and half.
+// One invocation: one node of the half-column (row step.row_start + global x): the best of the K
+// controls, each a stage to the next column (or a reversal back to the mirror node), valued by
+// interpolation between the landing column's nodes and rim points.
+// One workgroup: WG_SIZE consecutive nodes; its invocation 0 first computes the column's rim (its
+// exact reachable edge, crease and value at θ̇ = 0) into workgroup memory for all of them, and
+// workgroup 0 also stores it. Values are column-major: node (i, j) is value[i * nd + j].
+// Twin: src/cpu/march.rs (MarchInputs), same names, same bindings in the same order.
+
+// Keep in sync with src/cpu/march.rs: MarchStep.
+struct MarchStep {
+    column: u32,
+    half: u32,      // HALF_POSITIVE (θ̇ >= 0, marched right to left) or HALF_NEGATIVE
+    row_start: u32, // the half's first row
+    rows: u32,      // the half's number of rows
+}
+
+// Keep in sync with src/cpu/march.rs: Rim. θ̇ in rad/s, values in s; +inf unreachable, NaN absent.
+struct Rim {
+    edge_pos: f32,
+    edge_pos_value: f32,
+    crease: f32,
+    crease_value: f32,
+    edge_neg: f32,
+    edge_neg_value: f32,
+    zero_value: f32,
+    _pad: f32,
+}
+
+@group(0) @binding(0) var<uniform> cone: ConeParams;
+@group(0) @binding(1) var<uniform> grid: GridParams;
+@group(0) @binding(2) var<uniform> dp: DpParams;
+@group(0) @binding(3) var<uniform> step: MarchStep;
+@group(0) @binding(4) var<storage, read> radial: array<vec2<f32>>;
+@group(0) @binding(5) var<storage, read> lower: array<f32>;
+@group(0) @binding(6) var<storage, read> upper: array<f32>;
+@group(0) @binding(7) var<storage, read_write> value: array<f32>;
+@group(0) @binding(8) var<storage, read_write> policy: array<u32>;
+@group(0) @binding(9) var<storage, read_write> rim: array<Rim>;
+@group(0) @binding(10) var<storage, read_write> residual: array<atomic<u32>>;
+
+override WG_SIZE: u32 = 64u;
+
+const HALF_POSITIVE: u32 = 0u;
+const HALF_NEGATIVE: u32 = 1u;
+const NO_CONTROL: u32 = 0xffffffffu;
+const RIM_BISECTIONS: u32 = 26u;
+
+var<workgroup> rim_local: Rim;
+
+struct Best {
+    cost: f32,
+    k: u32,
+}
+
+fn unreached() -> Rim {
+    return Rim(0.0, inf_f32(), nan_f32(), inf_f32(), 0.0, inf_f32(), inf_f32(), 0.0);
+}
+
+fn theta_of(i: u32) -> f32 {
+    return grid_coord(grid.theta_min, grid.theta_step, i);
+}
+
+fn theta_dot_of(j: u32) -> f32 {
+    return grid_coord(grid.theta_dot_min, grid.theta_dot_step, j);
+}
+
+fn node_value(i: u32, j: u32) -> f32 {
+    return value[i * grid.nd + j];
+}
+
+fn sample_column(c: i32, r: Rim, v: f32) -> f32 {
+    if (c < 0 || c >= i32(grid.nt) || v > r.edge_pos || v < r.edge_neg) {
+        return inf_f32();
+    }
+    let inv_step = 1.0 / grid.theta_dot_step;
+    let x = (v - grid.theta_dot_min) * inv_step;
+    if (!(x >= 0.0 && x <= f32(grid.nd - 1u))) {
+        return inf_f32();
+    }
+    let j = min(u32(x), grid.nd - 2u);
+    let cu = u32(c);
+    var va = theta_dot_of(j);
+    var value_a = node_value(cu, j);
+    var vb = theta_dot_of(j + 1u);
+    var value_b = node_value(cu, j + 1u);
+    let node_a = va;
+    let node_b = vb;
+    if (v >= 0.0) {
+        if (va < 0.0) {
+            va = 0.0;
+            value_a = r.zero_value;
+        }
+        if (vb > r.edge_pos) {
+            vb = r.edge_pos;
+            value_b = r.edge_pos_value;
+        }
+        if (r.crease > va && r.crease < vb) {
+            if (v < r.crease) {
+                vb = r.crease;
+                value_b = r.crease_value;
+            } else {
+                va = r.crease;
+                value_a = r.crease_value;
+            }
+        }
+    } else {
+        if (vb > 0.0) {
+            vb = 0.0;
+            value_b = r.zero_value;
+        }
+        if (va < r.edge_neg) {
+            va = r.edge_neg;
+            value_a = r.edge_neg_value;
+        }
+    }
+    if (value_a == inf_f32() || value_b == inf_f32()) {
+        return inf_f32();
+    }
+    var weight: f32;
+    if (va == node_a && vb == node_b) {
+        weight = (v - va) * inv_step;
+    } else if (vb - va > 0.0) {
+        weight = (v - va) / (vb - va);
+    } else {
+        return max(value_a, value_b);
+    }
+    return value_a + (value_b - value_a) * weight;
+}
+
+// rims: columns i − 1, i, i + 1 (rims[1]: this column's fresh rim).
+fn stage_cost(i: u32, rims: array<Rim, 3>, v0: f32, u: f32) -> f32 {
+    var rs = rims;
+    let theta = theta_of(i);
+    let land = march_stage(v0, u, grid.theta_step);
+    if (theta + grid.theta_step >= dp.goal_theta) {
+        let t = goal_entry(dp, theta, v0, u, land.time);
+        if (t >= 0.0) {
+            return t;
+        }
+    }
+    if (land.time == inf_f32()) {
+        return inf_f32();
+    }
+    // A reversal at the first or last column leaves the grid before it returns.
+    if (land.dcol == 0 && ((v0 > 0.0 && i == grid.nt - 1u) || (v0 < 0.0 && i == 0u))) {
+        return inf_f32();
+    }
+    let c = i32(i) + land.dcol;
+    return land.time + sample_column(c, rs[land.dcol + 1], land.v1);
+}
+
+fn neighbour_rims(i: u32, rim_i: Rim) -> array<Rim, 3> {
+    var prev = unreached();
+    var next = unreached();
+    if (i > 0u) {
+        prev = rim[i - 1u];
+    }
+    if (i + 1u < grid.nt) {
+        next = rim[i + 1u];
+    }
+    return array<Rim, 3>(prev, rim_i, next);
+}
+
+fn backup(i: u32, rims: array<Rim, 3>, v0: f32, lo: f32, up: f32) -> Best {
+    var best = Best(inf_f32(), NO_CONTROL);
+    for (var k = 0u; k < dp.controls; k++) {
+        let u = control(lo, up, k, dp.controls);
+        let cost = stage_cost(i, rims, v0, u);
+        if (cost < best.cost) {
+            best = Best(cost, k);
+        }
+    }
+    return best;
+}
+
+fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
+    var v = speed;
+    if (half == HALF_NEGATIVE) {
+        v = -speed;
+    }
+    let b = cone_clip(cone, radial[i], v);
+    if (b.feasible == 0u) {
+        return false;
+    }
+    var brake = b.lower;
+    if (half == HALF_NEGATIVE) {
+        brake = b.upper;
+    }
+    let land = march_stage(v, brake, dtheta);
+    return land.dcol == 0 || (half == HALF_POSITIVE && land.v1 <= limit) || (half == HALF_NEGATIVE && land.v1 >= limit);
+}
+
+fn largest_speed(i: u32, half: u32, s_max: f32, limit: f32, dtheta: f32) -> f32 {
+    if (brakes_into(i, half, s_max, limit, dtheta)) {
+        return s_max;
+    }
+    var lo = 0.0;
+    var hi = s_max;
+    for (var n = 0u; n < RIM_BISECTIONS; n++) {
+        let mid = 0.5 * (lo + hi);
+        if (brakes_into(i, half, mid, limit, dtheta)) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    return lo;
+}
+
+fn point_value(i: u32, r: Rim, v: f32) -> f32 {
+    let theta = theta_of(i);
+    if (in_goal(dp, theta, v)) {
+        return 0.0;
+    }
+    let b = cone_clip(cone, radial[i], v);
+    if (b.feasible == 0u) {
+        return inf_f32();
+    }
+    return backup(i, neighbour_rims(i, r), v, b.lower, b.upper).cost;
+}
+
+// Only the other half's points are read from rim[i]: they are not written during this pass.
+fn column_rim(i: u32, half: u32) -> Rim {
+    var r = unreached();
+    if (half == HALF_POSITIVE) {
+        r.edge_neg = rim[i].edge_neg;
+        r.edge_neg_value = rim[i].edge_neg_value;
+    } else {
+        r.edge_pos = rim[i].edge_pos;
+        r.edge_pos_value = rim[i].edge_pos_value;
+        r.crease = rim[i].crease;
+        r.crease_value = rim[i].crease_value;
+    }
+    let theta = theta_of(i);
+    let last = grid.nt - 1u;
+    let dtheta = grid.theta_step;
+    let goal_column = theta >= dp.goal_theta;
+
+    r.zero_value = point_value(i, r, 0.0);
+
+    if (half == HALF_POSITIVE) {
+        let top = max(theta_dot_of(grid.nd - 1u), 0.0);
+        var edge = 0.0;
+        if (i < last) {
+            edge = largest_speed(i, half, top, rim[i + 1u].edge_pos, dtheta);
+        }
+        if (goal_column && dp.goal_theta_dot_hi >= 0.0) {
+            edge = max(edge, min(dp.goal_theta_dot_hi, top));
+        }
+        r.edge_pos = edge;
+        r.edge_pos_value = point_value(i, r, edge);
+
+        if (!goal_column && dp.goal_theta_dot_hi > 0.0 && i < last) {
+            var limit = rim[i + 1u].crease;
+            var reach = dtheta;
+            if (theta_of(i + 1u) >= dp.goal_theta) {
+                limit = dp.goal_theta_dot_hi;
+                reach = dp.goal_theta - theta;
+            }
+            if (!is_nan(limit)) {
+                let crease = largest_speed(i, half, top, limit, reach);
+                let b = cone_clip(cone, radial[i], crease);
+                let land = march_stage(crease, b.lower, reach);
+                if (crease < top && crease < edge && land.dcol == 1 && abs(land.v1 - limit) <= 1e-3 * (1.0 + limit)) {
+                    r.crease = crease;
+                    r.crease_value = point_value(i, r, crease);
+                }
+            }
+        }
+    } else {
+        let bottom = max(-grid.theta_dot_min, 0.0);
+        var edge = 0.0;
+        if (i > 0u) {
+            edge = -largest_speed(i, half, bottom, rim[i - 1u].edge_neg, dtheta);
+        }
+        if (goal_column && dp.goal_theta_dot_lo <= 0.0) {
+            edge = min(edge, max(dp.goal_theta_dot_lo, -bottom));
+        }
+        r.edge_neg = edge;
+        r.edge_neg_value = point_value(i, r, edge);
+    }
+    return r;
+}
+
+@compute @workgroup_size(WG_SIZE)
+fn march_column(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = step.column;
+    if (lid == 0u) {
+        rim_local = column_rim(i, step.half);
+    }
+    workgroupBarrier();
+    let rim_i = rim_local;
+    if (gid.x == 0u) {
+        if (step.half == HALF_POSITIVE) {
+            rim[i].edge_pos = rim_i.edge_pos;
+            rim[i].edge_pos_value = rim_i.edge_pos_value;
+            rim[i].crease = rim_i.crease;
+            rim[i].crease_value = rim_i.crease_value;
+        } else {
+            rim[i].edge_neg = rim_i.edge_neg;
+            rim[i].edge_neg_value = rim_i.edge_neg_value;
+        }
+        rim[i].zero_value = rim_i.zero_value;
+    }
+    if (gid.x >= step.rows) {
+        return;
+    }
+    let j = step.row_start + gid.x;
+    let theta = theta_of(i);
+    let v0 = theta_dot_of(j);
+    let k = i * grid.nd + j;
+    let lo = lower[k];
+    var result = Best(inf_f32(), NO_CONTROL);
+    if (in_goal(dp, theta, v0)) {
+        result = Best(0.0, NO_CONTROL);
+    } else if (!is_nan(lo)) {
+        result = backup(i, neighbour_rims(i, rim_i), v0, lo, upper[k]);
+    }
+    let old = value[k];
+    if (old != result.cost) {
+        var change = inf_f32();
+        if (old != inf_f32() && result.cost != inf_f32()) {
+            change = abs(old - result.cost);
+        }
+        atomicMax(&residual[0], bitcast<u32>(change));
+    }
+    value[k] = result.cost;
+    policy[k] = result.k;
+}

@@ -1,0 +1,107 @@
+//! Small helpers for the stages' buffers.
+
+use super::GpuContext;
+use crate::error::{Error, Result};
+use wgpu::util::DeviceExt;
+
+/// A buffer initialised with `data`.
+pub fn init<T: bytemuck::Pod>(
+    gpu: &GpuContext,
+    label: &str,
+    data: &[T],
+    usage: wgpu::BufferUsages,
+) -> wgpu::Buffer {
+    gpu.device
+        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::cast_slice(data),
+            usage,
+        })
+}
+
+/// A storage buffer initialised with `data`, readable back.
+pub fn storage<T: bytemuck::Pod>(gpu: &GpuContext, label: &str, data: &[T]) -> wgpu::Buffer {
+    init(
+        gpu,
+        label,
+        data,
+        wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+    )
+}
+
+/// A uniform buffer holding `value`.
+pub fn uniform<T: bytemuck::Pod>(gpu: &GpuContext, label: &str, value: &T) -> wgpu::Buffer {
+    init(
+        gpu,
+        label,
+        std::slice::from_ref(value),
+        wgpu::BufferUsages::UNIFORM,
+    )
+}
+
+/// Fails with a clear message when one buffer of `bytes` exceeds the device's binding limit.
+pub fn check_fits(
+    gpu: &GpuContext,
+    grid: &crate::grid::Grid,
+    bytes: u64,
+    what: &str,
+) -> Result<()> {
+    if bytes > gpu.max_binding_bytes() {
+        return Err(crate::cone::too_large(
+            grid,
+            format!(
+                "{what} needs a {bytes}-byte buffer but the GPU binds at most {} bytes; use --backend cpu or a smaller grid",
+                gpu.max_binding_bytes()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Binds `buffers` in order as bindings 0, 1, ...
+pub fn bind_group(
+    gpu: &GpuContext,
+    layout: &wgpu::BindGroupLayout,
+    buffers: &[wgpu::BindingResource],
+) -> wgpu::BindGroup {
+    let entries: Vec<_> = buffers
+        .iter()
+        .enumerate()
+        .map(|(k, resource)| wgpu::BindGroupEntry {
+            binding: k as u32,
+            resource: resource.clone(),
+        })
+        .collect();
+    gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout,
+        entries: &entries,
+    })
+}
+
+/// Copies `buffer` back to the host (blocking).
+pub fn read<T: bytemuck::Pod>(gpu: &GpuContext, buffer: &wgpu::Buffer) -> Result<Vec<T>> {
+    let size = buffer.size();
+    let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("readback"),
+        size,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut encoder = gpu.device.create_command_encoder(&Default::default());
+    encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
+    gpu.queue.submit([encoder.finish()]);
+    let mut out: Vec<T> = Vec::new();
+    super::cone::read_back(gpu, &staging, size, size, |_, data| {
+        out = bytemuck::pod_collect_to_vec(data);
+    })?;
+    Ok(out)
+}
+
+/// The residual buffer's one value: the largest change of a pass, as f32 bits.
+pub fn residual(gpu: &GpuContext, buffer: &wgpu::Buffer) -> Result<f32> {
+    let bits: Vec<u32> = read(gpu, buffer)?;
+    bits.first()
+        .map(|b| f32::from_bits(*b))
+        .ok_or_else(|| Error::Gpu("empty residual buffer".into()))
+}
