@@ -2,6 +2,7 @@
 
 use crate::backend::{Backend, BackendChoice};
 use crate::cone::ConeField;
+use crate::dp::{Method, Problem, SolveOptions};
 use crate::error::{Error, Result};
 use crate::grid::Grid;
 use crate::model::TippingModel;
@@ -17,7 +18,7 @@ use std::time::Instant;
 #[derive(Debug, Parser)]
 #[command(name = "phasedp", version, about, long_about = None)]
 pub struct Cli {
-    /// What to compute (default: `solve`... until it lands, `cone`).
+    /// What to compute (default: `solve`).
     #[command(subcommand)]
     pub command: Option<Command>,
     /// Options every command takes.
@@ -31,6 +32,40 @@ pub enum Command {
     /// The feasible tangent cone [L, U] of θ̈ at every grid node: lower.npy, upper.npy,
     /// feasible.npy, cone.png, summary.json.
     Cone,
+    /// The time-optimal cost-to-go and feedback controller by Bellman backups: cost_to_go.npy,
+    /// policy.npy, trajectory.csv, cost_to_go.png, summary.json. The default command.
+    Solve(SolveArgs),
+}
+
+/// Options of `solve`.
+#[derive(Debug, Args, Clone)]
+pub struct SolveArgs {
+    /// march: θ as the stage variable, a few passes (fast, the default); value-iteration: the
+    /// paper's fixed-dt Jacobi sweeps (the slow reference).
+    #[arg(long, value_enum, default_value_t = Method::March)]
+    pub method: Method,
+    /// Value iteration's time step in seconds (default: the step that moves the fastest state by
+    /// 2·sqrt(NT) cells of θ).
+    #[arg(long, value_name = "SECONDS")]
+    pub dt: Option<f64>,
+    /// Converged when no value changes by more than this in a pass (seconds).
+    #[arg(long, default_value_t = 1e-7, value_name = "SECONDS")]
+    pub tolerance: f64,
+    /// Stop after this many passes even if not converged (default: 50 for the march, 100000
+    /// sweeps for value iteration).
+    #[arg(long, value_name = "N")]
+    pub max_passes: Option<u32>,
+}
+
+impl Default for SolveArgs {
+    fn default() -> Self {
+        SolveArgs {
+            method: Method::March,
+            dt: None,
+            tolerance: 1e-7,
+            max_passes: None,
+        }
+    }
 }
 
 /// Options every command takes.
@@ -83,7 +118,9 @@ pub fn parse_grid(text: &str) -> Result<[usize; 2]> {
 /// Runs one invocation.
 pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Some(Command::Cone) | None => cone(&cli.common),
+        Some(Command::Cone) => cone(&cli.common),
+        Some(Command::Solve(args)) => solve(&cli.common, &args),
+        None => solve(&cli.common, &SolveArgs::default()),
     }
 }
 
@@ -225,4 +262,241 @@ fn node_summary(field: &ConeField, state: [f64; 2]) -> Value {
         "lower": finite_or_null(field.lower[k] as f64),
         "upper": finite_or_null(field.upper[k] as f64),
     })
+}
+
+impl SolveArgs {
+    /// The solver options, checked.
+    pub fn options(&self, grid: &Grid) -> Result<SolveOptions> {
+        let bad = |option: &str, value: String, allowed: &str| Error::InvalidOption {
+            option: option.into(),
+            value,
+            allowed: allowed.into(),
+        };
+        if let Some(dt) = self.dt {
+            if !(dt.is_finite() && dt > 0.0) {
+                return Err(bad(
+                    "--dt",
+                    dt.to_string(),
+                    "must be a positive number of seconds",
+                ));
+            }
+        }
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return Err(bad(
+                "--tolerance",
+                self.tolerance.to_string(),
+                "must be a positive number of seconds",
+            ));
+        }
+        if self.max_passes == Some(0) {
+            return Err(bad("--max-passes", "0".into(), "must be at least 1"));
+        }
+        let default_passes = match self.method {
+            Method::March => 50,
+            Method::ValueIteration => 100_000,
+        };
+        Ok(SolveOptions {
+            method: self.method,
+            tolerance: self.tolerance as f32,
+            max_passes: self.max_passes.unwrap_or(default_passes),
+            dt: Some(
+                self.dt
+                    .map_or_else(|| crate::dp::default_dt(grid), |d| d as f32),
+            ),
+        })
+    }
+}
+
+/// A progress bar that appears only once a run has taken a second.
+struct Progress {
+    start: Instant,
+    quiet: bool,
+    bar: Option<indicatif::ProgressBar>,
+}
+
+impl Progress {
+    fn new(quiet: bool) -> Self {
+        Progress {
+            start: Instant::now(),
+            quiet,
+            bar: None,
+        }
+    }
+
+    fn pass(&mut self, passes: u32, residual: f32) {
+        if self.quiet || self.start.elapsed().as_secs_f64() < 1.0 {
+            return;
+        }
+        let bar = self.bar.get_or_insert_with(|| {
+            let bar = indicatif::ProgressBar::new_spinner();
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} solving [{elapsed}] {msg}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+            );
+            bar
+        });
+        bar.set_message(format!("pass {passes}, residual {residual:.3e} s"));
+        bar.tick();
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+/// `phasedp solve` (and `phasedp` with no command).
+pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
+    let total = Instant::now();
+    let scenario = common.scenario()?;
+    let model = TippingModel::new(&scenario);
+    let grid = Grid::new(&scenario);
+    let options = args.options(&grid)?;
+    let [s_theta, s_theta_dot] = scenario.start.state;
+    if model.bounds(s_theta, s_theta_dot).is_none() {
+        return Err(Error::invalid(
+            "start.state",
+            format!("[{s_theta}, {s_theta_dot}]"),
+            "rolling contact cannot be kept there (the start must be a feasible state)",
+        ));
+    }
+    crate::cone::check_host_memory(
+        &grid,
+        crate::cone::HOST_BYTES_PER_NODE + crate::dp::SOLVE_BYTES_PER_NODE,
+        "the solve",
+    )?;
+    let backend = Backend::open(common.backend)?;
+    let say = |line: String| {
+        if !common.quiet {
+            eprintln!("{line}");
+        }
+    };
+    let info = backend.info();
+    say(format!(
+        "phasedp solve: grid {}x{}, {:?} on {}{}",
+        grid.nt(),
+        grid.nd(),
+        options.method,
+        info.kind,
+        info.adapter
+            .as_ref()
+            .map(|a| format!(" ({a})"))
+            .unwrap_or_default()
+    ));
+
+    let t = Instant::now();
+    let field = backend.cone_field(&model, &grid)?;
+    let t_cone = t.elapsed().as_secs_f64();
+
+    let mut problem = Problem::tipping(&scenario, &model, &field)?;
+    problem.dp.dt = options.dt.unwrap_or(0.0);
+    let t = Instant::now();
+    let mut progress = Progress::new(common.quiet);
+    let solution = backend.solve(&problem, &options, |p, r| progress.pass(p, r))?;
+    progress.finish();
+    let t_solve = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let start = crate::rollout::choice(&problem, &solution, s_theta as f32, s_theta_dot as f32);
+    let start_cost = start.map(|c| c.cost).filter(|c| c.is_finite());
+    let rollout = crate::rollout::rollout_solution(&problem, &solution, scenario.start.state);
+    let t_rollout = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let value = solution.value_row_major(&problem);
+    let policy = solution.policy_theta_ddot(&problem);
+    let subtitle = format!(
+        "{} on {}x{} ({}): V(start) = {}, {} pass{}",
+        match options.method {
+            Method::March => "march",
+            Method::ValueIteration => "value iteration",
+        },
+        grid.nt(),
+        grid.nd(),
+        info.kind,
+        start_cost.map_or("unreachable".to_string(), |c| format!("{:.2} ms", c * 1e3)),
+        solution.passes,
+        if solution.passes == 1 { "" } else { "es" }
+    );
+    let png = plot::cost_to_go::render(&plot::cost_to_go::CostToGoFigure {
+        grid: &grid,
+        value: &value,
+        feasible: &field.feasible,
+        rollout: &rollout,
+        scenario: &scenario,
+        subtitle,
+    })?;
+    let t_render = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let mut out = Staged::new(&common.out)?;
+    write_field(&mut out, "cost_to_go.npy", &grid, &value)?;
+    write_field(&mut out, "policy.npy", &grid, &policy)?;
+    out.write("trajectory.csv", |w| {
+        use std::io::Write;
+        writeln!(w, "t,theta,theta_dot,theta_ddot")?;
+        for p in &rollout.samples {
+            writeln!(w, "{},{},{},{}", p.t, p.theta, p.theta_dot, p.theta_ddot)?;
+        }
+        Ok(())
+    })?;
+    out.write_bytes("cost_to_go.png", &png)?;
+    let t_write = t.elapsed().as_secs_f64();
+
+    let mut map = summary(
+        "solve",
+        &scenario,
+        &grid,
+        &backend,
+        &[
+            ("cone", t_cone),
+            ("solve", t_solve),
+            ("rollout", t_rollout),
+            ("render", t_render),
+            ("write", t_write),
+            ("total", total.elapsed().as_secs_f64()),
+        ],
+    );
+    map.insert(
+        "start_cost_s".into(),
+        start_cost.map_or(Value::Null, |c| json!(c)),
+    );
+    map.insert(
+        "solve".into(),
+        json!({
+            "method": options.method,
+            "passes": solution.passes,
+            "residual_s": finite_or_null(solution.residual as f64),
+            "converged": solution.converged,
+            "tolerance_s": options.tolerance,
+            "dt_s": if options.method == Method::ValueIteration { json!(problem.dp.dt) } else { Value::Null },
+            "bytes_per_node": crate::cone::HOST_BYTES_PER_NODE + crate::dp::SOLVE_BYTES_PER_NODE,
+        }),
+    );
+    map.insert(
+        "rollout".into(),
+        json!({"duration_s": rollout.duration(), "reached_goal": rollout.reached_goal, "samples": rollout.samples.len()}),
+    );
+    let text = serde_json::to_string_pretty(&Value::Object(map)).expect("JSON of plain values");
+    out.write_bytes("summary.json", text.as_bytes())?;
+    out.commit()?;
+
+    match start_cost {
+        Some(c) => say(format!(
+            "V(start) = {:.3} ms; rollout {:.3} ms, {}",
+            c * 1e3,
+            rollout.duration() * 1e3,
+            if rollout.reached_goal { "reached the goal" } else { "did NOT reach the goal" }
+        )),
+        None => say("the goal cannot be reached from the start while keeping rolling contact (start_cost_s: null)".into()),
+    }
+    say(format!(
+        "cone {t_cone:.3} s, solve {t_solve:.3} s ({} passes, residual {:.2e} s{}), render {t_render:.3} s; wrote 5 files to {}",
+        solution.passes,
+        solution.residual,
+        if solution.converged { "" } else { ", NOT converged" },
+        common.out.display()
+    ));
+    Ok(())
 }

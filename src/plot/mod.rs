@@ -2,6 +2,7 @@
 //! and one module per figure.
 
 pub mod cone;
+pub mod cost_to_go;
 
 use crate::error::{Error, Result};
 use crate::grid::Grid;
@@ -194,3 +195,59 @@ pub fn colour_bar(area: &Area, range: Range<f64>, label: &str) -> Result<()> {
 pub const THETA_DOT_LABEL: &str = "angular velocity  dθ/dt  (rad/s)";
 /// Axis label of θ.
 pub const THETA_LABEL: &str = "block angle  θ  (rad)";
+
+/// A contour segment between two states `(θ, θ̇)`.
+pub type Segment = ((f64, f64), (f64, f64));
+
+/// Marching squares: the segments where the row-major `(ND, NT)` field crosses `level`, on every
+/// `stride`-th node (cells with a non-finite corner are skipped).
+pub fn contour(grid: &Grid, field: &[f32], level: f32, stride: usize) -> Vec<Segment> {
+    let mut out = Vec::new();
+    let (nt, nd) = (grid.nt(), grid.nd());
+    let at = |i: usize, j: usize| field[grid.index(i, j)];
+    let mut j = 0;
+    while j + stride < nd {
+        let mut i = 0;
+        while i + stride < nt {
+            let (i1, j1) = (i + stride, j + stride);
+            let corners = [(i, j), (i1, j), (i1, j1), (i, j1)];
+            let values = corners.map(|(a, b)| at(a, b));
+            if values.iter().all(|v| v.is_finite()) {
+                let mut points = Vec::with_capacity(4);
+                for e in 0..4 {
+                    let (a, b) = (e, (e + 1) % 4);
+                    let (va, vb) = (values[a], values[b]);
+                    if (va < level) != (vb < level) {
+                        let t = ((level - va) / (vb - va)) as f64;
+                        let (pa, pb) = (corners[a], corners[b]);
+                        let theta = grid.theta.coord(pa.0)
+                            + t * (grid.theta.coord(pb.0) - grid.theta.coord(pa.0));
+                        let theta_dot = grid.theta_dot.coord(pa.1)
+                            + t * (grid.theta_dot.coord(pb.1) - grid.theta_dot.coord(pa.1));
+                        points.push((theta, theta_dot));
+                    }
+                }
+                if points.len() >= 2 {
+                    out.push((points[0], points[1]));
+                }
+                if points.len() == 4 {
+                    out.push((points[2], points[3]));
+                }
+            }
+            i += stride;
+        }
+        j += stride;
+    }
+    out
+}
+
+/// A "nice" step (1, 2 or 5 times a power of ten) giving about `count` levels up to `max`.
+pub fn nice_step(max: f64, count: f64) -> f64 {
+    let raw = (max / count).max(1e-12);
+    let power = 10f64.powf(raw.log10().floor());
+    [1.0, 2.0, 2.5, 5.0, 10.0]
+        .iter()
+        .map(|m| m * power)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * power)
+}

@@ -1,0 +1,250 @@
+//! `cost_to_go.png`: the paper's Fig. 7: labelled isocontours of the time-optimal cost-to-go in
+//! milliseconds, the optimal trajectory from the start, the goal set, and the unreachable and
+//! infeasible regions.
+
+use super::{
+    colour_bar, contour, infeasible_colour, nice_step, plot_error, render_png, viridis, Area,
+    PhasePixels, FONT,
+};
+use crate::error::Result;
+use crate::grid::Grid;
+use crate::rollout::Rollout;
+use crate::scenario::Scenario;
+use plotters::prelude::*;
+
+/// Figure size in pixels.
+pub const SIZE: (u32, u32) = (1200, 820);
+
+/// What the figure shows.
+pub struct CostToGoFigure<'a> {
+    /// The grid.
+    pub grid: &'a Grid,
+    /// Cost-to-go, s, row-major `(ND, NT)` (+inf: unreachable).
+    pub value: &'a [f32],
+    /// 1 where rolling contact can be kept.
+    pub feasible: &'a [u8],
+    /// The feedback rollout from the start.
+    pub rollout: &'a Rollout,
+    /// The scenario.
+    pub scenario: &'a Scenario,
+    /// A line saying which method ran and what it found at the start.
+    pub subtitle: String,
+}
+
+/// Renders `cost_to_go.png`.
+pub fn render(figure: &CostToGoFigure) -> Result<Vec<u8>> {
+    render_png("cost_to_go.png", SIZE.0, SIZE.1, |root| draw(root, figure))
+}
+
+fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
+    let err = |e| plot_error("cost_to_go.png", e);
+    let grid = f.grid;
+    let s = f.scenario;
+    let (main, bar) = root.split_horizontally(SIZE.0 - 130);
+
+    // Colour and contour range: up to the 95th percentile of the finite values, in ms.
+    let mut finite: Vec<f32> = f.value.iter().copied().filter(|v| v.is_finite()).collect();
+    let cap_ms = if finite.is_empty() {
+        1.0
+    } else {
+        let k = ((finite.len() - 1) as f64 * 0.95) as usize;
+        let (_, p95, _) = finite.select_nth_unstable_by(k, f32::total_cmp);
+        (*p95 as f64 * 1e3).max(1e-3)
+    };
+    let step_ms = nice_step(cap_ms, 10.0);
+
+    let title = format!(
+        "Time-optimal cost-to-go (ms):  l = {} m, w = {} m, μ = {}, a = ({}, {}) m/s²",
+        s.block.length, s.block.width, s.contact.friction, s.palm.max_accel[0], s.palm.max_accel[1]
+    );
+    let mut chart = ChartBuilder::on(&main)
+        .caption(title, (FONT, 20))
+        .margin(12)
+        .margin_right(20)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            grid.theta.min..grid.theta.max,
+            grid.theta_dot.min..grid.theta_dot.max,
+        )
+        .map_err(err)?;
+    let (x, y) = chart.plotting_area().get_pixel_range();
+    let pixels = PhasePixels {
+        x,
+        y,
+        theta: grid.theta.min..grid.theta.max,
+        theta_dot: grid.theta_dot.min..grid.theta_dot.max,
+    };
+    pixels.raster(root, grid, |k, px, py| {
+        if f.feasible[k] == 0 {
+            infeasible_colour(px, py)
+        } else if f.value[k].is_finite() {
+            viridis(f.value[k] as f64 * 1e3 / cap_ms)
+        } else {
+            RGBColor(238, 238, 238)
+        }
+    });
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(super::THETA_LABEL)
+        .y_desc(super::THETA_DOT_LABEL)
+        .label_style((FONT, 15))
+        .axis_desc_style((FONT, 17))
+        .draw()
+        .map_err(err)?;
+
+    // Isocontours with labels.
+    let stride = grid.nt().max(grid.nd()).div_ceil(600).max(1);
+    let mut level = step_ms;
+    let mut labels = Vec::new();
+    while level <= cap_ms * 1.0001 {
+        let segments = contour(grid, f.value, (level * 1e-3) as f32, stride);
+        for &(a, b) in &segments {
+            root.draw(&PathElement::new(
+                vec![pixels.pixel(a.0, a.1), pixels.pixel(b.0, b.1)],
+                WHITE.mix(0.9).stroke_width(2),
+            ))
+            .map_err(err)?;
+        }
+        // Label where the contour is furthest from the trajectory, preferring the middle of θ.
+        let label_at = segments
+            .iter()
+            .map(|&(a, b)| ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0))
+            .filter(|&(t, _)| t > grid.theta.min + 0.08 * (grid.theta.max - grid.theta.min))
+            .max_by(|p, q| label_score(p, f, grid).total_cmp(&label_score(q, f, grid)));
+        if let Some(p) = label_at {
+            labels.push((p, level));
+        }
+        level += step_ms;
+    }
+    for ((theta, theta_dot), level) in labels {
+        let text = format!("{level:.0}");
+        let w = 9 * text.len() as i32 + 6;
+        let (px, py) = pixels.pixel(theta, theta_dot);
+        let px = px.clamp(pixels.x.start + w / 2, pixels.x.end - w / 2);
+        root.draw(&Rectangle::new(
+            [(px - w / 2, py - 9), (px + w / 2, py + 9)],
+            WHITE.mix(0.85).filled(),
+        ))
+        .map_err(err)?;
+        root.draw(&Text::new(
+            text,
+            (px - w / 2 + 3, py - 8),
+            (FONT, 14).into_font().color(&BLACK),
+        ))
+        .map_err(err)?;
+    }
+
+    // The optimal trajectory, the goal and the start.
+    let path: Vec<(f64, f64)> = f
+        .rollout
+        .samples
+        .iter()
+        .map(|p| (p.theta, p.theta_dot))
+        .collect();
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            path.clone(),
+            BLACK.stroke_width(6),
+        )))
+        .map_err(err)?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            path,
+            RGBColor(255, 80, 40).stroke_width(3),
+        )))
+        .map_err(err)?
+        .label(if f.rollout.reached_goal {
+            "time-optimal trajectory (feedback rollout)"
+        } else {
+            "rollout (did not reach the goal)"
+        })
+        .legend(|(x, y)| {
+            PathElement::new(
+                vec![(x, y), (x + 18, y)],
+                RGBColor(255, 80, 40).stroke_width(3),
+            )
+        });
+    let [g0, g1] = s.goal.theta_dot;
+    chart
+        .draw_series(std::iter::once(Rectangle::new(
+            [(s.goal.theta_min, g0), (grid.theta.max, g1)],
+            ShapeStyle::from(&RED).stroke_width(3),
+        )))
+        .map_err(err)?
+        .label("goal set")
+        .legend(|(x, y)| {
+            Rectangle::new(
+                [(x, y - 6), (x + 16, y + 6)],
+                ShapeStyle::from(&RED).stroke_width(3),
+            )
+        });
+    let [s0, s1] = s.start.state;
+    chart
+        .draw_series(std::iter::once(Circle::new(
+            (s0, s1),
+            7,
+            ShapeStyle::from(&RED).filled(),
+        )))
+        .map_err(err)?
+        .label("start")
+        .legend(|(x, y)| Circle::new((x + 8, y), 6, ShapeStyle::from(&RED).filled()));
+    chart
+        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+        .map_err(err)?
+        .label("feasible, but the goal cannot be reached")
+        .legend(|(x, y)| {
+            Rectangle::new(
+                [(x, y - 7), (x + 16, y + 7)],
+                RGBColor(238, 238, 238).filled(),
+            )
+        });
+    chart
+        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+        .map_err(err)?
+        .label("infeasible: rolling contact is lost")
+        .legend(|(x, y)| {
+            Rectangle::new(
+                [(x, y - 7), (x + 16, y + 7)],
+                RGBColor(175, 175, 175).filled(),
+            )
+        });
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font((FONT, 15))
+        .draw()
+        .map_err(err)?;
+    root.draw(&Text::new(
+        f.subtitle.clone(),
+        (90, 44),
+        (FONT, 15).into_font().color(&BLACK),
+    ))
+    .map_err(err)?;
+
+    colour_bar(
+        &bar,
+        0.0..cap_ms,
+        &format!("cost-to-go (ms), contours every {step_ms} ms"),
+    )
+}
+
+/// Prefers label positions far from the trajectory and from the plot's edges.
+fn label_score(p: &(f64, f64), f: &CostToGoFigure, grid: &Grid) -> f64 {
+    let (sx, sy) = (
+        grid.theta.max - grid.theta.min,
+        grid.theta_dot.max - grid.theta_dot.min,
+    );
+    let from_path = f
+        .rollout
+        .samples
+        .iter()
+        .step_by(8)
+        .map(|q| ((q.theta - p.0) / sx).hypot((q.theta_dot - p.1) / sy))
+        .fold(f64::INFINITY, f64::min);
+    let from_middle = ((p.0 - grid.theta.min) / sx - 0.5).abs();
+    from_path.min(0.12) - 0.3 * from_middle
+}
