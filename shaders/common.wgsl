@@ -179,16 +179,18 @@ fn goal_entry(dp: DpParams, theta0: f32, v0: f32, u: f32, t_end: f32) -> f32 {
     if (u != 0.0) {
         candidates[1] = (dp.goal_theta_dot_lo - v0) / u;
         candidates[2] = (dp.goal_theta_dot_hi - v0) / u;
+        // A motion that just touches θ = θg (a double root) must not be lost to rounding.
         let disc = v0 * v0 - 2.0 * u * (theta0 - dp.goal_theta);
-        if (disc >= 0.0) {
-            let root = sqrt(disc);
+        let disc_tol = 1e-5 * (v0 * v0 + abs(2.0 * u * (theta0 - dp.goal_theta)));
+        if (disc >= -disc_tol) {
+            let root = sqrt(max(disc, 0.0));
             candidates[3] = (-v0 - root) / u;
             candidates[4] = (-v0 + root) / u;
         }
     } else if (v0 != 0.0) {
         candidates[3] = (dp.goal_theta - theta0) / v0;
     }
-    let theta_tol = 1e-6 * (1.0 + abs(dp.goal_theta));
+    let theta_tol = 1e-5 * (1.0 + abs(dp.goal_theta));
     var best = -1.0;
     for (var k = 0u; k < 5u; k++) {
         let t = candidates[k];

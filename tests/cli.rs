@@ -219,3 +219,156 @@ fn bad_input_exits_2_names_the_key_and_keeps_earlier_output() {
         );
     }
 }
+
+#[test]
+fn solve_writes_every_file_and_is_the_default_command() {
+    let dir = tempfile::tempdir().unwrap();
+    // No command: solve.
+    let o = phasedp(
+        dir.path(),
+        &["--grid", "129x129", "--backend", "cpu", "--quiet"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.path().join("out");
+    let s = summary(&out);
+    assert_eq!(s["command"], "solve");
+    let v = s["start_cost_s"].as_f64().unwrap();
+    assert!((v / 0.241947 - 1.0).abs() < 0.01, "{v}");
+    assert_eq!(s["solve"]["method"], "march");
+    assert!(s["solve"]["passes"].as_u64().unwrap() >= 1);
+    assert_eq!(s["solve"]["converged"], true);
+    assert!(s["solve"]["residual_s"].as_f64().unwrap() <= 1e-7);
+    assert_eq!(s["rollout"]["reached_goal"], true);
+    let d = s["rollout"]["duration_s"].as_f64().unwrap();
+    assert!((d / v - 1.0).abs() < 0.01, "rollout {d} vs V {v}");
+
+    let (shape, dtype, cost) = read_npy::<f32>(&out.join("cost_to_go.npy"));
+    assert_eq!((shape, dtype.as_str()), (vec![129, 129], "<f4"));
+    let (shape, _, policy) = read_npy::<f32>(&out.join("policy.npy"));
+    assert_eq!(shape, vec![129, 129]);
+    // Row 0 (θ̇ = −20) is infeasible: unreachable (+inf) and no control (NaN).
+    assert!(cost[..129].iter().all(|c| *c == f32::INFINITY));
+    assert!(policy[..129].iter().all(|p| p.is_nan()));
+    // The start (0, 0) is node (0, 64): its stored value is close to V(start).
+    assert!((cost[64 * 129] as f64 / v - 1.0).abs() < 0.02);
+    // Goal nodes cost nothing.
+    assert_eq!(cost[64 * 129 + 128], 0.0);
+
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("t,theta,theta_dot,theta_ddot"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert!(rows.len() > 100);
+    assert!(rows.windows(2).all(|w| w[1][0] >= w[0][0]));
+    assert_eq!(rows[0][..3], [0.0, 0.0, 0.0]);
+    assert!((rows.last().unwrap()[0] - d).abs() < 1e-9);
+
+    let png = image::open(out.join("cost_to_go.png")).unwrap().to_rgb8();
+    assert_eq!(png.dimensions(), (1200, 820));
+    let colours: std::collections::HashSet<[u8; 3]> = png.pixels().map(|p| p.0).collect();
+    assert!(colours.len() > 100);
+}
+
+#[test]
+fn solve_value_iteration_and_gpu_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = phasedp(
+        dir.path(),
+        &[
+            "solve",
+            "--method",
+            "value-iteration",
+            "--grid",
+            "65x65",
+            "--backend",
+            "cpu",
+            "--quiet",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = summary(&dir.path().join("out"));
+    assert_eq!(s["solve"]["method"], "value-iteration");
+    assert!(s["solve"]["dt_s"].as_f64().unwrap() > 0.0);
+    if common::gpu().is_some() {
+        let o = phasedp(
+            dir.path(),
+            &[
+                "solve",
+                "--grid",
+                "33x33",
+                "--backend",
+                "gpu",
+                "--quiet",
+                "--out",
+                "g",
+            ],
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(summary(&dir.path().join("g"))["backend"]["kind"], "gpu");
+    }
+}
+
+#[test]
+fn unreachable_goal_is_a_result() {
+    // μ below l/w: the block cannot be tipped from rest.
+    let dir = tempfile::tempdir().unwrap();
+    let o = phasedp(
+        dir.path(),
+        &[
+            "solve",
+            "--set",
+            "contact.friction=1.0",
+            "--grid",
+            "65x65",
+            "--backend",
+            "cpu",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot be reached"));
+    let out = dir.path().join("out");
+    let s = summary(&out);
+    assert!(s["start_cost_s"].is_null());
+    assert_eq!(s["rollout"]["reached_goal"], false);
+    assert!(out.join("cost_to_go.png").exists() && out.join("cost_to_go.npy").exists());
+}
+
+#[test]
+fn solve_bad_input_exits_2_and_keeps_earlier_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = phasedp(
+        dir.path(),
+        &["solve", "--grid", "33x33", "--backend", "cpu", "--quiet"],
+    );
+    assert!(o.status.success());
+    let out = dir.path().join("out");
+    let before = snapshot(&out);
+    let cases: &[(&[&str], &str)] = &[
+        (&["--set", "dp.controls=1"], "dp.controls"),
+        (&["--set", "start.state=[0, 30]"], "start.state"),
+        (&["--set", "start.state=[0, 19]"], "start.state"),
+        (&["--set", "goal.theta_dot=[0.3, 0.35]"], "goal"),
+        (&["--dt=-1"], "--dt"),
+        (&["--tolerance", "0"], "--tolerance"),
+        (&["--max-passes", "0"], "--max-passes"),
+        (&["--method", "magic"], "magic"),
+    ];
+    for (args, key) in cases {
+        let mut all = vec!["solve", "--grid", "33x33", "--backend", "cpu", "--quiet"];
+        all.extend_from_slice(args);
+        let o = phasedp(dir.path(), &all);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(key),
+            "{args:?}: message does not name {key}: {stderr}"
+        );
+        assert_eq!(
+            snapshot(&out),
+            before,
+            "{args:?} changed the earlier output"
+        );
+    }
+}

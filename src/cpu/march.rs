@@ -535,7 +535,7 @@ pub fn march(
     let cell = inputs.grid.theta_dot_step;
     let mut passes = 0;
     let mut residual = f32::INFINITY;
-    while passes < max_passes && !(residual <= tolerance) {
+    while passes < max_passes && residual > tolerance {
         passes += 1;
         let first_pass = passes == 1;
         let residuals: Vec<f32> = std::thread::scope(|scope| {

@@ -126,7 +126,7 @@ pub fn value_iteration(
     let mut next = vec![f32::INFINITY; n];
     let mut policy = vec![super::march::NO_CONTROL; n];
     let (mut sweeps, mut residual) = (0, f32::INFINITY);
-    while sweeps < max_sweeps && !(residual <= tolerance) {
+    while sweeps < max_sweeps && residual > tolerance {
         residual = vi_sweep(
             &problem.cone,
             g,

@@ -82,7 +82,7 @@ pub fn march(
     );
 
     let (mut passes, mut res) = (0, f32::INFINITY);
-    while passes < options.max_passes && !(res <= options.tolerance) {
+    while passes < options.max_passes && res > options.tolerance {
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encoder.clear_buffer(&residual, 0, None);
         {

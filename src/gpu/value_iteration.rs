@@ -52,7 +52,7 @@ pub fn value_iteration(
     };
     let bind_groups = [groups(0), groups(1)];
     let (mut sweeps, mut res, mut current) = (0u32, f32::INFINITY, 0usize);
-    while sweeps < options.max_passes && !(res <= options.tolerance) {
+    while sweeps < options.max_passes && res > options.tolerance {
         let batch = SWEEPS_PER_SUBMIT.min(options.max_passes - sweeps);
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         for b in 0..batch {

@@ -1,0 +1,313 @@
+//! The Bellman solvers against the exact optimum, closed forms, each other, the rollout, and
+//! across backends.
+
+use phasedp::backend::Backend;
+use phasedp::dp::{default_dt, Method, Problem, Solution, SolveOptions};
+use phasedp::grid::{Axis, Grid};
+use phasedp::model::TippingModel;
+use phasedp::rollout;
+use phasedp::scenario::Scenario;
+
+mod common;
+
+/// The canonical T* of the solver issue, computed there independently.
+const T_STAR: f64 = 0.241947;
+
+fn solve(backend: &Backend, scenario: &Scenario, method: Method) -> (Problem, Solution) {
+    let model = TippingModel::new(scenario);
+    let grid = Grid::new(scenario);
+    let field = backend.cone_field(&model, &grid).unwrap();
+    let mut problem = Problem::tipping(scenario, &model, &field).unwrap();
+    problem.dp.dt = default_dt(&grid);
+    let max_passes = if method == Method::March { 50 } else { 100_000 };
+    let options = SolveOptions {
+        method,
+        max_passes,
+        ..Default::default()
+    };
+    let solution = backend.solve(&problem, &options, |_, _| {}).unwrap();
+    assert!(
+        solution.converged,
+        "{method:?} did not converge: residual {}",
+        solution.residual
+    );
+    (problem, solution)
+}
+
+fn start_cost(problem: &Problem, solution: &Solution, s: &Scenario) -> f64 {
+    let [a, b] = s.start.state;
+    rollout::choice(problem, solution, a as f32, b as f32)
+        .unwrap()
+        .cost as f64
+}
+
+fn sized(n: usize) -> Scenario {
+    let mut s = Scenario::default();
+    s.grid.size = [n, n];
+    s
+}
+
+#[test]
+fn bang_bang_reference_reproduces_the_issue_value() {
+    let (t, theta, theta_dot) = common::bang_bang_optimum(&Scenario::default()).unwrap();
+    println!("T* = {t:.7} s, switch at ({theta:.5}, {theta_dot:.4})");
+    assert!((t - T_STAR).abs() < 2e-6, "T* = {t}");
+    assert!((theta - 0.83758).abs() < 1e-4 && (theta_dot - 14.2894).abs() < 1e-3);
+}
+
+/// The march's error is first order in the grid spacing: measured +0.49%, +0.26%, +0.14%,
+/// +0.072% at 129², 257², 513², 1025² (+0.019% at 4097²). Each doubling must cut it to at most
+/// 0.6 of what it was, it must stay above −0.05% (interpolation can undershoot a little, never by
+/// more than the crease's own error), and at 257² it must be under 0.4%.
+#[test]
+fn march_converges_to_the_exact_optimum() {
+    let mut errors = Vec::new();
+    for n in [129, 257, 513] {
+        let s = sized(n);
+        let (p, sol) = solve(&Backend::Cpu, &s, Method::March);
+        let v = start_cost(&p, &sol, &s);
+        let err = v / T_STAR - 1.0;
+        println!(
+            "{n}²: V(start) = {v:.6} s, error {:+.4}%, {} passes",
+            err * 100.0,
+            sol.passes
+        );
+        assert!(err > -5e-4, "{n}²: {err}");
+        errors.push(err);
+    }
+    assert!(errors[1] < 0.004, "{errors:?}");
+    assert!(
+        errors[1] <= 0.6 * errors[0] && errors[2] <= 0.6 * errors[1],
+        "{errors:?}"
+    );
+}
+
+/// Random feasible scenarios: the march against each one's own exact bang-bang optimum. The
+/// error is first order with a constant that depends on the scenario (for l/w = 2.7, a2/g = 0.83:
+/// +2.6%, +1.4%, +0.72%, +0.37% at 257², 513², 1025², 2049²), so we assert that it halves from
+/// 257² to 513² (factor at most 0.65, unless already below 0.1%) and is below 2.5% at 513².
+#[test]
+fn march_converges_to_bang_bang_on_random_scenarios() {
+    let mut rng = common::rng();
+    let mut checked = 0;
+    while checked < 2 {
+        let mut s = common::random_scenario(&mut rng);
+        s.grid.theta_dot = [-30.0, 30.0];
+        let Some((t_star, _, switch_speed)) = common::bang_bang_optimum(&s) else {
+            continue;
+        };
+        if switch_speed > 28.0 {
+            continue;
+        }
+        let mut errors = Vec::new();
+        for n in [257, 513] {
+            s.grid.size = [n, n];
+            let (p, sol) = solve(&Backend::Cpu, &s, Method::March);
+            errors.push(start_cost(&p, &sol, &s) / t_star - 1.0);
+        }
+        println!(
+            "scenario l {:.4} w {:.4} μ {:.3} a {:?} g {:.3}: T* {t_star:.5}, errors {errors:?}",
+            s.block.length, s.block.width, s.contact.friction, s.palm.max_accel, s.world.gravity
+        );
+        assert!(errors[1].abs() < 0.025, "{errors:?}");
+        assert!(
+            errors[1].abs() < 1e-3 || errors[1].abs() <= 0.65 * errors[0].abs(),
+            "{errors:?}"
+        );
+        checked += 1;
+    }
+}
+
+/// Value iteration's error falls with refinement too (+2.8%, +1.6% at 257², 513²), and the two
+/// methods approach each other.
+#[test]
+fn value_iteration_converges_and_agrees_with_the_march() {
+    let mut gaps = Vec::new();
+    for n in [129, 257] {
+        let s = sized(n);
+        let (pv, vi) = solve(&Backend::Cpu, &s, Method::ValueIteration);
+        let (pm, march) = solve(&Backend::Cpu, &s, Method::March);
+        let (v_vi, v_m) = (start_cost(&pv, &vi, &s), start_cost(&pm, &march, &s));
+        println!(
+            "{n}²: value iteration {v_vi:.5} ({} sweeps), march {v_m:.5}",
+            vi.passes
+        );
+        assert!(v_vi > T_STAR * 0.999 && v_vi < T_STAR * 1.06);
+        gaps.push((v_vi - v_m).abs() / T_STAR);
+    }
+    assert!(gaps[1] < gaps[0] && gaps[1] < 0.035, "{gaps:?}");
+}
+
+#[test]
+fn rollout_duration_matches_the_start_value() {
+    for method in [Method::March, Method::ValueIteration] {
+        let s = sized(257);
+        let (p, sol) = solve(&Backend::Cpu, &s, method);
+        let v = start_cost(&p, &sol, &s);
+        let r = rollout::rollout_solution(&p, &sol, s.start.state);
+        println!("{method:?}: V {v:.6}, rollout {:.6}", r.duration());
+        assert!(r.reached_goal);
+        assert!(
+            (r.duration() / v - 1.0).abs() < 0.005,
+            "{method:?}: {} vs {v}",
+            r.duration()
+        );
+        let last = r.samples.last().unwrap();
+        assert!(
+            last.theta >= s.goal.theta_min - 1e-5 && last.theta_dot <= s.goal.theta_dot[1] + 1e-4
+        );
+    }
+}
+
+/// The double integrator θ̈ = u, |u| <= 1 through the same solver code: goal {x >= 0,
+/// 0 <= v <= 0.2} on x in [−1, 0.1], v in [−2, 2]. Max error over reachable nodes away from the
+/// reachable set's edge (all 8 neighbours reachable in the closed form) must shrink with the
+/// grid. Measured (march): 0.017, 0.0090, 0.0047 s at 65², 129², 257² (first order, under 2 θ̇
+/// cells of time); value iteration: 0.071, 0.030, 0.024 s.
+#[test]
+fn double_integrator_matches_the_closed_form() {
+    let bounds = [-1.0, 0.1, -2.0, 2.0];
+    let (mut errors, mut vi_errors) = (Vec::new(), Vec::new());
+    for n in [65, 129, 257] {
+        let grid = Grid {
+            theta: Axis {
+                min: bounds[0],
+                max: bounds[1],
+                n,
+            },
+            theta_dot: Axis {
+                min: bounds[2],
+                max: bounds[3],
+                n,
+            },
+        };
+        for method in [Method::March, Method::ValueIteration] {
+            let mut problem = Problem::double_integrator(grid, 1.0, 0.0, [0.0, 0.2], 10);
+            problem.dp.dt = default_dt(&grid);
+            let max_passes = if method == Method::March { 50 } else { 100_000 };
+            let sol = Backend::Cpu
+                .solve(
+                    &problem,
+                    &SolveOptions {
+                        method,
+                        max_passes,
+                        ..Default::default()
+                    },
+                    |_, _| {},
+                )
+                .unwrap();
+            let exact = |i: usize, j: usize| {
+                common::double_integrator_time(
+                    grid.theta.coord(i),
+                    grid.theta_dot.coord(j),
+                    0.0,
+                    0.2,
+                    bounds,
+                )
+            };
+            let mut worst = 0.0f64;
+            let (mut interior_nodes, mut reached) = (0usize, 0usize);
+            let mut worst_at = (0.0, 0.0, 0.0, 0.0);
+            for i in 1..n - 1 {
+                for j in 1..n - 1 {
+                    // States whose full-+1 motion just touches the goal's left edge at θ̇ = 0
+                    // (x − v²/2 = xg): across that curve the value has a square-root cusp
+                    // (T − |v| = sqrt(2 δ) for an overshoot δ), which no linear interpolation
+                    // resolves; we leave out the three cells either side of it.
+                    let (x, v) = (grid.theta.coord(i), grid.theta_dot.coord(j));
+                    let cusp = v < 0.0
+                        && (x - v * v / 2.0).abs()
+                            < 3.0 * (grid.theta.step() + v.abs() * grid.theta_dot.step());
+                    let interior = !cusp
+                        && (0..3).all(|a| (0..3).all(|b| exact(i + a - 1, j + b - 1).is_finite()));
+                    if interior {
+                        let v = sol.value[i * n + j] as f64;
+                        interior_nodes += 1;
+                        // Value iteration's conservative interpolation erodes the reachable set
+                        // near its edge; the march's exact edge does not.
+                        if method == Method::March {
+                            assert!(
+                                v.is_finite(),
+                                "{n}²: node ({i}, {j}) unreachable, exact {}",
+                                exact(i, j)
+                            );
+                        }
+                        if v.is_finite() {
+                            reached += 1;
+                            if (v - exact(i, j)).abs() > worst {
+                                worst_at =
+                                    (grid.theta.coord(i), grid.theta_dot.coord(j), v, exact(i, j));
+                            }
+                            worst = worst.max((v - exact(i, j)).abs());
+                        }
+                    }
+                }
+            }
+            let cell = grid.theta_dot.step();
+            let fraction = reached as f64 / interior_nodes as f64;
+            println!("{method:?} {n}²: max error {worst:.4} s (θ̇ cell {cell:.4}), {:.1}% of interior nodes reached; worst at (x, v, DP, exact) = {worst_at:?}", 100.0 * fraction);
+            assert!(fraction > 0.9, "{method:?} {n}²: only {fraction} reached");
+            if method == Method::March {
+                assert!(worst < 2.0 * cell, "{n}²: {worst}");
+                errors.push(worst);
+            } else {
+                assert!(worst < 0.15, "{n}²: {worst}");
+                vi_errors.push(worst);
+            }
+        }
+    }
+    assert!(errors[2] < errors[1] && errors[1] < errors[0], "{errors:?}");
+    assert!(
+        vi_errors[2] < vi_errors[1] && vi_errors[1] < vi_errors[0],
+        "{vi_errors:?}"
+    );
+}
+
+/// CPU twin against the WGSL stage, for each method: reachable masks identical away from the
+/// reachable set's boundary, values within 1e-4 s + 1e-4 relative (both run the same f32
+/// operations; a GPU that fuses multiply-adds may pick a different one of two near-equal
+/// controls, which moves a value by about the rounding of a stage).
+#[test]
+fn gpu_matches_cpu_for_both_methods() {
+    let Some(gpu) = common::gpu() else { return };
+    let gpu = Backend::Gpu(Box::new(gpu));
+    let mut rng = common::rng();
+    let mut scenarios = vec![sized(65)];
+    let mut r = common::random_scenario(&mut rng);
+    r.grid.size = [49, 65];
+    scenarios.push(r);
+    for s in &scenarios {
+        for method in [Method::March, Method::ValueIteration] {
+            let (p, cpu) = solve(&Backend::Cpu, s, method);
+            let (_, gpu_sol) = solve(&gpu, s, method);
+            let (nt, nd) = (p.grid.nt(), p.grid.nd());
+            let reach = |sol: &Solution| -> Vec<u8> {
+                (0..nt * nd)
+                    .map(|k| sol.value[(k % nt) * nd + k / nt].is_finite() as u8)
+                    .collect()
+            };
+            let (rc, rg) = (reach(&cpu), reach(&gpu_sol));
+            let mut worst = 0.0f32;
+            for i in 0..nt {
+                for j in 0..nd {
+                    let k = i * nd + j;
+                    let (a, b) = (cpu.value[k], gpu_sol.value[k]);
+                    if a.is_finite() != b.is_finite() {
+                        assert!(
+                            common::near_boundary(&rc, nt, nd, i, j),
+                            "{method:?}: mask differs at ({i}, {j})"
+                        );
+                    } else if a.is_finite() {
+                        worst = worst.max((a - b).abs());
+                        assert!(
+                            (a - b).abs() <= 1e-4 + 1e-4 * a.abs(),
+                            "{method:?} ({i}, {j}): {a} vs {b}"
+                        );
+                    }
+                }
+            }
+            assert!(rc.contains(&1) && rg.contains(&1));
+            println!("{method:?}: CPU vs GPU worst {worst:.2e} s");
+        }
+    }
+}
