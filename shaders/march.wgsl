@@ -79,7 +79,13 @@ fn sample_column(c: i32, r: Rim, v: f32) -> f32 {
     if (!(x >= 0.0 && x <= f32(grid.nd - 1u))) {
         return inf_f32();
     }
-    let j = min(u32(x), grid.nd - 2u);
+    var j = min(u32(x), grid.nd - 2u);
+    // Rounding of x may put v a hair outside its cell; the cell must hold v.
+    if (j > 0u && v < theta_dot_of(j)) {
+        j -= 1u;
+    } else if (j + 2u < grid.nd && v > theta_dot_of(j + 1u)) {
+        j += 1u;
+    }
     let cu = u32(c);
     var va = theta_dot_of(j);
     var value_a = node_value(cu, j);
@@ -316,9 +322,11 @@ fn march_column(
     let k = i * grid.nd + j;
     let lo = lower[k];
     var result = Best(inf_f32(), NO_CONTROL);
+    // Beyond the column's own exact edge every control overshoots the reachable set.
+    let beyond_edge = v0 > rim_i.edge_pos || v0 < rim_i.edge_neg;
     if (in_goal(dp, theta, v0)) {
         result = Best(0.0, NO_CONTROL);
-    } else if (!is_nan(lo)) {
+    } else if (!is_nan(lo) && !beyond_edge) {
         result = backup(i, neighbour_rims(i, rim_i), v0, lo, upper[k]);
     }
     let old = value[k];

@@ -311,3 +311,33 @@ fn gpu_matches_cpu_for_both_methods() {
         }
     }
 }
+
+/// The march's error must not hinge on where the reachable set's edge falls between nodes:
+/// shifting the θ̇ grid by fractions of a cell (and using an even node count, so no node sits on
+/// θ̇ = 0) moves V(start) by far less than the error itself. (A rounding bug that put a landing
+/// point a hair outside its cell once lost the edge at 4096² only: +0.89% there, +0.019% at 4097².)
+#[test]
+fn march_error_does_not_depend_on_where_the_edge_falls() {
+    let mut errors = Vec::new();
+    for k in 0..6 {
+        let mut s = sized(if k % 2 == 0 { 513 } else { 512 });
+        let cell = 40.0 / 512.0;
+        let shift = cell * k as f64 / 6.0;
+        s.grid.theta_dot = [-20.0 + shift, 20.0 + shift];
+        let (p, sol) = solve(&Backend::Cpu, &s, Method::March);
+        errors.push(start_cost(&p, &sol, &s) / T_STAR - 1.0);
+    }
+    println!("errors at six edge positions: {errors:?}");
+    let (lo, hi) = errors
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &e| {
+            (a.min(e), b.max(e))
+        });
+    assert!(lo > 0.0 && hi < 0.002, "{errors:?}");
+    assert!(
+        hi - lo < 0.3 * hi,
+        "spread {:.4}% of an error of {:.4}%",
+        (hi - lo) * 100.0,
+        hi * 100.0
+    );
+}

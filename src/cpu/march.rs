@@ -136,7 +136,13 @@ impl MarchInputs<'_> {
         if !(x >= 0.0 && x <= (self.grid.nd - 1) as f32) {
             return f32::INFINITY;
         }
-        let j = (x as u32).min(self.grid.nd - 2); // x >= 0: truncation is floor
+        let mut j = (x as u32).min(self.grid.nd - 2); // x >= 0: truncation is floor
+                                                      // Rounding of x may put v a hair outside its cell; the cell must hold v.
+        if j > 0 && v < self.theta_dot(j) {
+            j -= 1;
+        } else if j + 2 < self.grid.nd && v > self.theta_dot(j + 1) {
+            j += 1;
+        }
         let c = c as u32;
         let (mut va, mut value_a) = (self.theta_dot(j), state.value(c, j));
         let (mut vb, mut value_b) = (self.theta_dot(j + 1), state.value(c, j + 1));
@@ -407,9 +413,11 @@ impl MarchInputs<'_> {
             if unchanged(j, v0, lower, upper) {
                 continue;
             }
+            // Beyond the column's own exact edge every control overshoots the reachable set.
+            let beyond_edge = v0 > rim_i.edge_pos || v0 < rim_i.edge_neg;
             let (value, policy) = if in_goal(self.dp, theta, v0) {
                 (0.0, NO_CONTROL)
-            } else if lower.is_nan() {
+            } else if lower.is_nan() || beyond_edge {
                 (f32::INFINITY, NO_CONTROL)
             } else {
                 self.backup(state, i, &rims, v0, lower, upper)
@@ -436,7 +444,7 @@ pub fn half_step(column: u32, half: u32, first_positive: u32, nd: u32) -> MarchS
 }
 
 /// Rows per block dealt to one march worker.
-const ROW_BLOCK: u32 = 16;
+const ROW_BLOCK: u32 = 64;
 
 /// The march's outputs, column-major.
 #[derive(Clone, Debug)]
