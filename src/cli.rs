@@ -156,6 +156,34 @@ pub fn write_field<T: npy::NpyElement>(
     out.write(name, |w| npy::write(w, &[grid.nd(), grid.nt()], data))
 }
 
+/// Writes an `(ND, NT)` field given node by node, `at(i, j)`, in bands of 64 rows (no full copy
+/// in memory). Within a band `at` is called column by column, so a column-major source is read
+/// contiguously.
+pub fn write_field_with<T: npy::NpyElement + Default>(
+    out: &mut Staged,
+    name: &str,
+    grid: &Grid,
+    at: impl Fn(usize, usize) -> T,
+) -> Result<()> {
+    const BAND: usize = 64;
+    let (nt, nd) = (grid.nt(), grid.nd());
+    out.write(name, |w| {
+        use std::io::Write;
+        w.write_all(&npy::header::<T>(&[nd, nt]))?;
+        let mut band = vec![T::default(); BAND * nt];
+        for j0 in (0..nd).step_by(BAND) {
+            let rows = BAND.min(nd - j0);
+            for i in 0..nt {
+                for r in 0..rows {
+                    band[r * nt + i] = at(i, j0 + r);
+                }
+            }
+            w.write_all(bytemuck::cast_slice(&band[..rows * nt]))?;
+        }
+        Ok(())
+    })
+}
+
 fn finite_or_null(x: f64) -> Value {
     if x.is_finite() {
         json!(x)
@@ -389,7 +417,7 @@ pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
     let field = backend.cone_field(&model, &grid)?;
     let t_cone = t.elapsed().as_secs_f64();
 
-    let mut problem = Problem::tipping(&scenario, &model, &field)?;
+    let (mut problem, feasible) = Problem::tipping_owned(&scenario, &model, field)?;
     problem.dp.dt = options.dt.unwrap_or(0.0);
     let t = Instant::now();
     let mut progress = Progress::new(common.quiet);
@@ -404,8 +432,6 @@ pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
     let t_rollout = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    let value = solution.value_row_major(&problem);
-    let policy = solution.policy_theta_ddot(&problem);
     let subtitle = format!(
         "{} on {}x{} ({}): V(start) = {}, {} pass{}",
         match options.method {
@@ -421,8 +447,8 @@ pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
     );
     let png = plot::cost_to_go::render(&plot::cost_to_go::CostToGoFigure {
         grid: &grid,
-        value: &value,
-        feasible: &field.feasible,
+        value: &solution.value,
+        feasible: &feasible,
         rollout: &rollout,
         scenario: &scenario,
         subtitle,
@@ -431,8 +457,13 @@ pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
 
     let t = Instant::now();
     let mut out = Staged::new(&common.out)?;
-    write_field(&mut out, "cost_to_go.npy", &grid, &value)?;
-    write_field(&mut out, "policy.npy", &grid, &policy)?;
+    let nd = grid.nd();
+    write_field_with(&mut out, "cost_to_go.npy", &grid, |i, j| {
+        solution.value[i * nd + j]
+    })?;
+    write_field_with(&mut out, "policy.npy", &grid, |i, j| {
+        solution.theta_ddot(&problem, i * nd + j)
+    })?;
     out.write("trajectory.csv", |w| {
         use std::io::Write;
         writeln!(w, "t,theta,theta_dot,theta_ddot")?;

@@ -94,6 +94,37 @@ impl Problem {
         Ok(problem)
     }
 
+    /// [`Problem::tipping`], consuming the field so its row-major bounds are freed as soon as
+    /// they are transposed; returns the feasibility flags (row-major) with the problem.
+    pub fn tipping_owned(
+        scenario: &Scenario,
+        model: &TippingModel,
+        field: ConeField,
+    ) -> Result<(Problem, Vec<u8>)> {
+        let ConeField {
+            grid,
+            lower,
+            upper,
+            feasible,
+        } = field;
+        let lower_cm = to_column_major(&grid, &lower);
+        drop(lower);
+        let upper_cm = to_column_major(&grid, &upper);
+        drop(upper);
+        let problem = Problem {
+            cone: cone_params(model),
+            grid,
+            grid_params: grid_params(&grid, 0, grid.nd()),
+            dp: dp_params(scenario),
+            radial: radial_table(model, &grid),
+            lower: lower_cm,
+            upper: upper_cm,
+            corner_angle: model.corner_angle,
+        };
+        problem.check_goal_covers_a_node()?;
+        Ok((problem, feasible))
+    }
+
     /// The double integrator `θ̈ = u`, `|u| <= accel`, on `grid`, with the scenario's goal form.
     pub fn double_integrator(
         grid: Grid,
@@ -199,6 +230,19 @@ pub struct Solution {
 }
 
 impl Solution {
+    /// The chosen θ̈ (rad/s², NaN where none) at column-major node `c`.
+    pub fn theta_ddot(&self, problem: &Problem, c: usize) -> f32 {
+        match self.policy[c] {
+            NO_CONTROL => f32::NAN,
+            k => crate::cpu::common::control(
+                problem.lower[c],
+                problem.upper[c],
+                k,
+                problem.dp.controls,
+            ),
+        }
+    }
+
     /// The chosen θ̈ per node (rad/s², NaN where none), row-major `(ND, NT)` as policy.npy holds it.
     pub fn policy_theta_ddot(&self, problem: &Problem) -> Vec<f32> {
         let k_max = problem.dp.controls;
@@ -236,9 +280,10 @@ impl MarchState for SolutionState<'_> {
     }
 }
 
-/// Bytes of host memory per node a solve holds besides the cone field: L and U again
-/// (column-major), the value, the policy index, and the two output arrays while they are written.
-pub const SOLVE_BYTES_PER_NODE: usize = 4 + 4 + 4 + 4 + 4 + 4;
+/// Bytes of host memory per node a solve holds at its peak besides the feasibility flags: L and U
+/// (column-major, the row-major copies freed), the value and the policy index. Outputs are
+/// written row by row from these, with no full copy.
+pub const SOLVE_BYTES_PER_NODE: usize = 4 + 4 + 4 + 4;
 
 /// How a solve runs.
 #[derive(Clone, Copy, Debug, PartialEq)]

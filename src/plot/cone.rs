@@ -64,7 +64,8 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
         theta: grid.theta.min..grid.theta.max,
         theta_dot: grid.theta_dot.min..grid.theta_dot.max,
     };
-    pixels.raster(root, grid, |k, px, py| {
+    pixels.raster(root, grid, |(i, j), px, py| {
+        let k = grid.index(i, j);
         if field.feasible[k] == 0 {
             infeasible_colour(px, py)
         } else {

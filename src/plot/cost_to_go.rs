@@ -19,9 +19,9 @@ pub const SIZE: (u32, u32) = (1200, 820);
 pub struct CostToGoFigure<'a> {
     /// The grid.
     pub grid: &'a Grid,
-    /// Cost-to-go, s, row-major `(ND, NT)` (+inf: unreachable).
+    /// Cost-to-go, s, column-major (`value[i · ND + j]`, as the solvers hold it; +inf: unreachable).
     pub value: &'a [f32],
-    /// 1 where rolling contact can be kept.
+    /// 1 where rolling contact can be kept, row-major `(ND, NT)`.
     pub feasible: &'a [u8],
     /// The feedback rollout from the start.
     pub rollout: &'a Rollout,
@@ -75,11 +75,12 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
         theta: grid.theta.min..grid.theta.max,
         theta_dot: grid.theta_dot.min..grid.theta_dot.max,
     };
-    pixels.raster(root, grid, |k, px, py| {
-        if f.feasible[k] == 0 {
+    let value = |i: usize, j: usize| f.value[i * grid.nd() + j];
+    pixels.raster(root, grid, |(i, j), px, py| {
+        if f.feasible[grid.index(i, j)] == 0 {
             infeasible_colour(px, py)
-        } else if f.value[k].is_finite() {
-            viridis(f.value[k] as f64 * 1e3 / cap_ms)
+        } else if value(i, j).is_finite() {
+            viridis(value(i, j) as f64 * 1e3 / cap_ms)
         } else {
             RGBColor(238, 238, 238)
         }
@@ -99,7 +100,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
     let mut level = step_ms;
     let mut labels = Vec::new();
     while level <= cap_ms * 1.0001 {
-        let segments = contour(grid, f.value, (level * 1e-3) as f32, stride);
+        let segments = contour(grid, value, (level * 1e-3) as f32, stride);
         for &(a, b) in &segments {
             root.draw(&PathElement::new(
                 vec![pixels.pixel(a.0, a.1), pixels.pixel(b.0, b.1)],

@@ -146,13 +146,18 @@ impl PhasePixels {
         (self.y.end - self.y.start) as f64
     }
 
-    /// Paints every pixel with `colour(node)` of the grid node nearest its centre.
-    pub fn raster(&self, area: &Area, grid: &Grid, colour: impl Fn(usize, i32, i32) -> RGBColor) {
+    /// Paints every pixel with `colour((i, j), px, py)` of the grid node nearest its centre.
+    pub fn raster(
+        &self,
+        area: &Area,
+        grid: &Grid,
+        colour: impl Fn((usize, usize), i32, i32) -> RGBColor,
+    ) {
         for py in self.y.clone() {
             for px in self.x.clone() {
                 let (theta, theta_dot) = self.state(px, py);
-                let (i, j) = grid.nearest([theta, theta_dot]);
-                let _ = area.draw_pixel((px, py), &colour(grid.index(i, j), px, py));
+                let node = grid.nearest([theta, theta_dot]);
+                let _ = area.draw_pixel((px, py), &colour(node, px, py));
             }
         }
     }
@@ -199,12 +204,16 @@ pub const THETA_LABEL: &str = "block angle  θ  (rad)";
 /// A contour segment between two states `(θ, θ̇)`.
 pub type Segment = ((f64, f64), (f64, f64));
 
-/// Marching squares: the segments where the row-major `(ND, NT)` field crosses `level`, on every
+/// Marching squares: the segments where the field `at(i, j)` crosses `level`, on every
 /// `stride`-th node (cells with a non-finite corner are skipped).
-pub fn contour(grid: &Grid, field: &[f32], level: f32, stride: usize) -> Vec<Segment> {
+pub fn contour(
+    grid: &Grid,
+    at: impl Fn(usize, usize) -> f32,
+    level: f32,
+    stride: usize,
+) -> Vec<Segment> {
     let mut out = Vec::new();
     let (nt, nd) = (grid.nt(), grid.nd());
-    let at = |i: usize, j: usize| field[grid.index(i, j)];
     let mut j = 0;
     while j + stride < nd {
         let mut i = 0;
