@@ -57,7 +57,7 @@ fn solve(c: &mut Criterion) {
         &Backend::Cpu,
         "cpu",
         Method::March,
-        &[1024, 4096],
+        &[256, 1024, 4096],
     );
     run(
         c,

@@ -125,10 +125,10 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
         .map_err(err)?
         .label("allowed directions (dθ/dt, θ'') of motion")
         .legend(|(x, y)| {
-            Polygon::new(
-                vec![(x, y), (x + 16, y - 7), (x + 16, y + 7)],
-                WHITE.filled(),
-            )
+            let fan = vec![(0, 0), (16, -7), (16, 7)];
+            EmptyElement::at((x, y))
+                + Polygon::new(fan.clone(), WHITE.filled())
+                + PathElement::new([fan, vec![(0, 0)]].concat(), BLACK.stroke_width(1))
         });
     chart
         .configure_series_labels()

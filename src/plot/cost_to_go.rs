@@ -213,7 +213,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
         });
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
+        .position(SeriesLabelPosition::LowerLeft)
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .label_font((FONT, 15))
