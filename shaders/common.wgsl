@@ -136,8 +136,10 @@ fn inf_f32() -> f32 {
     return bitcast<f32>(0x7f800000u);
 }
 
+// The ends are exactly lower and upper (the exact edges are computed with them).
 fn control(lower: f32, upper: f32, k: u32, controls: u32) -> f32 {
-    return lower + (upper - lower) * (f32(k) / f32(controls - 1u));
+    let t = f32(k) / f32(controls - 1u);
+    return lower * (1.0 - t) + upper * t;
 }
 
 // 2 dθ / (speed0 + speed1): the time to cover dθ while the speed changes linearly in time.

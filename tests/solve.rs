@@ -341,3 +341,36 @@ fn march_error_does_not_depend_on_where_the_edge_falls() {
         hi * 100.0
     );
 }
+
+/// The reachable set must not depend on the node count's parity or size: its area (as a fraction
+/// of the feasible area) at 256², 257², 512² and 513² agrees to within 1.5%. (Rounding in the
+/// braking control once made the leftward edge's value +inf at even sizes only, and the
+/// conservative interpolation next to it then eroded the reachable set by a cell per column: at
+/// 1024² it ended at θ̇ = −9 rad/s instead of −15.)
+#[test]
+fn reachable_set_does_not_depend_on_the_grid() {
+    let mut fractions = Vec::new();
+    for n in [256, 257, 512, 513] {
+        let s = sized(n);
+        let model = TippingModel::new(&s);
+        let grid = Grid::new(&s);
+        let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+        let (_, sol) = solve(&Backend::Cpu, &s, Method::March);
+        let feasible = field.feasible.iter().filter(|&&f| f == 1).count() as f64;
+        let reached = sol.value.iter().filter(|v| v.is_finite()).count() as f64;
+        let negative_edge = sol.rims[grid.theta.nearest(0.8)].edge_neg;
+        println!(
+            "{n}²: reachable fraction {:.4}, leftward edge at θ = 0.8: {negative_edge:.3} rad/s",
+            reached / feasible
+        );
+        assert!(sol
+            .rims
+            .iter()
+            .all(|r| r.edge_neg == 0.0 || r.edge_neg_value.is_finite()));
+        fractions.push(reached / feasible);
+    }
+    let (lo, hi) = fractions
+        .iter()
+        .fold((1.0f64, 0.0f64), |(a, b), &f| (a.min(f), b.max(f)));
+    assert!(hi / lo - 1.0 < 0.015, "{fractions:?}");
+}

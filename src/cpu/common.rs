@@ -197,9 +197,11 @@ pub struct Landing {
     pub time: f32,
 }
 
-/// Control `k` of `controls` spread evenly over `[lower, upper]`, rad/s².
+/// Control `k` of `controls` spread evenly over `[lower, upper]`, rad/s². Written so that the
+/// ends are exactly `lower` and `upper` (the exact edges are computed with them).
 pub fn control(lower: f32, upper: f32, k: u32, controls: u32) -> f32 {
-    lower + (upper - lower) * (k as f32 / (controls - 1) as f32)
+    let t = k as f32 / (controls - 1) as f32;
+    lower * (1.0 - t) + upper * t
 }
 
 /// The stage time: covering `dtheta` (rad) while the speed goes linearly in time from `speed0`
