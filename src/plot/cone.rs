@@ -2,7 +2,7 @@
 //! hatched, and a lattice of wedges showing the allowed tangent directions (the paper's Fig. 1(ii)).
 
 use super::{
-    colour_bar, infeasible_colour, plot_error, render_png, viridis, Area, PhasePixels, FONT,
+    colour_bar, infeasible_colour, plot_error, render_png, short, viridis, Area, PhasePixels, FONT,
 };
 use crate::cone::ConeField;
 use crate::error::Result;
@@ -39,12 +39,12 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
 
     let title = format!(
         "Feasible tangent cone, θ'' ∈ [L, U]:  l = {} m, w = {} m, μ = {}, a = ({}, {}) m/s², g = {} m/s²",
-        scenario.block.length,
-        scenario.block.width,
-        scenario.contact.friction,
-        scenario.palm.max_accel[0],
-        scenario.palm.max_accel[1],
-        scenario.world.gravity
+        short(scenario.block.length),
+        short(scenario.block.width),
+        short(scenario.contact.friction),
+        short(scenario.palm.max_accel[0]),
+        short(scenario.palm.max_accel[1]),
+        short(scenario.world.gravity)
     );
     let mut chart = ChartBuilder::on(&main)
         .caption(title, (FONT, 20))

@@ -3,8 +3,8 @@
 //! infeasible regions.
 
 use super::{
-    colour_bar, contour, infeasible_colour, nice_step, plot_error, render_png, viridis, Area,
-    PhasePixels, FONT,
+    colour_bar, contour, infeasible_colour, nice_step, plot_error, render_png, short, viridis,
+    Area, PhasePixels, FONT,
 };
 use crate::error::Result;
 use crate::grid::Grid;
@@ -55,7 +55,11 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
 
     let title = format!(
         "Time-optimal cost-to-go (ms):  l = {} m, w = {} m, μ = {}, a = ({}, {}) m/s²",
-        s.block.length, s.block.width, s.contact.friction, s.palm.max_accel[0], s.palm.max_accel[1]
+        short(s.block.length),
+        short(s.block.width),
+        short(s.contact.friction),
+        short(s.palm.max_accel[0]),
+        short(s.palm.max_accel[1])
     );
     let mut chart = ChartBuilder::on(&main)
         .caption(title, (FONT, 20))

@@ -90,7 +90,8 @@ pub fn f32_error_scale(model: &TippingModel, theta: f64, theta_dot: f64) -> f64 
 /// The exact continuous-time bang-bang optimum of a tipping scenario, independent of any grid:
 /// full U from the start (RK4 in time, f64 reference model), full L backwards in time from the
 /// goal corner `(θg, θ̇max_goal)`, switching where the two curves meet. Returns (T*, θ, θ̇ at
-/// the switch), or None if a curve loses contact first.
+/// the switch), or None if a curve loses contact first or the full-L arc turns back to θ̇ <= 0
+/// before the curves meet (the one-switch form does not apply).
 pub fn bang_bang_optimum(s: &Scenario) -> Option<(f64, f64, f64)> {
     let model = TippingModel::new(s);
     let dt = 2e-6;
@@ -116,6 +117,11 @@ pub fn bang_bang_optimum(s: &Scenario) -> Option<(f64, f64, f64)> {
         match rk4(x, -1.0, false) {
             Some(y) => x = y,
             None => break,
+        }
+        if x[1] <= 0.0 {
+            // The full-L arc into the corner turns back (L > 0 there: the palm cannot slow the
+            // block down): no single-switch bang-bang reaches the corner from the left.
+            return None;
         }
         t += dt;
         back.push((x[0], x[1], t));
