@@ -136,16 +136,19 @@ impl MarchInputs<'_> {
         if !(x >= 0.0 && x <= (self.grid.nd - 1) as f32) {
             return f32::INFINITY;
         }
-        let mut j = (x as u32).min(self.grid.nd - 2); // x >= 0: truncation is floor
-                                                      // Rounding of x may put v a hair outside its cell; the cell must hold v.
-        if j > 0 && v < self.theta_dot(j) {
+        // x >= 0: truncation is floor.
+        let mut j = (x as u32).min(self.grid.nd - 2);
+        let (mut va, mut vb) = (self.theta_dot(j), self.theta_dot(j + 1));
+        // Rounding of x may put v a hair outside its cell; the cell must hold v.
+        if j > 0 && v < va {
             j -= 1;
-        } else if j + 2 < self.grid.nd && v > self.theta_dot(j + 1) {
+            (va, vb) = (self.theta_dot(j), va);
+        } else if j + 2 < self.grid.nd && v > vb {
             j += 1;
+            (va, vb) = (vb, self.theta_dot(j + 1));
         }
         let c = c as u32;
-        let (mut va, mut value_a) = (self.theta_dot(j), state.value(c, j));
-        let (mut vb, mut value_b) = (self.theta_dot(j + 1), state.value(c, j + 1));
+        let (mut value_a, mut value_b) = (state.value(c, j), state.value(c, j + 1));
         let (node_a, node_b) = (va, vb);
         if v >= 0.0 {
             if va < 0.0 {
@@ -502,7 +505,8 @@ pub fn march(
     let mut value = vec![f32::INFINITY; n];
     let mut policy = vec![NO_CONTROL; n];
     let mut rims = vec![Rim::UNREACHED; nt as usize];
-    for i in 0..nt {
+    // Only the columns at or right of θg hold goal nodes.
+    for i in (0..nt).filter(|&i| inputs.theta(i) >= inputs.dp.goal_theta) {
         for j in 0..nd {
             if in_goal(inputs.dp, inputs.theta(i), inputs.theta_dot(j)) {
                 value[i as usize * nd as usize + j as usize] = 0.0;

@@ -21,6 +21,13 @@ pub fn value_iteration(
     let g = &problem.grid_params;
     let n = problem.grid.len();
     check_fits(gpu, &problem.grid, n as u64 * 4, "value iteration")?;
+    let max_groups = gpu.limits.max_compute_workgroups_per_dimension;
+    if g.nt > max_groups || g.nd.div_ceil(WG_SIZE) > max_groups {
+        return Err(crate::cone::too_large(
+            &problem.grid,
+            format!("value iteration dispatches one workgroup row per column and the GPU allows at most {max_groups}"),
+        ));
+    }
     let stage = gpu.pipeline(&VI_SWEEP);
     let cone = buffers::uniform(gpu, "cone", &problem.cone);
     let grid = buffers::uniform(gpu, "grid", g);
