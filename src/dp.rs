@@ -73,25 +73,13 @@ pub fn to_row_major<T: Copy + Send + Sync, U: Send>(
 }
 
 impl Problem {
-    /// The tipping problem of a scenario over its cone field.
+    /// The tipping problem of a scenario over its cone field (copied; see [`Problem::tipping_owned`]).
     pub fn tipping(
         scenario: &Scenario,
         model: &TippingModel,
         field: &ConeField,
     ) -> Result<Problem> {
-        let grid = field.grid;
-        let problem = Problem {
-            cone: cone_params(model),
-            grid,
-            grid_params: grid_params(&grid, 0, grid.nd()),
-            dp: dp_params(scenario),
-            radial: radial_table(model, &grid),
-            lower: to_column_major(&grid, &field.lower),
-            upper: to_column_major(&grid, &field.upper),
-            corner_angle: model.corner_angle,
-        };
-        problem.check_goal_covers_a_node()?;
-        Ok(problem)
+        Self::tipping_owned(scenario, model, field.clone()).map(|(problem, _)| problem)
     }
 
     /// [`Problem::tipping`], consuming the field so its row-major bounds are freed as soon as

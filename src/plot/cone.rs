@@ -84,42 +84,13 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
 
     draw_wedges(root, field, &pixels)?;
 
-    // The goal set and the start state.
-    let [g0, g1] = scenario.goal.theta_dot;
-    let goal = Rectangle::new(
-        [(scenario.goal.theta_min, g0), (grid.theta.max, g1)],
-        ShapeStyle::from(&RED).stroke_width(3),
-    );
-    chart
-        .draw_series(std::iter::once(goal))
-        .map_err(err)?
-        .label("goal set")
-        .legend(|(x, y)| {
-            Rectangle::new(
-                [(x, y - 6), (x + 16, y + 6)],
-                ShapeStyle::from(&RED).stroke_width(3),
-            )
-        });
-    let [s0, s1] = scenario.start.state;
-    chart
-        .draw_series(std::iter::once(Circle::new(
-            (s0, s1),
-            7,
-            ShapeStyle::from(&RED).filled(),
-        )))
-        .map_err(err)?
-        .label("start")
-        .legend(|(x, y)| Circle::new((x + 8, y), 6, ShapeStyle::from(&RED).filled()));
-    chart
-        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-        .map_err(err)?
-        .label("infeasible: rolling contact is lost")
-        .legend(|(x, y)| {
-            Rectangle::new(
-                [(x, y - 7), (x + 16, y + 7)],
-                RGBColor(175, 175, 175).filled(),
-            )
-        });
+    super::draw_goal_and_start(&mut chart, scenario, grid, "cone.png")?;
+    super::legend_swatch(
+        &mut chart,
+        super::INFEASIBLE_LABEL,
+        super::INFEASIBLE_SWATCH,
+        "cone.png",
+    )?;
     chart
         .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
         .map_err(err)?
@@ -130,14 +101,7 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
                 + Polygon::new(fan.clone(), WHITE.filled())
                 + PathElement::new([fan, vec![(0, 0)]].concat(), BLACK.stroke_width(1))
         });
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperMiddle)
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .label_font((FONT, 15))
-        .draw()
-        .map_err(err)?;
+    super::draw_legend(&mut chart, SeriesLabelPosition::UpperMiddle, "cone.png")?;
 
     colour_bar(&bar, 0.0..width_max, "cone width U − L (rad/s²)")
 }

@@ -12,6 +12,9 @@ use crate::rollout::Rollout;
 use crate::scenario::Scenario;
 use plotters::prelude::*;
 
+/// Colour of feasible states from which the goal cannot be reached.
+const UNREACHABLE: RGBColor = RGBColor(238, 238, 238);
+
 /// Figure size in pixels.
 pub const SIZE: (u32, u32) = (1200, 820);
 
@@ -51,7 +54,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
         let (_, p95, _) = finite.select_nth_unstable_by(k, f32::total_cmp);
         (*p95 as f64 * 1e3).max(1e-3)
     };
-    let step_ms = nice_step(cap_ms, 10.0);
+    let step_ms = nice_step(cap_ms, 12.0);
 
     let title = format!(
         "Time-optimal cost-to-go (ms):  l = {} m, w = {} m, μ = {}, a = ({}, {}) m/s²",
@@ -86,7 +89,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
         } else if value(i, j).is_finite() {
             viridis(value(i, j) as f64 * 1e3 / cap_ms)
         } else {
-            RGBColor(238, 238, 238)
+            UNREACHABLE
         }
     });
     chart
@@ -171,58 +174,20 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
                 RGBColor(255, 80, 40).stroke_width(3),
             )
         });
-    let [g0, g1] = s.goal.theta_dot;
-    chart
-        .draw_series(std::iter::once(Rectangle::new(
-            [(s.goal.theta_min, g0), (grid.theta.max, g1)],
-            ShapeStyle::from(&RED).stroke_width(3),
-        )))
-        .map_err(err)?
-        .label("goal set")
-        .legend(|(x, y)| {
-            Rectangle::new(
-                [(x, y - 6), (x + 16, y + 6)],
-                ShapeStyle::from(&RED).stroke_width(3),
-            )
-        });
-    let [s0, s1] = s.start.state;
-    chart
-        .draw_series(std::iter::once(Circle::new(
-            (s0, s1),
-            7,
-            ShapeStyle::from(&RED).filled(),
-        )))
-        .map_err(err)?
-        .label("start")
-        .legend(|(x, y)| Circle::new((x + 8, y), 6, ShapeStyle::from(&RED).filled()));
-    chart
-        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-        .map_err(err)?
-        .label("feasible, but the goal cannot be reached")
-        .legend(|(x, y)| {
-            Rectangle::new(
-                [(x, y - 7), (x + 16, y + 7)],
-                RGBColor(238, 238, 238).filled(),
-            )
-        });
-    chart
-        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
-        .map_err(err)?
-        .label("infeasible: rolling contact is lost")
-        .legend(|(x, y)| {
-            Rectangle::new(
-                [(x, y - 7), (x + 16, y + 7)],
-                RGBColor(175, 175, 175).filled(),
-            )
-        });
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .label_font((FONT, 15))
-        .draw()
-        .map_err(err)?;
+    super::draw_goal_and_start(&mut chart, s, grid, "cost_to_go.png")?;
+    super::legend_swatch(
+        &mut chart,
+        "feasible, but the goal cannot be reached",
+        UNREACHABLE,
+        "cost_to_go.png",
+    )?;
+    super::legend_swatch(
+        &mut chart,
+        super::INFEASIBLE_LABEL,
+        super::INFEASIBLE_SWATCH,
+        "cost_to_go.png",
+    )?;
+    super::draw_legend(&mut chart, SeriesLabelPosition::LowerLeft, "cost_to_go.png")?;
     root.draw(&Text::new(
         f.subtitle.clone(),
         (90, 44),

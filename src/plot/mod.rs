@@ -274,3 +274,82 @@ pub fn short(x: f64) -> String {
         s
     }
 }
+
+/// A chart over the (θ, θ̇) plane.
+pub type PhaseChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Draws the goal set (a red box to the grid's right edge) and the start (a red dot), with their
+/// legend entries.
+pub fn draw_goal_and_start(
+    chart: &mut PhaseChart,
+    scenario: &crate::scenario::Scenario,
+    grid: &Grid,
+    what: &str,
+) -> Result<()> {
+    let err = |e| plot_error(what, e);
+    let [g0, g1] = scenario.goal.theta_dot;
+    chart
+        .draw_series(std::iter::once(Rectangle::new(
+            [(scenario.goal.theta_min, g0), (grid.theta.max, g1)],
+            ShapeStyle::from(&RED).stroke_width(3),
+        )))
+        .map_err(err)?
+        .label("goal set")
+        .legend(|(x, y)| {
+            Rectangle::new(
+                [(x, y - 6), (x + 16, y + 6)],
+                ShapeStyle::from(&RED).stroke_width(3),
+            )
+        });
+    let [s0, s1] = scenario.start.state;
+    chart
+        .draw_series(std::iter::once(Circle::new(
+            (s0, s1),
+            7,
+            ShapeStyle::from(&RED).filled(),
+        )))
+        .map_err(err)?
+        .label("start")
+        .legend(|(x, y)| Circle::new((x + 8, y), 6, ShapeStyle::from(&RED).filled()));
+    Ok(())
+}
+
+/// A legend entry with a filled square swatch and nothing drawn on the chart.
+pub fn legend_swatch(
+    chart: &mut PhaseChart,
+    label: &str,
+    colour: RGBColor,
+    what: &str,
+) -> Result<()> {
+    chart
+        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+        .map_err(|e| plot_error(what, e))?
+        .label(label)
+        .legend(move |(x, y)| Rectangle::new([(x, y - 7), (x + 16, y + 7)], colour.filled()));
+    Ok(())
+}
+
+/// Draws the legend box at `position`.
+pub fn draw_legend<'a, 'b: 'a>(
+    chart: &mut PhaseChart<'a, 'b>,
+    position: SeriesLabelPosition,
+    what: &str,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font((FONT, 15))
+        .draw()
+        .map_err(|e| plot_error(what, e))
+}
+
+/// Colour of the swatch of the infeasible region in legends.
+pub const INFEASIBLE_SWATCH: RGBColor = RGBColor(175, 175, 175);
+/// Label of the infeasible region in legends.
+pub const INFEASIBLE_LABEL: &str = "infeasible: rolling contact is lost";
