@@ -11,7 +11,7 @@ struct ConeParams {
     half_diag: f32,     // d, m
     accel_gain: f32,    // 3 / (4d), 1/m
     model: u32,         // MODEL_TIPPING or MODEL_DOUBLE_INTEGRATOR
-    _pad1: f32,
+    mirror: u32,        // 1: time-to-come's mirrored problem, bounds [−U, −L]
 }
 
 const MODEL_TIPPING: u32 = 0u;
@@ -110,6 +110,9 @@ fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds 
         let theta_ddot = -cone.accel_gain * dot(normal, poly.v[k]);
         lower = min(lower, theta_ddot);
         upper = max(upper, theta_ddot);
+    }
+    if (cone.mirror == 1u) {
+        return ConeBounds(-upper, -lower, 1u);
     }
     return ConeBounds(lower, upper, 1u);
 }

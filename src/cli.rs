@@ -35,6 +35,24 @@ pub enum Command {
     /// The time-optimal cost-to-go and feedback controller by Bellman backups: cost_to_go.npy,
     /// policy.npy, trajectory.csv, cost_to_go.png, summary.json. The default command.
     Solve(SolveArgs),
+    /// Reachability: time-to-go, time-to-come, the reachable sets and the funnel of trajectories
+    /// within a time budget: time_to_go.npy, time_to_come.npy, funnel.npy, reach.png, summary.json.
+    Reach(ReachArgs),
+}
+
+/// Options of `reach`.
+#[derive(Debug, Args, Clone)]
+pub struct ReachArgs {
+    /// The funnel's time budget T in seconds: states on some start-to-goal trajectory taking at
+    /// most T.
+    #[arg(long, value_name = "SECONDS", conflicts_with = "budget_factor")]
+    pub budget: Option<f64>,
+    /// The budget as a multiple of the optimum T* (default 1.25).
+    #[arg(long, value_name = "K")]
+    pub budget_factor: Option<f64>,
+    /// Solver options.
+    #[command(flatten)]
+    pub solve: SolveArgs,
 }
 
 /// Options of `solve`.
@@ -120,6 +138,7 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Cone) => cone(&cli.common),
         Some(Command::Solve(args)) => solve(&cli.common, &args),
+        Some(Command::Reach(args)) => reach(&cli.common, &args),
         None => solve(&cli.common, &SolveArgs::default()),
     }
 }
@@ -374,9 +393,19 @@ impl Progress {
     }
 }
 
-/// `phasedp solve` (and `phasedp` with no command).
-pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
-    let total = Instant::now();
+/// What `solve` and `reach` set up before they solve: the scenario, the backend, the cone field
+/// turned into a problem.
+struct Prepared {
+    scenario: Scenario,
+    grid: Grid,
+    options: SolveOptions,
+    backend: Backend,
+    problem: Problem,
+    feasible: Vec<u8>,
+    t_cone: f64,
+}
+
+fn prepare(common: &Common, args: &SolveArgs, command: &str, fields: usize) -> Result<Prepared> {
     let scenario = common.scenario()?;
     let model = TippingModel::new(&scenario);
     let grid = Grid::new(&scenario);
@@ -391,34 +420,60 @@ pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
     }
     crate::cone::check_host_memory(
         &grid,
-        crate::cone::HOST_BYTES_PER_NODE + crate::dp::SOLVE_BYTES_PER_NODE,
-        "the solve",
+        crate::cone::HOST_BYTES_PER_NODE + fields * crate::dp::SOLVE_BYTES_PER_NODE,
+        &format!("phasedp {command}"),
     )?;
     let backend = Backend::open(common.backend)?;
+    if !common.quiet {
+        let info = backend.info();
+        eprintln!(
+            "phasedp {command}: grid {}x{}, {:?} on {}{}",
+            grid.nt(),
+            grid.nd(),
+            options.method,
+            info.kind,
+            info.adapter
+                .as_ref()
+                .map(|a| format!(" ({a})"))
+                .unwrap_or_default()
+        );
+    }
+    let t = Instant::now();
+    let field = backend.cone_field(&model, &grid)?;
+    let t_cone = t.elapsed().as_secs_f64();
+    let (mut problem, feasible) = Problem::tipping_owned(&scenario, &model, field)?;
+    problem.dp.dt = options.dt.unwrap_or(0.0);
+    Ok(Prepared {
+        scenario,
+        grid,
+        options,
+        backend,
+        problem,
+        feasible,
+        t_cone,
+    })
+}
+
+/// `phasedp solve` (and `phasedp` with no command).
+pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
+    let total = Instant::now();
+    let Prepared {
+        scenario,
+        grid,
+        options,
+        backend,
+        problem,
+        feasible,
+        t_cone,
+    } = prepare(common, args, "solve", 1)?;
+    let [s_theta, s_theta_dot] = scenario.start.state;
     let say = |line: String| {
         if !common.quiet {
             eprintln!("{line}");
         }
     };
     let info = backend.info();
-    say(format!(
-        "phasedp solve: grid {}x{}, {:?} on {}{}",
-        grid.nt(),
-        grid.nd(),
-        options.method,
-        info.kind,
-        info.adapter
-            .as_ref()
-            .map(|a| format!(" ({a})"))
-            .unwrap_or_default()
-    ));
 
-    let t = Instant::now();
-    let field = backend.cone_field(&model, &grid)?;
-    let t_cone = t.elapsed().as_secs_f64();
-
-    let (mut problem, feasible) = Problem::tipping_owned(&scenario, &model, field)?;
-    problem.dp.dt = options.dt.unwrap_or(0.0);
     let t = Instant::now();
     let mut progress = Progress::new(common.quiet);
     let solution = backend.solve(&problem, &options, |p, r| progress.pass(p, r))?;
@@ -527,6 +582,158 @@ pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
         solution.passes,
         solution.residual,
         if solution.converged { "" } else { ", NOT converged" },
+        common.out.display()
+    ));
+    Ok(())
+}
+
+/// `phasedp reach`.
+pub fn reach(common: &Common, args: &ReachArgs) -> Result<()> {
+    let total = Instant::now();
+    let bad = |option: &str, value: f64| Error::InvalidOption {
+        option: option.into(),
+        value: value.to_string(),
+        allowed: "must be a positive, finite number".into(),
+    };
+    if let Some(b) = args.budget.filter(|b| !(b.is_finite() && *b > 0.0)) {
+        return Err(bad("--budget", b));
+    }
+    if let Some(k) = args.budget_factor.filter(|k| !(k.is_finite() && *k > 0.0)) {
+        return Err(bad("--budget-factor", k));
+    }
+    let Prepared {
+        scenario,
+        grid,
+        options,
+        backend,
+        problem,
+        feasible,
+        t_cone,
+    } = prepare(common, &args.solve, "reach", 2)?;
+    // Checked before solving: time-to-come needs the start on the first column.
+    problem.time_to_come(scenario.start.state)?;
+    let say = |line: String| {
+        if !common.quiet {
+            eprintln!("{line}");
+        }
+    };
+    let t = Instant::now();
+    let mut progress = Progress::new(common.quiet);
+    let reach = crate::reach::Reach::solve(
+        &backend,
+        &problem,
+        scenario.start.state,
+        &options,
+        |p, r| progress.pass(p, r),
+    )?;
+    progress.finish();
+    let t_solve = t.elapsed().as_secs_f64();
+
+    let [s_theta, s_theta_dot] = scenario.start.state;
+    let t_star = crate::rollout::choice(&problem, &reach.go, s_theta as f32, s_theta_dot as f32)
+        .map(|c| c.cost as f64)
+        .filter(|c| c.is_finite());
+    let rollout = crate::rollout::rollout_solution(&problem, &reach.go, scenario.start.state);
+    let (budget, factor) = match (args.budget, t_star) {
+        (Some(b), t) => (b, t.map(|t| b / t)),
+        (None, Some(t)) => {
+            let k = args.budget_factor.unwrap_or(1.25);
+            (k * t, Some(k))
+        }
+        (None, None) => (0.0, None),
+    };
+    let areas = reach.areas(&feasible, budget);
+
+    let t = Instant::now();
+    let subtitle = format!(
+        "{}x{}: T* = {}, budget {:.2} ms{}; funnel {:.2}% of the feasible area",
+        grid.nt(),
+        grid.nd(),
+        t_star.map_or("unreachable".into(), |t| format!("{:.2} ms", t * 1e3)),
+        budget * 1e3,
+        factor.map_or(String::new(), |k| format!(" ({k:.3} T*)")),
+        areas.funnel.fraction_of_feasible * 100.0
+    );
+    let png = plot::reach::render(&plot::reach::ReachFigure {
+        reach: &reach,
+        feasible: &feasible,
+        rollout: &rollout,
+        scenario: &scenario,
+        budget,
+        subtitle,
+    })?;
+    let t_render = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let mut out = Staged::new(&common.out)?;
+    let nd = grid.nd();
+    write_field_with(&mut out, "time_to_go.npy", &grid, |i, j| {
+        reach.time_to_go[i * nd + j]
+    })?;
+    write_field_with(&mut out, "time_to_come.npy", &grid, |i, j| {
+        reach.time_to_come[i * nd + j]
+    })?;
+    write_field_with(&mut out, "funnel.npy", &grid, |i, j| {
+        reach.in_funnel(i * nd + j, budget) as u8
+    })?;
+    out.write_bytes("reach.png", &png)?;
+    let t_write = t.elapsed().as_secs_f64();
+
+    let mut map = summary(
+        "reach",
+        &scenario,
+        &grid,
+        &backend,
+        &[
+            ("cone", t_cone),
+            ("solve", t_solve),
+            ("render", t_render),
+            ("write", t_write),
+            ("total", total.elapsed().as_secs_f64()),
+        ],
+    );
+    map.insert("t_star_s".into(), t_star.map_or(Value::Null, |t| json!(t)));
+    map.insert(
+        "start_cost_s".into(),
+        t_star.map_or(Value::Null, |t| json!(t)),
+    );
+    map.insert("budget_s".into(), json!(budget));
+    map.insert(
+        "budget_factor".into(),
+        factor.map_or(Value::Null, |k| json!(k)),
+    );
+    map.insert("funnel_empty".into(), json!(areas.funnel.nodes == 0));
+    map.insert("areas".into(), json!(areas));
+    map.insert(
+        "solve".into(),
+        json!({
+            "method": options.method,
+            "passes": [reach.go.passes, reach.come.passes],
+            "residual_s": [finite_or_null(reach.go.residual as f64), finite_or_null(reach.come.residual as f64)],
+            "converged": reach.go.converged && reach.come.converged,
+        }),
+    );
+    let text = serde_json::to_string_pretty(&Value::Object(map)).expect("JSON of plain values");
+    out.write_bytes("summary.json", text.as_bytes())?;
+    out.commit()?;
+
+    match t_star {
+        Some(t) if areas.funnel.nodes == 0 => say(format!(
+            "T* = {:.3} ms; the budget {:.3} ms is below what the grid can do: the funnel is empty",
+            t * 1e3,
+            budget * 1e3
+        )),
+        Some(t) => say(format!(
+            "T* = {:.3} ms; funnel within {:.3} ms: {:.4} rad²/s, {:.2}% of the feasible area",
+            t * 1e3,
+            budget * 1e3,
+            areas.funnel.area,
+            areas.funnel.fraction_of_feasible * 100.0
+        )),
+        None => say("the goal cannot be reached from the start: no funnel (t_star_s: null)".into()),
+    }
+    say(format!(
+        "cone {t_cone:.3} s, solve {t_solve:.3} s (both fields), render {t_render:.3} s; wrote 5 files to {}",
         common.out.display()
     ));
     Ok(())

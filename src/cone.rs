@@ -39,7 +39,7 @@ pub fn cone_params(model: &TippingModel) -> ConeParams {
         half_diag: model.half_diag as f32,
         accel_gain: model.accel_gain() as f32,
         model: crate::cpu::common::MODEL_TIPPING,
-        _pad1: 0.0,
+        mirror: 0,
     }
 }
 

@@ -41,6 +41,9 @@ pub struct Problem {
     pub upper: Vec<f32>,
     /// MODEL.md's geometric β (rad), to evaluate the cone between columns (0 for other models).
     pub corner_angle: f64,
+    /// For time-to-come's mirrored problem, `θmin + θmax`: its state θ is the original's
+    /// `θmin + θmax − θ`.
+    pub reflect: Option<f64>,
 }
 
 /// Transposes a row-major `(ND, NT)` field to column-major.
@@ -108,6 +111,7 @@ impl Problem {
             lower: lower_cm,
             upper: upper_cm,
             corner_angle: model.corner_angle,
+            reflect: None,
         };
         problem.check_goal_covers_a_node()?;
         Ok((problem, feasible))
@@ -142,14 +146,67 @@ impl Problem {
             lower: vec![-accel; n],
             upper: vec![accel; n],
             corner_angle: 0.0,
+            reflect: None,
         }
     }
 
     /// `[L, U]` at any state (between columns too), by the same f32 cone clip as the nodes.
     pub fn bounds_at(&self, theta: f32, theta_dot: f32) -> crate::cpu::common::ConeBounds {
-        let (sin, cos) = (theta as f64 + self.corner_angle).sin_cos();
+        let theta = self.reflect.map_or(theta as f64, |r| r - theta as f64);
+        let (sin, cos) = (theta + self.corner_angle).sin_cos();
         let radial = glam::Vec2::new(cos as f32, sin as f32);
         crate::cpu::common::cone_clip(&self.cone, radial, theta_dot)
+    }
+
+    /// Time-to-come as a cost-to-go: the least time from the start set to `(θ, θ̇)` is the
+    /// least time to go from `(θmin + θmax − θ, θ̇)` to the mirrored start set in the system
+    /// reversed in time and reflected in θ, whose bounds are `[−U, −L]` of the original at the
+    /// reflected state. The start set is the start's cell: `θ <= θmin + Δθ` and
+    /// `|θ̇ − θ̇_start| <= Δθ̇`; the start must lie at `θ = θmin`. Column `i` of the result is
+    /// column `NT − 1 − i` of the original grid.
+    pub fn time_to_come(&self, start: [f64; 2]) -> Result<Problem> {
+        let g = &self.grid;
+        if (start[0] - g.theta.min).abs() > 1e-9 * (1.0 + g.theta.min.abs()) {
+            return Err(Error::invalid(
+                "start.state",
+                format!("[{}, {}]", start[0], start[1]),
+                format!(
+                    "time-to-come needs the start at the grid's first column, θ = {} rad",
+                    g.theta.min
+                ),
+            ));
+        }
+        let (nt, nd) = (g.nt(), g.nd());
+        let mut lower = vec![0.0f32; nt * nd];
+        let mut upper = vec![0.0f32; nt * nd];
+        for i in 0..nt {
+            let from = (nt - 1 - i) * nd;
+            for j in 0..nd {
+                lower[i * nd + j] = -self.upper[from + j];
+                upper[i * nd + j] = -self.lower[from + j];
+            }
+        }
+        let mut radial = self.radial.clone();
+        radial.reverse();
+        let mut cone = self.cone;
+        cone.mirror = 1;
+        let mut dp = self.dp;
+        dp.goal_theta = (g.theta.max - g.theta.step()) as f32;
+        dp.goal_theta_dot_lo = (start[1] - g.theta_dot.step()) as f32;
+        dp.goal_theta_dot_hi = (start[1] + g.theta_dot.step()) as f32;
+        let problem = Problem {
+            cone,
+            grid: *g,
+            grid_params: self.grid_params,
+            dp,
+            radial,
+            lower,
+            upper,
+            corner_angle: self.corner_angle,
+            reflect: Some(g.theta.min + g.theta.max),
+        };
+        problem.check_goal_covers_a_node()?;
+        Ok(problem)
     }
 
     /// The march's view of the problem.

@@ -29,6 +29,7 @@ pub mod model;
 pub mod npy;
 pub mod output;
 pub mod plot;
+pub mod reach;
 pub mod rollout;
 pub mod scenario;
 pub mod stages;

@@ -115,7 +115,7 @@ fn twin_cone_clip_exact_on_a_tiny_case() {
         half_diag: 0.75,
         accel_gain: 1.0,
         model: 0,
-        _pad1: 0.0,
+        mirror: 0,
     };
     let b = cpu::common::cone_clip(&params, glam::Vec2::new(0.0, 1.0), 0.0);
     assert_eq!((b.lower, b.upper, b.feasible), (-2.0, 2.0, 1));

@@ -24,8 +24,9 @@ pub struct ConeParams {
     /// [`MODEL_TIPPING`], or [`MODEL_DOUBLE_INTEGRATOR`] (`|u| <= accel_x` everywhere, for tests
     /// of the solvers against closed forms).
     pub model: u32,
-    /// Padding to 16 bytes.
-    pub _pad1: f32,
+    /// 1: the time-reversed, θ-mirrored problem of time-to-come: the bounds at column `i` are
+    /// `[−U, −L]` of the original problem (whose column `NT − 1 − i` the radial table holds).
+    pub mirror: u32,
 }
 const _: () = assert!(std::mem::size_of::<ConeParams>() == 32);
 
@@ -153,6 +154,13 @@ pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds 
         let theta_ddot = -cone.accel_gain * normal.dot(poly.v[k as usize]);
         lower = lower.min(theta_ddot);
         upper = upper.max(theta_ddot);
+    }
+    if cone.mirror == 1 {
+        return ConeBounds {
+            lower: -upper,
+            upper: -lower,
+            feasible: 1,
+        };
     }
     ConeBounds {
         lower,

@@ -3,6 +3,7 @@
 
 pub mod cone;
 pub mod cost_to_go;
+pub mod reach;
 
 use crate::error::{Error, Result};
 use crate::grid::Grid;

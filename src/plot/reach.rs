@@ -1,0 +1,217 @@
+//! `reach.png`: the feasible region, the backward and forward reachable sets and the funnel as
+//! distinct overlays, isochrones of time-to-come, the time-optimal trajectory, start and goal.
+
+use super::{
+    contour, infeasible_colour, nice_step, plot_error, render_png, short, Area, PhasePixels, FONT,
+};
+use crate::error::Result;
+use crate::reach::Reach;
+use crate::rollout::Rollout;
+use crate::scenario::Scenario;
+use plotters::prelude::*;
+
+/// Figure size in pixels.
+pub const SIZE: (u32, u32) = (1200, 820);
+
+const NEITHER: RGBColor = RGBColor(238, 238, 238);
+const BACKWARD: RGBColor = RGBColor(158, 202, 225);
+const FORWARD: RGBColor = RGBColor(253, 190, 133);
+const BOTH: RGBColor = RGBColor(188, 189, 220);
+const FUNNEL: RGBColor = RGBColor(49, 163, 84);
+
+/// What the figure shows.
+pub struct ReachFigure<'a> {
+    /// Both fields.
+    pub reach: &'a Reach,
+    /// Row-major feasibility flags.
+    pub feasible: &'a [u8],
+    /// The time-optimal rollout.
+    pub rollout: &'a Rollout,
+    /// The scenario.
+    pub scenario: &'a Scenario,
+    /// The funnel's budget, s.
+    pub budget: f64,
+    /// A line with the optimum and the budget.
+    pub subtitle: String,
+}
+
+/// Renders `reach.png`.
+pub fn render(figure: &ReachFigure) -> Result<Vec<u8>> {
+    render_png("reach.png", SIZE.0, SIZE.1, |root| draw(root, figure))
+}
+
+fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
+    const WHAT: &str = "reach.png";
+    let err = |e| plot_error(WHAT, e);
+    let r = f.reach;
+    let grid = &r.grid;
+    let s = f.scenario;
+    let nd = grid.nd();
+    let title = format!(
+        "Reachable sets and the funnel of trajectories within {} ms:  μ = {}, a = ({}, {}) m/s²",
+        short(f.budget * 1e3),
+        short(s.contact.friction),
+        short(s.palm.max_accel[0]),
+        short(s.palm.max_accel[1])
+    );
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, (FONT, 20))
+        .margin(12)
+        .margin_right(24)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            grid.theta.min..grid.theta.max,
+            grid.theta_dot.min..grid.theta_dot.max,
+        )
+        .map_err(err)?;
+    let (x, y) = chart.plotting_area().get_pixel_range();
+    let pixels = PhasePixels {
+        x,
+        y,
+        theta: grid.theta.min..grid.theta.max,
+        theta_dot: grid.theta_dot.min..grid.theta_dot.max,
+    };
+    pixels.raster(root, grid, |(i, j), px, py| {
+        let k = i * nd + j;
+        let (go, come) = (r.time_to_go[k].is_finite(), r.time_to_come[k].is_finite());
+        if f.feasible[grid.index(i, j)] == 0 {
+            infeasible_colour(px, py)
+        } else if r.in_funnel(k, f.budget) {
+            FUNNEL
+        } else if go && come {
+            BOTH
+        } else if go {
+            BACKWARD
+        } else if come {
+            FORWARD
+        } else {
+            NEITHER
+        }
+    });
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(super::THETA_LABEL)
+        .y_desc(super::THETA_DOT_LABEL)
+        .label_style((FONT, 15))
+        .axis_desc_style((FONT, 17))
+        .draw()
+        .map_err(err)?;
+
+    // Isochrones of time-to-come, labelled in ms.
+    let come = |i: usize, j: usize| r.time_to_come[i * nd + j];
+    let max_ms = r
+        .time_to_come
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f32, f32::max) as f64
+        * 1e3;
+    let step_ms = nice_step((f.budget * 1e3).max(1e-3), 6.0);
+    let stride = grid.nt().max(grid.nd()).div_ceil(600).max(1);
+    let mut level = step_ms;
+    while level < max_ms {
+        let segments = contour(grid, come, (level * 1e-3) as f32, stride);
+        for &(a, b) in &segments {
+            root.draw(&PathElement::new(
+                vec![pixels.pixel(a.0, a.1), pixels.pixel(b.0, b.1)],
+                RGBColor(90, 50, 0).stroke_width(1),
+            ))
+            .map_err(err)?;
+        }
+        if let Some(&(a, b)) = segments.get(segments.len() / 2) {
+            let (px, py) = pixels.pixel((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0);
+            let text = format!("{level:.0}");
+            let w = 9 * text.len() as i32 + 6;
+            root.draw(&Rectangle::new(
+                [(px - w / 2, py - 9), (px + w / 2, py + 9)],
+                WHITE.mix(0.85).filled(),
+            ))
+            .map_err(err)?;
+            root.draw(&Text::new(
+                text,
+                (px - w / 2 + 3, py - 8),
+                (FONT, 14).into_font().color(&BLACK),
+            ))
+            .map_err(err)?;
+        }
+        level += step_ms;
+    }
+
+    let path: Vec<(f64, f64)> = f
+        .rollout
+        .samples
+        .iter()
+        .map(|p| (p.theta, p.theta_dot))
+        .collect();
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            path.clone(),
+            BLACK.stroke_width(5),
+        )))
+        .map_err(err)?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            path,
+            RGBColor(255, 80, 40).stroke_width(3),
+        )))
+        .map_err(err)?
+        .label("time-optimal trajectory")
+        .legend(|(x, y)| {
+            PathElement::new(
+                vec![(x, y), (x + 18, y)],
+                RGBColor(255, 80, 40).stroke_width(3),
+            )
+        });
+    super::draw_goal_and_start(&mut chart, s, grid, WHAT)?;
+    super::legend_swatch(
+        &mut chart,
+        "funnel: time-to-come + time-to-go within the budget",
+        FUNNEL,
+        WHAT,
+    )?;
+    super::legend_swatch(
+        &mut chart,
+        "reachable from the start and can reach the goal",
+        BOTH,
+        WHAT,
+    )?;
+    super::legend_swatch(
+        &mut chart,
+        "can reach the goal (backward reachable)",
+        BACKWARD,
+        WHAT,
+    )?;
+    super::legend_swatch(
+        &mut chart,
+        "reachable from the start (forward reachable)",
+        FORWARD,
+        WHAT,
+    )?;
+    super::legend_swatch(&mut chart, "feasible, neither", NEITHER, WHAT)?;
+    super::legend_swatch(
+        &mut chart,
+        super::INFEASIBLE_LABEL,
+        super::INFEASIBLE_SWATCH,
+        WHAT,
+    )?;
+    chart
+        .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
+        .map_err(err)?
+        .label("isochrones of time-to-come (ms)")
+        .legend(|(x, y)| {
+            PathElement::new(
+                vec![(x, y), (x + 18, y)],
+                RGBColor(90, 50, 0).stroke_width(1),
+            )
+        });
+    super::draw_legend(&mut chart, SeriesLabelPosition::LowerLeft, WHAT)?;
+    root.draw(&Text::new(
+        f.subtitle.clone(),
+        (90, 44),
+        (FONT, 15).into_font().color(&BLACK),
+    ))
+    .map_err(err)?;
+    Ok(())
+}
