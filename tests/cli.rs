@@ -372,3 +372,96 @@ fn solve_bad_input_exits_2_and_keeps_earlier_output() {
         );
     }
 }
+
+#[test]
+fn reach_writes_every_file_and_reports_an_empty_funnel() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = phasedp(
+        dir.path(),
+        &[
+            "reach",
+            "--grid",
+            "129x129",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--budget-factor",
+            "1.5",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.path().join("out");
+    let s = summary(&out);
+    assert_eq!(s["command"], "reach");
+    let t = s["t_star_s"].as_f64().unwrap();
+    assert!((t / 0.241947 - 1.0).abs() < 0.01);
+    assert!((s["budget_s"].as_f64().unwrap() - 1.5 * t).abs() < 1e-9);
+    assert_eq!(s["funnel_empty"], false);
+    let funnel_fraction = s["areas"]["funnel"]["fraction_of_feasible"]
+        .as_f64()
+        .unwrap();
+    let both = s["areas"]["both"]["fraction_of_feasible"].as_f64().unwrap();
+    assert!(
+        funnel_fraction > 0.05 && funnel_fraction <= both,
+        "{funnel_fraction} {both}"
+    );
+    let (shape, dtype, funnel) = read_npy::<u8>(&out.join("funnel.npy"));
+    assert_eq!((shape, dtype.as_str()), (vec![129, 129], "|u1"));
+    let (_, _, come) = read_npy::<f32>(&out.join("time_to_come.npy"));
+    let (_, _, go) = read_npy::<f32>(&out.join("time_to_go.npy"));
+    let budget = s["budget_s"].as_f64().unwrap();
+    for k in 0..funnel.len() {
+        assert_eq!(
+            funnel[k] == 1,
+            come[k] as f64 + go[k] as f64 <= budget,
+            "node {k}"
+        );
+    }
+    assert_eq!(
+        funnel.iter().filter(|&&f| f == 1).count(),
+        s["areas"]["funnel"]["nodes"].as_u64().unwrap() as usize
+    );
+    let png = image::open(out.join("reach.png")).unwrap().to_rgb8();
+    assert_eq!(png.dimensions(), (1200, 820));
+
+    // A budget below the optimum: an empty funnel, reported, not an error.
+    let o = phasedp(
+        dir.path(),
+        &[
+            "reach",
+            "--grid",
+            "65x65",
+            "--backend",
+            "cpu",
+            "--budget",
+            "0.1",
+            "--out",
+            "tight",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("funnel is empty"));
+    let s = summary(&dir.path().join("tight"));
+    assert_eq!(s["funnel_empty"], true);
+    assert_eq!(s["areas"]["funnel"]["nodes"], 0);
+}
+
+#[test]
+fn reach_bad_input_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["--budget=-1"], "--budget"),
+        (&["--budget-factor", "0"], "--budget-factor"),
+        (&["--budget", "1", "--budget-factor", "2"], "--budget"),
+        (&["--set", "start.state=[0.5, 0]"], "start.state"),
+    ];
+    for (args, key) in cases {
+        let mut all = vec!["reach", "--grid", "33x33", "--backend", "cpu", "--quiet"];
+        all.extend_from_slice(args);
+        let o = phasedp(dir.path(), &all);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(key), "{args:?}: {stderr}");
+        assert!(!dir.path().join("out").exists(), "{args:?} wrote output");
+    }
+}
