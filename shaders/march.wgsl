@@ -178,7 +178,33 @@ fn backup(i: u32, rims: array<Rim, 3>, v0: f32, lo: f32, up: f32) -> Best {
             best = Best(cost, k);
         }
     }
+    // One more: the control that lands exactly on the next column's reachable edge.
+    let u = edge_control(rims, v0, lo, up, grid.theta_step);
+    if (!is_nan(u)) {
+        let cost = stage_cost(i, rims, v0, u);
+        if (cost < best.cost) {
+            best = Best(cost, dp.controls);
+        }
+    }
     return best;
+}
+
+// The control within [lo, up] that takes (θ_i, v0) exactly to the next column's reachable edge
+// in the direction of motion; NaN at θ̇ = 0 or when none lies in the cone.
+fn edge_control(rims: array<Rim, 3>, v0: f32, lo: f32, up: f32, dtheta: f32) -> f32 {
+    var rs = rims;
+    var u = nan_f32();
+    if (v0 > 0.0) {
+        let e = rs[2].edge_pos;
+        u = (e * e - v0 * v0) / (2.0 * dtheta);
+    } else if (v0 < 0.0) {
+        let e = rs[0].edge_neg;
+        u = (v0 * v0 - e * e) / (2.0 * dtheta);
+    }
+    if (u >= lo && u <= up) {
+        return u;
+    }
+    return nan_f32();
 }
 
 fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {

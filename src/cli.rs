@@ -38,6 +38,27 @@ pub enum Command {
     /// Reachability: time-to-go, time-to-come, the reachable sets and the funnel of trajectories
     /// within a time budget: time_to_go.npy, time_to_come.npy, funnel.npy, reach.png, summary.json.
     Reach(ReachArgs),
+    /// Sweep one or two scenario keys over ranges, a solve per point: sweep.csv, sweep.png,
+    /// summary.json. `--shard I/N` runs every N-th point from I; `--merge DIR...` joins shards.
+    Sweep(SweepArgs),
+}
+
+/// Options of `sweep`.
+#[derive(Debug, Args, Clone)]
+pub struct SweepArgs {
+    /// KEY=START:STOP:COUNT (once or twice), e.g. --vary contact.friction=1.2:2.0:17 or
+    /// --vary palm.max_accel.0=8:24:9.
+    #[arg(long, value_name = "KEY=START:STOP:N")]
+    pub vary: Vec<String>,
+    /// Run only the points whose index is I modulo N (0 <= I < N), for job arrays.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Join the sweep.csv files of these shard directories into one table and plot in --out.
+    #[arg(long, value_name = "DIR", num_args = 1..)]
+    pub merge: Vec<PathBuf>,
+    /// Solver options.
+    #[command(flatten)]
+    pub solve: SolveArgs,
 }
 
 /// Options of `reach`.
@@ -139,6 +160,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Cone) => cone(&cli.common),
         Some(Command::Solve(args)) => solve(&cli.common, &args),
         Some(Command::Reach(args)) => reach(&cli.common, &args),
+        Some(Command::Sweep(args)) => sweep(&cli.common, &args),
         None => solve(&cli.common, &SolveArgs::default()),
     }
 }
@@ -737,4 +759,180 @@ pub fn reach(common: &Common, args: &ReachArgs) -> Result<()> {
         common.out.display()
     ));
     Ok(())
+}
+
+/// `phasedp sweep`.
+pub fn sweep(common: &Common, args: &SweepArgs) -> Result<()> {
+    use crate::sweep::{points, run_point, Shard, Vary};
+    let total = Instant::now();
+    if !args.merge.is_empty() {
+        return merge(common, &args.merge);
+    }
+    if args.vary.is_empty() || args.vary.len() > 2 {
+        return Err(Error::InvalidOption {
+            option: "--vary".into(),
+            value: format!("given {} times", args.vary.len()),
+            allowed: "give one or two --vary KEY=START:STOP:COUNT (or --merge DIR...)".into(),
+        });
+    }
+    let varies: Vec<Vary> = args
+        .vary
+        .iter()
+        .map(|v| Vary::parse(v))
+        .collect::<Result<_>>()?;
+    let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
+    let base = common.scenario()?;
+    let grid = Grid::new(&base);
+    let options = args.solve.options(&grid)?;
+    let all = points(&varies);
+    let mine: Vec<_> = all
+        .iter()
+        .filter(|(index, _)| shard.is_none_or(|s| index % s.count == s.index))
+        .collect();
+    // Every point's scenario is checked before any is solved.
+    for (_, values) in &mine {
+        let mut s = base.clone();
+        for (v, &x) in varies.iter().zip(values) {
+            s.set_number(&v.key, x)?;
+        }
+        s.validate()?;
+    }
+    crate::cone::check_host_memory(
+        &grid,
+        crate::cone::HOST_BYTES_PER_NODE + 2 * crate::dp::SOLVE_BYTES_PER_NODE,
+        "phasedp sweep",
+    )?;
+    let backend = Backend::open(common.backend)?;
+    let bar = if common.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let bar = indicatif::ProgressBar::new(mine.len() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "sweep [{elapsed}] {bar:30} {pos}/{len} points, {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    };
+    let mut results = Vec::with_capacity(mine.len());
+    for (index, values) in &mine {
+        let p = run_point(&backend, &base, &varies, *index, values, &options)?;
+        bar.set_message(
+            p.start_cost_s
+                .map_or("unreachable".into(), |t| format!("V = {:.2} ms", t * 1e3)),
+        );
+        bar.inc(1);
+        results.push(p);
+    }
+    bar.finish_and_clear();
+    let keys: Vec<String> = varies.iter().map(|v| v.key.clone()).collect();
+    let t_points = total.elapsed().as_secs_f64();
+    write_sweep(
+        common, &keys, &results, shard, &backend, &base, &grid, t_points, total,
+    )?;
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_sweep(
+    common: &Common,
+    keys: &[String],
+    results: &[crate::sweep::SweepPoint],
+    shard: Option<crate::sweep::Shard>,
+    backend: &Backend,
+    base: &Scenario,
+    grid: &Grid,
+    t_points: f64,
+    total: Instant,
+) -> Result<()> {
+    let t = Instant::now();
+    let reachable = results.iter().filter(|p| p.feasible_from_rest).count();
+    let title = format!(
+        "Sweep of {}: {} points, {} reachable from rest",
+        keys.join(" × "),
+        results.len(),
+        reachable
+    );
+    let png = plot::sweep::render(keys, results, &title)?;
+    let t_render = t.elapsed().as_secs_f64();
+    let mut out = Staged::new(&common.out)?;
+    out.write("sweep.csv", |w| {
+        use std::io::Write;
+        writeln!(w, "{}", crate::sweep::csv_header(keys))?;
+        for p in results {
+            writeln!(w, "{}", crate::sweep::csv_row(p))?;
+        }
+        Ok(())
+    })?;
+    out.write_bytes("sweep.png", &png)?;
+    let mut map = summary(
+        "sweep",
+        base,
+        grid,
+        backend,
+        &[
+            ("points", t_points),
+            ("render", t_render),
+            ("total", total.elapsed().as_secs_f64()),
+        ],
+    );
+    map.insert("keys".into(), json!(keys));
+    map.insert("points".into(), json!(results.len()));
+    map.insert("reachable_from_rest".into(), json!(reachable));
+    map.insert(
+        "shard".into(),
+        shard.map_or(Value::Null, |s| json!({"index": s.index, "count": s.count})),
+    );
+    let text = serde_json::to_string_pretty(&Value::Object(map)).expect("JSON of plain values");
+    out.write_bytes("summary.json", text.as_bytes())?;
+    out.commit()?;
+    if !common.quiet {
+        eprintln!(
+            "{title}; {t_points:.3} s; wrote sweep.csv, sweep.png, summary.json to {}",
+            common.out.display()
+        );
+    }
+    Ok(())
+}
+
+/// `phasedp sweep --merge DIR...`.
+fn merge(common: &Common, dirs: &[PathBuf]) -> Result<()> {
+    let total = Instant::now();
+    let mut keys: Option<Vec<String>> = None;
+    let mut all = Vec::new();
+    for dir in dirs {
+        let path = dir.join("sweep.csv");
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::InvalidOption {
+            option: "--merge".into(),
+            value: dir.display().to_string(),
+            allowed: format!("each directory must hold a sweep.csv written by phasedp sweep ({e})"),
+        })?;
+        let (k, points) = crate::sweep::read_csv(&text, &path.display().to_string())?;
+        if keys.as_ref().is_some_and(|known| *known != k) {
+            return Err(Error::InvalidOption {
+                option: "--merge".into(),
+                value: path.display().to_string(),
+                allowed: "every shard must sweep the same keys".into(),
+            });
+        }
+        keys = Some(k);
+        all.extend(points);
+    }
+    all.sort_by_key(|p| p.index);
+    all.dedup_by_key(|p| p.index);
+    let keys = keys.unwrap_or_default();
+    let base = common.scenario()?;
+    let grid = Grid::new(&base);
+    write_sweep(
+        common,
+        &keys,
+        &all,
+        None,
+        &Backend::Cpu,
+        &base,
+        &grid,
+        0.0,
+        total,
+    )
 }

@@ -18,6 +18,7 @@
 //! ```
 
 pub mod backend;
+pub mod bang_bang;
 pub mod cli;
 pub mod cone;
 pub mod cpu;
@@ -33,5 +34,6 @@ pub mod reach;
 pub mod rollout;
 pub mod scenario;
 pub mod stages;
+pub mod sweep;
 
 pub use error::{Error, Result};

@@ -82,8 +82,39 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
     let c_left = (if on_column { x.round() } else { x.floor() } as i64).clamp(0, g.nt as i64 - 1);
     let theta = if on_column { col(c_left) } else { theta };
     let mut best: Option<Choice> = None;
-    for k in 0..dp.controls {
-        let u = control(bounds.lower, bounds.upper, k, dp.controls);
+    // The K spread controls, then the one that lands on the next column's edge (as the march).
+    let next_column = if v0 > 0.0 {
+        c_left + 1
+    } else if on_column {
+        c_left - 1
+    } else {
+        c_left
+    };
+    let edge_u = if v0 != 0.0 && (0..g.nt as i64).contains(&next_column) {
+        let rim = state.rim(next_column as u32);
+        let dtheta = (col(next_column) - theta).abs();
+        let u = if v0 > 0.0 {
+            (rim.edge_pos * rim.edge_pos - v0 * v0) / (2.0 * dtheta)
+        } else {
+            (v0 * v0 - rim.edge_neg * rim.edge_neg) / (2.0 * dtheta)
+        };
+        if u >= bounds.lower && u <= bounds.upper {
+            u
+        } else {
+            f32::NAN
+        }
+    } else {
+        f32::NAN
+    };
+    for k in 0..=dp.controls {
+        let u = if k < dp.controls {
+            control(bounds.lower, bounds.upper, k, dp.controls)
+        } else {
+            edge_u
+        };
+        if u.is_nan() {
+            continue;
+        }
         let right = v0 > 0.0 || (v0 == 0.0 && u > 0.0);
         let target = if right {
             c_left + 1

@@ -235,6 +235,30 @@ impl Scenario {
         Ok(())
     }
 
+    /// Sets a number by dotted key; `KEY.0` / `KEY.1` address one element of a pair
+    /// (`palm.max_accel.0` is a1). For sweeps.
+    pub fn set_number(&mut self, key: &str, value: f64) -> Result<()> {
+        if let Some((base, index)) = key.rsplit_once('.').filter(|(_, i)| *i == "0" || *i == "1") {
+            let mut pair = match base {
+                "palm.max_accel" => self.palm.max_accel,
+                "start.state" => self.start.state,
+                "goal.theta_dot" => self.goal.theta_dot,
+                "grid.theta" => self.grid.theta,
+                "grid.theta_dot" => self.grid.theta_dot,
+                _ => {
+                    return Err(Error::UnknownKey {
+                        key: key.to_string(),
+                        known: "a pair key with .0 or .1: palm.max_accel, start.state, goal.theta_dot, grid.theta, grid.theta_dot".into(),
+                    })
+                }
+            };
+            pair[(index == "1") as usize] = value;
+            let array = toml::Value::Array(pair.iter().map(|&x| toml::Value::Float(x)).collect());
+            return self.set(base, &array);
+        }
+        self.set(key, &toml::Value::Float(value))
+    }
+
     /// Checks every range rule; the first violation is returned, naming its key.
     pub fn validate(&self) -> Result<()> {
         positive("block.length", self.block.length)?;

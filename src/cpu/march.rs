@@ -249,6 +249,16 @@ impl MarchInputs<'_> {
                 best = (cost, k);
             }
         }
+        // One more: the control that lands exactly on the next column's reachable edge. Where the
+        // window between reversing and overshooting is narrower than the spacing of the K
+        // controls (a weak brake, a fine grid), it is the only one that gets through.
+        let u = edge_control(rims, v0, lower, upper, self.grid.theta_step);
+        if !u.is_nan() {
+            let (cost, _) = self.stage_cost(state, i, rims, v0, u);
+            if cost < best.0 {
+                best = (cost, self.dp.controls);
+            }
+        }
         best
     }
 
@@ -443,6 +453,27 @@ pub fn half_step(column: u32, half: u32, first_positive: u32, nd: u32) -> MarchS
         half,
         row_start,
         rows: end - row_start,
+    }
+}
+
+/// The control (rad/s², within `[lower, upper]`) that takes `(θ_i, v0)` exactly to the reachable
+/// edge of the next column in the direction of motion (`rims[2].edge_pos` moving right,
+/// `rims[0].edge_neg` moving left); NaN at θ̇ = 0 or when no such control lies in the cone.
+/// Policy index K (one past the spread controls) stands for it.
+pub fn edge_control(rims: &[Rim; 3], v0: f32, lower: f32, upper: f32, dtheta: f32) -> f32 {
+    let u = if v0 > 0.0 {
+        let e = rims[2].edge_pos;
+        (e * e - v0 * v0) / (2.0 * dtheta)
+    } else if v0 < 0.0 {
+        let e = rims[0].edge_neg;
+        (v0 * v0 - e * e) / (2.0 * dtheta)
+    } else {
+        f32::NAN
+    };
+    if u >= lower && u <= upper {
+        u
+    } else {
+        f32::NAN
     }
 }
 

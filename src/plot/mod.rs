@@ -4,6 +4,7 @@
 pub mod cone;
 pub mod cost_to_go;
 pub mod reach;
+pub mod sweep;
 
 use crate::error::{Error, Result};
 use crate::grid::Grid;
