@@ -123,9 +123,8 @@ impl Backend {
         check_host_memory(&problem.grid, crate::dp::SOLVE_BYTES_PER_NODE, "the solve")?;
         match (self, options.method) {
             (Backend::Cpu, Method::March) => {
-                let threads = std::env::var("PHASEDP_THREADS")
-                    .ok()
-                    .and_then(|t| t.parse().ok())
+                let threads = options
+                    .threads
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
                 let out = cpu::march::march(
                     &problem.march_inputs(),

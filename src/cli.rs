@@ -372,6 +372,7 @@ impl SolveArgs {
                 self.dt
                     .map_or_else(|| crate::dp::default_dt(grid), |d| d as f32),
             ),
+            threads: None,
         })
     }
 }
@@ -815,16 +816,34 @@ pub fn sweep(common: &Common, args: &SweepArgs) -> Result<()> {
         );
         bar
     };
-    let mut results = Vec::with_capacity(mine.len());
-    for (index, values) in &mine {
-        let p = run_point(&backend, &base, &varies, *index, values, &options)?;
+    let run = |(index, values): &&(usize, Vec<f64>), options: &SolveOptions| {
+        let p = run_point(&backend, &base, &varies, *index, values, options)?;
         bar.set_message(
             p.start_cost_s
                 .map_or("unreachable".into(), |t| format!("V = {:.2} ms", t * 1e3)),
         );
         bar.inc(1);
-        results.push(p);
-    }
+        Ok(p)
+    };
+    // On the CPU the points run side by side, one march thread each: the march scales to two
+    // threads only ~1.5x, whole points scale fully. On a GPU they run one after another.
+    let mut results: Vec<crate::sweep::SweepPoint> = match backend {
+        Backend::Cpu => {
+            use rayon::prelude::*;
+            let one = SolveOptions {
+                threads: Some(1),
+                ..options
+            };
+            mine.par_iter()
+                .map(|p| run(p, &one))
+                .collect::<Result<_>>()?
+        }
+        Backend::Gpu(_) => mine
+            .iter()
+            .map(|p| run(p, &options))
+            .collect::<Result<_>>()?,
+    };
+    results.sort_by_key(|p| p.index);
     bar.finish_and_clear();
     let keys: Vec<String> = varies.iter().map(|v| v.key.clone()).collect();
     let t_points = total.elapsed().as_secs_f64();

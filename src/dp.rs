@@ -341,6 +341,9 @@ pub struct SolveOptions {
     pub max_passes: u32,
     /// Value iteration's time step, s (None: the default rule of [`default_dt`]).
     pub dt: Option<f32>,
+    /// Worker threads of the CPU march (None: every core; a sweep runs points side by side on
+    /// one thread each instead).
+    pub threads: Option<usize>,
 }
 
 impl Default for SolveOptions {
@@ -350,6 +353,7 @@ impl Default for SolveOptions {
             tolerance: 1e-7,
             max_passes: 50,
             dt: None,
+            threads: None,
         }
     }
 }
