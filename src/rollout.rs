@@ -90,19 +90,10 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
     } else {
         c_left
     };
-    let edge_u = if v0 != 0.0 && (0..g.nt as i64).contains(&next_column) {
+    let edge_u = if (0..g.nt as i64).contains(&next_column) {
         let rim = state.rim(next_column as u32);
         let dtheta = (col(next_column) - theta).abs();
-        let u = if v0 > 0.0 {
-            (rim.edge_pos * rim.edge_pos - v0 * v0) / (2.0 * dtheta)
-        } else {
-            (v0 * v0 - rim.edge_neg * rim.edge_neg) / (2.0 * dtheta)
-        };
-        if u >= bounds.lower && u <= bounds.upper {
-            u
-        } else {
-            f32::NAN
-        }
+        crate::cpu::march::edge_control(&[rim; 3], v0, bounds.lower, bounds.upper, dtheta)
     } else {
         f32::NAN
     };

@@ -85,8 +85,8 @@ fn march_converges_to_the_exact_optimum() {
 /// Random feasible scenarios: the march against each one's own exact bang-bang optimum. The
 /// error falls at first order overall, but with a constant and a regularity that depend on the
 /// scenario (l/w = 2.7, a2/g = 0.83: +2.6%, +1.4%, +0.72%, +0.37% at 257², 513², 1025², 2049²;
-/// l/w = 0.86, a2/g = 0.87, a1 = 1.9 m/s²: +0.59%, +0.52%, +0.10%, +0.06%), so we assert that it
-/// is below 2.5% at 513² and does not grow from 257² to 513².
+/// l/w = 0.86, a2/g = 0.87, a1 = 1.9 m/s²: +0.59%, +0.52%, +0.10%, +0.06%), so we compare two
+/// grids four times apart: below 1.5% at 1025², and at most 0.75 of the error at 257².
 #[test]
 fn march_converges_to_bang_bang_on_random_scenarios() {
     let mut rng = common::rng();
@@ -101,7 +101,7 @@ fn march_converges_to_bang_bang_on_random_scenarios() {
             continue;
         }
         let mut errors = Vec::new();
-        for n in [257, 513] {
+        for n in [257, 1025] {
             s.grid.size = [n, n];
             let (p, sol) = solve(&Backend::Cpu, &s, Method::March);
             errors.push(start_cost(&p, &sol, &s) / t_star - 1.0);
@@ -110,8 +110,11 @@ fn march_converges_to_bang_bang_on_random_scenarios() {
             "scenario l {:.4} w {:.4} μ {:.3} a {:?} g {:.3}: T* {t_star:.5}, errors {errors:?}",
             s.block.length, s.block.width, s.contact.friction, s.palm.max_accel, s.world.gravity
         );
-        assert!(errors[1].abs() < 0.025, "{errors:?}");
-        assert!(errors[1].abs() <= errors[0].abs() + 1e-4, "{errors:?}");
+        assert!(errors[1].abs() < 0.015, "{errors:?}");
+        assert!(
+            errors[1].abs() <= 0.75 * errors[0].abs() + 1e-4,
+            "{errors:?}"
+        );
         checked += 1;
     }
 }

@@ -2,7 +2,7 @@
 //! hatched, and a lattice of wedges showing the allowed tangent directions (the paper's Fig. 1(ii)).
 
 use super::{
-    colour_bar, infeasible_colour, plot_error, render_png, short, viridis, Area, PhasePixels, FONT,
+    colour_bar, infeasible_colour, plot_error, render_png, short, viridis, Area, PhasePixels,
 };
 use crate::cone::ConeField;
 use crate::error::Result;
@@ -46,24 +46,7 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
         short(scenario.palm.max_accel[1]),
         short(scenario.world.gravity)
     );
-    let mut chart = ChartBuilder::on(&main)
-        .caption(title, (FONT, 20))
-        .margin(12)
-        .margin_right(20)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d(
-            grid.theta.min..grid.theta.max,
-            grid.theta_dot.min..grid.theta_dot.max,
-        )
-        .map_err(err)?;
-    let (x, y) = chart.plotting_area().get_pixel_range();
-    let pixels = PhasePixels {
-        x,
-        y,
-        theta: grid.theta.min..grid.theta.max,
-        theta_dot: grid.theta_dot.min..grid.theta_dot.max,
-    };
+    let (mut chart, pixels) = super::phase_chart(&main, grid, &title, "cone.png")?;
     pixels.raster(root, grid, |(i, j), px, py| {
         let k = grid.index(i, j);
         if field.feasible[k] == 0 {
@@ -72,15 +55,7 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
             viridis((field.upper[k] - field.lower[k]) as f64 / width_max)
         }
     });
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc(super::THETA_LABEL)
-        .y_desc(super::THETA_DOT_LABEL)
-        .label_style((FONT, 15))
-        .axis_desc_style((FONT, 17))
-        .draw()
-        .map_err(err)?;
+    super::draw_phase_axes(&mut chart, "cone.png")?;
 
     draw_wedges(root, field, &pixels)?;
 

@@ -4,7 +4,7 @@
 
 use super::{
     colour_bar, contour, infeasible_colour, nice_step, plot_error, render_png, short, viridis,
-    Area, PhasePixels, FONT,
+    Area, FONT,
 };
 use crate::error::Result;
 use crate::grid::Grid;
@@ -64,24 +64,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
         short(s.palm.max_accel[0]),
         short(s.palm.max_accel[1])
     );
-    let mut chart = ChartBuilder::on(&main)
-        .caption(title, (FONT, 20))
-        .margin(12)
-        .margin_right(20)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d(
-            grid.theta.min..grid.theta.max,
-            grid.theta_dot.min..grid.theta_dot.max,
-        )
-        .map_err(err)?;
-    let (x, y) = chart.plotting_area().get_pixel_range();
-    let pixels = PhasePixels {
-        x,
-        y,
-        theta: grid.theta.min..grid.theta.max,
-        theta_dot: grid.theta_dot.min..grid.theta_dot.max,
-    };
+    let (mut chart, pixels) = super::phase_chart(&main, grid, &title, "cost_to_go.png")?;
     let value = |i: usize, j: usize| f.value[i * grid.nd() + j];
     pixels.raster(root, grid, |(i, j), px, py| {
         if f.feasible[grid.index(i, j)] == 0 {
@@ -92,15 +75,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
             UNREACHABLE
         }
     });
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc(super::THETA_LABEL)
-        .y_desc(super::THETA_DOT_LABEL)
-        .label_style((FONT, 15))
-        .axis_desc_style((FONT, 17))
-        .draw()
-        .map_err(err)?;
+    super::draw_phase_axes(&mut chart, "cost_to_go.png")?;
 
     // Isocontours with labels.
     let stride = grid.nt().max(grid.nd()).div_ceil(600).max(1);
@@ -145,35 +120,12 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
     }
 
     // The optimal trajectory, the goal and the start.
-    let path: Vec<(f64, f64)> = f
-        .rollout
-        .samples
-        .iter()
-        .map(|p| (p.theta, p.theta_dot))
-        .collect();
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            path.clone(),
-            BLACK.stroke_width(6),
-        )))
-        .map_err(err)?;
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            path,
-            RGBColor(255, 80, 40).stroke_width(3),
-        )))
-        .map_err(err)?
-        .label(if f.rollout.reached_goal {
-            "time-optimal trajectory (feedback rollout)"
-        } else {
-            "rollout (did not reach the goal)"
-        })
-        .legend(|(x, y)| {
-            PathElement::new(
-                vec![(x, y), (x + 18, y)],
-                RGBColor(255, 80, 40).stroke_width(3),
-            )
-        });
+    let label = if f.rollout.reached_goal {
+        "time-optimal trajectory (feedback rollout)"
+    } else {
+        "rollout (did not reach the goal)"
+    };
+    super::draw_trajectory(&mut chart, f.rollout, label, "cost_to_go.png")?;
     super::draw_goal_and_start(&mut chart, s, grid, "cost_to_go.png")?;
     super::legend_swatch(
         &mut chart,

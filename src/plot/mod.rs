@@ -355,3 +355,75 @@ pub fn draw_legend<'a, 'b: 'a>(
 pub const INFEASIBLE_SWATCH: RGBColor = RGBColor(175, 175, 175);
 /// Label of the infeasible region in legends.
 pub const INFEASIBLE_LABEL: &str = "infeasible: rolling contact is lost";
+
+/// A phase-plane chart on `area` titled `title`, and its plotting rectangle in pixels.
+pub fn phase_chart<'a, 'b>(
+    area: &'a Area<'b>,
+    grid: &Grid,
+    title: &str,
+    what: &str,
+) -> Result<(PhaseChart<'a, 'b>, PhasePixels)> {
+    let chart = ChartBuilder::on(area)
+        .caption(title, (FONT, 20))
+        .margin(12)
+        .margin_right(20)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(
+            grid.theta.min..grid.theta.max,
+            grid.theta_dot.min..grid.theta_dot.max,
+        )
+        .map_err(|e| plot_error(what, e))?;
+    let (x, y) = chart.plotting_area().get_pixel_range();
+    let pixels = PhasePixels {
+        x,
+        y,
+        theta: grid.theta.min..grid.theta.max,
+        theta_dot: grid.theta_dot.min..grid.theta_dot.max,
+    };
+    Ok((chart, pixels))
+}
+
+/// Axes with ticks and the θ and θ̇ labels (drawn after the raster, which would cover them).
+pub fn draw_phase_axes(chart: &mut PhaseChart, what: &str) -> Result<()> {
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(THETA_LABEL)
+        .y_desc(THETA_DOT_LABEL)
+        .label_style((FONT, 15))
+        .axis_desc_style((FONT, 17))
+        .draw()
+        .map_err(|e| plot_error(what, e))
+}
+
+/// A trajectory as a thick orange line with a dark outline, with a legend entry.
+pub fn draw_trajectory(
+    chart: &mut PhaseChart,
+    rollout: &crate::rollout::Rollout,
+    label: &str,
+    what: &str,
+) -> Result<()> {
+    let err = |e| plot_error(what, e);
+    let orange = RGBColor(255, 80, 40);
+    let path: Vec<(f64, f64)> = rollout
+        .samples
+        .iter()
+        .map(|p| (p.theta, p.theta_dot))
+        .collect();
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            path.clone(),
+            BLACK.stroke_width(6),
+        )))
+        .map_err(err)?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            path,
+            orange.stroke_width(3),
+        )))
+        .map_err(err)?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], orange.stroke_width(3)));
+    Ok(())
+}

@@ -1,9 +1,7 @@
 //! `reach.png`: the feasible region, the backward and forward reachable sets and the funnel as
 //! distinct overlays, isochrones of time-to-come, the time-optimal trajectory, start and goal.
 
-use super::{
-    contour, infeasible_colour, nice_step, plot_error, render_png, short, Area, PhasePixels, FONT,
-};
+use super::{contour, infeasible_colour, nice_step, plot_error, render_png, short, Area, FONT};
 use crate::error::Result;
 use crate::reach::Reach;
 use crate::rollout::Rollout;
@@ -54,24 +52,7 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
         short(s.palm.max_accel[0]),
         short(s.palm.max_accel[1])
     );
-    let mut chart = ChartBuilder::on(root)
-        .caption(title, (FONT, 20))
-        .margin(12)
-        .margin_right(24)
-        .x_label_area_size(50)
-        .y_label_area_size(70)
-        .build_cartesian_2d(
-            grid.theta.min..grid.theta.max,
-            grid.theta_dot.min..grid.theta_dot.max,
-        )
-        .map_err(err)?;
-    let (x, y) = chart.plotting_area().get_pixel_range();
-    let pixels = PhasePixels {
-        x,
-        y,
-        theta: grid.theta.min..grid.theta.max,
-        theta_dot: grid.theta_dot.min..grid.theta_dot.max,
-    };
+    let (mut chart, pixels) = super::phase_chart(root, grid, &title, "reach.png")?;
     pixels.raster(root, grid, |(i, j), px, py| {
         let k = i * nd + j;
         let (go, come) = (r.time_to_go[k].is_finite(), r.time_to_come[k].is_finite());
@@ -89,15 +70,7 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
             NEITHER
         }
     });
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc(super::THETA_LABEL)
-        .y_desc(super::THETA_DOT_LABEL)
-        .label_style((FONT, 15))
-        .axis_desc_style((FONT, 17))
-        .draw()
-        .map_err(err)?;
+    super::draw_phase_axes(&mut chart, "reach.png")?;
 
     // Isochrones of time-to-come, labelled in ms.
     let come = |i: usize, j: usize| r.time_to_come[i * nd + j];
@@ -108,7 +81,7 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
         .filter(|v| v.is_finite())
         .fold(0.0f32, f32::max) as f64
         * 1e3;
-    let step_ms = nice_step((f.budget * 1e3).max(1e-3), 6.0);
+    let step_ms = nice_step((f.budget * 1e3).max(1e-3), 8.0);
     let stride = grid.nt().max(grid.nd()).div_ceil(600).max(1);
     let mut level = step_ms;
     while level < max_ms {
@@ -139,31 +112,7 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
         level += step_ms;
     }
 
-    let path: Vec<(f64, f64)> = f
-        .rollout
-        .samples
-        .iter()
-        .map(|p| (p.theta, p.theta_dot))
-        .collect();
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            path.clone(),
-            BLACK.stroke_width(5),
-        )))
-        .map_err(err)?;
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            path,
-            RGBColor(255, 80, 40).stroke_width(3),
-        )))
-        .map_err(err)?
-        .label("time-optimal trajectory")
-        .legend(|(x, y)| {
-            PathElement::new(
-                vec![(x, y), (x + 18, y)],
-                RGBColor(255, 80, 40).stroke_width(3),
-            )
-        });
+    super::draw_trajectory(&mut chart, f.rollout, "time-optimal trajectory", WHAT)?;
     super::draw_goal_and_start(&mut chart, s, grid, WHAT)?;
     super::legend_swatch(
         &mut chart,
