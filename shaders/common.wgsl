@@ -141,7 +141,11 @@ fn inf_f32() -> f32 {
 
 // The ends are exactly lower and upper (the exact edges are computed with them).
 fn control(lower: f32, upper: f32, k: u32, controls: u32) -> f32 {
-    let t = f32(k) / f32(controls - 1u);
+    let spacing = 1.0 / f32(controls - 1u);
+    var t = f32(k) * spacing;
+    if (k + 1u == controls) {
+        t = 1.0;
+    }
     return lower * (1.0 - t) + upper * t;
 }
 

@@ -208,7 +208,12 @@ pub struct Landing {
 /// Control `k` of `controls` spread evenly over `[lower, upper]`, rad/s². Written so that the
 /// ends are exactly `lower` and `upper` (the exact edges are computed with them).
 pub fn control(lower: f32, upper: f32, k: u32, controls: u32) -> f32 {
-    let t = k as f32 / (controls - 1) as f32;
+    let spacing = 1.0 / (controls - 1) as f32; // the same for every k: hoisted out of loops
+    let t = if k + 1 == controls {
+        1.0
+    } else {
+        k as f32 * spacing
+    };
     lower * (1.0 - t) + upper * t
 }
 
