@@ -587,6 +587,7 @@ pub fn march(
                     let (shared, barrier, split, changes) = (&shared, &barrier, &split, &changes);
                     let (slot, union) = (&slot, &union);
                     scope.spawn(move || {
+                        let _guard = AbandonOnPanic(barrier);
                         let mut residual = 0.0f32;
                         for half in [HALF_POSITIVE, HALF_NEGATIVE] {
                             let other = 1 - half;
@@ -762,6 +763,21 @@ struct SpinBarrier {
     threads: usize,
     arrived: std::sync::atomic::AtomicUsize,
     generation: std::sync::atomic::AtomicUsize,
+    /// Set when a worker panics, so the others stop waiting for it instead of spinning forever.
+    abandoned: std::sync::atomic::AtomicBool,
+}
+
+/// Marks the barrier abandoned if its worker unwinds.
+struct AbandonOnPanic<'a>(&'a SpinBarrier);
+
+impl Drop for AbandonOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0
+                .abandoned
+                .store(true, std::sync::atomic::Ordering::Release);
+        }
+    }
 }
 
 impl SpinBarrier {
@@ -770,6 +786,7 @@ impl SpinBarrier {
             threads,
             arrived: 0.into(),
             generation: 0.into(),
+            abandoned: false.into(),
         }
     }
 
@@ -783,6 +800,10 @@ impl SpinBarrier {
         }
         let mut spins = 0u32;
         while self.generation.load(Acquire) == generation {
+            assert!(
+                !self.abandoned.load(Acquire),
+                "another march worker panicked"
+            );
             if spins < 1 << 12 {
                 std::hint::spin_loop();
                 spins += 1;
