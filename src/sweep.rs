@@ -5,7 +5,7 @@ use crate::dp::{Problem, SolveOptions};
 use crate::error::{Error, Result};
 use crate::grid::Grid;
 use crate::model::TippingModel;
-use crate::reach::Reach;
+use crate::reach::SetArea;
 use crate::scenario::Scenario;
 use std::time::Instant;
 
@@ -159,36 +159,39 @@ pub fn run_point(
     let model = TippingModel::new(&s);
     let grid = Grid::new(&s);
     let field = backend.cone_field(&model, &grid)?;
-    let mut problem = Problem::tipping(&s, &model, &field)?;
+    let (mut problem, feasible) = Problem::tipping_owned(&s, &model, field)?;
     problem.dp.dt = options.dt.unwrap_or(0.0);
     let [a, b] = s.start.state;
-    let start_feasible = model.bounds(a, b).is_some();
-    let (start_cost, backward, forward) = if start_feasible {
-        let reach = Reach::solve(backend, &problem, s.start.state, options, |_, _| {})?;
-        let cost = crate::rollout::choice(&problem, &reach.go, a as f32, b as f32)
-            .map(|c| c.cost as f64)
-            .filter(|c| c.is_finite());
-        let areas = reach.areas(&field.feasible, 0.0);
-        (cost, areas.backward_reachable, areas.forward_reachable)
-    } else {
-        let go = backend.solve(&problem, options, |_, _| {})?;
-        let cell = grid.theta.step() * grid.theta_dot.step();
-        let nodes = go.value.iter().filter(|v| v.is_finite()).count();
-        let feasible = field.feasible.iter().filter(|&&f| f == 1).count().max(1);
-        let area = crate::reach::SetArea {
+    let cell = grid.theta.step() * grid.theta_dot.step();
+    let feasible_nodes = feasible.iter().filter(|&&f| f == 1).count().max(1);
+    let area = |values: &[f32]| {
+        let nodes = values.iter().filter(|v| v.is_finite()).count();
+        SetArea {
             nodes,
             area: nodes as f64 * cell,
-            fraction_of_feasible: nodes as f64 / feasible as f64,
-        };
-        (
-            None,
-            area,
-            crate::reach::SetArea {
-                nodes: 0,
-                area: 0.0,
-                fraction_of_feasible: 0.0,
-            },
-        )
+            fraction_of_feasible: nodes as f64 / feasible_nodes as f64,
+        }
+    };
+    let go = backend.solve(&problem, options, |_, _| {})?;
+    let start_feasible = model.bounds(a, b).is_some();
+    let start_cost = if start_feasible {
+        crate::rollout::choice(&problem, &go, a as f32, b as f32)
+            .map(|c| c.cost as f64)
+            .filter(|c| c.is_finite())
+    } else {
+        None
+    };
+    let backward = area(&go.value);
+    // Time-to-come wherever the start is feasible, whether or not the goal can be reached.
+    let forward = if start_feasible {
+        let come = backend.solve(&problem.time_to_come(s.start.state)?, options, |_, _| {})?;
+        area(&come.value)
+    } else {
+        SetArea {
+            nodes: 0,
+            area: 0.0,
+            fraction_of_feasible: 0.0,
+        }
     };
     Ok(SweepPoint {
         index,
