@@ -161,3 +161,37 @@ fn reach_gpu_matches_cpu() {
         );
     }
 }
+
+/// Near a goal approached with a weak brake the window between "reverses" and "overshoots the next
+/// column's edge" can be narrower than the spacing of the K spread controls. Time-to-come at
+/// μ = 1.3 is such a case (its mirrored brake is −U ≈ −20 rad/s² against an accelerator of
+/// 234 rad/s²): without the march's edge-landing control its forward set collapsed to 0.003% of
+/// the feasible area at 1024²; the backward set of the same scenario is about 75%.
+#[test]
+fn time_to_come_survives_a_weak_brake_on_a_fine_grid() {
+    let mut s = Scenario::default();
+    s.contact.friction = 1.3;
+    s.grid.size = [1024, 1024];
+    let model = TippingModel::new(&s);
+    let grid = Grid::new(&s);
+    let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+    let problem = Problem::tipping(&s, &model, &field).unwrap();
+    let r = Reach::solve(
+        &Backend::Cpu,
+        &problem,
+        s.start.state,
+        &SolveOptions::default(),
+        |_, _| {},
+    )
+    .unwrap();
+    let areas = r.areas(&field.feasible, 1.0);
+    println!(
+        "forward {:.4}, backward {:.4}",
+        areas.forward_reachable.fraction_of_feasible, areas.backward_reachable.fraction_of_feasible
+    );
+    assert!(
+        areas.forward_reachable.fraction_of_feasible > 0.5,
+        "{areas:?}"
+    );
+    assert!(areas.funnel.nodes > 0);
+}
