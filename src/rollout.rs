@@ -194,49 +194,30 @@ pub fn rollout(
     let (mut theta, mut v) = (start[0] as f32, start[1] as f32);
     let mut t = 0.0f64;
     let mut samples = Vec::new();
+    let sample = |t: f64, theta: f32, v: f32, u: f32| Sample {
+        t,
+        theta: theta as f64,
+        theta_dot: v as f64,
+        theta_ddot: u as f64,
+    };
     for _ in 0..max_steps {
         let Some(choice) = choose(theta, v).filter(|c| c.cost.is_finite()) else {
             break;
         };
-        if choice.time == 0.0 && choice.enters_goal {
-            samples.push(Sample {
-                t,
-                theta: theta as f64,
-                theta_dot: v as f64,
-                theta_ddot: f64::NAN,
-            });
-            return Rollout {
-                samples,
-                reached_goal: true,
-            };
+        if !(choice.time == 0.0 && choice.enters_goal) {
+            samples.push(sample(t, theta, v, choice.theta_ddot));
+            t += choice.time as f64;
+            (theta, v) = choice.next;
         }
-        samples.push(Sample {
-            t,
-            theta: theta as f64,
-            theta_dot: v as f64,
-            theta_ddot: choice.theta_ddot as f64,
-        });
-        t += choice.time as f64;
-        (theta, v) = choice.next;
         if choice.enters_goal {
-            samples.push(Sample {
-                t,
-                theta: theta as f64,
-                theta_dot: v as f64,
-                theta_ddot: f64::NAN,
-            });
+            samples.push(sample(t, theta, v, f32::NAN));
             return Rollout {
                 samples,
                 reached_goal: true,
             };
         }
     }
-    samples.push(Sample {
-        t,
-        theta: theta as f64,
-        theta_dot: v as f64,
-        theta_ddot: f64::NAN,
-    });
+    samples.push(sample(t, theta, v, f32::NAN));
     Rollout {
         samples,
         reached_goal: false,

@@ -101,22 +101,8 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
         }
         level += step_ms;
     }
-    for ((theta, theta_dot), level) in labels {
-        let text = format!("{level:.0}");
-        let w = 9 * text.len() as i32 + 6;
-        let (px, py) = pixels.pixel(theta, theta_dot);
-        let px = px.clamp(pixels.x.start + w / 2, pixels.x.end - w / 2);
-        root.draw(&Rectangle::new(
-            [(px - w / 2, py - 9), (px + w / 2, py + 9)],
-            WHITE.mix(0.85).filled(),
-        ))
-        .map_err(err)?;
-        root.draw(&Text::new(
-            text,
-            (px - w / 2 + 3, py - 8),
-            (FONT, 14).into_font().color(&BLACK),
-        ))
-        .map_err(err)?;
+    for (at, level) in labels {
+        super::draw_contour_label(root, &pixels, at, &format!("{level:.0}"), "cost_to_go.png")?;
     }
 
     // The optimal trajectory, the goal and the start.

@@ -427,3 +427,28 @@ pub fn draw_trajectory(
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], orange.stroke_width(3)));
     Ok(())
 }
+
+/// A contour label: `text` on a white box centred at the state `at`, kept inside the plot.
+pub fn draw_contour_label(
+    root: &Area,
+    pixels: &PhasePixels,
+    at: (f64, f64),
+    text: &str,
+    what: &str,
+) -> Result<()> {
+    let err = |e| plot_error(what, e);
+    let w = 9 * text.chars().count() as i32 + 6;
+    let (px, py) = pixels.pixel(at.0, at.1);
+    let px = px.clamp(pixels.x.start + w / 2, pixels.x.end - w / 2);
+    root.draw(&Rectangle::new(
+        [(px - w / 2, py - 9), (px + w / 2, py + 9)],
+        WHITE.mix(0.85).filled(),
+    ))
+    .map_err(err)?;
+    root.draw(&Text::new(
+        text.to_string(),
+        (px - w / 2 + 3, py - 8),
+        (FONT, 14).into_font().color(&BLACK),
+    ))
+    .map_err(err)
+}

@@ -94,20 +94,8 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
             .map_err(err)?;
         }
         if let Some(&(a, b)) = segments.get(segments.len() / 2) {
-            let (px, py) = pixels.pixel((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0);
-            let text = format!("{level:.0}");
-            let w = 9 * text.len() as i32 + 6;
-            root.draw(&Rectangle::new(
-                [(px - w / 2, py - 9), (px + w / 2, py + 9)],
-                WHITE.mix(0.85).filled(),
-            ))
-            .map_err(err)?;
-            root.draw(&Text::new(
-                text,
-                (px - w / 2 + 3, py - 8),
-                (FONT, 14).into_font().color(&BLACK),
-            ))
-            .map_err(err)?;
+            let at = ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0);
+            super::draw_contour_label(root, &pixels, at, &format!("{level:.0}"), WHAT)?;
         }
         level += step_ms;
     }
