@@ -2,17 +2,9 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 mod common;
-
-fn phasedp(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_phasedp"))
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .expect("run phasedp")
-}
+use common::phasedp;
 
 fn read_npy<T: npyz::Deserialize>(path: &Path) -> (Vec<u64>, String, Vec<T>) {
     let bytes = std::fs::read(path).unwrap();

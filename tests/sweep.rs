@@ -2,15 +2,9 @@
 //! closed form, shards merge into the whole, bad input is refused.
 
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn phasedp(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_phasedp"))
-        .current_dir(dir)
-        .args(args)
-        .output()
-        .expect("run phasedp")
-}
+mod common;
+use common::phasedp;
 
 /// The rows of a sweep.csv as maps column -> text.
 fn rows(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {

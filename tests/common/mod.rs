@@ -121,3 +121,12 @@ pub fn double_integrator_time(x: f64, v: f64, xg: f64, g1: f64, bounds: [f64; 4]
     }
     (vs - v) + (vs - g1)
 }
+
+/// Runs the built binary in `dir` with `args`.
+pub fn phasedp(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_phasedp"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("run phasedp")
+}
