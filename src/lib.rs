@@ -29,6 +29,7 @@ pub mod grid;
 pub mod model;
 pub mod npy;
 pub mod output;
+pub mod plan;
 pub mod plot;
 pub mod reach;
 pub mod rollout;

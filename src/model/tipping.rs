@@ -96,16 +96,16 @@ impl TippingModel {
     }
 
     /// The polygon `S(θ, θ̇)` of allowed `s` (m/s²), counter-clockwise; empty when infeasible.
-    pub fn polygon(&self, theta: f64, theta_dot: f64) -> Vec<DVec2> {
+    pub fn polygon(&self, theta: f64, theta_dot: f64) -> Polygon {
         let frame = self.frame(theta);
         let centre = self.box_centre(&frame, theta_dot);
         let a = self.max_accel;
-        let mut poly = vec![
+        let mut poly = Polygon::from_slice(&[
             centre + DVec2::new(-a.x, -a.y),
             centre + DVec2::new(a.x, -a.y),
             centre + DVec2::new(a.x, a.y),
             centre + DVec2::new(-a.x, a.y),
-        ];
+        ]);
         for h in self.friction_normals(&frame) {
             poly = clip_half_plane(&poly, h);
         }
@@ -123,7 +123,7 @@ impl TippingModel {
             lower: f64::INFINITY,
             upper: f64::NEG_INFINITY,
         };
-        for s in poly {
+        for &s in poly.iter() {
             let theta_ddot = self.theta_ddot(&frame, s);
             bounds.lower = bounds.lower.min(theta_ddot);
             bounds.upper = bounds.upper.max(theta_ddot);
@@ -199,9 +199,42 @@ pub fn contact_map(normal: DVec2, v: DVec2) -> DVec2 {
     v - (0.75 * normal.dot(v)) * normal
 }
 
+/// A convex polygon of at most 8 vertices, on the stack (the box has 4; each clip adds at most 1).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Polygon {
+    points: [DVec2; 8],
+    len: usize,
+}
+
+impl Polygon {
+    /// The polygon with these vertices (at most 8).
+    pub fn from_slice(points: &[DVec2]) -> Self {
+        let mut poly = Polygon {
+            points: [DVec2::ZERO; 8],
+            len: 0,
+        };
+        for &p in points {
+            poly.push(p);
+        }
+        poly
+    }
+
+    fn push(&mut self, p: DVec2) {
+        self.points[self.len] = p;
+        self.len += 1;
+    }
+}
+
+impl std::ops::Deref for Polygon {
+    type Target = [DVec2];
+    fn deref(&self) -> &[DVec2] {
+        &self.points[..self.len]
+    }
+}
+
 /// Sutherland–Hodgman: the part of a convex polygon where `h · s >= 0`.
-pub fn clip_half_plane(poly: &[DVec2], h: DVec2) -> Vec<DVec2> {
-    let mut out = Vec::with_capacity(poly.len() + 1);
+pub fn clip_half_plane(poly: &[DVec2], h: DVec2) -> Polygon {
+    let mut out = Polygon::from_slice(&[]);
     for (k, &a) in poly.iter().enumerate() {
         let b = poly[(k + 1) % poly.len()];
         let (da, db) = (h.dot(a), h.dot(b));

@@ -1,0 +1,483 @@
+//! Phase-plane planning, the paper's Sec. IV.B: integrate one feasible vector field forward from
+//! the start and another backward from the goal, and switch where they meet.
+//!
+//! Forward the field is full `U` up to a speed cap `c` and `θ̈ = 0` (cruising at `θ̇ = c`) from
+//! there; backward from the goal corner `(θg, θ̇max_goal)` it is full `L`. With no cap this is the
+//! time-optimal bang-bang plan; a lower cap gives a slower plan, and the plan of a given duration is
+//! found by bisection on `c` (the duration falls strictly as `c` rises, and grows without bound as
+//! `c → 0`). Cruising needs `L <= 0 <= U` along `θ̇ = c`, which is checked at every step. (Blending
+//! `θ̈ = U − σ (U − L)` forward, the example, cannot give long plans: from rest the
+//! duration grows only like `log(1/(σmax − σ))`, to 1.98 s at σ's last representable digit in the
+//! canonical scenario.) Curves are integrated by RK4 in time on the f64 model ([`TippingModel`])
+//! with a fixed step; the error is measured by halving the step.
+
+use crate::model::TippingModel;
+use crate::scenario::Scenario;
+
+/// One sample of a plan: the state at `t` and the θ̈ applied from there on. Two samples with the
+/// same `t` mark a jump of θ̈ (at the switch).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanPoint {
+    /// s.
+    pub t: f64,
+    /// rad.
+    pub theta: f64,
+    /// rad/s.
+    pub theta_dot: f64,
+    /// rad/s².
+    pub theta_ddot: f64,
+}
+
+/// How a plan was made.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PlanKind {
+    /// Full U forward, full L backward.
+    TimeOptimal,
+    /// Full U up to the cruise speed that gives the asked-for duration, cruise, full L.
+    FixedDuration {
+        /// The speed cap, rad/s.
+        cruise_speed: f64,
+    },
+    /// The DP's feedback controller rolled out with a small step (the curves failed).
+    DpRollout,
+}
+
+/// A plan in the phase plane.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    /// Samples from the start to the goal entry, increasing `t` (ties at the switch).
+    pub points: Vec<PlanPoint>,
+    /// The switch state `(θ, θ̇)`, if the plan has one.
+    pub switch: Option<[f64; 2]>,
+    /// How it was made.
+    pub kind: PlanKind,
+    /// The forward curve `(θ, θ̇)` from the start, drawn past the switch.
+    pub forward_curve: Vec<[f64; 2]>,
+    /// The backward curve `(θ, θ̇)` from the goal corner, to where it ends.
+    pub backward_curve: Vec<[f64; 2]>,
+    /// The integration step, s.
+    pub step: f64,
+    /// |duration(step) − duration(step / 2)|, s: the measured integration error.
+    pub integration_error_s: f64,
+}
+
+impl Plan {
+    /// Duration, s.
+    pub fn duration(&self) -> f64 {
+        self.points.last().map_or(0.0, |p| p.t)
+    }
+}
+
+/// Why a pair of curves gave no plan.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CurveFailure {
+    /// A curve ran into a state where rolling contact cannot be kept.
+    Infeasible {
+        /// "forward" or "backward".
+        curve: &'static str,
+        /// Where, `(θ, θ̇)`.
+        at: [f64; 2],
+    },
+    /// The forward curve stopped (θ̇ fell to zero) or ran past the time limit before meeting the
+    /// backward curve.
+    TooSlow,
+    /// Cruising at the cap needs `θ̈ = 0`, which is outside `[L, U]` here.
+    CannotCruise {
+        /// Where, `(θ, θ̇)`.
+        at: [f64; 2],
+    },
+    /// The forward curve passed above the goal set without meeting the backward curve.
+    Overshoot {
+        /// θ̇ at θg, rad/s.
+        theta_dot: f64,
+    },
+}
+
+impl std::fmt::Display for CurveFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            CurveFailure::Infeasible { curve, at } => write!(
+                f,
+                "the {curve} curve runs into the infeasible region at (θ, θ̇) = ({:.4} rad, {:.4} rad/s) before the curves meet",
+                at[0], at[1]
+            ),
+            CurveFailure::TooSlow => write!(f, "the forward curve stops before it meets the backward curve"),
+            CurveFailure::CannotCruise { at } => write!(
+                f,
+                "cruising at constant speed is not allowed at (θ, θ̇) = ({:.4} rad, {:.4} rad/s): θ'' = 0 is outside [L, U] there",
+                at[0], at[1]
+            ),
+            CurveFailure::Overshoot { theta_dot } => write!(
+                f,
+                "the forward curve reaches the goal angle at θ̇ = {theta_dot:.4} rad/s, above the goal set, without meeting the backward curve"
+            ),
+        }
+    }
+}
+
+/// The forward field: full U below the speed cap, `θ̈ = 0` (cruise) at it.
+pub fn forward_field(upper: f64, theta_dot: f64, cap: f64) -> f64 {
+    if theta_dot >= cap {
+        0.0
+    } else {
+        upper
+    }
+}
+
+/// One RK4 step of `d(θ, θ̇)/dt = sign · (θ̇, field(L, U, θ̇))`; `None` if a stage is infeasible.
+fn rk4_step(
+    model: &TippingModel,
+    x: [f64; 2],
+    h: f64,
+    sign: f64,
+    field: &impl Fn(f64, f64, f64) -> f64,
+) -> Option<[f64; 2]> {
+    let f = |x: [f64; 2]| -> Option<[f64; 2]> {
+        let b = model.bounds(x[0], x[1])?;
+        Some([sign * x[1], sign * field(b.lower, b.upper, x[1])])
+    };
+    let k1 = f(x)?;
+    let k2 = f([x[0] + 0.5 * h * k1[0], x[1] + 0.5 * h * k1[1]])?;
+    let k3 = f([x[0] + 0.5 * h * k2[0], x[1] + 0.5 * h * k2[1]])?;
+    let k4 = f([x[0] + h * k3[0], x[1] + h * k3[1]])?;
+    Some([
+        x[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        x[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+    ])
+}
+
+/// Full L: the backward field.
+fn lower_field(lower: f64, _upper: f64, _theta_dot: f64) -> f64 {
+    lower
+}
+
+/// The backward curve from the goal corner: samples `(τ, θ, θ̇, θ̈)` with τ the time to the goal,
+/// θ decreasing, until θ̇ falls to zero, θ passes the start's θ, or `t_max`. `Err` at an
+/// infeasible state.
+fn backward_curve(
+    model: &TippingModel,
+    s: &Scenario,
+    h: f64,
+    t_max: f64,
+) -> Result<Vec<[f64; 4]>, CurveFailure> {
+    let infeasible = |x: [f64; 2]| CurveFailure::Infeasible {
+        curve: "backward",
+        at: x,
+    };
+    let lower = |x: [f64; 2]| model.bounds(x[0], x[1]).map(|b| b.lower);
+    let mut x = [s.goal.theta_min, s.goal.theta_dot[1]];
+    let mut points = vec![[0.0, x[0], x[1], lower(x).ok_or_else(|| infeasible(x))?]];
+    let mut tau = 0.0;
+    while tau < t_max && x[0] > s.start.state[0] && x[1] > 0.0 {
+        let Some(y) = rk4_step(model, x, h, -1.0, &lower_field) else {
+            return Err(infeasible(x));
+        };
+        if y[1] <= 0.0 {
+            // Backwards in time the curve comes to rest: the plan's last phase starts from rest.
+            let f = x[1] / (x[1] - y[1]);
+            let at = [x[0] + f * (y[0] - x[0]), 0.0];
+            points.push([tau + f * h, at[0], 0.0, lower(at).ok_or_else(|| infeasible(at))?]);
+            break;
+        }
+        tau += h;
+        x = y;
+        points.push([tau, x[0], x[1], lower(x).ok_or_else(|| infeasible(x))?]);
+    }
+    Ok(points)
+}
+
+/// The backward curve's `(θ̇, τ)` at θ, by linear interpolation; `None` outside its θ range.
+fn backward_at(back: &[[f64; 4]], theta: f64) -> Option<(f64, f64)> {
+    let n = back.len();
+    if n < 2 || theta > back[0][1] || theta < back[n - 1][1] {
+        return None;
+    }
+    // `back` has θ decreasing.
+    let k = back.partition_point(|p| p[1] > theta).clamp(1, n - 1);
+    let (a, b) = (back[k - 1], back[k]);
+    let f = if a[1] == b[1] {
+        0.0
+    } else {
+        (theta - a[1]) / (b[1] - a[1])
+    };
+    Some((a[2] + f * (b[2] - a[2]), a[0] + f * (b[0] - a[0])))
+}
+
+/// The forward curve's next state from `x` over at most `h` seconds: the step taken (shortened to
+/// land exactly on the cap) and the state there.
+fn forward_step(
+    model: &TippingModel,
+    x: [f64; 2],
+    h: f64,
+    cap: f64,
+) -> Result<(f64, [f64; 2]), CurveFailure> {
+    let infeasible = CurveFailure::Infeasible {
+        curve: "forward",
+        at: x,
+    };
+    if x[1] >= cap {
+        let b = model.bounds(x[0], x[1]).ok_or(infeasible)?;
+        if b.lower > 0.0 || b.upper < 0.0 {
+            return Err(CurveFailure::CannotCruise { at: x });
+        }
+        return Ok((h, [x[0] + cap * h, cap]));
+    }
+    let upper = |_l: f64, u: f64, _v: f64| u;
+    let y = rk4_step(model, x, h, 1.0, &upper).ok_or(infeasible.clone())?;
+    if y[1] <= cap {
+        return Ok((h, y));
+    }
+    // Reach the cap inside this step: shorten it to the crossing (two secant refinements).
+    let mut f = (cap - x[1]) / (y[1] - x[1]);
+    for _ in 0..2 {
+        let z = rk4_step(model, x, f * h, 1.0, &upper).ok_or(infeasible.clone())?;
+        let rate = model.bounds(z[0], z[1]).ok_or(infeasible.clone())?.upper;
+        f += (cap - z[1]) / (rate * h);
+        f = f.clamp(0.0, 1.0);
+    }
+    let z = rk4_step(model, x, f * h, 1.0, &upper).ok_or(infeasible)?;
+    Ok((f * h, [z[0], cap]))
+}
+
+/// The plan with speed cap `cap` (rad/s; infinite for the time-optimal plan) and step `h`, giving
+/// up (too slow) past `t_max` seconds.
+pub fn connect(
+    model: &TippingModel,
+    s: &Scenario,
+    cap: f64,
+    h: f64,
+    t_max: f64,
+) -> Result<Plan, CurveFailure> {
+    let back = backward_curve(model, s, h, t_max)?;
+    let infeasible = |x: [f64; 2]| CurveFailure::Infeasible {
+        curve: "forward",
+        at: x,
+    };
+    let forward_u = |x: [f64; 2]| -> Result<f64, CurveFailure> {
+        let b = model.bounds(x[0], x[1]).ok_or_else(|| infeasible(x))?;
+        Ok(forward_field(b.upper, x[1], cap))
+    };
+    let point = |t: f64, x: [f64; 2], theta_ddot: f64| PlanPoint {
+        t,
+        theta: x[0],
+        theta_dot: x[1],
+        theta_ddot,
+    };
+    let (theta_goal, [v_lo, v_hi]) = (s.goal.theta_min, s.goal.theta_dot);
+    let mut x = s.start.state;
+    if x[1] > cap {
+        return Err(CurveFailure::TooSlow);
+    }
+    let mut t = 0.0;
+    let mut points = vec![point(t, x, forward_u(x)?)];
+    // The gap θ̇_forward − θ̇_backward at the previous step, where the backward curve is defined.
+    let mut prev_gap: Option<f64> = backward_at(&back, x[0]).map(|(v, _)| x[1] - v);
+    let mut switch = None;
+    loop {
+        let (dt, y) = forward_step(model, x, h, cap)?;
+        if y[1] <= 0.0 || t + dt > t_max {
+            return Err(CurveFailure::TooSlow);
+        }
+        // Meeting the backward curve from below.
+        let gap = backward_at(&back, y[0]).map(|(v, _)| y[1] - v);
+        if let (Some(g0), Some(g1)) = (prev_gap, gap) {
+            if g0 < 0.0 && g1 >= 0.0 {
+                let f = g0 / (g0 - g1);
+                let at = [x[0] + f * (y[0] - x[0]), x[1] + f * (y[1] - x[1])];
+                let (_, tau) = backward_at(&back, at[0]).expect("inside the backward range");
+                t += f * dt;
+                points.push(point(t, at, forward_u(at)?));
+                switch = Some((at, tau));
+                break;
+            }
+        }
+        // Entering the goal set directly.
+        if y[0] >= theta_goal {
+            let f = (theta_goal - x[0]) / (y[0] - x[0]);
+            let at = [theta_goal, x[1] + f * (y[1] - x[1])];
+            if at[1] > v_hi {
+                return Err(CurveFailure::Overshoot { theta_dot: at[1] });
+            }
+            if at[1] >= v_lo {
+                points.push(point(t + f * dt, at, f64::NAN));
+                break;
+            }
+        }
+        let reached_cap = x[1] < cap && y[1] >= cap;
+        x = y;
+        t += dt;
+        if reached_cap {
+            // θ̈ jumps from U to 0: the segment before ends with U.
+            let b = model.bounds(x[0], x[1]).ok_or_else(|| infeasible(x))?;
+            points.push(point(t, x, b.upper));
+        }
+        points.push(point(t, x, forward_u(x)?));
+        prev_gap = gap;
+    }
+    let switch_state = switch.map(|(at, _)| at);
+    if let Some((at, tau)) = switch {
+        // The switch: full L from here on, then the backward samples in time order.
+        let lower = model.bounds(at[0], at[1]).ok_or_else(|| infeasible(at))?.lower;
+        points.push(point(t, at, lower));
+        for p in back.iter().rev().filter(|p| p[0] < tau) {
+            points.push(point(t + (tau - p[0]), [p[1], p[2]], p[3]));
+        }
+        if let Some(last) = points.last_mut() {
+            last.theta_ddot = f64::NAN;
+        }
+    }
+    // The forward curve past the switch, for the figure only.
+    let mut forward_curve: Vec<[f64; 2]> = points
+        .iter()
+        .take_while(|p| Some([p.theta, p.theta_dot]) != switch_state)
+        .map(|p| [p.theta, p.theta_dot])
+        .collect();
+    if let Some(mut y) = switch_state {
+        forward_curve.push(y);
+        let mut extra = 0.0;
+        while extra < t_max && y[0] < s.grid.theta[1] && y[1] > 0.0 {
+            match forward_step(model, y, h, cap) {
+                Ok((dt, z)) => {
+                    y = z;
+                    extra += dt;
+                }
+                Err(_) => break,
+            }
+            forward_curve.push(y);
+        }
+    }
+    Ok(Plan {
+        points,
+        switch: switch_state,
+        kind: if cap.is_infinite() {
+            PlanKind::TimeOptimal
+        } else {
+            PlanKind::FixedDuration { cruise_speed: cap }
+        },
+        forward_curve,
+        backward_curve: back.iter().map(|p| [p[1], p[2]]).collect(),
+        step: h,
+        integration_error_s: f64::NAN,
+    })
+}
+
+/// Samples per plan: the step is the duration divided by this.
+pub const STEPS_PER_PLAN: f64 = 20_000.0;
+
+/// The time-optimal plan, or why the curves fail.
+pub fn time_optimal(model: &TippingModel, s: &Scenario) -> Result<Plan, CurveFailure> {
+    let t_max = 60.0;
+    // A coarse pass sizes the step; the error is measured against half that step.
+    let coarse = connect(model, s, f64::INFINITY, 1e-4, t_max)?;
+    let h = (coarse.duration() / STEPS_PER_PLAN).clamp(1e-7, 1e-4);
+    let mut plan = connect(model, s, f64::INFINITY, h, t_max)?;
+    let fine = connect(model, s, f64::INFINITY, 0.5 * h, t_max)?;
+    plan.integration_error_s = (fine.duration() - plan.duration()).abs();
+    Ok(plan)
+}
+
+/// Why no plan of the asked-for duration exists.
+#[derive(Clone, Debug, PartialEq)]
+pub enum DurationError {
+    /// Below the optimum T* (s).
+    BelowOptimum {
+        /// T*, s.
+        optimum: f64,
+    },
+    /// No cruise speed gives it while keeping rolling contact.
+    BeyondReach {
+        /// The longest duration found, s.
+        longest: f64,
+        /// Why slower plans fail.
+        reason: String,
+    },
+    /// The time-optimal curves themselves fail.
+    NoOptimum(CurveFailure),
+}
+
+impl std::fmt::Display for DurationError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            DurationError::BelowOptimum { optimum } => write!(
+                f,
+                "must be at least the time-optimal duration T* = {optimum:.6} s"
+            ),
+            DurationError::BeyondReach { longest, reason } => write!(
+                f,
+                "is beyond what rolling contact allows here: the longest plan found takes {longest:.6} s ({reason})"
+            ),
+            DurationError::NoOptimum(e) => write!(f, "has no plan: {e}"),
+        }
+    }
+}
+
+/// The plan that takes exactly `duration` seconds (to a bisection tolerance of 1e-10 relative).
+pub fn with_duration(
+    model: &TippingModel,
+    s: &Scenario,
+    duration: f64,
+) -> Result<Plan, DurationError> {
+    let optimum = time_optimal(model, s).map_err(DurationError::NoOptimum)?;
+    let t_star = optimum.duration();
+    if duration < t_star - 10.0 * optimum.integration_error_s.max(1e-12) {
+        return Err(DurationError::BelowOptimum { optimum: t_star });
+    }
+    let h = (duration / STEPS_PER_PLAN).clamp(1e-7, 1e-3);
+    let t_max = 1.5 * duration + 0.01;
+    // The optimum's top speed: any cap at or above it changes nothing.
+    let top = optimum
+        .points
+        .iter()
+        .map(|p| p.theta_dot)
+        .fold(0.0f64, f64::max);
+    let attempt = |cap: f64| connect(model, s, cap, h, t_max);
+    let beyond = |longest: f64, e: CurveFailure| DurationError::BeyondReach {
+        longest,
+        reason: e.to_string(),
+    };
+    // Bisection on the cap: too slow (or stopping) counts as longer than asked.
+    let (mut lo, mut hi) = (0.0, top);
+    let mut best: Option<Plan> = None;
+    let mut longest = t_star;
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        match attempt(mid) {
+            Ok(plan) => {
+                let d = plan.duration();
+                let close = (d - duration).abs() <= 1e-10 * duration;
+                if d > duration {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                    longest = longest.max(d);
+                }
+                let better = best
+                    .as_ref()
+                    .is_none_or(|b| (b.duration() - duration).abs() > (d - duration).abs());
+                if better {
+                    best = Some(plan);
+                }
+                if close {
+                    break;
+                }
+            }
+            Err(CurveFailure::TooSlow) => lo = mid,
+            Err(e) => return Err(beyond(longest, e)),
+        }
+        if hi - lo <= 1e-15 * top {
+            break;
+        }
+    }
+    let mut plan = best
+        .filter(|b| (b.duration() - duration).abs() <= 1e-6 * duration)
+        .ok_or_else(|| DurationError::BeyondReach {
+            longest,
+            reason: "no cruise speed gives that duration".into(),
+        })?;
+    if let PlanKind::FixedDuration { cruise_speed } = plan.kind {
+        if let Ok(fine) = connect(model, s, cruise_speed, 0.5 * h, t_max) {
+            plan.integration_error_s = (fine.duration() - plan.duration()).abs();
+        }
+    }
+    Ok(plan)
+}
