@@ -14,8 +14,9 @@
 use crate::model::TippingModel;
 use crate::scenario::Scenario;
 
-/// One sample of a plan: the state at `t` and the θ̈ applied from there on. Two samples with the
-/// same `t` mark a jump of θ̈ (at the switch).
+/// One sample of a plan: the state at `t` and the θ̈ applied from there on (on the last sample,
+/// the θ̈ the plan arrives with). Two samples with the same `t` mark a jump of θ̈ (at the switch,
+/// and where the forward curve reaches its speed cap).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlanPoint {
     /// s.
@@ -299,7 +300,7 @@ pub fn connect(
                 return Err(CurveFailure::Overshoot { theta_dot: at[1] });
             }
             if at[1] >= v_lo {
-                points.push(point(t + f * dt, at, f64::NAN));
+                points.push(point(t + f * dt, at, forward_u(at)?));
                 break;
             }
         }
@@ -321,9 +322,6 @@ pub fn connect(
         points.push(point(t, at, lower));
         for p in back.iter().rev().filter(|p| p[0] < tau) {
             points.push(point(t + (tau - p[0]), [p[1], p[2]], p[3]));
-        }
-        if let Some(last) = points.last_mut() {
-            last.theta_ddot = f64::NAN;
         }
     }
     // The forward curve past the switch, for the figure only.

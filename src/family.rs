@@ -1,0 +1,354 @@
+//! The nullspace family, the paper's Sec. IV.C: along a plan `α(t)` is fixed (it sets θ̈) and the
+//! nullspace coordinate `β(t)` may take any value in an interval; each schedule of `β` is one palm
+//! motion, and all of them give the same `θ(t)`.
+//!
+//! A member's palm acceleration at each plan sample is `q̈ = s + θ̇² r − (0, g)` with
+//! `s = α â + β r̂` ([`TippingModel::palm_accel`]); between samples it is linear in time, and
+//! the palm's velocity and position are its exact integrals. That piecewise-linear acceleration is
+//! exactly what the physics check replays.
+
+use crate::model::TippingModel;
+use crate::plan::{Plan, PlanPoint};
+use glam::DVec2;
+
+/// How a member places `β` inside its interval: `β = β_min + fraction · (β_max − β_min)`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Schedule {
+    /// The same fraction throughout. Fractions outside [0, 1] leave the interval on purpose (the
+    /// physics check must then fail); the command line only accepts [0, 1].
+    Constant(f64),
+    /// A smooth sweep across the interval, `½ − ½ cos(2π cycles t / T)`: from 0 to 1 and back.
+    Sweep {
+        /// Full sweeps over the plan.
+        cycles: f64,
+    },
+    /// A user's schedule: `(t s, fraction)` rows, sorted by time, linearly interpolated and held
+    /// at the ends.
+    Table(Vec<(f64, f64)>),
+}
+
+impl Schedule {
+    /// The fraction at time `t` of a plan lasting `duration` seconds.
+    pub fn fraction(&self, t: f64, duration: f64) -> f64 {
+        match self {
+            Schedule::Constant(f) => *f,
+            Schedule::Sweep { cycles } => {
+                0.5 - 0.5 * (std::f64::consts::TAU * cycles * t / duration.max(1e-12)).cos()
+            }
+            Schedule::Table(rows) => {
+                let k = rows.partition_point(|r| r.0 <= t);
+                if k == 0 {
+                    rows.first().map_or(0.5, |r| r.1)
+                } else if k == rows.len() {
+                    rows[k - 1].1
+                } else {
+                    let (a, b) = (rows[k - 1], rows[k]);
+                    a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0)
+                }
+            }
+        }
+    }
+
+    /// A short label for legends and CSV member names.
+    pub fn label(&self) -> String {
+        match self {
+            Schedule::Constant(f) => format!("β fraction {}", crate::plot::short(*f)),
+            Schedule::Sweep { cycles } => format!("β sweep ×{}", crate::plot::short(*cycles)),
+            Schedule::Table(_) => "β from schedule file".into(),
+        }
+    }
+}
+
+/// The default family of `n` members: constant fractions spread over [0, 1] (half of them,
+/// rounded up), then sweeps of 1, 2, ... cycles.
+pub fn default_schedules(n: usize) -> Vec<Schedule> {
+    let constants = n.div_ceil(2);
+    let mut out: Vec<Schedule> = (0..constants)
+        .map(|k| {
+            Schedule::Constant(if constants == 1 {
+                0.5
+            } else {
+                k as f64 / (constants - 1) as f64
+            })
+        })
+        .collect();
+    out.extend((1..=n - constants).map(|c| Schedule::Sweep { cycles: c as f64 }));
+    out
+}
+
+/// α and the β interval along a plan sample: `(α, β_min, β_max)` in m/s² (NaN where the plan's
+/// θ̈ leaves no β, which a good plan never does).
+pub fn nullspace_at(model: &TippingModel, p: &PlanPoint) -> (f64, f64, f64) {
+    let alpha = p.theta_ddot / model.accel_gain();
+    match model.beta_interval(p.theta, p.theta_dot, alpha) {
+        Some((lo, hi)) => (alpha, lo, hi),
+        None => (alpha, f64::NAN, f64::NAN),
+    }
+}
+
+/// One palm-motion knot of a member.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Knot {
+    /// s.
+    pub t: f64,
+    /// The plan's θ (rad) and θ̇ (rad/s) here.
+    pub theta: f64,
+    /// rad/s.
+    pub theta_dot: f64,
+    /// β (m/s²) and its interval.
+    pub beta: f64,
+    /// m/s².
+    pub beta_min: f64,
+    /// m/s².
+    pub beta_max: f64,
+    /// The pivot (the block's touching vertex), m, m/s, m/s².
+    pub pivot: DVec2,
+    /// m/s.
+    pub pivot_vel: DVec2,
+    /// m/s².
+    pub pivot_acc: DVec2,
+    /// The palm point the pivot started on, m, m/s, m/s² (the pivot itself while rolling).
+    pub palm: DVec2,
+    /// m/s.
+    pub palm_vel: DVec2,
+    /// m/s².
+    pub palm_acc: DVec2,
+    /// The pivot's velocity along the palm relative to it, m/s (0 while rolling).
+    pub slip_vel: f64,
+}
+
+impl Knot {
+    /// The block's centre of mass, m.
+    pub fn centre(&self, model: &TippingModel) -> DVec2 {
+        self.pivot + model.half_diag * model.frame(self.theta).radial
+    }
+}
+
+/// One palm motion of the family.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Member {
+    /// A label.
+    pub name: String,
+    /// Knots at the plan's samples (acceleration linear between them).
+    pub knots: Vec<Knot>,
+}
+
+/// Integrates a piecewise-linear acceleration exactly: `(position, velocity)` at `t0 + d`.
+pub fn integrate_linear(p: DVec2, v: DVec2, a0: DVec2, a1: DVec2, d: f64) -> (DVec2, DVec2) {
+    (
+        p + d * v + (d * d / 6.0) * (2.0 * a0 + a1),
+        v + (0.5 * d) * (a0 + a1),
+    )
+}
+
+/// The member of `plan` with β placed by `schedule`; pivot and palm start at the origin, at rest.
+pub fn member(model: &TippingModel, plan: &Plan, schedule: &Schedule, name: &str) -> Member {
+    let duration = plan.duration();
+    let mut knots: Vec<Knot> = Vec::with_capacity(plan.points.len());
+    for (k, p) in plan.points.iter().enumerate() {
+        // A sample without θ̈ of its own ends the previous segment.
+        let p = if p.theta_ddot.is_nan() && k > 0 {
+            PlanPoint {
+                theta_ddot: plan.points[k - 1].theta_ddot,
+                ..*p
+            }
+        } else {
+            *p
+        };
+        let (alpha, lo, hi) = nullspace_at(model, &p);
+        let fraction = schedule.fraction(p.t, duration);
+        let beta = lo + fraction * (hi - lo);
+        let frame = model.frame(p.theta);
+        let s = model.nullspace_point(&frame, alpha, beta);
+        let acc = model.palm_accel(&frame, p.theta_dot, s);
+        let (pos, vel) = match knots.last() {
+            None => (DVec2::ZERO, DVec2::ZERO),
+            Some(prev) => integrate_linear(
+                prev.pivot,
+                prev.pivot_vel,
+                prev.pivot_acc,
+                acc,
+                p.t - prev.t,
+            ),
+        };
+        knots.push(Knot {
+            t: p.t,
+            theta: p.theta,
+            theta_dot: p.theta_dot,
+            beta,
+            beta_min: lo,
+            beta_max: hi,
+            pivot: pos,
+            pivot_vel: vel,
+            pivot_acc: acc,
+            palm: pos,
+            palm_vel: vel,
+            palm_acc: acc,
+            slip_vel: 0.0,
+        });
+    }
+    Member {
+        name: name.to_string(),
+        knots,
+    }
+}
+
+/// A stretch of a plan where the friction cone sets the limit: the contact force is on the cone's
+/// edge, so the palm may slide under the pivot without changing θ̈.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrictionStretch {
+    /// First and last knot.
+    pub knots: (usize, usize),
+    /// Start and end, s.
+    pub t: (f64, f64),
+    /// `+1` if friction pushes the block towards +x (`fx = +μ fy`), `−1` towards −x.
+    pub side: f64,
+}
+
+/// Where the contact force of `member` is on the friction cone's edge (to 1e-6 of μ), as
+/// maximal stretches of at least two knots.
+pub fn friction_stretches(model: &TippingModel, member: &Member) -> Vec<FrictionStretch> {
+    let side_at = |k: &Knot| -> f64 {
+        // s = q̈ − θ̇² r + (0, g), and the contact force per mass is M s.
+        let frame = model.frame(k.theta);
+        let s = k.pivot_acc - (k.theta_dot * k.theta_dot * model.half_diag) * frame.radial
+            + DVec2::new(0.0, model.gravity);
+        let f = model.force_per_mass(&frame, s);
+        if f.y > 0.0 && f.x.abs() >= model.friction * f.y * (1.0 - 1e-6) {
+            f.x.signum()
+        } else {
+            0.0
+        }
+    };
+    let sides: Vec<f64> = member.knots.iter().map(side_at).collect();
+    let mut out = Vec::new();
+    let mut k = 0;
+    while k < sides.len() {
+        if sides[k] == 0.0 {
+            k += 1;
+            continue;
+        }
+        let mut e = k;
+        while e + 1 < sides.len() && sides[e + 1] == sides[k] {
+            e += 1;
+        }
+        if e > k && member.knots[e].t > member.knots[k].t {
+            out.push(FrictionStretch {
+                knots: (k, e),
+                t: (member.knots[k].t, member.knots[e].t),
+                side: sides[k],
+            });
+        }
+        k = e + 1;
+    }
+    out
+}
+
+/// The sliding schedule inside a stretch: the palm's acceleration relative to the pivot.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Slide {
+    /// The stretch it lies in.
+    pub stretch: FrictionStretch,
+    /// Sliding starts, reverses its acceleration, and stops (s).
+    pub t: (f64, f64, f64),
+    /// The pivot's acceleration relative to the palm in the first half, m/s² (signed along x).
+    pub accel: f64,
+    /// The peak relative speed, m/s (signed).
+    pub peak_speed: f64,
+    /// How far the pivot slides along the palm, m (signed).
+    pub distance: f64,
+}
+
+/// The share of the palm's spare acceleration the slide uses.
+const SLIDE_ROOM: f64 = 0.9;
+/// Fraction of the stretch left at each end without sliding.
+const SLIDE_MARGIN: f64 = 0.1;
+
+/// The sliding member: in the longest friction stretch whose palm acceleration has room, the
+/// pivot slides along the palm in the one direction friction allows (opposite to the friction
+/// force on the block), with constant relative acceleration and then the deceleration that brings
+/// the relative velocity back to zero before the stretch ends. The palm acceleration is kept
+/// within its bound, using [`SLIDE_ROOM`] of the room there is. Of the stretches with room, the one
+/// with the longest slide is taken. `None` if no stretch has room.
+pub fn sliding_member(model: &TippingModel, base: &Member) -> Option<(Member, Slide)> {
+    let a1 = model.max_accel.x;
+    let mut best: Option<(Member, Slide)> = None;
+    for stretch in friction_stretches(model, base) {
+        let (k0, k1) = stretch.knots;
+        let (t0, t1) = stretch.t;
+        let len = t1 - t0;
+        let (ts, te) = (t0 + SLIDE_MARGIN * len, t1 - SLIDE_MARGIN * len);
+        let tm = 0.5 * (ts + te);
+        // The pivot moves opposite to the friction force on the block.
+        let dir = -stretch.side;
+        // The palm's x acceleration is the pivot's minus the relative one.
+        let knots = &base.knots[k0..=k1];
+        let room_first = knots
+            .iter()
+            .filter(|k| k.t >= ts && k.t <= tm)
+            .map(|k| a1 + dir * k.pivot_acc.x)
+            .fold(f64::INFINITY, f64::min);
+        let room_second = knots
+            .iter()
+            .filter(|k| k.t >= tm && k.t <= te)
+            .map(|k| a1 - dir * k.pivot_acc.x)
+            .fold(f64::INFINITY, f64::min);
+        let room = room_first.min(room_second);
+        if !(room.is_finite() && room > 1e-6 * a1) {
+            continue;
+        }
+        let accel = SLIDE_ROOM * room;
+        // Relative acceleration at each knot, then a scale on the second half so the relative
+        // velocity (integrated as the palm will be, linearly between knots) returns to zero.
+        let profile = |t: f64, scale: f64| -> f64 {
+            if t > ts && t <= tm {
+                dir * accel
+            } else if t > tm && t < te {
+                -dir * accel * scale
+            } else {
+                0.0
+            }
+        };
+        let integral = |scale: f64| -> f64 {
+            base.knots
+                .windows(2)
+                .map(|w| 0.5 * (w[1].t - w[0].t) * (profile(w[0].t, scale) + profile(w[1].t, scale)))
+                .sum()
+        };
+        let (i0, i1) = (integral(0.0), integral(1.0) - integral(0.0));
+        if i1 == 0.0 {
+            continue;
+        }
+        let scale = -i0 / i1;
+        let mut member = base.clone();
+        member.name = "sliding".into();
+        let (mut rel, mut rel_vel) = (0.0, 0.0);
+        let mut peak: f64 = 0.0;
+        let mut prev: Option<(f64, f64)> = None;
+        for k in member.knots.iter_mut() {
+            let a = profile(k.t, scale);
+            if let Some((t_prev, a_prev)) = prev {
+                let d = k.t - t_prev;
+                rel += d * rel_vel + d * d / 6.0 * (2.0 * a_prev + a);
+                rel_vel += 0.5 * d * (a_prev + a);
+            }
+            prev = Some((k.t, a));
+            peak = if rel_vel.abs() > peak.abs() { rel_vel } else { peak };
+            k.slip_vel = rel_vel;
+            k.palm = k.pivot - DVec2::new(rel, 0.0);
+            k.palm_vel = k.pivot_vel - DVec2::new(rel_vel, 0.0);
+            k.palm_acc = k.pivot_acc - DVec2::new(a, 0.0);
+        }
+        let slide = Slide {
+            stretch,
+            t: (ts, tm, te),
+            accel: dir * accel,
+            peak_speed: peak,
+            distance: rel,
+        };
+        if best.as_ref().is_none_or(|(_, b)| b.distance.abs() < rel.abs()) {
+            best = Some((member, slide));
+        }
+    }
+    best
+}
