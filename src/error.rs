@@ -88,6 +88,12 @@ pub enum Error {
         /// The drawing backend's message.
         message: String,
     },
+    /// No plan exists for the scenario (neither the curves nor the DP reach the goal).
+    #[error("no plan: {0}")]
+    Unreachable(String),
+    /// A plan was made but a palm motion failed the physics check (the files are written).
+    #[error("{0}")]
+    PhysicsCheck(String),
 }
 
 impl Error {

@@ -76,10 +76,19 @@ pub fn default_schedules(n: usize) -> Vec<Schedule> {
     out
 }
 
-/// α and the β interval along a plan sample: `(α, β_min, β_max)` in m/s² (NaN where the plan's
-/// θ̈ leaves no β, which a good plan never does).
+/// α and the β interval along a plan sample: `(α, β_min, β_max)` in m/s². A θ̈ a hair outside
+/// `[L, U]` (the end of a step of the DP's piecewise-constant control) is clipped into it; the
+/// physics check sees any difference that makes. NaN where the state is infeasible.
 pub fn nullspace_at(model: &TippingModel, p: &PlanPoint) -> (f64, f64, f64) {
-    let alpha = p.theta_ddot / model.accel_gain();
+    let gain = model.accel_gain();
+    let alpha = p.theta_ddot / gain;
+    if let Some((lo, hi)) = model.beta_interval(p.theta, p.theta_dot, alpha) {
+        return (alpha, lo, hi);
+    }
+    let Some(b) = model.bounds(p.theta, p.theta_dot) else {
+        return (alpha, f64::NAN, f64::NAN);
+    };
+    let alpha = p.theta_ddot.clamp(b.lower, b.upper) / gain;
     match model.beta_interval(p.theta, p.theta_dot, alpha) {
         Some((lo, hi)) => (alpha, lo, hi),
         None => (alpha, f64::NAN, f64::NAN),

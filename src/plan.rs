@@ -479,3 +479,86 @@ pub fn with_duration(
     }
     Ok(plan)
 }
+
+/// The DP's feedback controller as a plan, for when the curves fail: every `h` seconds the
+/// controller's θ̈ at the current state (`choose`), clipped into that state's `[L, U]`, held
+/// constant over the step (so each step is two samples with the same θ̈, and consecutive steps
+/// share a time). `Err` names where the controller gives out.
+pub fn from_controller(
+    model: &TippingModel,
+    s: &Scenario,
+    h: f64,
+    t_max: f64,
+    choose: impl Fn(f64, f64) -> Option<f64>,
+) -> Result<Plan, String> {
+    let (theta_goal, [v_lo, v_hi]) = (s.goal.theta_min, s.goal.theta_dot);
+    let in_goal = |x: [f64; 2]| x[0] >= theta_goal && x[1] >= v_lo && x[1] <= v_hi;
+    let mut x = s.start.state;
+    let mut t = 0.0;
+    let mut points = Vec::new();
+    while !in_goal(x) {
+        if t > t_max {
+            return Err(format!(
+                "the DP controller does not reach the goal within {t_max} s"
+            ));
+        }
+        let b = model.bounds(x[0], x[1]).ok_or_else(|| {
+            format!(
+                "the DP controller leaves the feasible region at (θ, θ̇) = ({:.4}, {:.4})",
+                x[0], x[1]
+            )
+        })?;
+        let u = choose(x[0], x[1])
+            .ok_or_else(|| {
+                format!(
+                    "the DP controller has no control at (θ, θ̇) = ({:.4}, {:.4})",
+                    x[0], x[1]
+                )
+            })?
+            .clamp(b.lower, b.upper);
+        let mut y = [x[0] + x[1] * h + 0.5 * u * h * h, x[1] + u * h];
+        let mut dt = h;
+        if y[0] >= theta_goal && x[0] < theta_goal {
+            // Land on θg: the root of θ + θ̇ τ + ½ u τ² = θg in (0, h].
+            let c = x[0] - theta_goal;
+            let tau = if u.abs() < 1e-12 {
+                -c / x[1]
+            } else {
+                let disc = (x[1] * x[1] - 2.0 * u * c).max(0.0);
+                (-x[1] + disc.sqrt()) / u
+            };
+            dt = tau.clamp(0.0, h);
+            y = [theta_goal, x[1] + u * dt];
+        }
+        points.push(PlanPoint {
+            t,
+            theta: x[0],
+            theta_dot: x[1],
+            theta_ddot: u,
+        });
+        t += dt;
+        points.push(PlanPoint {
+            t,
+            theta: y[0],
+            theta_dot: y[1],
+            theta_ddot: u,
+        });
+        x = y;
+        if dt < h && !in_goal(x) {
+            return Err(format!(
+                "the DP controller reaches θg outside the goal's speeds (θ̇ = {:.4})",
+                x[1]
+            ));
+        }
+    }
+    let curve: Vec<[f64; 2]> = points.iter().map(|p| [p.theta, p.theta_dot]).collect();
+    Ok(Plan {
+        points,
+        switch: None,
+        kind: PlanKind::DpRollout,
+        forward_curve: curve,
+        backward_curve: Vec::new(),
+        step: h,
+        integration_error_s: 0.0,
+    })
+}

@@ -57,7 +57,7 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
     });
     super::draw_phase_axes(&mut chart, "cone.png")?;
 
-    draw_wedges(root, field, &pixels)?;
+    draw_wedges(root, field, &pixels, WEDGES, WEDGE_RADIUS, "cone.png")?;
 
     super::draw_goal_and_start(&mut chart, scenario, grid, "cone.png")?;
     super::legend_swatch(
@@ -81,18 +81,26 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
     colour_bar(&bar, 0.0..width_max, "cone width U − L (rad/s²)")
 }
 
-/// A lattice of wedges: at each sample state, the fan of directions `(θ̇, u)` for `u` in `[L, U]`,
-/// drawn in pixel space so the fan shows the directions a trajectory may take on the figure.
-fn draw_wedges(root: &Area, field: &ConeField, pixels: &PhasePixels) -> Result<()> {
+/// A lattice of `counts` wedges: at each sample state, the fan of directions `(θ̇, u)` for `u` in
+/// `[L, U]`, drawn in pixel space (radius in pixels) so the fan shows the directions a trajectory
+/// may take on the figure.
+pub fn draw_wedges(
+    root: &Area,
+    field: &ConeField,
+    pixels: &PhasePixels,
+    counts: (usize, usize),
+    radius: f64,
+    what: &str,
+) -> Result<()> {
     let grid = &field.grid;
     let (sx, sy) = (pixels.px_per_theta(), pixels.px_per_theta_dot());
-    for a in 0..WEDGES.0 {
-        for b in 0..WEDGES.1 {
+    for a in 0..counts.0 {
+        for b in 0..counts.1 {
             // Cell centres, so no sample sits on θ̇ = 0 where the fan degenerates to a line.
             let theta = grid.theta.min
-                + (a as f64 + 0.5) / WEDGES.0 as f64 * (grid.theta.max - grid.theta.min);
+                + (a as f64 + 0.5) / counts.0 as f64 * (grid.theta.max - grid.theta.min);
             let theta_dot = grid.theta_dot.min
-                + (b as f64 + 0.5) / WEDGES.1 as f64 * (grid.theta_dot.max - grid.theta_dot.min);
+                + (b as f64 + 0.5) / counts.1 as f64 * (grid.theta_dot.max - grid.theta_dot.min);
             let (i, j) = grid.nearest([theta, theta_dot]);
             let k = grid.index(i, j);
             if field.feasible[k] == 0 {
@@ -108,11 +116,11 @@ fn draw_wedges(root: &Area, field: &ConeField, pixels: &PhasePixels) -> Result<(
                 let (dx, dy) = (theta_dot * sx, -u * sy);
                 let norm = dx.hypot(dy).max(1e-12);
                 fan.push((
-                    centre.0 + (WEDGE_RADIUS * dx / norm).round() as i32,
-                    centre.1 + (WEDGE_RADIUS * dy / norm).round() as i32,
+                    centre.0 + (radius * dx / norm).round() as i32,
+                    centre.1 + (radius * dy / norm).round() as i32,
                 ));
             }
-            let err = |e| plot_error("cone.png", e);
+            let err = |e| plot_error(what, e);
             root.draw(&Polygon::new(fan.clone(), WHITE.mix(0.85).filled()))
                 .map_err(err)?;
             fan.push(centre);

@@ -1,8 +1,11 @@
 //! Figures: a phase-plane canvas (axes, raster fields, colour bar, legend) shared by every plot,
 //! and one module per figure.
 
+pub mod animate;
 pub mod cone;
 pub mod cost_to_go;
+pub mod family;
+pub mod plan;
 pub mod reach;
 pub mod sweep;
 
@@ -18,7 +21,7 @@ const FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 /// The family name figures ask for.
 pub const FONT: &str = "sans-serif";
 
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The bytes are a valid TrueType font, checked by the plotting tests.

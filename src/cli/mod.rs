@@ -14,6 +14,9 @@ use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::time::Instant;
 
+pub mod plan;
+pub use plan::{AnimateArgs, PlanArgs};
+
 /// Time-optimal planning and reachability for dynamic block tipping in the (θ, θ̇) plane.
 #[derive(Debug, Parser)]
 #[command(name = "phasedp", version, about, long_about = None)]
@@ -41,6 +44,13 @@ pub enum Command {
     /// Sweep one or two scenario keys over ranges, a solve per point: sweep.csv, sweep.png,
     /// summary.json. `--shard I/N` runs every N-th point from I; `--merge DIR...` joins shards.
     Sweep(SweepArgs),
+    /// Phase-plane plan: forward U and backward L curves with a switch (or a fixed duration),
+    /// the nullspace family of palm motions, an independent physics check of each: plan.csv,
+    /// palm_family.csv, plan.png, palm_family.png, summary.json.
+    Plan(PlanArgs),
+    /// A GIF of the palm and block moving for a plan, a few family members side by side:
+    /// plan.gif, summary.json.
+    Animate(AnimateArgs),
 }
 
 /// Options of `sweep`.
@@ -161,6 +171,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Solve(args)) => solve(&cli.common, &args),
         Some(Command::Reach(args)) => reach(&cli.common, &args),
         Some(Command::Sweep(args)) => sweep(&cli.common, &args),
+        Some(Command::Plan(args)) => plan::plan(&cli.common, &args),
+        Some(Command::Animate(args)) => plan::animate(&cli.common, &args),
         None => solve(&cli.common, &SolveArgs::default()),
     }
 }

@@ -1,0 +1,249 @@
+//! `plan.gif`: the palm and the block moving for a plan, a few family members side by side, in
+//! slow motion with a time stamp. Every panel is drawn at the same scale.
+
+use super::family::{block_corners, equal_ranges, knot_at, members_coincide, COLOURS};
+use super::{plot_error, FONT};
+use crate::error::Result;
+use crate::family::Member;
+use crate::model::TippingModel;
+use crate::physics::MemberCheck;
+use crate::plan::Plan;
+use crate::scenario::Scenario;
+use glam::DVec2;
+use plotters::element::DashedPathElement;
+use plotters::prelude::*;
+
+/// Pixel size of one panel.
+const PANEL: (u32, u32) = (380, 420);
+/// Height of the strip with the time stamp, pixels.
+const HEADER: u32 = 44;
+/// At most this many frames (the frame rate drops to fit).
+const MAX_FRAMES: usize = 400;
+
+/// What to animate.
+pub struct Animation<'a> {
+    /// The model (geometry).
+    pub model: &'a TippingModel,
+    /// The scenario.
+    pub scenario: &'a Scenario,
+    /// The family.
+    pub members: &'a [Member],
+    /// Their physics checks.
+    pub checks: &'a [MemberCheck],
+    /// The plan.
+    pub plan: &'a Plan,
+    /// Members side by side (at most).
+    pub panels: usize,
+    /// Seconds of GIF per second of plan.
+    pub slowdown: f64,
+    /// Frames per second.
+    pub fps: u32,
+}
+
+/// The encoded GIF and what is in it.
+pub struct Gif {
+    /// The file's bytes.
+    pub bytes: Vec<u8>,
+    /// Frames.
+    pub frames: usize,
+    /// Pixels.
+    pub width: u32,
+    /// Pixels.
+    pub height: u32,
+    /// Indices of the members shown.
+    pub members_shown: Vec<usize>,
+}
+
+/// Renders the animation.
+pub fn render(a: &Animation) -> Result<Gif> {
+    let what = "plan.gif";
+    let err = |e: String| plot_error(what, e);
+    super::register_font();
+    // Distinct members, spread over the family.
+    let n = a.members.len();
+    let shown: Vec<usize> = if members_coincide(a.members) {
+        vec![0]
+    } else {
+        let k = a.panels.min(n);
+        let mut v: Vec<usize> = (0..k)
+            .map(|i| if k == 1 { 0 } else { i * (n - 1) / (k - 1) })
+            .collect();
+        v.dedup();
+        v
+    };
+    let (width, height) = (PANEL.0 * shown.len() as u32, PANEL.1 + HEADER);
+    let duration = a.plan.duration();
+    let mut frames = (duration * a.slowdown * a.fps as f64).ceil() as usize + 1;
+    let mut frame_dt = 1.0 / (a.fps as f64 * a.slowdown);
+    if frames > MAX_FRAMES {
+        frames = MAX_FRAMES;
+        frame_dt = duration / (MAX_FRAMES - 1) as f64;
+    }
+    let delay_ms = (frame_dt * a.slowdown * 1000.0).round().max(20.0) as u32;
+
+    // One scale for every panel: the union of everything drawn.
+    let l = a.scenario.block.length;
+    let palm_half = 0.5 * super::family::PALM_LENGTHS * l;
+    let mut extent: Vec<DVec2> = Vec::new();
+    for &i in &shown {
+        let m = &a.members[i];
+        for k in m.knots.iter().step_by(m.knots.len().div_ceil(300).max(1)) {
+            extent.extend(block_corners(a.scenario, k));
+            extent.push(k.palm - DVec2::new(palm_half, 0.0));
+            extent.push(k.palm + DVec2::new(palm_half, 0.0));
+        }
+    }
+    let inner = (PANEL.0 as f64 - 70.0, PANEL.1 as f64 - 80.0);
+    let (xr, yr) = equal_ranges(extent.into_iter(), inner.0, inner.1, 0.1 * l);
+
+    let mut bytes = Vec::new();
+    {
+        use image::codecs::gif::{GifEncoder, Repeat};
+        let mut encoder = GifEncoder::new_with_speed(&mut bytes, 20);
+        encoder
+            .set_repeat(Repeat::Infinite)
+            .map_err(|e| err(e.to_string()))?;
+        let mut rgb = vec![255u8; (width * height * 3) as usize];
+        for frame in 0..frames {
+            let t = (frame as f64 * frame_dt).min(duration);
+            rgb.fill(255);
+            {
+                let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
+                let (header, body) = root.split_vertically(HEADER);
+                header
+                    .draw(&Text::new(
+                        format!(
+                            "t = {:6.1} ms of {:.1} ms   ({}× slow motion; same θ(t), {} palm motion{})",
+                            t * 1e3,
+                            duration * 1e3,
+                            super::short(a.slowdown),
+                            shown.len(),
+                            if shown.len() == 1 { "" } else { "s" }
+                        ),
+                        (12, 12),
+                        (FONT, 18).into_font().color(&BLACK),
+                    ))
+                    .map_err(|e| err(e.to_string()))?;
+                let panels = body.split_evenly((1, shown.len()));
+                for (panel, &i) in panels.iter().zip(&shown) {
+                    draw_panel(a, panel, i, t, xr.clone(), yr.clone())
+                        .map_err(|e| err(e.to_string()))?;
+                }
+                root.present().map_err(|e| err(e.to_string()))?;
+            }
+            let rgba = image::RgbaImage::from_fn(width, height, |x, y| {
+                let k = ((y * width + x) * 3) as usize;
+                image::Rgba([rgb[k], rgb[k + 1], rgb[k + 2], 255])
+            });
+            // Hold the last frame for a second before the loop restarts.
+            let ms = if frame + 1 == frames { 1000 } else { delay_ms };
+            let delay = image::Delay::from_numer_denom_ms(ms, 1);
+            encoder
+                .encode_frame(image::Frame::from_parts(rgba, 0, 0, delay))
+                .map_err(|e| err(e.to_string()))?;
+        }
+    }
+    Ok(Gif {
+        bytes,
+        frames,
+        width,
+        height,
+        members_shown: shown,
+    })
+}
+
+fn draw_panel(
+    a: &Animation,
+    panel: &super::Area,
+    index: usize,
+    t: f64,
+    xr: std::ops::Range<f64>,
+    yr: std::ops::Range<f64>,
+) -> std::result::Result<(), String> {
+    let m = &a.members[index];
+    let colour = COLOURS[index % COLOURS.len()];
+    let check = &a.checks[index];
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    let mut chart = ChartBuilder::on(panel)
+        .caption(
+            format!(
+                "{index}: {} ({})",
+                m.name,
+                if check.passed { "passes" } else { "FAILS" }
+            ),
+            (FONT, 16),
+        )
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(xr, yr)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .light_line_style(RGBColor(238, 238, 238))
+        .x_labels(4)
+        .y_labels(5)
+        .label_style((FONT, 12))
+        .draw()
+        .map_err(|x| e(&x))?;
+    let now = knot_at(m, t);
+    let step = m.knots.len().div_ceil(1500).max(1);
+    let trail = |f: &dyn Fn(&crate::family::Knot) -> DVec2| -> Vec<(f64, f64)> {
+        m.knots
+            .iter()
+            .step_by(step)
+            .take_while(|k| k.t <= t)
+            .chain(std::iter::once(now))
+            .map(|k| {
+                let p = f(k);
+                (p.x, p.y)
+            })
+            .collect()
+    };
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            trail(&|k| k.palm),
+            colour.mix(0.6).stroke_width(2),
+        )))
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series(std::iter::once(DashedPathElement::new(
+            trail(&|k| k.centre(a.model)),
+            5,
+            4,
+            colour.mix(0.8).stroke_width(1),
+        )))
+        .map_err(|x| e(&x))?;
+    let half = 0.5 * super::family::PALM_LENGTHS * a.scenario.block.length;
+    chart
+        .draw_series(std::iter::once(Rectangle::new(
+            [
+                (now.palm.x - half, now.palm.y),
+                (now.palm.x + half, now.palm.y - 0.12 * a.scenario.block.length),
+            ],
+            RGBColor(90, 90, 90).filled(),
+        )))
+        .map_err(|x| e(&x))?;
+    let corners = block_corners(a.scenario, now);
+    let outline: Vec<(f64, f64)> = corners.iter().map(|c| (c.x, c.y)).collect();
+    chart
+        .draw_series(std::iter::once(Polygon::new(
+            outline.clone(),
+            colour.mix(0.55).filled(),
+        )))
+        .map_err(|x| e(&x))?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            [outline.clone(), vec![outline[0]]].concat(),
+            BLACK.stroke_width(2),
+        )))
+        .map_err(|x| e(&x))?;
+    let c = now.centre(a.model);
+    chart
+        .draw_series([
+            Circle::new((c.x, c.y), 3, BLACK.filled()),
+            Circle::new((now.pivot.x, now.pivot.y), 4, RED.filled()),
+        ])
+        .map_err(|x| e(&x))?;
+    Ok(())
+}
