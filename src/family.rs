@@ -321,7 +321,9 @@ pub fn sliding_member(model: &TippingModel, base: &Member) -> Option<(Member, Sl
         let integral = |scale: f64| -> f64 {
             base.knots
                 .windows(2)
-                .map(|w| 0.5 * (w[1].t - w[0].t) * (profile(w[0].t, scale) + profile(w[1].t, scale)))
+                .map(|w| {
+                    0.5 * (w[1].t - w[0].t) * (profile(w[0].t, scale) + profile(w[1].t, scale))
+                })
                 .sum()
         };
         let (i0, i1) = (integral(0.0), integral(1.0) - integral(0.0));
@@ -342,7 +344,11 @@ pub fn sliding_member(model: &TippingModel, base: &Member) -> Option<(Member, Sl
                 rel_vel += 0.5 * d * (a_prev + a);
             }
             prev = Some((k.t, a));
-            peak = if rel_vel.abs() > peak.abs() { rel_vel } else { peak };
+            peak = if rel_vel.abs() > peak.abs() {
+                rel_vel
+            } else {
+                peak
+            };
             k.slip_vel = rel_vel;
             k.palm = k.pivot - DVec2::new(rel, 0.0);
             k.palm_vel = k.pivot_vel - DVec2::new(rel_vel, 0.0);
@@ -355,7 +361,10 @@ pub fn sliding_member(model: &TippingModel, base: &Member) -> Option<(Member, Sl
             peak_speed: peak,
             distance: rel,
         };
-        if best.as_ref().is_none_or(|(_, b)| b.distance.abs() < rel.abs()) {
+        if best
+            .as_ref()
+            .is_none_or(|(_, b)| b.distance.abs() < rel.abs())
+        {
             best = Some((member, slide));
         }
     }

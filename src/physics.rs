@@ -9,7 +9,8 @@
 //! palm; otherwise the sticking force that makes the corner move with the palm is solved for,
 //! and kept if `fn >= 0` and `|fx| <= μ fn` (to [`STICK_SLACK`]), else the corner starts to slide
 //! the way the sticking force would have had to exceed the cone. A negative normal force means the
-//! block separates (no force). Integration is RK4 over the palm's knots.
+//! block separates (no force). Integration is RK4 over the palm's knots; the law decides the mode
+//! at the start of each step and the step's later stages keep it (mode changes fall between steps).
 //!
 //! The block balanced on a vertex is an inverted pendulum, so an open-loop replay magnifies any
 //! error like `e^{λt}` (λ ≈ 10 /s here). The check therefore replays in windows of
@@ -29,6 +30,10 @@ pub const WINDOW_S: f64 = 0.02;
 pub const THETA_TOLERANCE: f64 = 1e-6;
 /// A planned slip speed above this (m/s) expects the simulation to slide; zero expects sticking.
 pub const PLANNED_SLIP_SPEED: f64 = 1e-5;
+/// The check counts the corner as sliding when it moves along the palm faster than this, m/s.
+/// (On the cone's edge the contact law may call a contact sliding that barely moves: kinetic
+/// and sticking friction are then the same force, and the motion is what tells them apart.)
+pub const SLIP_DETECT: f64 = 1e-6;
 
 /// The rigid block.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -118,6 +123,8 @@ pub struct ContactForce {
     pub slip_speed: f64,
     /// From the centre of mass to the corner the force acts at (world frame), m.
     pub lever: DVec2,
+    /// Which of [`Body::corners`] it acts at.
+    pub corner: usize,
 }
 
 fn perp(v: DVec2) -> DVec2 {
@@ -134,15 +141,22 @@ fn corner_response(body: &Body, state: &BodyState, rho: DVec2) -> (glam::DMat2, 
     let q = perp(rho);
     // c̈ = f/m − g ŷ,  φ̈ = (ρ × f)/I = (q · f)/I,  corner: c̈ + φ̈ q − ω² ρ.
     let a = glam::DMat2::from_cols(
-        DVec2::new(1.0 / body.mass + q.x * q.x / body.inertia, q.y * q.x / body.inertia),
-        DVec2::new(q.x * q.y / body.inertia, 1.0 / body.mass + q.y * q.y / body.inertia),
+        DVec2::new(
+            1.0 / body.mass + q.x * q.x / body.inertia,
+            q.y * q.x / body.inertia,
+        ),
+        DVec2::new(
+            q.x * q.y / body.inertia,
+            1.0 / body.mass + q.y * q.y / body.inertia,
+        ),
     );
     let b = DVec2::new(0.0, -body.gravity) - state.spin * state.spin * rho;
     (a, b)
 }
 
 /// The contact force at the corner at body offset `rho` (world frame).
-fn contact_at(body: &Body, state: &BodyState, palm: &PalmState, rho: DVec2) -> ContactForce {
+fn contact_at(body: &Body, state: &BodyState, palm: &PalmState, corner: usize) -> ContactForce {
+    let rho = rotate(state.angle, body.corners()[corner]);
     let (a, b) = corner_response(body, state, rho);
     let corner_vel = state.velocity + state.spin * perp(rho);
     let slip_speed = corner_vel.x - palm.velocity.x;
@@ -161,6 +175,7 @@ fn contact_at(body: &Body, state: &BodyState, palm: &PalmState, rho: DVec2) -> C
                 friction_margin: 0.0,
                 slip_speed,
                 lever: rho,
+                corner,
             }
         }
     };
@@ -182,9 +197,35 @@ fn contact_at(body: &Body, state: &BodyState, palm: &PalmState, rho: DVec2) -> C
             },
             slip_speed,
             lever: rho,
+            corner,
         };
     }
     sliding(f.x.signum())
+}
+
+/// The force of contact `held` (same corner, same mode, same sliding direction) at another state:
+/// inside one integration step the mode is held, and changes only between steps.
+fn held_force(
+    body: &Body,
+    state: &BodyState,
+    palm: &PalmState,
+    held: &ContactForce,
+) -> ContactForce {
+    let rho = rotate(state.angle, body.corners()[held.corner]);
+    let (a, b) = corner_response(body, state, rho);
+    let force = match held.mode {
+        Mode::Separated => DVec2::ZERO,
+        Mode::Stick => a.inverse() * (palm.accel - b),
+        Mode::Slip => {
+            let dir = DVec2::new(held.force.x.signum() * body.friction, 1.0);
+            ((palm.accel.y - b.y) / (a * dir).y) * dir
+        }
+    };
+    ContactForce {
+        force,
+        lever: rho,
+        ..*held
+    }
 }
 
 fn separated(slip_speed: f64) -> ContactForce {
@@ -194,6 +235,7 @@ fn separated(slip_speed: f64) -> ContactForce {
         friction_margin: 0.0,
         slip_speed,
         lever: DVec2::ZERO,
+        corner: 0,
     }
 }
 
@@ -214,7 +256,7 @@ pub fn contact(body: &Body, state: &BodyState, palm: &PalmState) -> ContactForce
     let touching: Vec<usize> = (0..4).filter(|&i| gaps[i] <= lowest + TOUCH).collect();
     let mut first = None;
     for &i in &touching {
-        let c = contact_at(body, state, palm, offsets[i]);
+        let c = contact_at(body, state, palm, i);
         // The other touching corners must not accelerate into the palm.
         let centre_acc = c.force / body.mass - DVec2::new(0.0, body.gravity);
         let spin_acc = offsets[i].perp_dot(c.force) / body.inertia;
@@ -231,9 +273,17 @@ pub fn contact(body: &Body, state: &BodyState, palm: &PalmState) -> ContactForce
     first.unwrap_or(separated(0.0))
 }
 
-/// `d/dt` of the state under the contact force.
-fn derivative(body: &Body, state: &BodyState, palm: &PalmState) -> ([f64; 6], ContactForce) {
-    let c = contact(body, state, palm);
+/// `d/dt` of the state under the contact force: decided by the contact law, or `held` over.
+fn derivative(
+    body: &Body,
+    state: &BodyState,
+    palm: &PalmState,
+    held: Option<&ContactForce>,
+) -> ([f64; 6], ContactForce) {
+    let c = match held {
+        None => contact(body, state, palm),
+        Some(h) => held_force(body, state, palm, h),
+    };
     let acc = c.force / body.mass - DVec2::new(0.0, body.gravity);
     let spin_acc = c.lever.perp_dot(c.force) / body.inertia;
     (
@@ -268,22 +318,122 @@ fn palm_at(member: &Member, k: usize, tau: f64) -> PalmState {
         DVec2::ZERO
     };
     PalmState {
-        position: a.palm + tau * a.palm_vel + (0.5 * tau * tau) * a.palm_acc
+        position: a.palm
+            + tau * a.palm_vel
+            + (0.5 * tau * tau) * a.palm_acc
             + (tau * tau * tau / 6.0) * jerk,
         velocity: a.palm_vel + tau * a.palm_acc + (0.5 * tau * tau) * jerk,
         accel: a.palm_acc + tau * jerk,
     }
 }
 
-/// One RK4 step over the segment from knot `k`; the contact at the segment's start.
-fn step(body: &Body, member: &Member, k: usize, state: &BodyState) -> (BodyState, ContactForce) {
+/// Where a sliding corner's relative velocity passed through zero during the last step (kinetic
+/// friction would now flip), the corner sticks if the cone allows it: a small impulse at the
+/// corner removes the leftover relative velocity (a step's worth), as an inelastic stick does.
+fn stick_after_reversal(
+    body: &Body,
+    state: &BodyState,
+    palm: &PalmState,
+    c: &ContactForce,
+    prev: Option<&ContactForce>,
+) -> Option<BodyState> {
+    let p = prev?;
+    let reversed = p.mode == Mode::Slip
+        && c.mode == Mode::Slip
+        && p.corner == c.corner
+        && p.force.x.signum() != c.force.x.signum();
+    if !reversed {
+        return None;
+    }
+    let rho = rotate(state.angle, body.corners()[c.corner]);
+    let (a, b) = corner_response(body, state, rho);
+    let f = a.inverse() * (palm.accel - b);
+    if f.y < 0.0 || f.x.abs() > body.friction * f.y * (1.0 + STICK_SLACK) {
+        return None;
+    }
+    let relative = state.velocity + state.spin * perp(rho) - palm.velocity;
+    let impulse = -(a.inverse() * relative);
+    Some(BodyState {
+        velocity: state.velocity + impulse / body.mass,
+        spin: state.spin + rho.perp_dot(impulse) / body.inertia,
+        ..*state
+    })
+}
+
+/// One RK4 step over the segment from knot `k`: the contact law decides the mode at the step's
+/// start (given the previous step's contact), and the later stages keep it.
+fn step(
+    body: &Body,
+    member: &Member,
+    k: usize,
+    state: &BodyState,
+    prev: Option<&ContactForce>,
+) -> (BodyState, ContactForce) {
     let h = member.knots[k + 1].t - member.knots[k].t;
-    let (k1, c) = derivative(body, state, &palm_at(member, k, 0.0));
-    let (k2, _) = derivative(body, &advance(state, &k1, 0.5 * h), &palm_at(member, k, 0.5 * h));
-    let (k3, _) = derivative(body, &advance(state, &k2, 0.5 * h), &palm_at(member, k, 0.5 * h));
-    let (k4, _) = derivative(body, &advance(state, &k3, h), &palm_at(member, k, h));
-    let d: [f64; 6] = std::array::from_fn(|i| (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) / 6.0);
-    (advance(state, &d, h), c)
+    let palm = palm_at(member, k, 0.0);
+    let (mut k1, mut c) = derivative(body, state, &palm, None);
+    let stuck = stick_after_reversal(body, state, &palm, &c, prev);
+    let state = &stuck.unwrap_or(*state);
+    if stuck.is_some() {
+        (k1, c) = derivative(body, state, &palm, None);
+    }
+    // RK4 with the contact held; for a held stick, the first stage whose sticking force leaves
+    // the cone (the sign of its tangential force).
+    let rk4 = |c: &ContactForce, k1: &[f64; 6]| -> (BodyState, Option<f64>) {
+        let mut breach = None;
+        let mut stage = |d: &[f64; 6], f: f64| {
+            let (dd, cf) = derivative(
+                body,
+                &advance(state, d, f * h),
+                &palm_at(member, k, f * h),
+                Some(c),
+            );
+            let outside = cf.force.y < 0.0
+                || cf.force.x.abs() > body.friction * cf.force.y * (1.0 + STICK_SLACK);
+            if c.mode == Mode::Stick && outside {
+                breach.get_or_insert(cf.force.x.signum());
+            }
+            dd
+        };
+        let k2 = stage(k1, 0.5);
+        let k3 = stage(&k2, 0.5);
+        let k4 = stage(&k3, 1.0);
+        let d: [f64; 6] =
+            std::array::from_fn(|i| (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) / 6.0);
+        (advance(state, &d, h), breach)
+    };
+    let (next, breach) = rk4(&c, &k1);
+    let Some(sign) = breach else {
+        return (next, c);
+    };
+    // Sticking breaks inside the step: slide for the whole step, the way it breaks.
+    let held = ContactForce {
+        mode: Mode::Slip,
+        force: DVec2::new(sign * body.friction, 1.0),
+        ..c
+    };
+    let (k1, slip) = derivative(body, state, &palm, Some(&held));
+    let slip = ContactForce {
+        friction_margin: 0.0,
+        ..slip
+    };
+    (rk4(&slip, &k1).0, slip)
+}
+
+/// An open-loop replay of the palm motion from `state` at the first knot: the state after each
+/// knot, and the contact force at the start of each step (zero-length steps are skipped).
+pub fn simulate(body: &Body, member: &Member, state: BodyState) -> Vec<(BodyState, ContactForce)> {
+    let mut state = state;
+    let mut out: Vec<(BodyState, ContactForce)> = Vec::with_capacity(member.knots.len());
+    for k in 0..member.knots.len().saturating_sub(1) {
+        if member.knots[k + 1].t == member.knots[k].t {
+            continue;
+        }
+        let (next, c) = step(body, member, k, &state, out.last().map(|o| &o.1));
+        state = next;
+        out.push((state, c));
+    }
+    out
 }
 
 /// The body state of a plan at knot `k`: the tipping corner on the pivot, turned by θ.
@@ -315,7 +465,7 @@ pub struct MemberCheck {
     pub max_palm_accel_ratio: [f64; 2],
     /// Knots where the simulation slid, stuck or separated against the plan.
     pub mode_mismatches: usize,
-    /// Knots the simulation spent sliding.
+    /// Knots at which the corner moved along the palm faster than [`SLIP_DETECT`].
     pub slip_knots: usize,
     /// Why it failed: each kind of failure once, first occurrence.
     pub failures: Vec<String>,
@@ -353,7 +503,10 @@ pub fn check_member(model: &TippingModel, body: &Body, member: &Member) -> Membe
         if !(k.beta.is_finite() && k.palm_acc.is_finite()) {
             fail(
                 &mut check,
-                format!("no palm motion at t = {:.4} s (the plan leaves the cone)", k.t),
+                format!(
+                    "no palm motion at t = {:.4} s (the plan leaves the cone)",
+                    k.t
+                ),
             );
             return check;
         }
@@ -372,37 +525,58 @@ pub fn check_member(model: &TippingModel, body: &Body, member: &Member) -> Membe
     }
     let mut window_start = 0;
     let mut state = plan_state(body, member, 0);
+    let mut prev: Option<ContactForce> = None;
     for k in 0..knots.len().saturating_sub(1) {
         if knots[k].t - knots[window_start].t >= WINDOW_S {
             window_start = k;
             state = plan_state(body, member, k);
+            prev = None;
         }
         if knots[k + 1].t == knots[k].t {
             continue;
         }
-        let (next, c) = step(body, member, k, &state);
+        let (next, c) = step(body, member, k, &state, prev.as_ref());
+        prev = Some(c);
         state = next;
         let error = (state.angle - knots[k + 1].theta).abs();
         check.max_theta_error_rad = check.max_theta_error_rad.max(error);
-        if c.mode == Mode::Slip {
-            check.slip_knots += 1;
-        }
-        let planned = knots[k].slip_vel.abs();
-        let mismatch = match c.mode {
-            Mode::Separated => {
-                fail(
-                    &mut check,
-                    format!("the block separates from the palm at t = {:.4} s", knots[k].t),
-                );
-                true
-            }
-            Mode::Stick => planned > PLANNED_SLIP_SPEED,
-            Mode::Slip => planned == 0.0,
-        };
-        if mismatch {
+        if c.mode == Mode::Separated {
+            fail(
+                &mut check,
+                format!(
+                    "the block separates from the palm at t = {:.4} s",
+                    knots[k].t
+                ),
+            );
             check.mode_mismatches += 1;
-            if c.mode != Mode::Separated {
-                let what = if c.mode == Mode::Slip { "slips" } else { "sticks" };
+        } else {
+            // The mode as it shows in the motion: does the corner move along the palm?
+            let rho = rotate(state.angle, body.corners()[c.corner]);
+            let palm = palm_at(member, k, knots[k + 1].t - knots[k].t);
+            let slip = state.velocity.x - state.spin * rho.y - palm.velocity.x;
+            let slipping = slip.abs() > SLIP_DETECT;
+            check.slip_knots += slipping as usize;
+            // The planned mode, where it holds on both sides of the knot.
+            let near = &knots[k..(k + 3).min(knots.len())];
+            let planned_slip = near.iter().all(|n| {
+                n.slip_vel.abs() > PLANNED_SLIP_SPEED && n.slip_vel.signum() == slip.signum()
+            });
+            let planned_stick = near.iter().all(|n| n.slip_vel.abs() < 1e-9);
+            let what = if slipping && planned_stick {
+                Some("slips")
+            } else if !slipping && near.iter().all(|n| n.slip_vel.abs() > PLANNED_SLIP_SPEED) {
+                Some("sticks")
+            } else if slipping
+                && !planned_stick
+                && !planned_slip
+                && near.iter().all(|n| n.slip_vel.abs() > PLANNED_SLIP_SPEED)
+            {
+                Some("slides the wrong way")
+            } else {
+                None
+            };
+            if let Some(what) = what {
+                check.mode_mismatches += 1;
                 fail(
                     &mut check,
                     format!(

@@ -56,8 +56,10 @@ pub struct Plan {
     pub forward_curve: Vec<[f64; 2]>,
     /// The backward curve `(θ, θ̇)` from the goal corner, to where it ends.
     pub backward_curve: Vec<[f64; 2]>,
-    /// The integration step, s.
+    /// The integration step under full U or L (and for the DP rollout), s.
     pub step: f64,
+    /// The integration step while cruising, s.
+    pub cruise_step: f64,
     /// |duration(step) − duration(step / 2)|, s: the measured integration error.
     pub integration_error_s: f64,
 }
@@ -147,20 +149,31 @@ fn rk4_step(
     ])
 }
 
+/// The field's θ̈ at a state, or `None` where infeasible.
+fn field_at(
+    model: &TippingModel,
+    x: [f64; 2],
+    field: &impl Fn(f64, f64, f64) -> f64,
+) -> Option<f64> {
+    model
+        .bounds(x[0], x[1])
+        .map(|b| field(b.lower, b.upper, x[1]))
+}
+
 /// Full L: the backward field.
 fn lower_field(lower: f64, _upper: f64, _theta_dot: f64) -> f64 {
     lower
 }
 
 /// The backward curve from the goal corner: samples `(τ, θ, θ̇, θ̈)` with τ the time to the goal,
-/// θ decreasing, until θ̇ falls to zero, θ passes the start's θ, or `t_max`. `Err` at an
-/// infeasible state.
+/// θ decreasing, until θ̇ falls to zero, θ passes the start's θ, or `t_max`; and, if it stopped
+/// early at an infeasible state, that failure (the samples up to there are still good).
 fn backward_curve(
     model: &TippingModel,
     s: &Scenario,
     h: f64,
     t_max: f64,
-) -> Result<Vec<[f64; 4]>, CurveFailure> {
+) -> Result<(Vec<[f64; 4]>, Option<CurveFailure>), CurveFailure> {
     let infeasible = |x: [f64; 2]| CurveFailure::Infeasible {
         curve: "backward",
         at: x,
@@ -170,21 +183,24 @@ fn backward_curve(
     let mut points = vec![[0.0, x[0], x[1], lower(x).ok_or_else(|| infeasible(x))?]];
     let mut tau = 0.0;
     while tau < t_max && x[0] > s.start.state[0] && x[1] > 0.0 {
-        let Some(y) = rk4_step(model, x, h, -1.0, &lower_field) else {
-            return Err(infeasible(x));
+        let step = rk4_step(model, x, h, -1.0, &lower_field);
+        let Some((y, u)) = step.and_then(|y| Some((y, lower(y)?))) else {
+            return Ok((points, Some(infeasible(x))));
         };
         if y[1] <= 0.0 {
             // Backwards in time the curve comes to rest: the plan's last phase starts from rest.
             let f = x[1] / (x[1] - y[1]);
             let at = [x[0] + f * (y[0] - x[0]), 0.0];
-            points.push([tau + f * h, at[0], 0.0, lower(at).ok_or_else(|| infeasible(at))?]);
+            if let Some(u) = lower(at) {
+                points.push([tau + f * h, at[0], 0.0, u]);
+            }
             break;
         }
         tau += h;
         x = y;
-        points.push([tau, x[0], x[1], lower(x).ok_or_else(|| infeasible(x))?]);
+        points.push([tau, x[0], x[1], u]);
     }
-    Ok(points)
+    Ok((points, None))
 }
 
 /// The backward curve's `(θ̇, τ)` at θ, by linear interpolation; `None` outside its θ range.
@@ -204,12 +220,31 @@ fn backward_at(back: &[[f64; 4]], theta: f64) -> Option<(f64, f64)> {
     Some((a[2] + f * (b[2] - a[2]), a[0] + f * (b[0] - a[0])))
 }
 
-/// The forward curve's next state from `x` over at most `h` seconds: the step taken (shortened to
-/// land exactly on the cap) and the state there.
+/// Integration steps, s: while accelerating or braking (full U or L), and while cruising.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Steps {
+    /// Under full U or L.
+    pub turn: f64,
+    /// At θ̈ = 0.
+    pub cruise: f64,
+}
+
+impl Steps {
+    /// Both steps halved (for the error estimate).
+    pub fn halved(self) -> Self {
+        Steps {
+            turn: 0.5 * self.turn,
+            cruise: 0.5 * self.cruise,
+        }
+    }
+}
+
+/// The forward curve's next state from `x`: the step taken (shortened to land exactly on the cap)
+/// and the state there.
 fn forward_step(
     model: &TippingModel,
     x: [f64; 2],
-    h: f64,
+    steps: Steps,
     cap: f64,
 ) -> Result<(f64, [f64; 2]), CurveFailure> {
     let infeasible = CurveFailure::Infeasible {
@@ -221,8 +256,10 @@ fn forward_step(
         if b.lower > 0.0 || b.upper < 0.0 {
             return Err(CurveFailure::CannotCruise { at: x });
         }
+        let h = steps.cruise;
         return Ok((h, [x[0] + cap * h, cap]));
     }
+    let h = steps.turn;
     let upper = |_l: f64, u: f64, _v: f64| u;
     let y = rk4_step(model, x, h, 1.0, &upper).ok_or(infeasible.clone())?;
     if y[1] <= cap {
@@ -240,16 +277,16 @@ fn forward_step(
     Ok((f * h, [z[0], cap]))
 }
 
-/// The plan with speed cap `cap` (rad/s; infinite for the time-optimal plan) and step `h`, giving
+/// The plan with speed cap `cap` (rad/s; infinite for the time-optimal plan) and `steps`, giving
 /// up (too slow) past `t_max` seconds.
 pub fn connect(
     model: &TippingModel,
     s: &Scenario,
     cap: f64,
-    h: f64,
+    steps: Steps,
     t_max: f64,
 ) -> Result<Plan, CurveFailure> {
-    let back = backward_curve(model, s, h, t_max)?;
+    let (back, cut_short) = backward_curve(model, s, steps.turn, t_max)?;
     let infeasible = |x: [f64; 2]| CurveFailure::Infeasible {
         curve: "forward",
         at: x,
@@ -275,12 +312,18 @@ pub fn connect(
     let mut prev_gap: Option<f64> = backward_at(&back, x[0]).map(|(v, _)| x[1] - v);
     let mut switch = None;
     loop {
-        let (dt, y) = forward_step(model, x, h, cap)?;
+        let (dt, y) = forward_step(model, x, steps, cap)?;
         if y[1] <= 0.0 || t + dt > t_max {
             return Err(CurveFailure::TooSlow);
         }
         // Meeting the backward curve from below.
         let gap = backward_at(&back, y[0]).map(|(v, _)| y[1] - v);
+        if let (None, Some(g1), Some(why)) = (prev_gap, gap, &cut_short) {
+            if g1 >= 0.0 {
+                // Above the end of a backward curve that lost contact: they cannot meet.
+                return Err(why.clone());
+            }
+        }
         if let (Some(g0), Some(g1)) = (prev_gap, gap) {
             if g0 < 0.0 && g1 >= 0.0 {
                 let f = g0 / (g0 - g1);
@@ -318,7 +361,10 @@ pub fn connect(
     let switch_state = switch.map(|(at, _)| at);
     if let Some((at, tau)) = switch {
         // The switch: full L from here on, then the backward samples in time order.
-        let lower = model.bounds(at[0], at[1]).ok_or_else(|| infeasible(at))?.lower;
+        let lower = model
+            .bounds(at[0], at[1])
+            .ok_or_else(|| infeasible(at))?
+            .lower;
         points.push(point(t, at, lower));
         for p in back.iter().rev().filter(|p| p[0] < tau) {
             points.push(point(t + (tau - p[0]), [p[1], p[2]], p[3]));
@@ -334,7 +380,7 @@ pub fn connect(
         forward_curve.push(y);
         let mut extra = 0.0;
         while extra < t_max && y[0] < s.grid.theta[1] && y[1] > 0.0 {
-            match forward_step(model, y, h, cap) {
+            match forward_step(model, y, steps, cap) {
                 Ok((dt, z)) => {
                     y = z;
                     extra += dt;
@@ -354,10 +400,16 @@ pub fn connect(
         },
         forward_curve,
         backward_curve: back.iter().map(|p| [p[1], p[2]]).collect(),
-        step: h,
+        step: steps.turn,
+        cruise_step: steps.cruise,
         integration_error_s: f64::NAN,
     })
 }
+
+/// The largest step under full U or L in a fixed-duration plan, s: the palm's acceleration is
+/// linear between samples, and a coarser step lets it stray outside the friction cone where the
+/// plan rides on the cone's edge.
+pub const MAX_TURN_STEP: f64 = 1e-5;
 
 /// Samples per plan: the step is the duration divided by this.
 pub const STEPS_PER_PLAN: f64 = 20_000.0;
@@ -366,10 +418,15 @@ pub const STEPS_PER_PLAN: f64 = 20_000.0;
 pub fn time_optimal(model: &TippingModel, s: &Scenario) -> Result<Plan, CurveFailure> {
     let t_max = 60.0;
     // A coarse pass sizes the step; the error is measured against half that step.
-    let coarse = connect(model, s, f64::INFINITY, 1e-4, t_max)?;
+    let coarse_steps = Steps {
+        turn: 1e-4,
+        cruise: 1e-4,
+    };
+    let coarse = connect(model, s, f64::INFINITY, coarse_steps, t_max)?;
     let h = (coarse.duration() / STEPS_PER_PLAN).clamp(1e-7, 1e-4);
-    let mut plan = connect(model, s, f64::INFINITY, h, t_max)?;
-    let fine = connect(model, s, f64::INFINITY, 0.5 * h, t_max)?;
+    let steps = Steps { turn: h, cruise: h };
+    let mut plan = connect(model, s, f64::INFINITY, steps, t_max)?;
+    let fine = connect(model, s, f64::INFINITY, steps.halved(), t_max)?;
     plan.integration_error_s = (fine.duration() - plan.duration()).abs();
     Ok(plan)
 }
@@ -415,28 +472,38 @@ pub fn with_duration(
     s: &Scenario,
     duration: f64,
 ) -> Result<Plan, DurationError> {
-    let optimum = time_optimal(model, s).map_err(DurationError::NoOptimum)?;
-    let t_star = optimum.duration();
-    if duration < t_star - 10.0 * optimum.integration_error_s.max(1e-12) {
-        return Err(DurationError::BelowOptimum { optimum: t_star });
-    }
-    let h = (duration / STEPS_PER_PLAN).clamp(1e-7, 1e-3);
-    let t_max = 1.5 * duration + 0.01;
-    // The optimum's top speed: any cap at or above it changes nothing.
-    let top = optimum
-        .points
-        .iter()
-        .map(|p| p.theta_dot)
-        .fold(0.0f64, f64::max);
-    let attempt = |cap: f64| connect(model, s, cap, h, t_max);
-    let beyond = |longest: f64, e: CurveFailure| DurationError::BeyondReach {
-        longest,
-        reason: e.to_string(),
+    let optimum = time_optimal(model, s);
+    let (t_star, top) = match &optimum {
+        Ok(p) => {
+            if duration < p.duration() - 10.0 * p.integration_error_s.max(1e-12) {
+                return Err(DurationError::BelowOptimum {
+                    optimum: p.duration(),
+                });
+            }
+            // The optimum's top speed: any cap at or above it changes nothing.
+            let top = p.points.iter().map(|q| q.theta_dot).fold(0.0f64, f64::max);
+            (p.duration(), top)
+        }
+        // Without a one-switch optimum, capped plans may still exist below the grid's top speed.
+        Err(_) => (0.0, s.grid.theta_dot[1]),
     };
-    // Bisection on the cap: too slow (or stopping) counts as longer than asked.
+    // Accelerating and braking take about as long as in the optimum: resolve them as finely.
+    let cruise = (duration / STEPS_PER_PLAN).clamp(1e-7, 1e-3);
+    let turn = match &optimum {
+        Ok(p) => p.step,
+        Err(_) => cruise,
+    }
+    .min(cruise)
+    .min(MAX_TURN_STEP);
+    let steps = Steps { turn, cruise };
+    let t_max = 1.5 * duration + 0.01;
+    let attempt = |cap: f64| connect(model, s, cap, steps, t_max);
+    // Bisection on the cap: too slow (or stopping) counts as longer than asked; a failure
+    // (contact lost, no cruise) as a cap too high.
     let (mut lo, mut hi) = (0.0, top);
     let mut best: Option<Plan> = None;
     let mut longest = t_star;
+    let mut last_failure: Option<CurveFailure> = None;
     for _ in 0..200 {
         let mid = 0.5 * (lo + hi);
         match attempt(mid) {
@@ -460,7 +527,10 @@ pub fn with_duration(
                 }
             }
             Err(CurveFailure::TooSlow) => lo = mid,
-            Err(e) => return Err(beyond(longest, e)),
+            Err(e) => {
+                hi = mid;
+                last_failure = Some(e);
+            }
         }
         if hi - lo <= 1e-15 * top {
             break;
@@ -468,12 +538,17 @@ pub fn with_duration(
     }
     let mut plan = best
         .filter(|b| (b.duration() - duration).abs() <= 1e-6 * duration)
-        .ok_or_else(|| DurationError::BeyondReach {
-            longest,
-            reason: "no cruise speed gives that duration".into(),
+        .ok_or_else(|| match (&optimum, last_failure) {
+            (Err(e), _) if longest == 0.0 => DurationError::NoOptimum(e.clone()),
+            (_, failure) => DurationError::BeyondReach {
+                longest,
+                reason: failure.map_or("no cruise speed gives that duration".into(), |e| {
+                    e.to_string()
+                }),
+            },
         })?;
     if let PlanKind::FixedDuration { cruise_speed } = plan.kind {
-        if let Ok(fine) = connect(model, s, cruise_speed, 0.5 * h, t_max) {
+        if let Ok(fine) = connect(model, s, cruise_speed, steps.halved(), t_max) {
             plan.integration_error_s = (fine.duration() - plan.duration()).abs();
         }
     }
@@ -481,9 +556,10 @@ pub fn with_duration(
 }
 
 /// The DP's feedback controller as a plan, for when the curves fail: every `h` seconds the
-/// controller's θ̈ at the current state (`choose`), clipped into that state's `[L, U]`, held
-/// constant over the step (so each step is two samples with the same θ̈, and consecutive steps
-/// share a time). `Err` names where the controller gives out.
+/// controller's θ̈ at the current state (`choose`) is held, clipped into `[L, U]` along the step
+/// as the state moves (so every sample's θ̈ is feasible where it is), and integrated by RK4. Each
+/// step is two samples; consecutive steps share a time. `Err` names where the controller gives
+/// out.
 pub fn from_controller(
     model: &TippingModel,
     s: &Scenario,
@@ -493,6 +569,7 @@ pub fn from_controller(
 ) -> Result<Plan, String> {
     let (theta_goal, [v_lo, v_hi]) = (s.goal.theta_min, s.goal.theta_dot);
     let in_goal = |x: [f64; 2]| x[0] >= theta_goal && x[1] >= v_lo && x[1] <= v_hi;
+    let at = |x: [f64; 2]| format!("(θ, θ̇) = ({:.4}, {:.4})", x[0], x[1]);
     let mut x = s.start.state;
     let mut t = 0.0;
     let mut points = Vec::new();
@@ -502,54 +579,48 @@ pub fn from_controller(
                 "the DP controller does not reach the goal within {t_max} s"
             ));
         }
-        let b = model.bounds(x[0], x[1]).ok_or_else(|| {
+        let held = choose(x[0], x[1])
+            .ok_or_else(|| format!("the DP controller has no control at {}", at(x)))?;
+        let field = move |l: f64, u: f64, _v: f64| held.clamp(l, u);
+        let leaves = || {
             format!(
-                "the DP controller leaves the feasible region at (θ, θ̇) = ({:.4}, {:.4})",
-                x[0], x[1]
+                "the DP controller leaves the feasible region near {}",
+                at(x)
             )
-        })?;
-        let u = choose(x[0], x[1])
-            .ok_or_else(|| {
-                format!(
-                    "the DP controller has no control at (θ, θ̇) = ({:.4}, {:.4})",
-                    x[0], x[1]
-                )
-            })?
-            .clamp(b.lower, b.upper);
-        let mut y = [x[0] + x[1] * h + 0.5 * u * h * h, x[1] + u * h];
+        };
         let mut dt = h;
-        if y[0] >= theta_goal && x[0] < theta_goal {
-            // Land on θg: the root of θ + θ̇ τ + ½ u τ² = θg in (0, h].
-            let c = x[0] - theta_goal;
-            let tau = if u.abs() < 1e-12 {
-                -c / x[1]
-            } else {
-                let disc = (x[1] * x[1] - 2.0 * u * c).max(0.0);
-                (-x[1] + disc.sqrt()) / u
-            };
-            dt = tau.clamp(0.0, h);
-            y = [theta_goal, x[1] + u * dt];
+        let mut y = rk4_step(model, x, h, 1.0, &field).ok_or_else(leaves)?;
+        if x[0] < theta_goal && y[0] >= theta_goal {
+            // Crossing θg: land on it (one secant step) if the speed there is a goal speed;
+            // otherwise carry on braking past θg.
+            let f = (theta_goal - x[0]) / (y[0] - x[0]);
+            let z = rk4_step(model, x, f * h, 1.0, &field).ok_or_else(leaves)?;
+            if in_goal([theta_goal, z[1]]) {
+                dt = f * h;
+                y = [theta_goal, z[1]];
+            }
         }
+        if y[0] > s.grid.theta[1] {
+            return Err(format!(
+                "the DP controller runs past θ = {} rad without entering the goal",
+                s.grid.theta[1]
+            ));
+        }
+        let u_at = |x: [f64; 2]| field_at(model, x, &field).ok_or_else(leaves);
         points.push(PlanPoint {
             t,
             theta: x[0],
             theta_dot: x[1],
-            theta_ddot: u,
+            theta_ddot: u_at(x)?,
         });
         t += dt;
         points.push(PlanPoint {
             t,
             theta: y[0],
             theta_dot: y[1],
-            theta_ddot: u,
+            theta_ddot: u_at(y)?,
         });
         x = y;
-        if dt < h && !in_goal(x) {
-            return Err(format!(
-                "the DP controller reaches θg outside the goal's speeds (θ̇ = {:.4})",
-                x[1]
-            ));
-        }
     }
     let curve: Vec<[f64; 2]> = points.iter().map(|p| [p.theta, p.theta_dot]).collect();
     Ok(Plan {
@@ -559,6 +630,7 @@ pub fn from_controller(
         forward_curve: curve,
         backward_curve: Vec::new(),
         step: h,
+        cruise_step: h,
         integration_error_s: 0.0,
     })
 }

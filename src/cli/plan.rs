@@ -116,7 +116,10 @@ pub fn read_schedule(path: &Path) -> Result<Vec<(f64, f64)>> {
         rows.push((t, f));
     }
     if rows.is_empty() {
-        return Err(bad("(no rows)".into(), "needs at least one `t, fraction` row"));
+        return Err(bad(
+            "(no rows)".into(),
+            "needs at least one `t, fraction` row",
+        ));
     }
     Ok(rows)
 }
@@ -173,7 +176,10 @@ pub fn make_plan(
     };
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
-            return Err(bad_duration(d, "must be a positive number of seconds".into()));
+            return Err(bad_duration(
+                d,
+                "must be a positive number of seconds".into(),
+            ));
         }
     }
     if args.family == 0 || args.family > 64 {
@@ -210,8 +216,9 @@ pub fn make_plan(
     let mut fallback = None;
     let mut dp_start_cost = None;
     let plan = match (duration, optimum) {
-        (Some(d), _) => plan::with_duration(&model, &scenario, d)
-            .map_err(|e| bad_duration(d, e.to_string()))?,
+        (Some(d), _) => {
+            plan::with_duration(&model, &scenario, d).map_err(|e| bad_duration(d, e.to_string()))?
+        }
         (None, Ok(p)) => p,
         (None, Err(why)) => {
             say(format!(
@@ -281,7 +288,11 @@ pub fn make_plan(
 }
 
 /// The DP's time-optimal rollout as a plan (when the curves fail), with its V(start).
-fn dp_plan(common: &Common, scenario: &Scenario, model: &TippingModel) -> Result<(Plan, Option<f64>)> {
+fn dp_plan(
+    common: &Common,
+    scenario: &Scenario,
+    model: &TippingModel,
+) -> Result<(Plan, Option<f64>)> {
     let prepared = super::prepare(common, &SolveArgs::default(), "plan (DP fallback)", 1)?;
     let solution = prepared
         .backend
@@ -336,6 +347,7 @@ fn plan_summary(p: &Planned) -> serde_json::Map<String, Value> {
             "samples": p.plan.points.len(),
             "integration": "RK4 in time on the f64 model, fixed step; error = |T(step) − T(step/2)|",
             "integration_step_s": p.plan.step,
+            "cruise_step_s": p.plan.cruise_step,
             "integration_error_s": finite_or_null(p.plan.integration_error_s),
             "fallback_reason": p.fallback,
             "dp_start_cost_s": p.dp_start_cost,
@@ -417,9 +429,9 @@ fn report(common: &Common, p: &Planned, command: &str) {
     eprintln!(
         "phasedp {command}: {what}, {:.4} ms{}; integration error {:.2e} s",
         p.plan.duration() * 1e3,
-        p.plan
-            .switch
-            .map_or(String::new(), |[a, b]| format!(", switch at ({a:.4} rad, {b:.4} rad/s)")),
+        p.plan.switch.map_or(String::new(), |[a, b]| format!(
+            ", switch at ({a:.4} rad, {b:.4} rad/s)"
+        )),
         p.plan.integration_error_s
     );
     let failed: Vec<&MemberCheck> = p.checks.iter().filter(|c| !c.passed).collect();
@@ -464,9 +476,7 @@ pub fn plan(common: &Common, args: &PlanArgs) -> Result<()> {
     let t = Instant::now();
     let mut background = p.scenario.clone();
     background.grid.size = [240, 240];
-    let field = p
-        .backend
-        .cone_field(&p.model, &Grid::new(&background))?;
+    let field = p.backend.cone_field(&p.model, &Grid::new(&background))?;
     let plan_png = plot::plan::render(&plot::plan::PlanFigure {
         scenario: &p.scenario,
         field: &field,
@@ -487,7 +497,9 @@ pub fn plan(common: &Common, args: &PlanArgs) -> Result<()> {
 
     let t = Instant::now();
     let mut out = Staged::new(&common.out)?;
-    let slide_member = p.slide.map(|_| p.members.last().expect("the sliding member"));
+    let slide_member = p
+        .slide
+        .map(|_| p.members.last().expect("the sliding member"));
     out.write("plan.csv", |w| {
         use std::io::Write;
         writeln!(
@@ -598,7 +610,10 @@ pub fn animate(common: &Common, args: &AnimateArgs) -> Result<()> {
     let mut out = Staged::new(&common.out)?;
     out.write_bytes("plan.gif", &gif.bytes)?;
     let mut timings = p.timings.clone();
-    timings.extend([("render", t_render), ("total", total.elapsed().as_secs_f64())]);
+    timings.extend([
+        ("render", t_render),
+        ("total", total.elapsed().as_secs_f64()),
+    ]);
     let mut map = summary("animate", &p.scenario, &p.grid, &p.backend, &timings);
     map.extend(plan_summary(&p));
     map.insert(

@@ -81,20 +81,38 @@ pub fn render(a: &Animation) -> Result<Gif> {
     }
     let delay_ms = (frame_dt * a.slowdown * 1000.0).round().max(20.0) as u32;
 
-    // One scale for every panel: the union of everything drawn.
+    // One scale for every panel (the widest member's), each panel centred on its own member.
     let l = a.scenario.block.length;
     let palm_half = 0.5 * super::family::PALM_LENGTHS * l;
-    let mut extent: Vec<DVec2> = Vec::new();
-    for &i in &shown {
-        let m = &a.members[i];
-        for k in m.knots.iter().step_by(m.knots.len().div_ceil(300).max(1)) {
-            extent.extend(block_corners(a.scenario, k));
-            extent.push(k.palm - DVec2::new(palm_half, 0.0));
-            extent.push(k.palm + DVec2::new(palm_half, 0.0));
-        }
-    }
     let inner = (PANEL.0 as f64 - 70.0, PANEL.1 as f64 - 80.0);
-    let (xr, yr) = equal_ranges(extent.into_iter(), inner.0, inner.1, 0.1 * l);
+    let ranges: Vec<_> = shown
+        .iter()
+        .map(|&i| {
+            let m = &a.members[i];
+            let mut extent: Vec<DVec2> = Vec::new();
+            for k in m.knots.iter().step_by(m.knots.len().div_ceil(300).max(1)) {
+                extent.extend(block_corners(a.scenario, k));
+                extent.push(k.palm - DVec2::new(palm_half, 0.0));
+                extent.push(k.palm + DVec2::new(palm_half, 0.0));
+            }
+            equal_ranges(extent.into_iter(), inner.0, inner.1, 0.1 * l)
+        })
+        .collect();
+    let widest = ranges
+        .iter()
+        .map(|(x, _)| x.end - x.start)
+        .fold(0.0, f64::max);
+    let ranges: Vec<_> = ranges
+        .into_iter()
+        .map(|(x, y)| {
+            let grow = |r: std::ops::Range<f64>, span: f64| {
+                let c = 0.5 * (r.start + r.end);
+                c - 0.5 * span..c + 0.5 * span
+            };
+            let ratio = (y.end - y.start) / (x.end - x.start);
+            (grow(x, widest), grow(y, widest * ratio))
+        })
+        .collect();
 
     let mut bytes = Vec::new();
     {
@@ -108,12 +126,13 @@ pub fn render(a: &Animation) -> Result<Gif> {
             let t = (frame as f64 * frame_dt).min(duration);
             rgb.fill(255);
             {
-                let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
+                let root =
+                    BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
                 let (header, body) = root.split_vertically(HEADER);
                 header
                     .draw(&Text::new(
                         format!(
-                            "t = {:6.1} ms of {:.1} ms   ({}× slow motion; same θ(t), {} palm motion{})",
+                            "t = {:6.1} ms of {:.1} ms   ({}× slow motion; same θ(t), {} palm motion{}; axes in m)",
                             t * 1e3,
                             duration * 1e3,
                             super::short(a.slowdown),
@@ -125,7 +144,7 @@ pub fn render(a: &Animation) -> Result<Gif> {
                     ))
                     .map_err(|e| err(e.to_string()))?;
                 let panels = body.split_evenly((1, shown.len()));
-                for (panel, &i) in panels.iter().zip(&shown) {
+                for ((panel, &i), (xr, yr)) in panels.iter().zip(&shown).zip(&ranges) {
                     draw_panel(a, panel, i, t, xr.clone(), yr.clone())
                         .map_err(|e| err(e.to_string()))?;
                 }
@@ -219,7 +238,10 @@ fn draw_panel(
         .draw_series(std::iter::once(Rectangle::new(
             [
                 (now.palm.x - half, now.palm.y),
-                (now.palm.x + half, now.palm.y - 0.12 * a.scenario.block.length),
+                (
+                    now.palm.x + half,
+                    now.palm.y - 0.12 * a.scenario.block.length,
+                ),
             ],
             RGBColor(90, 90, 90).filled(),
         )))

@@ -291,7 +291,7 @@ fn draw_snapshots(strip: &Area, f: &FamilyFigure, instants: &[f64]) -> Result<()
             .margin(6)
             .x_label_area_size(28)
             .y_label_area_size(44)
-            .build_cartesian_2d(-1.4 * l..1.4 * l, -1.0 * l..span_y - 1.0 * l)
+            .build_cartesian_2d(-1.4 * l..1.4 * l, -l..span_y - l)
             .map_err(err)?;
         chart
             .configure_mesh()

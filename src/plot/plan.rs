@@ -57,8 +57,9 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
     let title = format!(
         "{kind}: T = {:.2} ms{}; physics check {}",
         plan.duration() * 1e3,
-        plan.switch
-            .map_or(String::new(), |[a, b]| format!(", switch at ({a:.3} rad, {b:.2} rad/s)")),
+        plan.switch.map_or(String::new(), |[a, b]| format!(
+            ", switch at ({a:.3} rad, {b:.2} rad/s)"
+        )),
         if f.passed { "passed" } else { "FAILED" }
     );
     let (mut chart, pixels) = super::phase_chart(root, grid, &title, what)?;
@@ -85,9 +86,8 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
     super::draw_phase_axes(&mut chart, what)?;
     super::cone::draw_wedges(root, f.field, &pixels, (11, 12), 11.0, what)?;
 
-    let path = |points: &[[f64; 2]]| -> Vec<(f64, f64)> {
-        points.iter().map(|p| (p[0], p[1])).collect()
-    };
+    let path =
+        |points: &[[f64; 2]]| -> Vec<(f64, f64)> { points.iter().map(|p| (p[0], p[1])).collect() };
     if !plan.backward_curve.is_empty() {
         chart
             .draw_series(std::iter::once(DashedPathElement::new(
@@ -147,7 +147,7 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
             .map_err(err)?;
         if n == 0 {
             series
-                .label("friction cone sets the limit: the palm may slide here")
+                .label("friction cone sets the limit (a sliding palm would not change θ'')")
                 .legend(|(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], FRICTION.stroke_width(4))
                 });
