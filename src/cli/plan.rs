@@ -22,7 +22,7 @@ use std::time::Instant;
 pub struct PlanArgs {
     /// A plan that takes exactly this many seconds (at least the optimum T*): full U up to a
     /// cruise speed, cruise, full L. Default: the time-optimal plan.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// How many palm motions (nullspace schedules) to generate: constant β fractions spread over
     /// [0, 1], then smooth sweeps across the interval.
@@ -201,7 +201,12 @@ pub fn make_plan(
         ));
     }
     let grid = Grid::new(&scenario);
-    let backend = Backend::open(common.backend)?;
+    // The only grid work here is the figure's small cone field (and the DP fallback, which opens
+    // its own): `auto` stays on the CPU rather than probe for a GPU.
+    let backend = match common.backend {
+        crate::backend::BackendChoice::Auto => Backend::Cpu,
+        choice => Backend::open(choice)?,
+    };
     let say = |line: String| {
         if !common.quiet {
             eprintln!("{line}");
@@ -427,8 +432,8 @@ fn report(common: &Common, p: &Planned, command: &str) {
         PlanKind::DpRollout => "DP rollout (the curves failed)".to_string(),
     };
     eprintln!(
-        "phasedp {command}: {what}, {:.4} ms{}; integration error {:.2e} s",
-        p.plan.duration() * 1e3,
+        "phasedp {command}: {what}, {:.6} s{}; integration error {:.2e} s",
+        p.plan.duration(),
         p.plan.switch.map_or(String::new(), |[a, b]| format!(
             ", switch at ({a:.4} rad, {b:.4} rad/s)"
         )),
