@@ -555,8 +555,10 @@ pub fn with_duration(
     Ok(plan)
 }
 
-/// The DP's feedback controller as a plan, for when the curves fail: every `h` seconds the
-/// controller's θ̈ at the current state (`choose`) is held, clipped into `[L, U]` along the step
+/// A controller as a plan (the DP's, for when the curves fail): every `h` seconds the
+/// controller's θ̈ at the time and state (`choose(t, θ, θ̇)`, or the previous one where it has
+/// none) is held,
+/// clipped into `[L, U]` along the step
 /// as the state moves (so every sample's θ̈ is feasible where it is), and integrated by RK4. Each
 /// step is two samples; consecutive steps share a time. `Err` names where the controller gives
 /// out.
@@ -565,7 +567,7 @@ pub fn from_controller(
     s: &Scenario,
     h: f64,
     t_max: f64,
-    choose: impl Fn(f64, f64) -> Option<f64>,
+    choose: impl Fn(f64, f64, f64) -> Option<f64>,
 ) -> Result<Plan, String> {
     let (theta_goal, [v_lo, v_hi]) = (s.goal.theta_min, s.goal.theta_dot);
     let in_goal = |x: [f64; 2]| x[0] >= theta_goal && x[1] >= v_lo && x[1] <= v_hi;
@@ -573,23 +575,36 @@ pub fn from_controller(
     let mut x = s.start.state;
     let mut t = 0.0;
     let mut points = Vec::new();
+    let mut last: Option<f64> = None;
     while !in_goal(x) {
         if t > t_max {
             return Err(format!(
                 "the DP controller does not reach the goal within {t_max} s"
             ));
         }
-        let held = choose(x[0], x[1])
+        // Between the DP's nodes the state can graze the edge of its reachable set, where the
+        // controller has no finite choice: keep the last control there (clipped as always).
+        let held = choose(t, x[0], x[1])
+            .or(last)
             .ok_or_else(|| format!("the DP controller has no control at {}", at(x)))?;
-        let field = move |l: f64, u: f64, _v: f64| held.clamp(l, u);
+        last = Some(held);
         let leaves = || {
             format!(
                 "the DP controller leaves the feasible region near {}",
                 at(x)
             )
         };
+        // The held control, or full braking where it would leave the feasible region (at the
+        // fast edge of the region the cone closes, and only slowing down stays inside).
+        let (brake, mut y) = [false, true]
+            .into_iter()
+            .find_map(|brake| {
+                let field = move |l: f64, u: f64, _v: f64| if brake { l } else { held.clamp(l, u) };
+                rk4_step(model, x, h, 1.0, &field).map(|y| (brake, y))
+            })
+            .ok_or_else(leaves)?;
+        let field = move |l: f64, u: f64, _v: f64| if brake { l } else { held.clamp(l, u) };
         let mut dt = h;
-        let mut y = rk4_step(model, x, h, 1.0, &field).ok_or_else(leaves)?;
         if x[0] < theta_goal && y[0] >= theta_goal {
             // Crossing θg: land on it (one secant step) if the speed there is a goal speed;
             // otherwise carry on braking past θg.

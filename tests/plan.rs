@@ -260,7 +260,7 @@ fn the_dp_rollout_as_a_plan_passes_the_physics_check() {
         threads: None,
     };
     let solution = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
-    let p = plan::from_controller(&model, &s, 1e-5, 5.0, |a, b| {
+    let p = plan::from_controller(&model, &s, 1e-5, 5.0, |_, a, b| {
         phasedp::rollout::choice(&problem, &solution, a as f32, b as f32)
             .map(|c| c.theta_ddot as f64)
     })

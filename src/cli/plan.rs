@@ -150,12 +150,15 @@ pub struct Planned {
     pub slide: Option<Slide>,
     /// The DP's V(start), s, when the fallback ran.
     pub dp_start_cost: Option<f64>,
+    /// Why there is no plan at all (the goal cannot be reached): the plan is then only the start
+    /// and the family is empty.
+    pub unreachable: Option<String>,
     /// Wall seconds: plan, family + check.
     pub timings: Vec<(&'static str, f64)>,
 }
 
 impl Planned {
-    /// Whether every member passed.
+    /// Whether every member passed (vacuously when there is no plan).
     pub fn passed(&self) -> bool {
         self.checks.iter().all(|c| c.passed)
     }
@@ -220,6 +223,7 @@ pub fn make_plan(
         .or_else(|| default_factor.and_then(|k| optimum.as_ref().ok().map(|p| k * p.duration())));
     let mut fallback = None;
     let mut dp_start_cost = None;
+    let mut unreachable = None;
     let plan = match (duration, optimum) {
         (Some(d), _) => {
             plan::with_duration(&model, &scenario, d).map_err(|e| bad_duration(d, e.to_string()))?
@@ -229,10 +233,18 @@ pub fn make_plan(
             say(format!(
                 "phasedp {command}: {why}; falling back to the DP's time-optimal rollout"
             ));
-            let (p, cost) = dp_plan(common, &scenario, &model)?;
             fallback = Some(why.to_string());
-            dp_start_cost = cost;
-            p
+            match dp_plan(common, &scenario, &model) {
+                Ok((p, cost)) => {
+                    dp_start_cost = cost;
+                    p
+                }
+                Err(Error::Unreachable(reason)) => {
+                    unreachable = Some(reason);
+                    start_only(&scenario)
+                }
+                Err(e) => return Err(e),
+            }
         }
     };
     let t_star = match plan.kind {
@@ -249,13 +261,19 @@ pub fn make_plan(
     if let Some(rows) = table {
         schedules.push(Schedule::Table(rows));
     }
-    let mut members: Vec<Member> = schedules
-        .iter()
-        .map(|s| family::member(&model, &plan, s, &s.label()))
-        .collect();
-    let stretches = family::friction_stretches(&model, &members[0]);
+    let mut members: Vec<Member> = if unreachable.is_some() {
+        Vec::new()
+    } else {
+        schedules
+            .iter()
+            .map(|s| family::member(&model, &plan, s, &s.label()))
+            .collect()
+    };
+    let stretches = members
+        .first()
+        .map_or(Vec::new(), |m| family::friction_stretches(&model, m));
     let mut slide = None;
-    if args.slide {
+    if args.slide && !members.is_empty() {
         match family::sliding_member(&model, &members[0]) {
             Some((m, s)) => {
                 members.push(m);
@@ -288,8 +306,29 @@ pub fn make_plan(
         stretches,
         slide,
         dp_start_cost,
+        unreachable,
         timings: vec![("plan", t_plan), ("family_and_physics", t_check)],
     })
+}
+
+/// The plan of a scenario without one: the start alone.
+fn start_only(scenario: &Scenario) -> Plan {
+    let [theta, theta_dot] = scenario.start.state;
+    Plan {
+        points: vec![plan::PlanPoint {
+            t: 0.0,
+            theta,
+            theta_dot,
+            theta_ddot: f64::NAN,
+        }],
+        switch: None,
+        kind: PlanKind::DpRollout,
+        forward_curve: Vec::new(),
+        backward_curve: Vec::new(),
+        step: 0.0,
+        cruise_step: 0.0,
+        integration_error_s: 0.0,
+    }
 }
 
 /// The DP's time-optimal rollout as a plan (when the curves fail), with its V(start).
@@ -311,8 +350,9 @@ fn dp_plan(
             "the goal cannot be reached from the start while keeping rolling contact (the DP finds no plan either)".into(),
         ));
     };
-    let plan = plan::from_controller(model, scenario, 1e-5, 10.0 * cost + 1.0, |theta, v| {
+    let plan = plan::from_controller(model, scenario, 1e-5, 10.0 * cost + 1.0, |_, theta, v| {
         crate::rollout::choice(&prepared.problem, &solution, theta as f32, v as f32)
+            .filter(|c| c.cost.is_finite())
             .map(|c| c.theta_ddot as f64)
     })
     .map_err(Error::Unreachable)?;
@@ -328,7 +368,15 @@ fn thinned(n: usize, max_rows: usize) -> impl Iterator<Item = usize> {
 /// The plan's `summary.json` keys (shared by `plan` and `animate`).
 fn plan_summary(p: &Planned) -> serde_json::Map<String, Value> {
     let mut map = serde_json::Map::new();
-    map.insert("duration_s".into(), json!(p.plan.duration()));
+    map.insert(
+        "duration_s".into(),
+        if p.unreachable.is_some() {
+            Value::Null
+        } else {
+            json!(p.plan.duration())
+        },
+    );
+    map.insert("no_plan_reason".into(), json!(p.unreachable));
     map.insert(
         "switch".into(),
         p.plan
@@ -374,7 +422,7 @@ fn plan_summary(p: &Planned) -> serde_json::Map<String, Value> {
     map.insert(
         "physics_check".into(),
         json!({
-            "passed": failed == 0,
+            "passed": if p.unreachable.is_some() { Value::Null } else { json!(failed == 0) },
             "members": p.checks.len(),
             "members_failed": failed,
             "max_theta_error_rad": fold(|c| c.max_theta_error_rad, true),
@@ -422,6 +470,10 @@ fn plan_summary(p: &Planned) -> serde_json::Map<String, Value> {
 
 fn report(common: &Common, p: &Planned, command: &str) {
     if common.quiet {
+        return;
+    }
+    if let Some(reason) = &p.unreachable {
+        eprintln!("phasedp {command}: no plan: {reason} (duration_s: null)");
         return;
     }
     let what = match p.plan.kind {
@@ -490,6 +542,7 @@ pub fn plan(common: &Common, args: &PlanArgs) -> Result<()> {
         slide: p.slide.as_ref(),
         passed: p.passed(),
         fallback: p.fallback.as_deref(),
+        no_plan: p.unreachable.as_deref(),
     })?;
     let family_png = plot::family::render(&plot::family::FamilyFigure {
         model: &p.model,

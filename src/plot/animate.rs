@@ -59,6 +59,9 @@ pub fn render(a: &Animation) -> Result<Gif> {
     let what = "plan.gif";
     let err = |e: String| plot_error(what, e);
     super::register_font();
+    if a.members.is_empty() {
+        return no_plan();
+    }
     // Distinct members, spread over the family.
     let n = a.members.len();
     let shown: Vec<usize> = if members_coincide(a.members) {
@@ -168,6 +171,35 @@ pub fn render(a: &Animation) -> Result<Gif> {
         width,
         height,
         members_shown: shown,
+    })
+}
+
+/// One frame saying there is nothing to animate.
+fn no_plan() -> Result<Gif> {
+    let what = "plan.gif";
+    let (width, height) = (900u32, 120u32);
+    let png = super::render_png(what, width, height, |root| {
+        root.draw(&Text::new(
+            "No plan: the goal cannot be reached from the start while keeping rolling contact",
+            (20, 50),
+            (FONT, 18).into_font().color(&BLACK),
+        ))
+        .map_err(|e| plot_error(what, e))
+    })?;
+    let image = image::load_from_memory(&png).map_err(|e| plot_error(what, e))?;
+    let mut bytes = Vec::new();
+    {
+        let mut encoder = image::codecs::gif::GifEncoder::new(&mut bytes);
+        encoder
+            .encode_frame(image::Frame::new(image.to_rgba8()))
+            .map_err(|e| plot_error(what, e))?;
+    }
+    Ok(Gif {
+        bytes,
+        frames: 1,
+        width,
+        height,
+        members_shown: Vec::new(),
     })
 }
 

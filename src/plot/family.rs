@@ -102,6 +102,15 @@ pub fn equal_ranges(
 
 fn draw(whole: &Area, f: &FamilyFigure) -> Result<()> {
     let what = "palm_family.png";
+    if f.members.is_empty() {
+        return whole
+            .draw(&Text::new(
+                "No plan, so no palm motions: the goal cannot be reached from the start while keeping rolling contact",
+                (40, 60),
+                (FONT, 20).into_font().color(&BLACK),
+            ))
+            .map_err(|e| plot_error(what, e));
+    }
     let (root, strip) = whole.split_vertically(SIZE.1 - SNAPSHOTS);
     let root = &root;
     let err = |e| plot_error(what, e);

@@ -29,6 +29,8 @@ pub struct PlanFigure<'a> {
     pub passed: bool,
     /// Why the curves failed, if the DP's rollout stands in.
     pub fallback: Option<&'a str>,
+    /// Why there is no plan at all, if there is none.
+    pub no_plan: Option<&'a str>,
 }
 
 /// Renders `plan.png`.
@@ -54,14 +56,19 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
         }
         PlanKind::DpRollout => "DP rollout (the curves failed)".to_string(),
     };
-    let title = format!(
-        "{kind}: T = {:.2} ms{}; physics check {}",
-        plan.duration() * 1e3,
-        plan.switch.map_or(String::new(), |[a, b]| format!(
-            ", switch at ({a:.3} rad, {b:.2} rad/s)"
-        )),
-        if f.passed { "passed" } else { "FAILED" }
-    );
+    let title = if f.no_plan.is_some() {
+        "No plan: the goal cannot be reached from the start while keeping rolling contact"
+            .to_string()
+    } else {
+        format!(
+            "{kind}: T = {:.2} ms{}; physics check {}",
+            plan.duration() * 1e3,
+            plan.switch.map_or(String::new(), |[a, b]| format!(
+                ", switch at ({a:.3} rad, {b:.2} rad/s)"
+            )),
+            if f.passed { "passed" } else { "FAILED" }
+        )
+    };
     let (mut chart, pixels) = super::phase_chart(root, grid, &title, what)?;
     // The feasible region, washed-out cone width, so the curves stand out.
     let width_max = f
@@ -117,20 +124,22 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], FORWARD.stroke_width(3)));
     }
     let plan_path: Vec<(f64, f64)> = plan.points.iter().map(|p| (p.theta, p.theta_dot)).collect();
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            plan_path.clone(),
-            BLACK.stroke_width(7),
-        )))
-        .map_err(err)?;
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            plan_path,
-            PLAN.stroke_width(4),
-        )))
-        .map_err(err)?
-        .label(format!("the plan ({:.2} ms)", plan.duration() * 1e3))
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], PLAN.stroke_width(4)));
+    if f.no_plan.is_none() {
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                plan_path.clone(),
+                BLACK.stroke_width(7),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                plan_path,
+                PLAN.stroke_width(4),
+            )))
+            .map_err(err)?
+            .label(format!("the plan ({:.2} ms)", plan.duration() * 1e3))
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], PLAN.stroke_width(4)));
+    }
     let between = |t0: f64, t1: f64| -> Vec<(f64, f64)> {
         plan.points
             .iter()
@@ -187,13 +196,16 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
     )?;
     super::draw_legend(&mut chart, SeriesLabelPosition::LowerLeft, what)?;
     if let Some(why) = f.fallback {
-        let text = format!("curves failed: {why}");
-        root.draw(&Text::new(
-            text,
-            (pixels.x.start + 10, pixels.y.start + 10),
-            (super::FONT, 15).into_font().color(&RED),
-        ))
-        .map_err(err)?;
+        let mut lines = vec![format!("the curves failed: {why}")];
+        lines.extend(f.no_plan.map(String::from));
+        for (n, line) in lines.iter().enumerate() {
+            root.draw(&Text::new(
+                line.clone(),
+                (pixels.x.start + 10, pixels.y.start + 10 + 20 * n as i32),
+                (super::FONT, 15).into_font().color(&RED),
+            ))
+            .map_err(err)?;
+        }
     }
     Ok(())
 }
