@@ -244,3 +244,49 @@ fn animate_writes_a_looping_gif() {
     let o = phasedp(dir.path(), &["animate", "--fps", "0", "--quiet"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn no_plan_is_a_result_not_an_error() {
+    // μ below l/w = 1.25: the block cannot be tipped from rest at all.
+    let dir = tempfile::tempdir().unwrap();
+    let o = phasedp(
+        dir.path(),
+        &[
+            "plan",
+            "--set",
+            "contact.friction=1.2",
+            "--grid",
+            "129x129",
+            "--backend",
+            "cpu",
+            "--quiet",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.path().join("out");
+    let s = summary(&out);
+    assert!(s["duration_s"].is_null());
+    assert!(s["no_plan_reason"]
+        .as_str()
+        .unwrap()
+        .contains("cannot be reached"));
+    assert!(s["physics_check"]["passed"].is_null());
+    for f in ["plan.csv", "palm_family.csv", "plan.png", "palm_family.png"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    // A duration cannot be met either: that is the user's value, exit 2.
+    let o = phasedp(
+        dir.path(),
+        &[
+            "plan",
+            "--set",
+            "contact.friction=1.2",
+            "--duration",
+            "1",
+            "--backend",
+            "cpu",
+            "--quiet",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(2));
+}
