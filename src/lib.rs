@@ -17,6 +17,8 @@
 //! assert!(model.bounds(0.0, 19.0).is_none()); // spinning too fast: contact is lost
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod backend;
 pub mod bang_bang;
 pub mod cli;
