@@ -182,7 +182,8 @@ fn backward_curve(
     let mut x = [s.goal.theta_min, s.goal.theta_dot[1]];
     let mut points = vec![[0.0, x[0], x[1], lower(x).ok_or_else(|| infeasible(x))?]];
     let mut tau = 0.0;
-    while tau < t_max && x[0] > s.start.state[0] && x[1] > 0.0 {
+    // (A goal corner at rest, θ̇max_goal = 0, still gets its first step.)
+    while tau < t_max && x[0] > s.start.state[0] && (x[1] > 0.0 || points.len() == 1) {
         let step = rk4_step(model, x, h, -1.0, &lower_field);
         let Some((y, u)) = step.and_then(|y| Some((y, lower(y)?))) else {
             return Ok((points, Some(infeasible(x))));
