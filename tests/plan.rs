@@ -5,7 +5,7 @@ mod common;
 
 use glam::DVec2;
 use phasedp::backend::Backend;
-use phasedp::dp::{Method, Problem, SolveOptions};
+use phasedp::dp::{Method, Problem, Solution, SolveOptions};
 use phasedp::family::{self, Knot, Member, Schedule};
 use phasedp::model::TippingModel;
 use phasedp::physics::{self, Body, BodyState, Mode};
@@ -15,7 +15,8 @@ use phasedp::scenario::Scenario;
 /// The exact optimum of the canonical scenario.
 const T_STAR: f64 = 0.241947;
 
-fn dp_start_cost(s: &Scenario, n: usize) -> f64 {
+/// The march on an `n × n` grid of `s`, on the CPU.
+fn dp_solve(s: &Scenario, n: usize) -> (Problem, Solution) {
     let mut s = s.clone();
     s.grid.size = [n, n];
     let model = TippingModel::new(&s);
@@ -30,6 +31,11 @@ fn dp_start_cost(s: &Scenario, n: usize) -> f64 {
         threads: None,
     };
     let solution = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
+    (problem, solution)
+}
+
+fn dp_start_cost(s: &Scenario, n: usize) -> f64 {
+    let (problem, solution) = dp_solve(s, n);
     let [a, b] = s.start.state;
     phasedp::rollout::choice(&problem, &solution, a as f32, b as f32)
         .unwrap()
@@ -246,20 +252,9 @@ fn the_sliding_plan_slips_where_planned_and_sticks_elsewhere() {
 
 #[test]
 fn the_dp_rollout_as_a_plan_passes_the_physics_check() {
-    let mut s = Scenario::default();
-    s.grid.size = [513, 513];
+    let s = Scenario::default();
     let model = TippingModel::new(&s);
-    let grid = phasedp::grid::Grid::new(&s);
-    let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
-    let (problem, _) = Problem::tipping_owned(&s, &model, field).unwrap();
-    let options = SolveOptions {
-        method: Method::March,
-        tolerance: 1e-7,
-        max_passes: 50,
-        dt: None,
-        threads: None,
-    };
-    let solution = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
+    let (problem, solution) = dp_solve(&s, 513);
     let p = plan::from_controller(&model, &s, 1e-5, 5.0, |_, a, b| {
         phasedp::rollout::choice(&problem, &solution, a as f32, b as f32)
             .map(|c| c.theta_ddot as f64)

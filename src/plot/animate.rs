@@ -279,19 +279,13 @@ fn draw_panel(
         )))
         .map_err(|x| e(&x))?;
     let corners = block_corners(a.scenario, now);
-    let outline: Vec<(f64, f64)> = corners.iter().map(|c| (c.x, c.y)).collect();
-    chart
-        .draw_series(std::iter::once(Polygon::new(
-            outline.clone(),
-            colour.mix(0.55).filled(),
-        )))
-        .map_err(|x| e(&x))?;
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            [outline.clone(), vec![outline[0]]].concat(),
-            BLACK.stroke_width(2),
-        )))
-        .map_err(|x| e(&x))?;
+    super::family::draw_block(
+        &mut chart,
+        &corners,
+        colour.mix(0.55).filled(),
+        BLACK.stroke_width(2),
+    )
+    .map_err(|x| e(&x))?;
     let c = now.centre(a.model);
     chart
         .draw_series([

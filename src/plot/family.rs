@@ -73,6 +73,35 @@ pub fn members_coincide(members: &[Member]) -> bool {
     })
 }
 
+/// A chart in metres over the x–y plane.
+pub type PlaneChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// The block's outline through its four corners, filled and stroked.
+pub fn draw_block(
+    chart: &mut PlaneChart,
+    corners: &[DVec2; 4],
+    fill: ShapeStyle,
+    stroke: ShapeStyle,
+) -> Result<()> {
+    let err = |e| plot_error("palm_family.png", e);
+    let outline: Vec<(f64, f64)> = corners
+        .iter()
+        .chain(std::iter::once(&corners[0]))
+        .map(|c| (c.x, c.y))
+        .collect();
+    chart
+        .draw_series(std::iter::once(Polygon::new(outline.clone(), fill)))
+        .map_err(err)?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(outline, stroke)))
+        .map_err(err)?;
+    Ok(())
+}
+
 /// Renders `palm_family.png`.
 pub fn render(figure: &FamilyFigure) -> Result<Vec<u8>> {
     render_png("palm_family.png", SIZE.0, SIZE.1, |root| draw(root, figure))
@@ -220,23 +249,12 @@ fn draw(whole: &Area, f: &FamilyFigure) -> Result<()> {
         for &t in &instants {
             let k = knot_at(m, t);
             let corners = block_corners(f.scenario, k);
-            let outline: Vec<(f64, f64)> = corners
-                .iter()
-                .chain(std::iter::once(&corners[0]))
-                .map(|c| (c.x, c.y))
-                .collect();
-            chart
-                .draw_series(std::iter::once(Polygon::new(
-                    outline.clone(),
-                    colour.mix(0.12).filled(),
-                )))
-                .map_err(err)?;
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    outline,
-                    colour.stroke_width(2),
-                )))
-                .map_err(err)?;
+            draw_block(
+                &mut chart,
+                &corners,
+                colour.mix(0.12).filled(),
+                colour.stroke_width(2),
+            )?;
             chart
                 .draw_series(std::iter::once(PathElement::new(
                     vec![
@@ -312,23 +330,12 @@ fn draw_snapshots(strip: &Area, f: &FamilyFigure, instants: &[f64]) -> Result<()
             .map_err(err)?;
         let reference = knot_at(&f.members[0], t);
         let corners = block_corners(f.scenario, reference).map(|c| c - reference.pivot);
-        let outline: Vec<(f64, f64)> = corners
-            .iter()
-            .chain(std::iter::once(&corners[0]))
-            .map(|c| (c.x, c.y))
-            .collect();
-        chart
-            .draw_series(std::iter::once(Polygon::new(
-                outline.clone(),
-                RGBColor(200, 200, 200).filled(),
-            )))
-            .map_err(err)?;
-        chart
-            .draw_series(std::iter::once(PathElement::new(
-                outline,
-                BLACK.stroke_width(2),
-            )))
-            .map_err(err)?;
+        draw_block(
+            &mut chart,
+            &corners,
+            RGBColor(200, 200, 200).filled(),
+            BLACK.stroke_width(2),
+        )?;
         chart
             .draw_series(std::iter::once(PathElement::new(
                 vec![(-1.3 * l, 0.0), (1.3 * l, 0.0)],
