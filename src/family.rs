@@ -280,8 +280,15 @@ const SLIDE_MARGIN: f64 = 0.1;
 /// within its bound, using [`SLIDE_ROOM`] of the room there is. Of the stretches with room, the one
 /// with the longest slide is taken. `None` if no stretch has room.
 pub fn sliding_member(model: &TippingModel, base: &Member) -> Option<(Member, Slide)> {
+    sliding_members(model, base).into_iter().next()
+}
+
+/// Every sliding member [`sliding_member`] could choose from, one per stretch with room, longest
+/// slide first. (Sliding on the cone's edge can be unstable, e.g. with high friction, where the
+/// normal force responds weakly to the normal acceleration: a caller may check them in turn.)
+pub fn sliding_members(model: &TippingModel, base: &Member) -> Vec<(Member, Slide)> {
     let a1 = model.max_accel.x;
-    let mut best: Option<(Member, Slide)> = None;
+    let mut all: Vec<(Member, Slide)> = Vec::new();
     for stretch in friction_stretches(model, base) {
         let (k0, k1) = stretch.knots;
         let (t0, t1) = stretch.t;
@@ -361,12 +368,8 @@ pub fn sliding_member(model: &TippingModel, base: &Member) -> Option<(Member, Sl
             peak_speed: peak,
             distance: rel,
         };
-        if best
-            .as_ref()
-            .is_none_or(|(_, b)| b.distance.abs() < rel.abs())
-        {
-            best = Some((member, slide));
-        }
+        all.push((member, slide));
     }
-    best
+    all.sort_by(|a, b| b.1.distance.abs().total_cmp(&a.1.distance.abs()));
+    all
 }

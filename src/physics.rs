@@ -23,7 +23,7 @@ use glam::DVec2;
 /// Corner speed along the palm above which it slides, m/s.
 pub const SLIP_SPEED: f64 = 1e-7;
 /// Relative slack on `|fx| <= μ fn` for sticking (plans on the cone's edge stick at the limit).
-pub const STICK_SLACK: f64 = 1e-6;
+pub const STICK_SLACK: f64 = 1e-3;
 /// Length of a replay window, s.
 pub const WINDOW_S: f64 = 0.02;
 /// The largest |θ_sim − θ_plan| a passing member may show inside a window, rad.

@@ -67,7 +67,7 @@ fn time_optimal_plan_matches_the_issue_optimum_and_the_dp() {
 }
 
 #[test]
-fn time_optimal_plan_agrees_with_the_dp_on_random_scenarios() {
+fn time_optimal_plan_agrees_with_the_dp_and_passes_the_physics_check_on_random_scenarios() {
     let mut rng = common::rng();
     let mut checked = 0;
     for _ in 0..12 {
@@ -86,6 +86,8 @@ fn time_optimal_plan_agrees_with_the_dp_on_random_scenarios() {
         // the goal its interpolation can sit up to ~0.5% below, e.g. 0.4644 vs 0.4669 s, and
         // 0.4664 s at 2049²).
         assert!((v / p.duration() - 1.0).abs() < 0.015);
+        // Its palm motions replay in the rigid-body simulation.
+        check_family(&s, &p);
         checked += 1;
         if checked == 3 {
             break;

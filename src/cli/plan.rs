@@ -148,6 +148,8 @@ pub struct Planned {
     pub stretches: Vec<FrictionStretch>,
     /// The slide, with --slide.
     pub slide: Option<Slide>,
+    /// How many slides were possible (one per friction stretch with room), with --slide.
+    pub slide_candidates: usize,
     /// The DP's V(start), s, when the fallback ran.
     pub dp_start_cost: Option<f64>,
     /// Why there is no plan at all (the goal cannot be reached): the plan is then only the start
@@ -273,18 +275,29 @@ pub fn make_plan(
         .first()
         .map_or(Vec::new(), |m| family::friction_stretches(&model, m));
     let mut slide = None;
+    let body = physics::Body::new(&scenario);
+    let mut slide_candidates = 0;
     if args.slide && !members.is_empty() {
-        match family::sliding_member(&model, &members[0]) {
+        // The longest slide that the physics check confirms (sliding on the cone's edge can be
+        // unstable); if none is confirmed, the plan rolls throughout.
+        let candidates = family::sliding_members(&model, &members[0]);
+        slide_candidates = candidates.len();
+        let confirmed = candidates
+            .into_iter()
+            .find(|(m, _)| physics::check_member(&model, &body, m).passed);
+        match confirmed {
             Some((m, s)) => {
                 members.push(m);
                 slide = Some(s);
             }
-            None => say(format!(
+            None if slide_candidates == 0 => say(format!(
                 "phasedp {command}: no friction-limited stretch leaves the palm room to slide within its bounds; the plan rolls throughout"
+            )),
+            None => say(format!(
+                "phasedp {command}: none of the {slide_candidates} possible slides passes the physics check (sliding on the friction cone's edge diverges here); the plan rolls throughout"
             )),
         }
     }
-    let body = physics::Body::new(&scenario);
     let checks: Vec<MemberCheck> = {
         use rayon::prelude::*;
         members
@@ -305,6 +318,7 @@ pub fn make_plan(
         checks,
         stretches,
         slide,
+        slide_candidates,
         dp_start_cost,
         unreachable,
         timings: vec![("plan", t_plan), ("family_and_physics", t_check)],
@@ -454,6 +468,7 @@ fn plan_summary(p: &Planned) -> serde_json::Map<String, Value> {
                 .collect(),
         ),
     );
+    map.insert("slide_candidates".into(), json!(p.slide_candidates));
     map.insert(
         "slide".into(),
         p.slide.map_or(Value::Null, |s| {
