@@ -1,10 +1,9 @@
 //! The built binary, run in a temporary directory: what it writes, and how it refuses bad input.
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 mod common;
-use common::phasedp;
+use common::{assert_bad_inputs, phasedp, snapshot};
 
 fn read_npy<T: npyz::Deserialize>(path: &Path) -> (Vec<u64>, String, Vec<T>) {
     let bytes = std::fs::read(path).unwrap();
@@ -136,17 +135,6 @@ fn config_file_and_set_are_applied() {
         serde_json::json!([12.0, 4.0])
     );
     assert_eq!(s["grid"]["theta"][2], 40);
-}
-
-fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| {
-            let p = e.unwrap().path();
-            let bytes = std::fs::read(&p).unwrap();
-            (p, bytes)
-        })
-        .collect()
 }
 
 #[test]
@@ -335,8 +323,6 @@ fn solve_bad_input_exits_2_and_keeps_earlier_output() {
         &["solve", "--grid", "33x33", "--backend", "cpu", "--quiet"],
     );
     assert!(o.status.success());
-    let out = dir.path().join("out");
-    let before = snapshot(&out);
     let cases: &[(&[&str], &str)] = &[
         (&["--set", "dp.controls=1"], "dp.controls"),
         (&["--set", "start.state=[0, 30]"], "start.state"),
@@ -347,22 +333,12 @@ fn solve_bad_input_exits_2_and_keeps_earlier_output() {
         (&["--max-passes", "0"], "--max-passes"),
         (&["--method", "magic"], "magic"),
     ];
-    for (args, key) in cases {
-        let mut all = vec!["solve", "--grid", "33x33", "--backend", "cpu", "--quiet"];
-        all.extend_from_slice(args);
-        let o = phasedp(dir.path(), &all);
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(
-            stderr.contains(key),
-            "{args:?}: message does not name {key}: {stderr}"
-        );
-        assert_eq!(
-            snapshot(&out),
-            before,
-            "{args:?} changed the earlier output"
-        );
-    }
+    assert_bad_inputs(
+        dir.path(),
+        &["solve", "--grid", "33x33", "--backend", "cpu", "--quiet"],
+        cases,
+        Some(&dir.path().join("out")),
+    );
 }
 
 #[test]
@@ -447,13 +423,10 @@ fn reach_bad_input_exits_2() {
         (&["--budget", "1", "--budget-factor", "2"], "--budget"),
         (&["--set", "start.state=[0.5, 0]"], "start.state"),
     ];
-    for (args, key) in cases {
-        let mut all = vec!["reach", "--grid", "33x33", "--backend", "cpu", "--quiet"];
-        all.extend_from_slice(args);
-        let o = phasedp(dir.path(), &all);
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains(key), "{args:?}: {stderr}");
-        assert!(!dir.path().join("out").exists(), "{args:?} wrote output");
-    }
+    assert_bad_inputs(
+        dir.path(),
+        &["reach", "--grid", "33x33", "--backend", "cpu", "--quiet"],
+        cases,
+        None,
+    );
 }

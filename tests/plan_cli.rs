@@ -3,9 +3,8 @@
 
 mod common;
 
-use common::phasedp;
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use common::{assert_bad_inputs, phasedp};
+use std::path::Path;
 
 fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
@@ -26,16 +25,6 @@ fn csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
         .map(|l| l.split(',').map(String::from).collect())
         .collect();
     (header, rows)
-}
-
-fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| {
-            let p = e.unwrap().path();
-            (p.clone(), std::fs::read(&p).unwrap())
-        })
-        .collect()
 }
 
 #[test]
@@ -178,8 +167,6 @@ fn plan_bad_input_exits_2_and_keeps_earlier_output() {
         &["plan", "--family", "1", "--backend", "cpu", "--quiet"],
     );
     assert!(o.status.success());
-    let out = dir.path().join("out");
-    let before = snapshot(&out);
     std::fs::write(dir.path().join("outside.csv"), "0,0.5\n0.1,1.5\n").unwrap();
     std::fs::write(dir.path().join("unsorted.csv"), "0,0.5\n0.2,0.6\n0.1,0.7\n").unwrap();
     std::fs::write(dir.path().join("words.csv"), "0,0.5\nsoon,0.6\n").unwrap();
@@ -194,22 +181,12 @@ fn plan_bad_input_exits_2_and_keeps_earlier_output() {
         (&["--family", "0"], "--family"),
         (&["--set", "contact.friction=-2"], "contact.friction"),
     ];
-    for (args, key) in cases {
-        let mut all = vec!["plan", "--backend", "cpu", "--quiet"];
-        all.extend_from_slice(args);
-        let o = phasedp(dir.path(), &all);
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(
-            stderr.contains(key),
-            "{args:?}: does not say {key}: {stderr}"
-        );
-        assert_eq!(
-            snapshot(&out),
-            before,
-            "{args:?} changed the earlier output"
-        );
-    }
+    assert_bad_inputs(
+        dir.path(),
+        &["plan", "--backend", "cpu", "--quiet"],
+        cases,
+        Some(&dir.path().join("out")),
+    );
 }
 
 #[test]

@@ -130,3 +130,47 @@ pub fn phasedp(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
         .output()
         .expect("run phasedp")
 }
+
+/// Every file in `dir` with its bytes.
+pub fn snapshot(dir: &std::path::Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            let bytes = std::fs::read(&p).unwrap();
+            (p, bytes)
+        })
+        .collect()
+}
+
+/// Runs `base` followed by each case's arguments in `dir`: each must exit 2 with its key named on
+/// stderr, and leave the output directory `out` as it was (or, given no `out`, create none).
+pub fn assert_bad_inputs(
+    dir: &std::path::Path,
+    base: &[&str],
+    cases: &[(&[&str], &str)],
+    out: Option<&std::path::Path>,
+) {
+    let before = out.map(snapshot);
+    for (args, key) in cases {
+        let mut all = base.to_vec();
+        all.extend_from_slice(args);
+        let o = phasedp(dir, &all);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(key),
+            "{args:?}: message does not name {key}: {stderr}"
+        );
+        match (out, &before) {
+            (Some(out), Some(before)) => {
+                assert_eq!(
+                    &snapshot(out),
+                    before,
+                    "{args:?} changed the earlier output"
+                )
+            }
+            _ => assert!(!dir.join("out").exists(), "{args:?} wrote output"),
+        }
+    }
+}
