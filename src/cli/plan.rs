@@ -220,6 +220,7 @@ pub fn make_plan(
 
     let t = Instant::now();
     let optimum = plan::time_optimal(&model, &scenario);
+    let optimum_s = optimum.as_ref().ok().map(|p| p.duration());
     let duration = args
         .duration
         .or_else(|| default_factor.and_then(|k| optimum.as_ref().ok().map(|p| k * p.duration())));
@@ -251,9 +252,7 @@ pub fn make_plan(
     };
     let t_star = match plan.kind {
         PlanKind::TimeOptimal => Some(plan.duration()),
-        PlanKind::FixedDuration { .. } => plan::time_optimal(&model, &scenario)
-            .ok()
-            .map(|p| p.duration()),
+        PlanKind::FixedDuration { .. } => optimum_s,
         PlanKind::DpRollout => None,
     };
     let t_plan = t.elapsed().as_secs_f64();
@@ -670,11 +669,13 @@ pub fn animate(common: &Common, args: &AnimateArgs) -> Result<()> {
     let p = make_plan(common, &args.plan, "animate", default_factor)?;
     let t = Instant::now();
     let gif = plot::animate::render(&plot::animate::Animation {
-        model: &p.model,
-        scenario: &p.scenario,
-        members: &p.members,
-        checks: &p.checks,
-        plan: &p.plan,
+        figure: plot::family::FamilyFigure {
+            model: &p.model,
+            scenario: &p.scenario,
+            members: &p.members,
+            checks: &p.checks,
+            plan: &p.plan,
+        },
         panels: args.panels,
         slowdown: args.slowdown,
         fps: args.fps,

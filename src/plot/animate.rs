@@ -1,14 +1,11 @@
 //! `plan.gif`: the palm and the block moving for a plan, a few family members side by side, in
 //! slow motion with a time stamp. Every panel is drawn at the same scale.
 
-use super::family::{block_corners, equal_ranges, knot_at, members_coincide, COLOURS};
+use super::family::{
+    block_corners, equal_ranges, knot_at, members_coincide, FamilyFigure, COLOURS,
+};
 use super::{plot_error, FONT};
 use crate::error::Result;
-use crate::family::Member;
-use crate::model::TippingModel;
-use crate::physics::MemberCheck;
-use crate::plan::Plan;
-use crate::scenario::Scenario;
 use glam::DVec2;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
@@ -20,18 +17,10 @@ const HEADER: u32 = 44;
 /// At most this many frames (the frame rate drops to fit).
 const MAX_FRAMES: usize = 400;
 
-/// What to animate.
+/// What to animate: the family figure's contents, and how to play it.
 pub struct Animation<'a> {
-    /// The model (geometry).
-    pub model: &'a TippingModel,
-    /// The scenario.
-    pub scenario: &'a Scenario,
-    /// The family.
-    pub members: &'a [Member],
-    /// Their physics checks.
-    pub checks: &'a [MemberCheck],
-    /// The plan.
-    pub plan: &'a Plan,
+    /// The plan, its family and their checks.
+    pub figure: FamilyFigure<'a>,
     /// Members side by side (at most).
     pub panels: usize,
     /// Seconds of GIF per second of plan.
@@ -59,12 +48,12 @@ pub fn render(a: &Animation) -> Result<Gif> {
     let what = "plan.gif";
     let err = |e: String| plot_error(what, e);
     super::register_font();
-    if a.members.is_empty() {
+    if a.figure.members.is_empty() {
         return no_plan();
     }
     // Distinct members, spread over the family.
-    let n = a.members.len();
-    let shown: Vec<usize> = if members_coincide(a.members) {
+    let n = a.figure.members.len();
+    let shown: Vec<usize> = if members_coincide(a.figure.members) {
         vec![0]
     } else {
         let k = a.panels.min(n);
@@ -75,7 +64,7 @@ pub fn render(a: &Animation) -> Result<Gif> {
         v
     };
     let (width, height) = (PANEL.0 * shown.len() as u32, PANEL.1 + HEADER);
-    let duration = a.plan.duration();
+    let duration = a.figure.plan.duration();
     let mut frames = (duration * a.slowdown * a.fps as f64).ceil() as usize + 1;
     let mut frame_dt = 1.0 / (a.fps as f64 * a.slowdown);
     if frames > MAX_FRAMES {
@@ -85,16 +74,16 @@ pub fn render(a: &Animation) -> Result<Gif> {
     let delay_ms = (frame_dt * a.slowdown * 1000.0).round().max(20.0) as u32;
 
     // One scale for every panel (the widest member's), each panel centred on its own member.
-    let l = a.scenario.block.length;
+    let l = a.figure.scenario.block.length;
     let palm_half = 0.5 * super::family::PALM_LENGTHS * l;
     let inner = (PANEL.0 as f64 - 70.0, PANEL.1 as f64 - 80.0);
     let ranges: Vec<_> = shown
         .iter()
         .map(|&i| {
-            let m = &a.members[i];
+            let m = &a.figure.members[i];
             let mut extent: Vec<DVec2> = Vec::new();
             for k in m.knots.iter().step_by(m.knots.len().div_ceil(300).max(1)) {
-                extent.extend(block_corners(a.scenario, k));
+                extent.extend(block_corners(a.figure.scenario, k));
                 extent.push(k.palm - DVec2::new(palm_half, 0.0));
                 extent.push(k.palm + DVec2::new(palm_half, 0.0));
             }
@@ -211,9 +200,9 @@ fn draw_panel(
     xr: std::ops::Range<f64>,
     yr: std::ops::Range<f64>,
 ) -> std::result::Result<(), String> {
-    let m = &a.members[index];
+    let m = &a.figure.members[index];
     let colour = COLOURS[index % COLOURS.len()];
-    let check = &a.checks[index];
+    let check = &a.figure.checks[index];
     let e = |e: &dyn std::fmt::Display| e.to_string();
     let mut chart = ChartBuilder::on(panel)
         .caption(
@@ -259,26 +248,26 @@ fn draw_panel(
         .map_err(|x| e(&x))?;
     chart
         .draw_series(std::iter::once(DashedPathElement::new(
-            trail(&|k| k.centre(a.model)),
+            trail(&|k| k.centre(a.figure.model)),
             5,
             4,
             colour.mix(0.8).stroke_width(1),
         )))
         .map_err(|x| e(&x))?;
-    let half = 0.5 * super::family::PALM_LENGTHS * a.scenario.block.length;
+    let half = 0.5 * super::family::PALM_LENGTHS * a.figure.scenario.block.length;
     chart
         .draw_series(std::iter::once(Rectangle::new(
             [
                 (now.palm.x - half, now.palm.y),
                 (
                     now.palm.x + half,
-                    now.palm.y - 0.12 * a.scenario.block.length,
+                    now.palm.y - 0.12 * a.figure.scenario.block.length,
                 ),
             ],
             RGBColor(90, 90, 90).filled(),
         )))
         .map_err(|x| e(&x))?;
-    let corners = block_corners(a.scenario, now);
+    let corners = block_corners(a.figure.scenario, now);
     super::family::draw_block(
         &mut chart,
         &corners,
@@ -286,7 +275,7 @@ fn draw_panel(
         BLACK.stroke_width(2),
     )
     .map_err(|x| e(&x))?;
-    let c = now.centre(a.model);
+    let c = now.centre(a.figure.model);
     chart
         .draw_series([
             Circle::new((c.x, c.y), 3, BLACK.filled()),
