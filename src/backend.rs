@@ -10,7 +10,7 @@ use crate::model::TippingModel;
 use serde::Serialize;
 
 /// What `--backend` asks for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum BackendChoice {
     /// A hardware GPU if one is found, else the CPU.
     #[default]
@@ -19,6 +19,38 @@ pub enum BackendChoice {
     Gpu,
     /// The CPU twins, on every core.
     Cpu,
+}
+
+impl BackendChoice {
+    /// Every choice, as the command line spells it.
+    pub const ALL: [BackendChoice; 3] =
+        [BackendChoice::Auto, BackendChoice::Gpu, BackendChoice::Cpu];
+
+    /// `auto`, `gpu` or `cpu`.
+    pub fn name(self) -> &'static str {
+        match self {
+            BackendChoice::Auto => "auto",
+            BackendChoice::Gpu => "gpu",
+            BackendChoice::Cpu => "cpu",
+        }
+    }
+}
+
+impl std::fmt::Display for BackendChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for BackendChoice {
+    type Err = Error;
+
+    fn from_str(text: &str) -> Result<BackendChoice> {
+        BackendChoice::ALL
+            .into_iter()
+            .find(|b| b.name() == text.trim())
+            .ok_or_else(|| Error::option("--backend", text, "must be `auto`, `gpu` or `cpu`"))
+    }
 }
 
 /// The backend that runs the stages.
@@ -50,15 +82,25 @@ impl Backend {
     pub fn open(choice: BackendChoice) -> Result<Backend> {
         match choice {
             BackendChoice::Cpu => Ok(Backend::Cpu),
-            BackendChoice::Auto => Ok(match GpuContext::new(AdapterChoice::Hardware)? {
-                Some(gpu) => Backend::Gpu(Box::new(gpu)),
-                None => Backend::Cpu,
+            BackendChoice::Auto => Ok(match GpuContext::new(AdapterChoice::Hardware) {
+                Ok(Some(mut gpu)) => {
+                    gpu.fallback_to_cpu = true;
+                    Backend::Gpu(Box::new(gpu))
+                }
+                // `auto` never fails for want of a GPU: a device that cannot be opened is none.
+                Ok(None) | Err(_) => Backend::Cpu,
             }),
             BackendChoice::Gpu => match GpuContext::new(AdapterChoice::Any)? {
                 Some(gpu) => Ok(Backend::Gpu(Box::new(gpu))),
                 None => Err(Error::NoAdapter),
             },
         }
+    }
+
+    /// Whether a job may run on the CPU where this backend cannot take a grid (`--backend auto`
+    /// with a GPU).
+    pub fn falls_back(&self) -> bool {
+        matches!(self, Backend::Gpu(gpu) if gpu.fallback_to_cpu)
     }
 
     /// What ran, for summary.json and the terminal.
@@ -113,14 +155,78 @@ impl Backend {
 
 impl Backend {
     /// Solves the cost-to-go of `problem`, calling `on_pass(passes, residual_s)` after each pass.
+    /// Value iteration's step is `options.dt`, else `problem.dp.dt` where positive, else
+    /// [`crate::dp::default_dt`].
     pub fn solve(
         &self,
         problem: &crate::dp::Problem,
         options: &crate::dp::SolveOptions,
         mut on_pass: impl FnMut(u32, f32),
     ) -> Result<crate::dp::Solution> {
+        self.solve_until(problem, options, &mut |p, r| {
+            on_pass(p, r);
+            true
+        })
+    }
+
+    /// [`Backend::solve`] reporting to `progress` and stopping with [`Error::Cancelled`] at the
+    /// first pass after `progress` says it is cancelled.
+    pub fn solve_with(
+        &self,
+        problem: &crate::dp::Problem,
+        options: &crate::dp::SolveOptions,
+        progress: &dyn crate::progress::Progress,
+    ) -> Result<crate::dp::Solution> {
+        if progress.cancelled() {
+            return Err(Error::Cancelled);
+        }
+        let mut cancelled = false;
+        let solution = self.solve_until(problem, options, &mut |passes, residual| {
+            progress.update(
+                "pass",
+                passes as u64,
+                options.max_passes as u64,
+                &format!("pass {passes}, residual {residual:.3e} s"),
+            );
+            cancelled = progress.cancelled();
+            !cancelled
+        })?;
+        if cancelled {
+            return Err(Error::Cancelled);
+        }
+        Ok(solution)
+    }
+
+    /// The solvers, with `on_pass` returning whether to go on.
+    fn solve_until(
+        &self,
+        problem: &crate::dp::Problem,
+        options: &crate::dp::SolveOptions,
+        on_pass: &mut dyn FnMut(u32, f32) -> bool,
+    ) -> Result<crate::dp::Solution> {
         use crate::dp::{Method, Solution};
+        options.validate(&problem.grid, None)?;
         check_host_memory(&problem.grid, crate::dp::SOLVE_BYTES_PER_NODE, "the solve")?;
+        // Value iteration's dt: the options', else the problem's, else the default rule.
+        let with_dt;
+        let problem = match options.method {
+            Method::ValueIteration => {
+                let dt = options
+                    .dt
+                    .filter(|&d| d > 0.0)
+                    .or(Some(problem.dp.dt).filter(|&d| d > 0.0))
+                    .unwrap_or_else(|| crate::dp::default_dt(&problem.grid));
+                if dt == problem.dp.dt {
+                    problem
+                } else {
+                    let mut p = problem.clone();
+                    p.dp.dt = dt;
+                    with_dt = p;
+                    &with_dt
+                }
+            }
+            Method::March => problem,
+        };
         match (self, options.method) {
             (Backend::Cpu, Method::March) => {
                 let threads = options
@@ -131,7 +237,7 @@ impl Backend {
                     threads,
                     options.max_passes,
                     options.tolerance,
-                    &mut on_pass,
+                    on_pass,
                 );
                 Ok(Solution {
                     method: Method::March,

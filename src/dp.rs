@@ -11,7 +11,7 @@ use crate::scenario::Scenario;
 use serde::Serialize;
 
 /// Which Bellman solver runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Method {
     /// θ as the stage variable: a few passes of column marches with exact edges and crease.
@@ -19,6 +19,36 @@ pub enum Method {
     March,
     /// The paper's method: Jacobi sweeps of fixed-dt backups with bilinear interpolation.
     ValueIteration,
+}
+
+impl Method {
+    /// Every method, as the command line spells it.
+    pub const ALL: [Method; 2] = [Method::March, Method::ValueIteration];
+
+    /// The name on the command line and in summary.json: `march`, `value-iteration`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::March => "march",
+            Method::ValueIteration => "value-iteration",
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = Error;
+
+    fn from_str(text: &str) -> Result<Method> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == text.trim())
+            .ok_or_else(|| Error::option("--method", text, "must be `march` or `value-iteration`"))
+    }
 }
 
 /// Everything a Bellman stage reads: scenario constants, grid, goal, and the cone field stored
@@ -348,14 +378,99 @@ pub struct SolveOptions {
 
 impl Default for SolveOptions {
     fn default() -> Self {
+        SolveOptions::for_method(Method::March)
+    }
+}
+
+/// The most passes a solve may be asked for (value iteration's sweeps included).
+pub const MAX_PASSES: u32 = 10_000_000;
+
+impl SolveOptions {
+    /// The defaults of `method`: tolerance 1e-7 s, at most 50 march passes or 100 000 sweeps,
+    /// value iteration's dt by [`default_dt`].
+    pub fn for_method(method: Method) -> SolveOptions {
         SolveOptions {
-            method: Method::March,
+            method,
             tolerance: 1e-7,
-            max_passes: 50,
+            max_passes: match method {
+                Method::March => 50,
+                Method::ValueIteration => 100_000,
+            },
             dt: None,
             threads: None,
         }
     }
+
+    /// Checks every option against its allowed range, naming the first that is not.
+    /// `goal_theta_dot`: the goal set's θ̇ range (rad/s), which sets value iteration's least step
+    /// ([`least_dt`]; not checked without it).
+    pub fn validate(&self, grid: &Grid, goal_theta_dot: Option<[f64; 2]>) -> Result<()> {
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return Err(Error::option(
+                "--tolerance",
+                self.tolerance,
+                "must be a positive number of seconds",
+            ));
+        }
+        if !(1..=MAX_PASSES).contains(&self.max_passes) {
+            return Err(Error::option(
+                "--max-passes",
+                self.max_passes,
+                format!("must be a whole number from 1 to {MAX_PASSES}"),
+            ));
+        }
+        if let Some(dt) = self.dt {
+            if self.method == Method::March {
+                return Err(Error::option(
+                    "--dt",
+                    format!("{dt} s"),
+                    "applies only to --method value-iteration (the march has no time step)",
+                ));
+            }
+            if !(dt.is_finite() && dt > 0.0) {
+                return Err(Error::option(
+                    "--dt",
+                    format!("{dt} s"),
+                    "must be a positive number of seconds",
+                ));
+            }
+            let least = goal_theta_dot.map_or(0.0, |goal| least_dt(grid, goal));
+            if (dt as f64) < least {
+                return Err(Error::option(
+                    "--dt",
+                    format!("{dt} s"),
+                    format!(
+                        "must be at least {least:.3e} s on this grid, the time a state entering the goal at its fastest takes to cross one θ cell (the default is {:.3e} s)",
+                        default_dt(grid)
+                    ),
+                ));
+            }
+        }
+        if self.threads == Some(0) {
+            return Err(Error::option(
+                "threads",
+                0,
+                "must be at least 1 (or none: every core)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The least value-iteration step a user may ask for: the time a state entering the goal at the
+/// goal's fastest θ̇ takes to cross one θ cell (the grid's fastest θ̇ when the goal is at rest).
+/// With a shorter step the states beside the goal land inside their own cell, whose +inf corner
+/// keeps the bilinear sample infinite, and the values hardly leave the goal (canonical 257²,
+/// dt = 1 ms: 42 finite nodes, V(start) unreachable).
+pub fn least_dt(grid: &Grid, goal_theta_dot: [f64; 2]) -> f64 {
+    let fastest = grid.theta_dot.min.abs().max(grid.theta_dot.max.abs());
+    let entry = goal_theta_dot[0].abs().max(goal_theta_dot[1].abs());
+    let speed = if entry > 0.0 {
+        entry.min(fastest)
+    } else {
+        fastest
+    };
+    grid.theta.step() / speed.max(1e-9)
 }
 
 /// Value iteration's default time step for a grid: the step that moves the fastest state of the

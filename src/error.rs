@@ -11,7 +11,7 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum Error {
     /// A scenario key was given a value outside its allowed range or of the wrong type.
-    #[error("scenario key `{key}` = {value} is not allowed: {allowed}")]
+    #[error("scenario key `{key}` = {} is not allowed: {allowed}", quote(.value))]
     InvalidValue {
         /// Dotted key, e.g. `contact.friction`.
         key: String,
@@ -21,7 +21,7 @@ pub enum Error {
         allowed: String,
     },
     /// A scenario key that does not exist (a typo must not fall back to a default).
-    #[error("unknown scenario key `{key}`; known keys are {known}")]
+    #[error("unknown scenario key `{}`; known keys are {known}", quote(.key))]
     UnknownKey {
         /// The key as written.
         key: String,
@@ -45,7 +45,7 @@ pub enum Error {
         source: std::io::Error,
     },
     /// A command-line option with a malformed or out-of-range value.
-    #[error("option `{option}` = {value} is not allowed: {allowed}")]
+    #[error("option `{option}` = {} is not allowed: {allowed}", quote(.value))]
     InvalidOption {
         /// The option, e.g. `--grid`.
         option: String,
@@ -94,6 +94,24 @@ pub enum Error {
     /// A plan was made but a palm motion failed the physics check (the files are written).
     #[error("{0}")]
     PhysicsCheck(String),
+    /// The caller cancelled the run (Ctrl-C, or a front end's cancellation flag).
+    #[error("cancelled before the run was complete; earlier outputs are as they were")]
+    Cancelled,
+}
+
+/// The most characters of a user's value that an error message repeats.
+pub const QUOTE_CHARS: usize = 48;
+
+/// `value`, cut to [`QUOTE_CHARS`] characters (with the total length named) so that a
+/// megabyte-long value is not echoed whole.
+pub fn quote(value: &str) -> String {
+    let n = value.chars().count();
+    if n <= QUOTE_CHARS {
+        value.to_string()
+    } else {
+        let head: String = value.chars().take(QUOTE_CHARS).collect();
+        format!("{head}… ({n} characters)")
+    }
 }
 
 impl Error {
@@ -114,6 +132,15 @@ impl Error {
     pub fn invalid(key: &str, value: impl std::fmt::Display, allowed: impl Into<String>) -> Self {
         Error::InvalidValue {
             key: key.to_string(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::InvalidOption`].
+    pub fn option(option: &str, value: impl std::fmt::Display, allowed: impl Into<String>) -> Self {
+        Error::InvalidOption {
+            option: option.to_string(),
             value: value.to_string(),
             allowed: allowed.into(),
         }

@@ -11,7 +11,18 @@ use crate::model::TippingModel;
 use crate::plan::{Plan, PlanPoint};
 use glam::DVec2;
 
-/// How a member places `β` inside its interval: `β = β_min + fraction · (β_max − β_min)`.
+/// How far inside each end of β's interval the fractions 0 and 1 sit, as a fraction of its
+/// width: at the ends themselves the normal force (or the friction margin) is exactly zero, and
+/// the integration error of the physics check alone would lose contact there.
+pub const BETA_EDGE: f64 = 0.02;
+
+/// β for a fraction of its interval `[lo, hi]`: 0 and 1 are [`BETA_EDGE`] of the width inside
+/// the ends, ½ is the middle; fractions outside [0, 1] leave the interval.
+pub fn beta_at(lo: f64, hi: f64, fraction: f64) -> f64 {
+    lo + (BETA_EDGE + fraction * (1.0 - 2.0 * BETA_EDGE)) * (hi - lo)
+}
+
+/// How a member places `β` inside its interval: `β = beta_at(β_min, β_max, fraction)`.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Schedule {
     /// The same fraction throughout. Fractions outside [0, 1] leave the interval on purpose (the
@@ -166,7 +177,7 @@ pub fn member(model: &TippingModel, plan: &Plan, schedule: &Schedule, name: &str
         };
         let (alpha, lo, hi) = nullspace_at(model, &p);
         let fraction = schedule.fraction(p.t, duration);
-        let beta = lo + fraction * (hi - lo);
+        let beta = beta_at(lo, hi, fraction);
         let frame = model.frame(p.theta);
         let s = model.nullspace_point(&frame, alpha, beta);
         let acc = model.palm_accel(&frame, p.theta_dot, s);

@@ -21,6 +21,7 @@
 
 pub mod backend;
 pub mod bang_bang;
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod cone;
 pub mod cpu;
@@ -29,12 +30,14 @@ pub mod error;
 pub mod family;
 pub mod gpu;
 pub mod grid;
+pub mod jobs;
 pub mod model;
 pub mod npy;
 pub mod output;
 pub mod physics;
 pub mod plan;
 pub mod plot;
+pub mod progress;
 pub mod reach;
 pub mod rollout;
 pub mod scenario;

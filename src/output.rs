@@ -1,50 +1,101 @@
-//! The output directory: every file is staged under a temporary name and renamed into place only
-//! when the whole run has succeeded, so a failed run leaves earlier outputs as they were.
+//! The output directory, all or nothing: a run writes its files into a fresh staging directory
+//! beside `--out` and swaps it in only when the whole run has succeeded, so a failed or
+//! interrupted run leaves earlier outputs as they were.
+//!
+//! The swap: the files of the old directory that the run does not replace are hard-linked into
+//! the staging directory, which then trades places with the old one in one `renameat2(...,
+//! RENAME_EXCHANGE)` (Linux); the old one is removed after. Where that is not possible (another
+//! platform, a filesystem without the call, an output directory holding sub-directories, or the
+//! working directory itself) the staged files are renamed into place one by one, `summary.json`
+//! last. Stale staging directories and partial files of runs that were killed are removed by the
+//! next run that writes beside them.
 
 use crate::error::{Error, Result};
+use crate::grid::Grid;
+use crate::npy;
 use std::path::{Path, PathBuf};
 
 /// A set of files being written into one directory, all or nothing.
 #[derive(Debug)]
 pub struct Staged {
     dir: PathBuf,
-    files: Vec<(PathBuf, PathBuf)>,
+    stage: PathBuf,
+    names: Vec<String>,
+    done: bool,
+}
+
+const STAGE_TAG: &str = ".phasedp-staging-";
+
+/// Refuses an output path that exists and is not a directory (checked before any computation).
+pub fn check_out_dir(dir: &Path) -> Result<()> {
+    match std::fs::metadata(dir) {
+        Ok(m) if !m.is_dir() => Err(Error::option(
+            "--out",
+            dir.display(),
+            "is a file, not a directory: name a directory (it is created if missing)",
+        )),
+        _ => Ok(()),
+    }
 }
 
 impl Staged {
-    /// Prepares `dir` (created if missing).
+    /// Prepares a staging directory for `dir` (which is created on commit if missing).
     pub fn new(dir: &Path) -> Result<Staged> {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io("create directory", dir, e))?;
+        check_out_dir(dir)?;
+        let dir = match std::fs::canonicalize(dir) {
+            Ok(real) => real,
+            Err(_) => {
+                std::fs::create_dir_all(dir).map_err(|e| Error::io("create directory", dir, e))?;
+                std::fs::canonicalize(dir).map_err(|e| Error::io("open directory", dir, e))?
+            }
+        };
+        let name = dir
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "out".into());
+        let parent = dir.parent().map(Path::to_path_buf);
+        remove_stale(&dir, parent.as_deref(), &name);
+        let pid = std::process::id();
+        let tag = format!("{STAGE_TAG}{pid}-{}", unique());
+        // Beside the directory where the parent is writable (so the two can swap), else inside it.
+        let beside = parent.as_ref().map(|p| p.join(format!(".{name}{tag}")));
+        let stage = match beside {
+            Some(path) if std::fs::create_dir(&path).is_ok() => path,
+            _ => {
+                let path = dir.join(tag);
+                std::fs::create_dir(&path).map_err(|e| Error::io("create directory", &path, e))?;
+                path
+            }
+        };
         Ok(Staged {
-            dir: dir.to_path_buf(),
-            files: Vec::new(),
+            dir,
+            stage,
+            names: Vec::new(),
+            done: false,
         })
     }
 
-    /// The directory.
+    /// The directory the files go to.
     pub fn dir(&self) -> &Path {
         &self.dir
     }
 
-    /// Writes `name` through `write` into a temporary file; it is renamed on [`Staged::commit`].
+    /// Writes `name` through `write` into the staging directory.
     pub fn write(
         &mut self,
         name: &str,
         write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
     ) -> Result<()> {
-        let final_path = self.dir.join(name);
-        let temp = self
-            .dir
-            .join(format!(".{name}.partial-{}", std::process::id()));
-        let file = std::fs::File::create(&temp).map_err(|e| Error::io("write", &temp, e))?;
+        let path = self.stage.join(name);
+        let file = std::fs::File::create(&path).map_err(|e| Error::io("write", &path, e))?;
         let mut out = std::io::BufWriter::new(file);
-        self.files.push((temp.clone(), final_path));
+        self.names.push(name.to_string());
         write(&mut out)
             .and_then(|_| {
                 use std::io::Write;
                 out.flush()
             })
-            .map_err(|e| Error::io("write", &temp, e))
+            .map_err(|e| Error::io("write", &path, e))
     }
 
     /// Writes bytes already in memory.
@@ -52,24 +103,208 @@ impl Staged {
         self.write(name, |out| std::io::Write::write_all(out, bytes))
     }
 
-    /// Renames every staged file into place.
+    /// Puts every staged file in place: one directory swap where possible, else one rename per
+    /// file with `summary.json` last. Returns the final paths.
     pub fn commit(mut self) -> Result<Vec<PathBuf>> {
-        let files = std::mem::take(&mut self.files);
-        let mut done = Vec::new();
-        for (temp, final_path) in files {
-            std::fs::rename(&temp, &final_path)
-                .map_err(|e| Error::io("rename into", &final_path, e))?;
-            done.push(final_path);
+        let finals: Vec<PathBuf> = self.names.iter().map(|n| self.dir.join(n)).collect();
+        let inside = self.stage.parent() == Some(self.dir.as_path());
+        if !inside && self.swap()? {
+            self.done = true;
+            return Ok(finals);
         }
-        Ok(done)
+        let mut names = self.names.clone();
+        names.sort_by_key(|n| n == "summary.json");
+        for name in &names {
+            let to = self.dir.join(name);
+            std::fs::rename(self.stage.join(name), &to)
+                .map_err(|e| Error::io("rename into", &to, e))?;
+        }
+        let _ = std::fs::remove_dir_all(&self.stage);
+        self.done = true;
+        Ok(finals)
+    }
+
+    /// Swaps the staging directory with the output directory; false where it cannot.
+    fn swap(&self) -> Result<bool> {
+        let cwd = std::env::current_dir().ok();
+        if cwd.as_deref() == Some(self.dir.as_path()) {
+            return Ok(false);
+        }
+        let Ok(entries) = std::fs::read_dir(&self.dir) else {
+            return Ok(false);
+        };
+        let mut keep = Vec::new();
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            let is_file = entry.file_type().is_ok_and(|t| t.is_file());
+            if !is_file {
+                return Ok(false); // sub-directories and links stay where they are
+            }
+            if !self.names.iter().any(|n| *n == name.to_string_lossy()) {
+                keep.push(name);
+            }
+        }
+        for name in &keep {
+            if std::fs::hard_link(self.dir.join(name), self.stage.join(name)).is_err() {
+                return Ok(false);
+            }
+        }
+        if !exchange(&self.stage, &self.dir) {
+            for name in &keep {
+                let _ = std::fs::remove_file(self.stage.join(name));
+            }
+            return Ok(false);
+        }
+        // The stage path now holds the old directory.
+        let _ = std::fs::remove_dir_all(&self.stage);
+        Ok(true)
     }
 }
 
 impl Drop for Staged {
-    /// A run that did not commit removes its temporary files.
+    /// A run that did not commit removes its staging directory.
     fn drop(&mut self) {
-        for (temp, _) in &self.files {
-            let _ = std::fs::remove_file(temp);
+        if !self.done {
+            let _ = std::fs::remove_dir_all(&self.stage);
         }
     }
+}
+
+/// A number unique within this process.
+fn unique() -> u64 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    NEXT.fetch_add(1, Ordering::Relaxed)
+}
+
+/// Atomically exchanges two paths (Linux `renameat2` with `RENAME_EXCHANGE`).
+#[cfg(target_os = "linux")]
+fn exchange(a: &Path, b: &Path) -> bool {
+    use std::ffi::CString;
+    use std::os::unix::ffi::OsStrExt;
+    let (Ok(a), Ok(b)) = (
+        CString::new(a.as_os_str().as_bytes()),
+        CString::new(b.as_os_str().as_bytes()),
+    ) else {
+        return false;
+    };
+    // SAFETY: both are valid NUL-terminated paths; the call reads them and touches nothing else.
+    let rc = unsafe {
+        libc::syscall(
+            libc::SYS_renameat2,
+            libc::AT_FDCWD,
+            a.as_ptr(),
+            libc::AT_FDCWD,
+            b.as_ptr(),
+            libc::RENAME_EXCHANGE,
+        )
+    };
+    rc == 0
+}
+
+#[cfg(not(target_os = "linux"))]
+fn exchange(_: &Path, _: &Path) -> bool {
+    false
+}
+
+/// Whether process `pid` is alive (unknown counts as alive).
+fn alive(pid: u32) -> bool {
+    #[cfg(unix)]
+    {
+        // SAFETY: signal 0 only checks that the process exists.
+        let rc = unsafe { libc::kill(pid as libc::pid_t, 0) };
+        rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = pid;
+        true
+    }
+}
+
+/// The pid in a staging or partial name (`...-<pid>-<n>` or `...partial-<pid>`).
+fn owner(name: &str, tag: &str) -> Option<u32> {
+    let rest = &name[name.find(tag)? + tag.len()..];
+    rest.split('-').next()?.parse().ok()
+}
+
+/// Removes what killed runs left: staging directories beside or inside `dir`, and the
+/// `.NAME.partial-PID` files of earlier versions inside it.
+fn remove_stale(dir: &Path, parent: Option<&Path>, name: &str) {
+    let beside = format!(".{name}{STAGE_TAG}");
+    let places = [(parent, beside.as_str()), (Some(dir), STAGE_TAG)];
+    for (place, prefix) in places {
+        let Some(entries) = place.and_then(|p| std::fs::read_dir(p).ok()) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            let file = entry.file_name().to_string_lossy().into_owned();
+            if file.starts_with(prefix) && owner(&file, STAGE_TAG).is_some_and(|p| !alive(p)) {
+                let _ = std::fs::remove_dir_all(entry.path());
+            }
+        }
+    }
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for entry in entries.flatten() {
+            let file = entry.file_name().to_string_lossy().into_owned();
+            if file.starts_with('.') && owner(&file, ".partial-").is_some_and(|p| !alive(p)) {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+}
+
+/// Writes an `(ND, NT)` field given row-major as `.npy`.
+pub fn write_field<T: npy::NpyElement>(
+    out: &mut Staged,
+    name: &str,
+    grid: &Grid,
+    data: &[T],
+) -> Result<()> {
+    out.write(name, |w| npy::write(w, &[grid.nd(), grid.nt()], data))
+}
+
+/// Writes an `(ND, NT)` field given node by node, `at(i, j)`, in bands of 64 rows (no full copy
+/// in memory). Within a band `at` is called column by column, so a column-major source is read
+/// contiguously.
+pub fn write_field_with<T: npy::NpyElement + Default>(
+    out: &mut Staged,
+    name: &str,
+    grid: &Grid,
+    at: impl Fn(usize, usize) -> T,
+) -> Result<()> {
+    const BAND: usize = 64;
+    let (nt, nd) = (grid.nt(), grid.nd());
+    out.write(name, |w| {
+        use std::io::Write;
+        w.write_all(&npy::header::<T>(&[nd, nt]))?;
+        let mut band = vec![T::default(); BAND * nt];
+        for j0 in (0..nd).step_by(BAND) {
+            let rows = BAND.min(nd - j0);
+            for i in 0..nt {
+                for r in 0..rows {
+                    band[r * nt + i] = at(i, j0 + r);
+                }
+            }
+            w.write_all(bytemuck::cast_slice(&band[..rows * nt]))?;
+        }
+        Ok(())
+    })
+}
+
+/// Writes a CSV table: a header row, then one row per record.
+pub fn write_csv<I, R>(out: &mut Staged, name: &str, header: &[String], rows: I) -> Result<()>
+where
+    I: IntoIterator<Item = R>,
+    R: IntoIterator<Item = String>,
+{
+    out.write(name, |w| {
+        let mut csv = csv::Writer::from_writer(w);
+        csv.write_record(header)?;
+        for row in rows {
+            csv.write_record(row)?;
+        }
+        csv.flush()?;
+        Ok(())
+    })
 }

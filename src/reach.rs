@@ -65,19 +65,38 @@ impl Reach {
         let go = backend.solve(problem, options, &mut on_pass)?;
         let mirrored = problem.time_to_come(start)?;
         let come = backend.solve(&mirrored, options, &mut on_pass)?;
+        Ok(Self::from_solutions(problem, go, come))
+    }
+
+    /// [`Reach::solve`] reporting to `progress` and stopping when it is cancelled.
+    pub fn solve_with(
+        backend: &Backend,
+        problem: &Problem,
+        start: [f64; 2],
+        options: &SolveOptions,
+        progress: &dyn crate::progress::Progress,
+    ) -> Result<Reach> {
+        let go = backend.solve_with(problem, options, progress)?;
+        let mirrored = problem.time_to_come(start)?;
+        let come = backend.solve_with(&mirrored, options, progress)?;
+        Ok(Self::from_solutions(problem, go, come))
+    }
+
+    /// Time-to-come read back from the mirrored grid (column `i` is its column `NT − 1 − i`).
+    fn from_solutions(problem: &Problem, go: Solution, come: Solution) -> Reach {
         let (nt, nd) = (problem.grid.nt(), problem.grid.nd());
         let mut time_to_come = vec![f32::INFINITY; nt * nd];
         for i in 0..nt {
             let from = (nt - 1 - i) * nd;
             time_to_come[i * nd..(i + 1) * nd].copy_from_slice(&come.value[from..from + nd]);
         }
-        Ok(Reach {
+        Reach {
             grid: problem.grid,
             time_to_go: go.value.clone(),
             time_to_come,
             go,
             come,
-        })
+        }
     }
 
     /// Whether column-major node `k` lies on some start-to-goal trajectory of total time <= `budget` s.

@@ -145,15 +145,28 @@ pub const KEYS: &[&str] = &[
 /// The most nodes along one grid axis (keeps every index in `u32` on the GPU).
 pub const MAX_AXIS_NODES: usize = 1 << 20;
 
+/// The most discrete controls per state (the work of a backup grows with them).
+pub const MAX_CONTROLS: usize = 1000;
+
+/// The largest scenario file read (a scenario is a few hundred bytes).
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+
+/// The keys whose values are pairs, addressable one element at a time as `KEY.0` and `KEY.1`.
+pub const PAIR_KEYS: &[&str] = &[
+    "palm.max_accel",
+    "start.state",
+    "goal.theta_dot",
+    "grid.theta",
+    "grid.theta_dot",
+    "grid.size",
+];
+
 impl Scenario {
     /// The canonical scenario with a TOML file (if any) and `--set` overrides applied, validated.
     pub fn load(config: Option<&Path>, overrides: &[String]) -> Result<Scenario> {
         let mut scenario = Scenario::default();
         if let Some(path) = config {
-            let text = std::fs::read_to_string(path).map_err(|source| Error::ScenarioFile {
-                path: path.to_path_buf(),
-                source,
-            })?;
+            let text = read_bounded(path)?;
             scenario.apply_toml(&text, &path.display().to_string())?;
         }
         for assignment in overrides {
@@ -165,9 +178,17 @@ impl Scenario {
 
     /// Applies every key of a TOML document (unvalidated; call [`Scenario::validate`] after).
     pub fn apply_toml(&mut self, text: &str, source_name: &str) -> Result<()> {
-        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| Error::Toml {
-            source_name: source_name.to_string(),
-            message: one_line(e.message()),
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            let at = e.span().map_or(String::new(), |span| {
+                let before = &text[..span.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+                format!("line {line}, column {column}: ")
+            });
+            Error::Toml {
+                source_name: source_name.to_string(),
+                message: format!("{at}{}", one_line(e.message())),
+            }
         })?;
         self.apply_table("", &table)
     }
@@ -211,6 +232,9 @@ impl Scenario {
 
     /// Sets one dotted key from a TOML value, checking only its type (ranges: [`Scenario::validate`]).
     pub fn set(&mut self, key: &str, value: &toml::Value) -> Result<()> {
+        if let Some((base, index)) = element_key(key) {
+            return self.set_element(key, base, index, value);
+        }
         match key {
             "block.length" => self.block.length = float(key, value)?,
             "block.width" => self.block.width = float(key, value)?,
@@ -224,7 +248,7 @@ impl Scenario {
             "grid.theta" => self.grid.theta = float_pair(key, value)?,
             "grid.theta_dot" => self.grid.theta_dot = float_pair(key, value)?,
             "grid.size" => self.grid.size = count_pair(key, value)?,
-            "dp.controls" => self.dp.controls = count(key, value)?,
+            "dp.controls" => self.dp.controls = count(key, value, CONTROLS_RULE)?,
             _ => {
                 return Err(Error::UnknownKey {
                     key: key.to_string(),
@@ -235,28 +259,47 @@ impl Scenario {
         Ok(())
     }
 
-    /// Sets a number by dotted key; `KEY.0` / `KEY.1` address one element of a pair
-    /// (`palm.max_accel.0` is a1). For sweeps.
-    pub fn set_number(&mut self, key: &str, value: f64) -> Result<()> {
-        if let Some((base, index)) = key.rsplit_once('.').filter(|(_, i)| *i == "0" || *i == "1") {
-            let mut pair = match base {
-                "palm.max_accel" => self.palm.max_accel,
-                "start.state" => self.start.state,
-                "goal.theta_dot" => self.goal.theta_dot,
-                "grid.theta" => self.grid.theta,
-                "grid.theta_dot" => self.grid.theta_dot,
-                _ => {
-                    return Err(Error::UnknownKey {
-                        key: key.to_string(),
-                        known: "a pair key with .0 or .1: palm.max_accel, start.state, goal.theta_dot, grid.theta, grid.theta_dot".into(),
-                    })
-                }
-            };
-            pair[(index == "1") as usize] = value;
-            let array = toml::Value::Array(pair.iter().map(|&x| toml::Value::Float(x)).collect());
-            return self.set(base, &array);
+    /// Sets one element of a pair key (`palm.max_accel.0` is a1).
+    fn set_element(
+        &mut self,
+        key: &str,
+        base: &str,
+        index: usize,
+        value: &toml::Value,
+    ) -> Result<()> {
+        if base == "grid.size" {
+            let mut size = self.grid.size;
+            size[index] = count(key, value, SIZE_RULE)?;
+            self.grid.size = size;
+            return Ok(());
         }
-        self.set(key, &toml::Value::Float(value))
+        let mut pair = match base {
+            "palm.max_accel" => self.palm.max_accel,
+            "start.state" => self.start.state,
+            "goal.theta_dot" => self.goal.theta_dot,
+            "grid.theta" => self.grid.theta,
+            _ => self.grid.theta_dot,
+        };
+        pair[index] = float(key, value)?;
+        let array = toml::Value::Array(pair.iter().map(|&x| toml::Value::Float(x)).collect());
+        self.set(base, &array)
+    }
+
+    /// Whether a key takes whole numbers (`dp.controls`, `grid.size.0`, `grid.size.1`).
+    pub fn is_count_key(key: &str) -> bool {
+        matches!(key, "dp.controls" | "grid.size.0" | "grid.size.1")
+    }
+
+    /// Sets a number by dotted key; `KEY.0` / `KEY.1` address one element of a pair
+    /// (`palm.max_accel.0` is a1), and a whole number sets a count key. For sweeps.
+    pub fn set_number(&mut self, key: &str, value: f64) -> Result<()> {
+        let whole = Scenario::is_count_key(key) && value.fract() == 0.0 && value.abs() < 9e15;
+        let value = if whole {
+            toml::Value::Integer(value as i64)
+        } else {
+            toml::Value::Float(value)
+        };
+        self.set(key, &value)
     }
 
     /// Checks every range rule; the first violation is returned, naming its key.
@@ -283,15 +326,15 @@ impl Scenario {
                 return Err(Error::invalid(
                     "grid.size",
                     format!("[{}, {}]", self.grid.size[0], self.grid.size[1]),
-                    format!("each size must be between 2 and {MAX_AXIS_NODES} nodes"),
+                    format!("{SIZE_RULE}, e.g. [1024, 1024]"),
                 ));
             }
         }
-        if self.dp.controls < 2 {
+        if !(2..=MAX_CONTROLS).contains(&self.dp.controls) {
             return Err(Error::invalid(
                 "dp.controls",
                 self.dp.controls,
-                "at least 2 controls are needed (the two ends L and U)",
+                CONTROLS_RULE,
             ));
         }
 
@@ -326,10 +369,57 @@ impl Scenario {
     }
 }
 
-/// Parses the right-hand side of `--set` as a TOML value.
+/// The rule for `grid.size` (2 to [`MAX_AXIS_NODES`]).
+const SIZE_RULE: &str = "each size must be a whole number of nodes from 2 to 1048576";
+
+/// The rule for `dp.controls` (2 to [`MAX_CONTROLS`]).
+const CONTROLS_RULE: &str = "must be a whole number from 2 to 1000 (at least the two ends L and U)";
+
+/// `KEY.0` / `KEY.1` of a pair key: the pair and the element.
+fn element_key(key: &str) -> Option<(&str, usize)> {
+    let (base, index) = key.rsplit_once('.')?;
+    let index = match index {
+        "0" => 0,
+        "1" => 1,
+        _ => return None,
+    };
+    PAIR_KEYS.contains(&base).then_some((base, index))
+}
+
+/// Reads a scenario file of at most [`MAX_FILE_BYTES`].
+fn read_bounded(path: &Path) -> Result<String> {
+    use std::io::Read;
+    let file_error = |source| Error::ScenarioFile {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(file_error)?;
+    let mut bytes = Vec::new();
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(file_error)?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(Error::option(
+            "--config",
+            path.display(),
+            format!("a scenario file is at most {MAX_FILE_BYTES} bytes of TOML"),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|_| {
+        Error::option(
+            "--config",
+            path.display(),
+            "a scenario file must be UTF-8 text (TOML)",
+        )
+    })
+}
+
+/// Parses the right-hand side of `--set` as a TOML value; a number TOML does not spell (`NaN`,
+/// `Infinity`, `1e400`) is read as the f64 it means, so range checks name it.
 fn parse_value(text: &str) -> Option<toml::Value> {
-    let doc: toml::Table = format!("v = {text}").parse().ok()?;
-    doc.get("v").cloned()
+    let doc: Option<toml::Table> = format!("v = {text}").parse().ok();
+    doc.and_then(|d| d.get("v").cloned())
+        .or_else(|| text.parse::<f64>().ok().map(toml::Value::Float))
 }
 
 fn one_line(message: &str) -> String {
@@ -364,10 +454,12 @@ fn float_pair(key: &str, value: &toml::Value) -> Result<[f64; 2]> {
     }
 }
 
-fn count(key: &str, value: &toml::Value) -> Result<usize> {
+/// A whole number >= 0 (its range is checked by [`Scenario::validate`], with `rule`, the same
+/// sentence as here).
+fn count(key: &str, value: &toml::Value, rule: &str) -> Result<usize> {
     match value {
         toml::Value::Integer(i) if *i >= 0 => Ok(*i as usize),
-        other => Err(Error::invalid(key, other, "must be a whole number >= 0")),
+        other => Err(Error::invalid(key, other, rule)),
     }
 }
 
@@ -376,7 +468,7 @@ fn count_pair(key: &str, value: &toml::Value) -> Result<[usize; 2]> {
         Error::invalid(
             key,
             value,
-            "must be an array of two whole numbers, e.g. [1024, 1024]",
+            format!("must be an array of two whole numbers: {SIZE_RULE}, e.g. [1024, 1024]"),
         )
     };
     let toml::Value::Array(items) = value else {
@@ -384,8 +476,8 @@ fn count_pair(key: &str, value: &toml::Value) -> Result<[usize; 2]> {
     };
     match items.as_slice() {
         [a, b] => Ok([
-            count(key, a).map_err(|_| wrong())?,
-            count(key, b).map_err(|_| wrong())?,
+            count(key, a, SIZE_RULE).map_err(|_| wrong())?,
+            count(key, b, SIZE_RULE).map_err(|_| wrong())?,
         ]),
         _ => Err(wrong()),
     }

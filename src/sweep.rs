@@ -9,8 +9,11 @@ use crate::reach::SetArea;
 use crate::scenario::Scenario;
 use std::time::Instant;
 
+/// The most points one sweep may have (every shard together).
+pub const MAX_POINTS: usize = 1_000_000;
+
 /// One swept key: `count` values evenly from `start` to `stop` inclusive.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Vary {
     /// Dotted scenario key (`contact.friction`, `palm.max_accel.0`).
     pub key: String,
@@ -25,12 +28,14 @@ pub struct Vary {
 impl Vary {
     /// Parses `KEY=START:STOP:COUNT`, checking the key against the scenario.
     pub fn parse(text: &str) -> Result<Vary> {
-        let bad = |why: &str| Error::InvalidOption {
-            option: "--vary".into(),
-            value: format!("`{text}`"),
-            allowed: format!(
-                "{why}; write KEY=START:STOP:COUNT, e.g. --vary contact.friction=1.2:2.0:17"
-            ),
+        let bad = |why: &str| {
+            Error::option(
+                "--vary",
+                format!("`{text}`"),
+                format!(
+                    "{why}; write KEY=START:STOP:COUNT, e.g. --vary contact.friction=1.2:2.0:17"
+                ),
+            )
         };
         let (key, range) = text.split_once('=').ok_or_else(|| bad("there is no `=`"))?;
         let parts: Vec<&str> = range.split(':').collect();
@@ -45,17 +50,50 @@ impl Vary {
             .trim()
             .parse::<usize>()
             .ok()
-            .filter(|&c| c >= 1)
-            .ok_or_else(|| bad("COUNT must be a whole number >= 1"))?;
+            .filter(|&c| (1..=MAX_POINTS).contains(&c))
+            .ok_or_else(|| {
+                bad(&format!(
+                    "COUNT must be a whole number from 1 to {MAX_POINTS}"
+                ))
+            })?;
         let vary = Vary {
             key: key.trim().to_string(),
             start,
             stop,
             count,
         };
-        // The key must name a number of the scenario.
-        Scenario::default().set_number(&vary.key, start)?;
+        vary.check()?;
         Ok(vary)
+    }
+
+    /// Checks the key names a number of the scenario and that every value can be set there
+    /// (a whole number for `dp.controls`); ranges are checked per point by the scenario.
+    pub fn check(&self) -> Result<()> {
+        if !(1..=MAX_POINTS).contains(&self.count) {
+            return Err(Error::option(
+                "--vary",
+                format!("{} with COUNT {}", self.key, self.count),
+                format!("COUNT must be a whole number from 1 to {MAX_POINTS}"),
+            ));
+        }
+        let mut s = Scenario::default();
+        for k in [0, self.count / 2, self.count - 1] {
+            s.set_number(&self.key, self.value(k))?;
+        }
+        if Scenario::is_count_key(&self.key) {
+            if let Some(k) = (0..self.count).find(|&k| self.value(k).fract() != 0.0) {
+                return Err(Error::option(
+                    "--vary",
+                    format!("{}={}:{}:{}", self.key, self.start, self.stop, self.count),
+                    format!(
+                        "{} takes whole numbers, and value {k} of the range is {}; choose START, STOP and COUNT so that every step is whole",
+                        self.key,
+                        self.value(k)
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Value `k`.
@@ -69,7 +107,7 @@ impl Vary {
 }
 
 /// `I/N`: run the points whose index is I modulo N.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Shard {
     /// This shard, 0-based.
     pub index: usize,
@@ -80,10 +118,12 @@ pub struct Shard {
 impl Shard {
     /// Parses `I/N` with 0 <= I < N.
     pub fn parse(text: &str) -> Result<Shard> {
-        let bad = || Error::InvalidOption {
-            option: "--shard".into(),
-            value: format!("`{text}`"),
-            allowed: "write I/N with whole numbers 0 <= I < N, e.g. --shard 0/4".into(),
+        let bad = || {
+            Error::option(
+                "--shard",
+                format!("`{text}`"),
+                "write I/N with whole numbers 0 <= I < N, e.g. --shard 0/4",
+            )
         };
         let (i, n) = text.split_once('/').ok_or_else(bad)?;
         let (i, n) = (
@@ -95,24 +135,80 @@ impl Shard {
         }
         Ok(Shard { index: i, count: n })
     }
+
+    /// The indices of the points of a `total`-point sweep that this shard runs.
+    pub fn indices(&self, total: usize) -> impl Iterator<Item = usize> {
+        (self.index..total).step_by(self.count)
+    }
+}
+
+/// The sweep's keys, checked together: one or two, no key twice, at most [`MAX_POINTS`]
+/// points in all. Returns the number of points.
+pub fn check_varies(varies: &[Vary]) -> Result<usize> {
+    if varies.is_empty() || varies.len() > 2 {
+        return Err(Error::option(
+            "--vary",
+            format!("given {} times", varies.len()),
+            "give one or two --vary KEY=START:STOP:COUNT (or --merge DIR...)",
+        ));
+    }
+    for v in varies {
+        v.check()?;
+    }
+    if varies.len() == 2 {
+        let base = |k: &str| {
+            k.strip_suffix(".0")
+                .or(k.strip_suffix(".1"))
+                .map(str::to_string)
+        };
+        let (a, b) = (&varies[0].key, &varies[1].key);
+        let overlap = a == b
+            || base(a).as_deref() == Some(b.as_str())
+            || base(b).as_deref() == Some(a.as_str());
+        if overlap {
+            return Err(Error::option(
+                "--vary",
+                b,
+                format!("is swept twice (with `{a}`): sweep two different keys"),
+            ));
+        }
+    }
+    let total = varies
+        .iter()
+        .try_fold(1usize, |n, v| n.checked_mul(v.count))
+        .filter(|&n| n <= MAX_POINTS);
+    total.ok_or_else(|| {
+        Error::option(
+            "--vary",
+            varies
+                .iter()
+                .map(|v| format!("{} ({} values)", v.key, v.count))
+                .collect::<Vec<_>>()
+                .join(" × "),
+            format!("a sweep has at most {MAX_POINTS} points in all"),
+        )
+    })
+}
+
+/// The values of point `index` (one per key, the first key varying fastest).
+pub fn point(varies: &[Vary], index: usize) -> Vec<f64> {
+    let mut rest = index;
+    varies
+        .iter()
+        .map(|v| {
+            let k = rest % v.count;
+            rest /= v.count;
+            v.value(k)
+        })
+        .collect()
 }
 
 /// Every point of the sweep: (index, one value per key), the first key varying fastest.
+/// Check the count first ([`check_varies`]): this holds them all.
 pub fn points(varies: &[Vary]) -> Vec<(usize, Vec<f64>)> {
     let total: usize = varies.iter().map(|v| v.count).product();
     (0..total)
-        .map(|index| {
-            let mut rest = index;
-            let values = varies
-                .iter()
-                .map(|v| {
-                    let k = rest % v.count;
-                    rest /= v.count;
-                    v.value(k)
-                })
-                .collect();
-            (index, values)
-        })
+        .map(|index| (index, point(varies, index)))
         .collect()
 }
 
@@ -149,6 +245,7 @@ pub fn run_point(
     index: usize,
     values: &[f64],
     options: &SolveOptions,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<SweepPoint> {
     let t = Instant::now();
     let mut s = base.clone();
@@ -160,7 +257,7 @@ pub fn run_point(
     let grid = Grid::new(&s);
     let field = backend.cone_field(&model, &grid)?;
     let (mut problem, feasible) = Problem::tipping_owned(&s, &model, field)?;
-    problem.dp.dt = options.dt.unwrap_or(0.0);
+    problem.dp.dt = options.dt.unwrap_or_else(|| crate::dp::default_dt(&grid));
     let [a, b] = s.start.state;
     let cell = grid.theta.step() * grid.theta_dot.step();
     let feasible_nodes = feasible.iter().filter(|&&f| f == 1).count().max(1);
@@ -172,7 +269,7 @@ pub fn run_point(
             fraction_of_feasible: nodes as f64 / feasible_nodes as f64,
         }
     };
-    let go = backend.solve(&problem, options, |_, _| {})?;
+    let go = backend.solve_with(&problem, options, progress)?;
     let start_feasible = model.bounds(a, b).is_some();
     let start_cost = if start_feasible {
         crate::rollout::choice(&problem, &go, a as f32, b as f32)
@@ -184,7 +281,7 @@ pub fn run_point(
     let backward = area(&go.value);
     // Time-to-come wherever the start is feasible, whether or not the goal can be reached.
     let forward = if start_feasible {
-        let come = backend.solve(&problem.time_to_come(s.start.state)?, options, |_, _| {})?;
+        let come = backend.solve_with(&problem.time_to_come(s.start.state)?, options, progress)?;
         area(&come.value)
     } else {
         SetArea {
@@ -207,28 +304,33 @@ pub fn run_point(
     })
 }
 
+/// The fixed columns of sweep.csv after the point index and the keys.
+pub const COLUMNS: [&str; 8] = [
+    "feasible_from_rest",
+    "start_cost_s",
+    "bang_bang_s",
+    "backward_area",
+    "forward_area",
+    "backward_fraction",
+    "forward_fraction",
+    "wall_s",
+];
+
 /// The CSV header for `keys`.
-pub fn csv_header(keys: &[String]) -> String {
+pub fn header(keys: &[String]) -> Vec<String> {
     let mut cols = vec!["point".to_string()];
     cols.extend(keys.iter().cloned());
-    cols.extend(
-        [
-            "feasible_from_rest",
-            "start_cost_s",
-            "bang_bang_s",
-            "backward_area",
-            "forward_area",
-            "backward_fraction",
-            "forward_fraction",
-            "wall_s",
-        ]
-        .map(String::from),
-    );
-    cols.join(",")
+    cols.extend(COLUMNS.map(String::from));
+    cols
 }
 
-/// One CSV row (empty fields for absent values).
-pub fn csv_row(p: &SweepPoint) -> String {
+/// The CSV header for `keys`, as one line.
+pub fn csv_header(keys: &[String]) -> String {
+    header(keys).join(",")
+}
+
+/// One CSV record (empty fields for absent values).
+pub fn record(p: &SweepPoint) -> Vec<String> {
     let opt = |x: Option<f64>| x.map_or(String::new(), |v| v.to_string());
     let mut cols = vec![p.index.to_string()];
     cols.extend(p.values.iter().map(|v| v.to_string()));
@@ -242,56 +344,75 @@ pub fn csv_row(p: &SweepPoint) -> String {
         p.forward_fraction.to_string(),
         p.wall_s.to_string(),
     ]);
-    cols.join(",")
+    cols
 }
 
-/// Reads a sweep.csv: the keys and the points.
+/// One CSV row, as one line.
+pub fn csv_row(p: &SweepPoint) -> String {
+    record(p).join(",")
+}
+
+/// Reads a sweep.csv (quoted fields and extra columns such as a pandas index are fine: columns
+/// are found by name): the keys and the points.
 pub fn read_csv(text: &str, source: &str) -> Result<(Vec<String>, Vec<SweepPoint>)> {
-    let bad = |line: usize, why: &str| Error::InvalidOption {
-        option: "--merge".into(),
-        value: format!("{source} line {line}"),
-        allowed: format!("{why}: expected a sweep.csv written by phasedp sweep"),
+    let bad = |line: u64, why: &str| {
+        Error::option(
+            "--merge",
+            format!("{source} line {line}"),
+            format!("{why}: expected a sweep.csv written by phasedp sweep"),
+        )
     };
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines
-        .next()
-        .ok_or_else(|| bad(1, "the file is empty"))?
-        .split(',')
-        .collect();
-    let fixed = 8;
-    if header.len() < fixed + 2 || header[0] != "point" {
-        return Err(bad(1, "the header is not a sweep header"));
-    }
-    let keys: Vec<String> = header[1..header.len() - fixed]
+    let mut reader = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .flexible(false)
+        .from_reader(text.as_bytes());
+    let header: Vec<String> = reader
+        .headers()
+        .map_err(|_| bad(1, "the header cannot be read"))?
         .iter()
-        .map(|s| s.to_string())
+        .map(String::from)
         .collect();
+    let col = |name: &str| header.iter().position(|h| h == name);
+    let (Some(point_col), Some(first_fixed)) = (col("point"), col(COLUMNS[0])) else {
+        return Err(bad(1, "the header is not a sweep header"));
+    };
+    let fixed: Option<Vec<usize>> = COLUMNS.iter().map(|c| col(c)).collect();
+    let Some(fixed) = fixed.filter(|_| first_fixed > point_col + 1) else {
+        return Err(bad(1, "the header is not a sweep header"));
+    };
+    let keys: Vec<String> = header[point_col + 1..first_fixed].to_vec();
     let mut points = Vec::new();
-    for (n, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != header.len() {
-            return Err(bad(n + 2, "wrong number of fields"));
-        }
-        let num = |s: &str| s.parse::<f64>().map_err(|_| bad(n + 2, "not a number"));
-        let opt = |s: &str| {
-            if s.is_empty() {
+    for (n, record) in reader.records().enumerate() {
+        let line = n as u64 + 2;
+        let record = record.map_err(|_| bad(line, "wrong number of fields"))?;
+        let field = |c: usize| record.get(c).unwrap_or("");
+        let num = |c: usize| {
+            field(c)
+                .parse::<f64>()
+                .map_err(|_| bad(line, "not a number"))
+        };
+        let opt = |c: usize| {
+            if field(c).is_empty() {
                 Ok(None)
             } else {
-                num(s).map(Some)
+                num(c).map(Some)
             }
         };
-        let k = keys.len();
         points.push(SweepPoint {
-            index: f[0].parse().map_err(|_| bad(n + 2, "bad point index"))?,
-            values: f[1..1 + k].iter().map(|s| num(s)).collect::<Result<_>>()?,
-            feasible_from_rest: f[1 + k] == "1",
-            start_cost_s: opt(f[2 + k])?,
-            bang_bang_s: opt(f[3 + k])?,
-            backward_area: num(f[4 + k])?,
-            forward_area: num(f[5 + k])?,
-            backward_fraction: num(f[6 + k])?,
-            forward_fraction: num(f[7 + k])?,
-            wall_s: num(f[8 + k])?,
+            index: field(point_col)
+                .parse()
+                .map_err(|_| bad(line, "bad point index"))?,
+            values: (point_col + 1..first_fixed)
+                .map(num)
+                .collect::<Result<_>>()?,
+            feasible_from_rest: field(fixed[0]) == "1",
+            start_cost_s: opt(fixed[1])?,
+            bang_bang_s: opt(fixed[2])?,
+            backward_area: num(fixed[3])?,
+            forward_area: num(fixed[4])?,
+            backward_fraction: num(fixed[5])?,
+            forward_fraction: num(fixed[6])?,
+            wall_s: num(fixed[7])?,
         });
     }
     Ok((keys, points))

@@ -1,16 +1,14 @@
-//! The command line: argument parsing and one function per command. `main` only calls [`run`].
+//! The command line: arguments turned into the library's options, the library's jobs
+//! ([`crate::jobs`]) called, their results printed. No computation and no JSON shapes live here.
+//! `main` only calls [`run`].
 
 use crate::backend::{Backend, BackendChoice};
-use crate::cone::ConeField;
-use crate::dp::{Method, Problem, SolveOptions};
+use crate::dp::{Method, SolveOptions};
 use crate::error::{Error, Result};
-use crate::grid::Grid;
-use crate::model::TippingModel;
-use crate::output::Staged;
+use crate::jobs;
+use crate::progress::{CancelFlag, Progress};
 use crate::scenario::Scenario;
-use crate::{npy, plot};
 use clap::{Args, Parser, Subcommand};
-use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -91,7 +89,7 @@ pub struct ReachArgs {
 pub struct SolveArgs {
     /// march: θ as the stage variable, a few passes (fast, the default); value-iteration: the
     /// paper's fixed-dt Jacobi sweeps (the slow reference).
-    #[arg(long, value_enum, default_value_t = Method::March)]
+    #[arg(long, default_value_t = Method::March, value_name = "march|value-iteration")]
     pub method: Method,
     /// Value iteration's time step in seconds (default: the step that moves the fastest state by
     /// 2·sqrt(NT) cells of θ).
@@ -117,6 +115,38 @@ impl Default for SolveArgs {
     }
 }
 
+impl SolveArgs {
+    /// The library's solver options (checked by the jobs).
+    pub fn options(&self) -> Result<SolveOptions> {
+        let defaults = SolveOptions::for_method(self.method);
+        // Checked here in f64, so that a value f32 cannot hold is named as written.
+        if let Some(dt) = self
+            .dt
+            .filter(|d| !(d.is_finite() && *d > 0.0 && *d < 1e30))
+        {
+            return Err(Error::option(
+                "--dt",
+                format!("{dt} s"),
+                "must be a positive number of seconds",
+            ));
+        }
+        if !(self.tolerance.is_finite() && self.tolerance > 1e-30 && self.tolerance < 1e30) {
+            return Err(Error::option(
+                "--tolerance",
+                self.tolerance,
+                "must be a positive number of seconds",
+            ));
+        }
+        Ok(SolveOptions {
+            method: self.method,
+            tolerance: self.tolerance as f32,
+            max_passes: self.max_passes.unwrap_or(defaults.max_passes),
+            dt: self.dt.map(|d| d as f32),
+            threads: None,
+        })
+    }
+}
+
 /// Options every command takes.
 #[derive(Debug, Args)]
 pub struct Common {
@@ -130,7 +160,7 @@ pub struct Common {
     #[arg(long, global = true, value_name = "NTxND")]
     pub grid: Option<String>,
     /// auto: a hardware GPU if found, else the CPU; gpu: any wgpu adapter (software counts); cpu.
-    #[arg(long, global = true, value_enum, default_value_t = BackendChoice::Auto)]
+    #[arg(long, global = true, default_value_t = BackendChoice::Auto, value_name = "auto|gpu|cpu")]
     pub backend: BackendChoice,
     /// Output directory (created if missing).
     #[arg(long, global = true, default_value = "out", value_name = "DIR")]
@@ -150,820 +180,313 @@ impl Common {
         }
         Scenario::load(self.config.as_deref(), &overrides)
     }
+
+    /// Prints a line unless `--quiet`.
+    pub fn say(&self, line: &str) {
+        if !self.quiet {
+            eprintln!("{line}");
+        }
+    }
 }
 
 /// Parses `NTxND`.
 pub fn parse_grid(text: &str) -> Result<[usize; 2]> {
-    let bad = || Error::InvalidOption {
-        option: "--grid".into(),
-        value: format!("`{text}`"),
-        allowed: "write NTxND with two whole numbers >= 2, e.g. --grid 1024x1024".into(),
+    let bad = || {
+        Error::option(
+            "--grid",
+            format!("`{text}`"),
+            "write NTxND with two whole numbers >= 2, e.g. --grid 1024x1024",
+        )
     };
     let (a, b) = text.split_once(['x', 'X']).ok_or_else(bad)?;
     let parse = |s: &str| s.trim().parse::<usize>().map_err(|_| bad());
     Ok([parse(a)?, parse(b)?])
 }
 
-/// Runs one invocation.
+/// Runs one invocation; Ctrl-C or SIGTERM stops a computation at its next pass (earlier outputs
+/// stay as they were) and lets a commit of files already under way finish.
 pub fn run(cli: Cli) -> Result<()> {
-    match cli.command {
-        Some(Command::Cone) => cone(&cli.common),
-        Some(Command::Solve(args)) => solve(&cli.common, &args),
-        Some(Command::Reach(args)) => reach(&cli.common, &args),
-        Some(Command::Sweep(args)) => sweep(&cli.common, &args),
-        Some(Command::Plan(args)) => plan::plan(&cli.common, &args),
-        Some(Command::Animate(args)) => plan::animate(&cli.common, &args),
-        None => solve(&cli.common, &SolveArgs::default()),
-    }
-}
-
-/// Keys every summary.json has; command-specific keys are added by the caller.
-pub fn summary(
-    command: &str,
-    scenario: &Scenario,
-    grid: &Grid,
-    backend: &Backend,
-    timings: &[(&str, f64)],
-) -> serde_json::Map<String, Value> {
-    let mut map = serde_json::Map::new();
-    map.insert("command".into(), json!(command));
-    map.insert("version".into(), json!(env!("CARGO_PKG_VERSION")));
-    map.insert("scenario".into(), json!(scenario));
-    map.insert("grid".into(), grid.summary());
-    map.insert("backend".into(), json!(backend.info()));
-    let timings: serde_json::Map<String, Value> = timings
-        .iter()
-        .map(|(k, v)| (k.to_string(), json!(v)))
-        .collect();
-    map.insert("timings_s".into(), Value::Object(timings));
-    map
-}
-
-/// Writes an `(ND, NT)` field as `.npy`.
-pub fn write_field<T: npy::NpyElement>(
-    out: &mut Staged,
-    name: &str,
-    grid: &Grid,
-    data: &[T],
-) -> Result<()> {
-    out.write(name, |w| npy::write(w, &[grid.nd(), grid.nt()], data))
-}
-
-/// Writes an `(ND, NT)` field given node by node, `at(i, j)`, in bands of 64 rows (no full copy
-/// in memory). Within a band `at` is called column by column, so a column-major source is read
-/// contiguously.
-pub fn write_field_with<T: npy::NpyElement + Default>(
-    out: &mut Staged,
-    name: &str,
-    grid: &Grid,
-    at: impl Fn(usize, usize) -> T,
-) -> Result<()> {
-    const BAND: usize = 64;
-    let (nt, nd) = (grid.nt(), grid.nd());
-    out.write(name, |w| {
-        use std::io::Write;
-        w.write_all(&npy::header::<T>(&[nd, nt]))?;
-        let mut band = vec![T::default(); BAND * nt];
-        for j0 in (0..nd).step_by(BAND) {
-            let rows = BAND.min(nd - j0);
-            for i in 0..nt {
-                for r in 0..rows {
-                    band[r * nt + i] = at(i, j0 + r);
-                }
-            }
-            w.write_all(bytemuck::cast_slice(&band[..rows * nt]))?;
-        }
-        Ok(())
-    })
-}
-
-fn finite_or_null(x: f64) -> Value {
-    if x.is_finite() {
-        json!(x)
-    } else {
-        Value::Null
-    }
-}
-
-/// `phasedp cone`.
-pub fn cone(common: &Common) -> Result<()> {
-    let total = Instant::now();
-    let scenario = common.scenario()?;
-    let model = TippingModel::new(&scenario);
-    let grid = Grid::new(&scenario);
-    let backend = Backend::open(common.backend)?;
-    let say = |line: String| {
-        if !common.quiet {
-            eprintln!("{line}");
-        }
+    let cancel = CancelFlag::new();
+    let flag = cancel.clone();
+    // Only the first handler of a process can be installed; tests that call `run` twice keep it.
+    let _ = ctrlc::set_handler(move || flag.cancel());
+    let progress = Bar::new(cli.common.quiet, cancel);
+    let out = match cli.command {
+        Some(Command::Cone) => cone(&cli.common, &progress),
+        Some(Command::Solve(args)) => solve(&cli.common, &args, &progress),
+        Some(Command::Reach(args)) => reach(&cli.common, &args, &progress),
+        Some(Command::Sweep(args)) => sweep(&cli.common, &args, &progress),
+        Some(Command::Plan(args)) => plan::plan(&cli.common, &args, &progress),
+        Some(Command::Animate(args)) => plan::animate(&cli.common, &args, &progress),
+        None => solve(&cli.common, &SolveArgs::default(), &progress),
     };
-    let info = backend.info();
-    say(format!(
-        "phasedp cone: grid {}x{} on {}{}",
-        grid.nt(),
-        grid.nd(),
-        info.kind,
-        info.adapter
-            .as_ref()
-            .map(|a| format!(" ({a})"))
-            .unwrap_or_default()
-    ));
-
-    let t = Instant::now();
-    let field = backend.cone_field(&model, &grid)?;
-    let t_cone = t.elapsed().as_secs_f64();
-
-    let t = Instant::now();
-    let png = plot::cone::render(&field, &scenario)?;
-    let t_render = t.elapsed().as_secs_f64();
-
-    let t = Instant::now();
-    let mut out = Staged::new(&common.out)?;
-    write_field(&mut out, "lower.npy", &grid, &field.lower)?;
-    write_field(&mut out, "upper.npy", &grid, &field.upper)?;
-    write_field(&mut out, "feasible.npy", &grid, &field.feasible)?;
-    out.write_bytes("cone.png", &png)?;
-    let t_write = t.elapsed().as_secs_f64();
-
-    let mut map = summary(
-        "cone",
-        &scenario,
-        &grid,
-        &backend,
-        &[
-            ("cone", t_cone),
-            ("render", t_render),
-            ("write", t_write),
-            ("total", total.elapsed().as_secs_f64()),
-        ],
-    );
-    let [s_theta, s_theta_dot] = scenario.start.state;
-    let exact = model.bounds(s_theta, s_theta_dot);
-    map.insert("feasible_fraction".into(), json!(field.feasible_fraction()));
-    map.insert(
-        "lower_at_start".into(),
-        exact.map_or(Value::Null, |b| json!(b.lower)),
-    );
-    map.insert(
-        "upper_at_start".into(),
-        exact.map_or(Value::Null, |b| json!(b.upper)),
-    );
-    map.insert(
-        "start_node".into(),
-        node_summary(&field, scenario.start.state),
-    );
-    let text = serde_json::to_string_pretty(&Value::Object(map)).expect("JSON of plain values");
-    out.write_bytes("summary.json", text.as_bytes())?;
-    let files = out.commit()?;
-
-    say(format!(
-        "feasible fraction {:.4}; at the start L = {}, U = {} rad/s²",
-        field.feasible_fraction(),
-        exact.map_or("-".into(), |b| format!("{:.4}", b.lower)),
-        exact.map_or("-".into(), |b| format!("{:.4}", b.upper)),
-    ));
-    say(format!(
-        "cone {t_cone:.3} s, render {t_render:.3} s, write {t_write:.3} s; wrote {} files to {}",
-        files.len(),
-        common.out.display()
-    ));
-    Ok(())
+    progress.finish();
+    out
 }
 
-/// The field at the node nearest a state: what the `.npy` files hold there.
-fn node_summary(field: &ConeField, state: [f64; 2]) -> Value {
-    let grid = &field.grid;
-    let (i, j) = grid.nearest(state);
-    let k = grid.index(i, j);
-    json!({
-        "index": [i, j],
-        "theta": grid.theta.coord(i),
-        "theta_dot": grid.theta_dot.coord(j),
-        "feasible": field.feasible[k] != 0,
-        "lower": finite_or_null(field.lower[k] as f64),
-        "upper": finite_or_null(field.upper[k] as f64),
-    })
-}
-
-impl SolveArgs {
-    /// The solver options, checked.
-    pub fn options(&self, grid: &Grid) -> Result<SolveOptions> {
-        let bad = |option: &str, value: String, allowed: &str| Error::InvalidOption {
-            option: option.into(),
-            value,
-            allowed: allowed.into(),
-        };
-        if let Some(dt) = self.dt {
-            if !(dt.is_finite() && dt > 0.0) {
-                return Err(bad(
-                    "--dt",
-                    dt.to_string(),
-                    "must be a positive number of seconds",
-                ));
-            }
-        }
-        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
-            return Err(bad(
-                "--tolerance",
-                self.tolerance.to_string(),
-                "must be a positive number of seconds",
-            ));
-        }
-        if self.max_passes == Some(0) {
-            return Err(bad("--max-passes", "0".into(), "must be at least 1"));
-        }
-        let default_passes = match self.method {
-            Method::March => 50,
-            Method::ValueIteration => 100_000,
-        };
-        Ok(SolveOptions {
-            method: self.method,
-            tolerance: self.tolerance as f32,
-            max_passes: self.max_passes.unwrap_or(default_passes),
-            dt: Some(
-                self.dt
-                    .map_or_else(|| crate::dp::default_dt(grid), |d| d as f32),
-            ),
-            threads: None,
-        })
-    }
-}
-
-/// A progress bar that appears only once a run has taken a second.
-struct Progress {
+/// The terminal's progress: a spinner or bar that appears once a run has taken a second, notices
+/// as lines, and the Ctrl-C flag.
+pub struct Bar {
     start: Instant,
     quiet: bool,
-    bar: Option<indicatif::ProgressBar>,
+    cancel: CancelFlag,
+    bar: std::sync::Mutex<Option<indicatif::ProgressBar>>,
 }
 
-impl Progress {
-    fn new(quiet: bool) -> Self {
-        Progress {
+impl Bar {
+    /// A bar (hidden with `quiet`) watching `cancel`.
+    pub fn new(quiet: bool, cancel: CancelFlag) -> Bar {
+        Bar {
             start: Instant::now(),
             quiet,
-            bar: None,
+            cancel,
+            bar: std::sync::Mutex::new(None),
         }
     }
 
-    fn pass(&mut self, passes: u32, residual: f32) {
-        if self.quiet || self.start.elapsed().as_secs_f64() < 1.0 {
-            return;
-        }
-        let bar = self.bar.get_or_insert_with(|| {
-            let bar = indicatif::ProgressBar::new_spinner();
-            bar.set_style(
-                indicatif::ProgressStyle::with_template("{spinner} solving [{elapsed}] {msg}")
-                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
-            );
-            bar
-        });
-        bar.set_message(format!("pass {passes}, residual {residual:.3e} s"));
-        bar.tick();
-    }
-
-    fn finish(&mut self) {
-        if let Some(bar) = self.bar.take() {
+    /// Clears the bar.
+    pub fn finish(&self) {
+        if let Some(bar) = self.bar.lock().ok().and_then(|mut b| b.take()) {
             bar.finish_and_clear();
         }
     }
 }
 
-/// What `solve` and `reach` set up before they solve: the scenario, the backend, the cone field
-/// turned into a problem.
-struct Prepared {
-    scenario: Scenario,
-    grid: Grid,
-    options: SolveOptions,
-    backend: Backend,
-    problem: Problem,
-    feasible: Vec<u8>,
-    t_cone: f64,
+impl Progress for Bar {
+    fn update(&self, what: &str, done: u64, total: u64, detail: &str) {
+        if self.quiet || self.start.elapsed().as_secs_f64() < 1.0 {
+            return;
+        }
+        let Ok(mut slot) = self.bar.lock() else {
+            return;
+        };
+        let counted = what == "point";
+        let bar = slot.get_or_insert_with(|| {
+            let (bar, template) = if counted {
+                (
+                    indicatif::ProgressBar::new(total),
+                    "sweep [{elapsed}] {bar:30} {pos}/{len} points, {msg}",
+                )
+            } else {
+                (
+                    indicatif::ProgressBar::new_spinner(),
+                    "{spinner} solving [{elapsed}] {msg}",
+                )
+            };
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(template)
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+            );
+            bar
+        });
+        if counted {
+            bar.set_position(done);
+        }
+        bar.set_message(detail.to_string());
+        bar.tick();
+    }
+
+    fn notice(&self, line: &str) {
+        if !self.quiet {
+            match self.bar.lock().ok().and_then(|b| b.clone()) {
+                Some(bar) => bar.println(format!("phasedp: {line}")),
+                None => eprintln!("phasedp: {line}"),
+            }
+        }
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel.is_cancelled()
+    }
 }
 
-fn prepare(common: &Common, args: &SolveArgs, command: &str, fields: usize) -> Result<Prepared> {
+/// Opens the backend after checking `--out` (so a bad path is refused before any work).
+fn open(common: &Common) -> Result<Backend> {
+    crate::output::check_out_dir(&common.out)?;
+    Backend::open(common.backend)
+}
+
+/// `kind (adapter)` of a backend.
+fn describe(info: &crate::backend::BackendInfo) -> String {
+    format!(
+        "{}{}",
+        info.kind,
+        info.adapter
+            .as_ref()
+            .map(|a| format!(" ({a})"))
+            .unwrap_or_default()
+    )
+}
+
+fn wrote(common: &Common, files: &[PathBuf]) -> String {
+    format!("wrote {} files to {}", files.len(), common.out.display())
+}
+
+/// `phasedp cone`.
+pub fn cone(common: &Common, progress: &Bar) -> Result<()> {
     let scenario = common.scenario()?;
-    let model = TippingModel::new(&scenario);
-    let grid = Grid::new(&scenario);
-    let options = args.options(&grid)?;
-    let [s_theta, s_theta_dot] = scenario.start.state;
-    if model.bounds(s_theta, s_theta_dot).is_none() {
-        return Err(Error::invalid(
-            "start.state",
-            format!("[{s_theta}, {s_theta_dot}]"),
-            "rolling contact cannot be kept there (the start must be a feasible state)",
-        ));
-    }
-    crate::cone::check_host_memory(
-        &grid,
-        crate::cone::HOST_BYTES_PER_NODE + fields * crate::dp::SOLVE_BYTES_PER_NODE,
-        &format!("phasedp {command}"),
-    )?;
-    let backend = Backend::open(common.backend)?;
-    if !common.quiet {
-        let info = backend.info();
-        eprintln!(
-            "phasedp {command}: grid {}x{}, {:?} on {}{}",
-            grid.nt(),
-            grid.nd(),
-            options.method,
-            info.kind,
-            info.adapter
-                .as_ref()
-                .map(|a| format!(" ({a})"))
-                .unwrap_or_default()
-        );
-    }
-    let t = Instant::now();
-    let field = backend.cone_field(&model, &grid)?;
-    let t_cone = t.elapsed().as_secs_f64();
-    let (mut problem, feasible) = Problem::tipping_owned(&scenario, &model, field)?;
-    problem.dp.dt = options.dt.unwrap_or(0.0);
-    Ok(Prepared {
-        scenario,
-        grid,
-        options,
-        backend,
-        problem,
-        feasible,
-        t_cone,
-    })
+    let backend = open(common)?;
+    let grid = crate::grid::Grid::new(&scenario);
+    common.say(&format!(
+        "phasedp cone: grid {}x{} on {}",
+        grid.nt(),
+        grid.nd(),
+        describe(&backend.info())
+    ));
+    let result = jobs::cone::cone(&scenario, &backend, progress)?;
+    let saved = result.save(&common.out)?;
+    let b = result.at_start;
+    common.say(&format!(
+        "feasible fraction {:.4}; at the start L = {}, U = {} rad/s²",
+        result.field.feasible_fraction(),
+        b.map_or("-".into(), |b| format!("{:.4}", b.lower)),
+        b.map_or("-".into(), |b| format!("{:.4}", b.upper)),
+    ));
+    common.say(&format!(
+        "{}; {}",
+        phases(&saved.timings),
+        wrote(common, &saved.files)
+    ));
+    Ok(())
+}
+
+/// `phase 0.123 s, ...` of the timings, without the total.
+fn phases(timings: &[(String, f64)]) -> String {
+    timings
+        .iter()
+        .filter(|(k, _)| k != "total")
+        .map(|(k, v)| format!("{k} {v:.3} s"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn header(common: &Common, command: &str, scenario: &Scenario, method: Method, backend: &Backend) {
+    let grid = crate::grid::Grid::new(scenario);
+    common.say(&format!(
+        "phasedp {command}: grid {}x{}, {:?} on {}",
+        grid.nt(),
+        grid.nd(),
+        method,
+        describe(&backend.info())
+    ));
 }
 
 /// `phasedp solve` (and `phasedp` with no command).
-pub fn solve(common: &Common, args: &SolveArgs) -> Result<()> {
-    let total = Instant::now();
-    let Prepared {
-        scenario,
-        grid,
-        options,
-        backend,
-        problem,
-        feasible,
-        t_cone,
-    } = prepare(common, args, "solve", 1)?;
-    let [s_theta, s_theta_dot] = scenario.start.state;
-    let say = |line: String| {
-        if !common.quiet {
-            eprintln!("{line}");
-        }
-    };
-    let info = backend.info();
-
-    let t = Instant::now();
-    let mut progress = Progress::new(common.quiet);
-    let solution = backend.solve(&problem, &options, |p, r| progress.pass(p, r))?;
+pub fn solve(common: &Common, args: &SolveArgs, progress: &Bar) -> Result<()> {
+    let scenario = common.scenario()?;
+    let options = args.options()?;
+    let backend = open(common)?;
+    header(common, "solve", &scenario, options.method, &backend);
+    let result = jobs::solve::solve(&scenario, &options, &backend, progress)?;
     progress.finish();
-    let t_solve = t.elapsed().as_secs_f64();
-
-    let t = Instant::now();
-    let start = crate::rollout::choice(&problem, &solution, s_theta as f32, s_theta_dot as f32);
-    let start_cost = start.map(|c| c.cost).filter(|c| c.is_finite());
-    let rollout = crate::rollout::rollout_solution(&problem, &solution, scenario.start.state);
-    let t_rollout = t.elapsed().as_secs_f64();
-
-    let t = Instant::now();
-    let subtitle = format!(
-        "{} on {}x{} ({}): V(start) = {}, {} pass{}",
-        match options.method {
-            Method::March => "march",
-            Method::ValueIteration => "value iteration",
-        },
-        grid.nt(),
-        grid.nd(),
-        info.kind,
-        start_cost.map_or("unreachable".to_string(), |c| format!("{:.2} ms", c * 1e3)),
-        solution.passes,
-        if solution.passes == 1 { "" } else { "es" }
-    );
-    let png = plot::cost_to_go::render(&plot::cost_to_go::CostToGoFigure {
-        grid: &grid,
-        value: &solution.value,
-        feasible: &feasible,
-        rollout: &rollout,
-        scenario: &scenario,
-        subtitle,
-    })?;
-    let t_render = t.elapsed().as_secs_f64();
-
-    let t = Instant::now();
-    let mut out = Staged::new(&common.out)?;
-    let nd = grid.nd();
-    write_field_with(&mut out, "cost_to_go.npy", &grid, |i, j| {
-        solution.value[i * nd + j]
-    })?;
-    write_field_with(&mut out, "policy.npy", &grid, |i, j| {
-        solution.theta_ddot(&problem, i * nd + j)
-    })?;
-    out.write("trajectory.csv", |w| {
-        use std::io::Write;
-        writeln!(w, "t,theta,theta_dot,theta_ddot")?;
-        for p in &rollout.samples {
-            writeln!(w, "{},{},{},{}", p.t, p.theta, p.theta_dot, p.theta_ddot)?;
-        }
-        Ok(())
-    })?;
-    out.write_bytes("cost_to_go.png", &png)?;
-    let t_write = t.elapsed().as_secs_f64();
-
-    let mut map = summary(
-        "solve",
-        &scenario,
-        &grid,
-        &backend,
-        &[
-            ("cone", t_cone),
-            ("solve", t_solve),
-            ("rollout", t_rollout),
-            ("render", t_render),
-            ("write", t_write),
-            ("total", total.elapsed().as_secs_f64()),
-        ],
-    );
-    map.insert(
-        "start_cost_s".into(),
-        start_cost.map_or(Value::Null, |c| json!(c)),
-    );
-    map.insert(
-        "solve".into(),
-        json!({
-            "method": options.method,
-            "passes": solution.passes,
-            "residual_s": finite_or_null(solution.residual as f64),
-            "converged": solution.converged,
-            "tolerance_s": options.tolerance,
-            "dt_s": if options.method == Method::ValueIteration { json!(problem.dp.dt) } else { Value::Null },
-            "bytes_per_node": crate::cone::HOST_BYTES_PER_NODE + crate::dp::SOLVE_BYTES_PER_NODE,
-        }),
-    );
-    map.insert(
-        "rollout".into(),
-        json!({"duration_s": rollout.duration(), "reached_goal": rollout.reached_goal, "samples": rollout.samples.len()}),
-    );
-    let text = serde_json::to_string_pretty(&Value::Object(map)).expect("JSON of plain values");
-    out.write_bytes("summary.json", text.as_bytes())?;
-    out.commit()?;
-
-    match start_cost {
-        Some(c) => say(format!(
+    let saved = result.save(&common.out)?;
+    match result.start_cost_s {
+        Some(c) => common.say(&format!(
             "V(start) = {:.3} ms; rollout {:.3} ms, {}",
             c * 1e3,
-            rollout.duration() * 1e3,
-            if rollout.reached_goal { "reached the goal" } else { "did NOT reach the goal" }
+            result.rollout.duration() * 1e3,
+            if result.rollout.reached_goal {
+                "reached the goal"
+            } else {
+                "did NOT reach the goal"
+            }
         )),
-        None => say("the goal cannot be reached from the start while keeping rolling contact (start_cost_s: null)".into()),
+        None => common.say("the goal cannot be reached from the start while keeping rolling contact (start_cost_s: null)"),
     }
-    say(format!(
-        "cone {t_cone:.3} s, solve {t_solve:.3} s ({} passes, residual {:.2e} s{}), render {t_render:.3} s; wrote 5 files to {}",
-        solution.passes,
-        solution.residual,
-        if solution.converged { "" } else { ", NOT converged" },
-        common.out.display()
+    let s = &result.solution;
+    common.say(&format!(
+        "{} ({} passes, residual {:.2e} s{}); {}",
+        phases(&saved.timings),
+        s.passes,
+        s.residual,
+        if s.converged { "" } else { ", NOT converged" },
+        wrote(common, &saved.files)
     ));
     Ok(())
 }
 
 /// `phasedp reach`.
-pub fn reach(common: &Common, args: &ReachArgs) -> Result<()> {
-    let total = Instant::now();
-    let bad = |option: &str, value: f64| Error::InvalidOption {
-        option: option.into(),
-        value: value.to_string(),
-        allowed: "must be a positive, finite number".into(),
+pub fn reach(common: &Common, args: &ReachArgs, progress: &Bar) -> Result<()> {
+    let budget = match (args.budget, args.budget_factor) {
+        (Some(b), _) => jobs::reach::Budget::Seconds(b),
+        (None, Some(k)) => jobs::reach::Budget::Factor(k),
+        (None, None) => jobs::reach::Budget::default(),
     };
-    if let Some(b) = args.budget.filter(|b| !(b.is_finite() && *b > 0.0)) {
-        return Err(bad("--budget", b));
-    }
-    if let Some(k) = args.budget_factor.filter(|k| !(k.is_finite() && *k > 0.0)) {
-        return Err(bad("--budget-factor", k));
-    }
-    let Prepared {
-        scenario,
-        grid,
-        options,
-        backend,
-        problem,
-        feasible,
-        t_cone,
-    } = prepare(common, &args.solve, "reach", 2)?;
-    // Checked before solving: time-to-come needs the start on the first column.
-    problem.time_to_come(scenario.start.state)?;
-    let say = |line: String| {
-        if !common.quiet {
-            eprintln!("{line}");
-        }
-    };
-    let t = Instant::now();
-    let mut progress = Progress::new(common.quiet);
-    let reach = crate::reach::Reach::solve(
-        &backend,
-        &problem,
-        scenario.start.state,
-        &options,
-        |p, r| progress.pass(p, r),
-    )?;
+    budget.validate()?;
+    let scenario = common.scenario()?;
+    let options = args.solve.options()?;
+    let backend = open(common)?;
+    header(common, "reach", &scenario, options.method, &backend);
+    let r = jobs::reach::reach(&scenario, &options, budget, &backend, progress)?;
     progress.finish();
-    let t_solve = t.elapsed().as_secs_f64();
-
-    let [s_theta, s_theta_dot] = scenario.start.state;
-    let t_star = crate::rollout::choice(&problem, &reach.go, s_theta as f32, s_theta_dot as f32)
-        .map(|c| c.cost as f64)
-        .filter(|c| c.is_finite());
-    let rollout = crate::rollout::rollout_solution(&problem, &reach.go, scenario.start.state);
-    let (budget, factor) = match (args.budget, t_star) {
-        (Some(b), t) => (b, t.map(|t| b / t)),
-        (None, Some(t)) => {
-            let k = args.budget_factor.unwrap_or(1.25);
-            (k * t, Some(k))
-        }
-        (None, None) => (0.0, None),
-    };
-    let areas = reach.areas(&feasible, budget);
-
-    let t = Instant::now();
-    let subtitle = format!(
-        "{}x{}: T* = {}, budget {:.2} ms{}; funnel {:.2}% of the feasible area",
-        grid.nt(),
-        grid.nd(),
-        t_star.map_or("unreachable".into(), |t| format!("{:.2} ms", t * 1e3)),
-        budget * 1e3,
-        factor.map_or(String::new(), |k| format!(" ({k:.3} T*)")),
-        areas.funnel.fraction_of_feasible * 100.0
-    );
-    let png = plot::reach::render(&plot::reach::ReachFigure {
-        reach: &reach,
-        feasible: &feasible,
-        rollout: &rollout,
-        scenario: &scenario,
-        budget,
-        subtitle,
-    })?;
-    let t_render = t.elapsed().as_secs_f64();
-
-    let t = Instant::now();
-    let mut out = Staged::new(&common.out)?;
-    let nd = grid.nd();
-    write_field_with(&mut out, "time_to_go.npy", &grid, |i, j| {
-        reach.time_to_go[i * nd + j]
-    })?;
-    write_field_with(&mut out, "time_to_come.npy", &grid, |i, j| {
-        reach.time_to_come[i * nd + j]
-    })?;
-    write_field_with(&mut out, "funnel.npy", &grid, |i, j| {
-        reach.in_funnel(i * nd + j, budget) as u8
-    })?;
-    out.write_bytes("reach.png", &png)?;
-    let t_write = t.elapsed().as_secs_f64();
-
-    let mut map = summary(
-        "reach",
-        &scenario,
-        &grid,
-        &backend,
-        &[
-            ("cone", t_cone),
-            ("solve", t_solve),
-            ("render", t_render),
-            ("write", t_write),
-            ("total", total.elapsed().as_secs_f64()),
-        ],
-    );
-    map.insert("t_star_s".into(), t_star.map_or(Value::Null, |t| json!(t)));
-    map.insert(
-        "start_cost_s".into(),
-        t_star.map_or(Value::Null, |t| json!(t)),
-    );
-    map.insert("budget_s".into(), json!(budget));
-    map.insert(
-        "budget_factor".into(),
-        factor.map_or(Value::Null, |k| json!(k)),
-    );
-    map.insert("funnel_empty".into(), json!(areas.funnel.nodes == 0));
-    map.insert("areas".into(), json!(areas));
-    map.insert(
-        "solve".into(),
-        json!({
-            "method": options.method,
-            "passes": [reach.go.passes, reach.come.passes],
-            "residual_s": [finite_or_null(reach.go.residual as f64), finite_or_null(reach.come.residual as f64)],
-            "converged": reach.go.converged && reach.come.converged,
-        }),
-    );
-    let text = serde_json::to_string_pretty(&Value::Object(map)).expect("JSON of plain values");
-    out.write_bytes("summary.json", text.as_bytes())?;
-    out.commit()?;
-
-    match t_star {
-        Some(t) if areas.funnel.nodes == 0 => say(format!(
+    let saved = r.save(&common.out)?;
+    match r.t_star {
+        Some(t) if r.areas.funnel.nodes == 0 => common.say(&format!(
             "T* = {:.3} ms; the budget {:.3} ms is below what the grid can do: the funnel is empty",
             t * 1e3,
-            budget * 1e3
+            r.budget * 1e3
         )),
-        Some(t) => say(format!(
+        Some(t) => common.say(&format!(
             "T* = {:.3} ms; funnel within {:.3} ms: {:.4} rad²/s, {:.2}% of the feasible area",
             t * 1e3,
-            budget * 1e3,
-            areas.funnel.area,
-            areas.funnel.fraction_of_feasible * 100.0
+            r.budget * 1e3,
+            r.areas.funnel.area,
+            r.areas.funnel.fraction_of_feasible * 100.0
         )),
-        None => say("the goal cannot be reached from the start: no funnel (t_star_s: null)".into()),
+        None => common.say("the goal cannot be reached from the start: no funnel (t_star_s: null)"),
     }
-    say(format!(
-        "cone {t_cone:.3} s, solve {t_solve:.3} s (both fields), render {t_render:.3} s; wrote 5 files to {}",
-        common.out.display()
+    common.say(&format!(
+        "{}; {}",
+        phases(&saved.timings),
+        wrote(common, &saved.files)
     ));
     Ok(())
 }
 
 /// `phasedp sweep`.
-pub fn sweep(common: &Common, args: &SweepArgs) -> Result<()> {
-    use crate::sweep::{points, run_point, Shard, Vary};
-    let total = Instant::now();
-    if !args.merge.is_empty() {
-        return merge(common, &args.merge);
-    }
-    if args.vary.is_empty() || args.vary.len() > 2 {
-        return Err(Error::InvalidOption {
-            option: "--vary".into(),
-            value: format!("given {} times", args.vary.len()),
-            allowed: "give one or two --vary KEY=START:STOP:COUNT (or --merge DIR...)".into(),
-        });
-    }
-    let varies: Vec<Vary> = args
-        .vary
-        .iter()
-        .map(|v| Vary::parse(v))
-        .collect::<Result<_>>()?;
-    let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
-    let base = common.scenario()?;
-    let grid = Grid::new(&base);
-    let options = args.solve.options(&grid)?;
-    let all = points(&varies);
-    let mine: Vec<_> = all
-        .iter()
-        .filter(|(index, _)| shard.is_none_or(|s| index % s.count == s.index))
-        .collect();
-    // Every point's scenario is checked before any is solved.
-    for (_, values) in &mine {
-        let mut s = base.clone();
-        for (v, &x) in varies.iter().zip(values) {
-            s.set_number(&v.key, x)?;
+pub fn sweep(common: &Common, args: &SweepArgs, progress: &Bar) -> Result<()> {
+    let result = if !args.merge.is_empty() {
+        if !args.vary.is_empty() || args.shard.is_some() {
+            return Err(Error::option(
+                "--merge",
+                args.merge
+                    .iter()
+                    .map(|d| d.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                "joins finished shards: give it without --vary and --shard",
+            ));
         }
-        s.validate()?;
-    }
-    crate::cone::check_host_memory(
-        &grid,
-        crate::cone::HOST_BYTES_PER_NODE + 2 * crate::dp::SOLVE_BYTES_PER_NODE,
-        "phasedp sweep",
-    )?;
-    let backend = Backend::open(common.backend)?;
-    let bar = if common.quiet {
-        indicatif::ProgressBar::hidden()
+        crate::output::check_out_dir(&common.out)?;
+        jobs::sweep::merge(&args.merge, progress)?
     } else {
-        let bar = indicatif::ProgressBar::new(mine.len() as u64);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "sweep [{elapsed}] {bar:30} {pos}/{len} points, {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        bar
-    };
-    let run = |(index, values): &&(usize, Vec<f64>), options: &SolveOptions| {
-        let p = run_point(&backend, &base, &varies, *index, values, options)?;
-        bar.set_message(
-            p.start_cost_s
-                .map_or("unreachable".into(), |t| format!("V = {:.2} ms", t * 1e3)),
-        );
-        bar.inc(1);
-        Ok(p)
-    };
-    // On the CPU the points run side by side, one march thread each: the march scales to two
-    // threads only ~1.5x, whole points scale fully. On a GPU they run one after another.
-    let mut results: Vec<crate::sweep::SweepPoint> = match backend {
-        Backend::Cpu => {
-            use rayon::prelude::*;
-            let one = SolveOptions {
-                threads: Some(1),
-                ..options
-            };
-            mine.par_iter()
-                .map(|p| run(p, &one))
-                .collect::<Result<_>>()?
-        }
-        Backend::Gpu(_) => mine
+        let vary = args
+            .vary
             .iter()
-            .map(|p| run(p, &options))
-            .collect::<Result<_>>()?,
+            .map(|v| crate::sweep::Vary::parse(v))
+            .collect::<Result<Vec<_>>>()?;
+        crate::sweep::check_varies(&vary)?;
+        let shard = args
+            .shard
+            .as_deref()
+            .map(crate::sweep::Shard::parse)
+            .transpose()?;
+        let scenario = common.scenario()?;
+        let options = jobs::sweep::SweepOptions {
+            vary,
+            shard,
+            solve: args.solve.options()?,
+        };
+        let backend = open(common)?;
+        jobs::sweep::sweep(&scenario, &options, &backend, progress)?
     };
-    results.sort_by_key(|p| p.index);
-    bar.finish_and_clear();
-    let keys: Vec<String> = varies.iter().map(|v| v.key.clone()).collect();
-    let t_points = total.elapsed().as_secs_f64();
-    write_sweep(
-        common, &keys, &results, shard, &backend, &base, &grid, t_points, total,
-    )?;
+    progress.finish();
+    let saved = result.save(&common.out)?;
+    common.say(&format!(
+        "{}; {}; wrote sweep.csv, sweep.png, summary.json to {}",
+        result.title(),
+        phases(&saved.timings),
+        common.out.display()
+    ));
     Ok(())
-}
-
-#[allow(clippy::too_many_arguments)]
-fn write_sweep(
-    common: &Common,
-    keys: &[String],
-    results: &[crate::sweep::SweepPoint],
-    shard: Option<crate::sweep::Shard>,
-    backend: &Backend,
-    base: &Scenario,
-    grid: &Grid,
-    t_points: f64,
-    total: Instant,
-) -> Result<()> {
-    let t = Instant::now();
-    let reachable = results.iter().filter(|p| p.feasible_from_rest).count();
-    let title = format!(
-        "Sweep of {}: {} points, {} reachable from rest",
-        keys.join(" × "),
-        results.len(),
-        reachable
-    );
-    let png = plot::sweep::render(keys, results, &title)?;
-    let t_render = t.elapsed().as_secs_f64();
-    let mut out = Staged::new(&common.out)?;
-    out.write("sweep.csv", |w| {
-        use std::io::Write;
-        writeln!(w, "{}", crate::sweep::csv_header(keys))?;
-        for p in results {
-            writeln!(w, "{}", crate::sweep::csv_row(p))?;
-        }
-        Ok(())
-    })?;
-    out.write_bytes("sweep.png", &png)?;
-    let mut map = summary(
-        "sweep",
-        base,
-        grid,
-        backend,
-        &[
-            ("points", t_points),
-            ("render", t_render),
-            ("total", total.elapsed().as_secs_f64()),
-        ],
-    );
-    map.insert("keys".into(), json!(keys));
-    map.insert("points".into(), json!(results.len()));
-    map.insert("reachable_from_rest".into(), json!(reachable));
-    map.insert(
-        "shard".into(),
-        shard.map_or(Value::Null, |s| json!({"index": s.index, "count": s.count})),
-    );
-    let text = serde_json::to_string_pretty(&Value::Object(map)).expect("JSON of plain values");
-    out.write_bytes("summary.json", text.as_bytes())?;
-    out.commit()?;
-    if !common.quiet {
-        eprintln!(
-            "{title}; {t_points:.3} s; wrote sweep.csv, sweep.png, summary.json to {}",
-            common.out.display()
-        );
-    }
-    Ok(())
-}
-
-/// `phasedp sweep --merge DIR...`.
-fn merge(common: &Common, dirs: &[PathBuf]) -> Result<()> {
-    let total = Instant::now();
-    let mut keys: Option<Vec<String>> = None;
-    let mut all = Vec::new();
-    for dir in dirs {
-        let path = dir.join("sweep.csv");
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::InvalidOption {
-            option: "--merge".into(),
-            value: dir.display().to_string(),
-            allowed: format!("each directory must hold a sweep.csv written by phasedp sweep ({e})"),
-        })?;
-        let (k, points) = crate::sweep::read_csv(&text, &path.display().to_string())?;
-        if keys.as_ref().is_some_and(|known| *known != k) {
-            return Err(Error::InvalidOption {
-                option: "--merge".into(),
-                value: path.display().to_string(),
-                allowed: "every shard must sweep the same keys".into(),
-            });
-        }
-        keys = Some(k);
-        all.extend(points);
-    }
-    all.sort_by_key(|p| p.index);
-    all.dedup_by_key(|p| p.index);
-    let keys = keys.unwrap_or_default();
-    let base = common.scenario()?;
-    let grid = Grid::new(&base);
-    write_sweep(
-        common,
-        &keys,
-        &all,
-        None,
-        &Backend::Cpu,
-        &base,
-        &grid,
-        0.0,
-        total,
-    )
 }

@@ -528,7 +528,7 @@ pub fn march(
     threads: usize,
     max_passes: u32,
     tolerance: f32,
-    on_pass: &mut impl FnMut(u32, f32),
+    on_pass: &mut dyn FnMut(u32, f32) -> bool,
 ) -> MarchOutput {
     let nt = inputs.grid.nt;
     let nd = inputs.grid.nd;
@@ -692,7 +692,9 @@ pub fn march(
                 .collect()
         });
         residual = residuals.into_iter().fold(0.0, f32::max);
-        on_pass(passes, residual);
+        if !on_pass(passes, residual) {
+            break;
+        }
     }
     MarchOutput {
         value,

@@ -118,7 +118,7 @@ pub fn value_iteration(
     problem: &Problem,
     tolerance: f32,
     max_sweeps: u32,
-    mut on_pass: impl FnMut(u32, f32),
+    mut on_pass: impl FnMut(u32, f32) -> bool,
 ) -> (Vec<f32>, Vec<u32>, u32, f32) {
     let n = problem.grid.len();
     let g = &problem.grid_params;
@@ -139,7 +139,9 @@ pub fn value_iteration(
         );
         std::mem::swap(&mut value, &mut next);
         sweeps += 1;
-        on_pass(sweeps, residual);
+        if !on_pass(sweeps, residual) {
+            break;
+        }
     }
     (value, policy, sweeps, residual)
 }

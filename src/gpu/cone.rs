@@ -50,7 +50,9 @@ pub fn cone_field(
     feasible: &mut [u32],
 ) -> Result<()> {
     let rows_per_band = band_rows(gpu, grid)?;
-    cone_field_in_bands(gpu, model, grid, rows_per_band, lower, upper, feasible)
+    gpu.scoped("the cone field", || {
+        cone_field_in_bands(gpu, model, grid, rows_per_band, lower, upper, feasible)
+    })
 }
 
 /// [`cone_field`] in bands of `rows_per_band` rows (at most what [`band_rows`] allows).

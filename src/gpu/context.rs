@@ -29,6 +29,12 @@ pub struct GpuContext {
     pub info: wgpu::AdapterInfo,
     /// The limits the device was created with (the adapter's real limits).
     pub limits: wgpu::Limits,
+    /// Whether a job may run on the CPU instead when this device cannot take a grid (set for
+    /// `--backend auto`).
+    pub fallback_to_cpu: bool,
+    /// The first error the driver reported outside an error scope (instead of wgpu's default
+    /// handler, which panics).
+    uncaptured: std::sync::Arc<std::sync::Mutex<Option<String>>>,
     pipelines: HashMap<&'static str, StagePipeline>,
 }
 
@@ -92,6 +98,13 @@ impl GpuContext {
         info: wgpu::AdapterInfo,
         limits: wgpu::Limits,
     ) -> Result<GpuContext> {
+        let uncaptured = std::sync::Arc::new(std::sync::Mutex::new(None::<String>));
+        let sink = uncaptured.clone();
+        device.on_uncaptured_error(std::sync::Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut first) = sink.lock() {
+                first.get_or_insert_with(|| one_line(&e.to_string()));
+            }
+        }));
         let mut pipelines = HashMap::new();
         for stage in stages::ALL {
             pipelines.insert(stage.name, build_pipeline(&device, stage)?);
@@ -101,6 +114,8 @@ impl GpuContext {
             queue,
             info,
             limits,
+            fallback_to_cpu: false,
+            uncaptured,
             pipelines,
         })
     }
@@ -110,20 +125,68 @@ impl GpuContext {
         &self.pipelines[stage.name]
     }
 
-    /// The most bytes one storage binding (and one buffer) may hold on this device.
+    /// The most bytes one storage binding (and one buffer) may hold on this device, or fewer
+    /// where the environment variable `PHASEDP_GPU_MAX_BINDING` (bytes) says so (to exercise the
+    /// split and the refusal on a small device).
     pub fn max_binding_bytes(&self) -> u64 {
-        self.limits
+        let device = self
+            .limits
             .max_storage_buffer_binding_size
-            .min(self.limits.max_buffer_size)
+            .min(self.limits.max_buffer_size);
+        forced_max_binding().map_or(device, |forced| forced.min(device))
     }
 
-    /// Blocks until the queue is idle.
+    /// Blocks until the queue is idle; a driver error reported meanwhile becomes [`Error::Gpu`].
     pub fn wait(&self) -> Result<()> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map(|_| ())
-            .map_err(|e| Error::Gpu(format!("waiting for the device failed: {e}")))
+            .map_err(|e| self.error(&format!("waiting for the device failed: {e}")))?;
+        self.check()
     }
+
+    /// [`Error::Gpu`] naming the adapter.
+    pub fn error(&self, what: &str) -> Error {
+        Error::Gpu(format!("{} (adapter {})", one_line(what), self.info.name))
+    }
+
+    /// Fails with the first error the driver reported outside an error scope, if any.
+    pub fn check(&self) -> Result<()> {
+        let first = self.uncaptured.lock().ok().and_then(|mut e| e.take());
+        match first {
+            Some(e) => Err(self.error(&e)),
+            None => Ok(()),
+        }
+    }
+
+    /// Runs `f` inside error scopes for out-of-memory and validation errors, so an allocation
+    /// or a dispatch the device refuses becomes [`Error::Gpu`] instead of a panic.
+    pub fn scoped<T>(&self, what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+        let memory = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let invalid = pollster::block_on(validation.pop());
+        let oom = pollster::block_on(memory.pop());
+        if let Some(e) = oom {
+            return Err(self.error(&format!("{what}: out of device memory: {e}")));
+        }
+        if let Some(e) = invalid {
+            return Err(self.error(&format!("{what}: {e}")));
+        }
+        self.check()?;
+        out
+    }
+}
+
+/// `PHASEDP_GPU_MAX_BINDING`, bytes, when set to a whole number.
+pub fn forced_max_binding() -> Option<u64> {
+    std::env::var("PHASEDP_GPU_MAX_BINDING")
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+}
+
+fn one_line(text: &str) -> String {
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 fn is_hardware(t: wgpu::DeviceType) -> bool {

@@ -15,12 +15,26 @@ pub fn march(
     gpu: &GpuContext,
     problem: &Problem,
     options: &SolveOptions,
-    mut on_pass: impl FnMut(u32, f32),
+    on_pass: impl FnMut(u32, f32) -> bool,
+) -> Result<Solution> {
+    check_fits(
+        gpu,
+        &problem.grid,
+        problem.grid.len() as u64 * 4,
+        "the march",
+    )?;
+    gpu.scoped("the march", || march_scoped(gpu, problem, options, on_pass))
+}
+
+fn march_scoped(
+    gpu: &GpuContext,
+    problem: &Problem,
+    options: &SolveOptions,
+    mut on_pass: impl FnMut(u32, f32) -> bool,
 ) -> Result<Solution> {
     let g = &problem.grid_params;
     let (nt, nd) = (g.nt, g.nd);
     let n = problem.grid.len();
-    check_fits(gpu, &problem.grid, n as u64 * 4, "the march")?;
     let stage = gpu.pipeline(&MARCH_COLUMN);
 
     let mut value = vec![f32::INFINITY; n];
@@ -99,7 +113,9 @@ pub fn march(
         gpu.queue.submit([encoder.finish()]);
         res = buffers::residual(gpu, &residual)?;
         passes += 1;
-        on_pass(passes, res);
+        if !on_pass(passes, res) {
+            break;
+        }
     }
     Ok(Solution {
         method: Method::March,

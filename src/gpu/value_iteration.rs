@@ -16,11 +16,27 @@ pub fn value_iteration(
     gpu: &GpuContext,
     problem: &Problem,
     options: &SolveOptions,
-    mut on_pass: impl FnMut(u32, f32),
+    on_pass: impl FnMut(u32, f32) -> bool,
+) -> Result<Solution> {
+    check_fits(
+        gpu,
+        &problem.grid,
+        problem.grid.len() as u64 * 4,
+        "value iteration",
+    )?;
+    gpu.scoped("value iteration", || {
+        value_iteration_scoped(gpu, problem, options, on_pass)
+    })
+}
+
+fn value_iteration_scoped(
+    gpu: &GpuContext,
+    problem: &Problem,
+    options: &SolveOptions,
+    mut on_pass: impl FnMut(u32, f32) -> bool,
 ) -> Result<Solution> {
     let g = &problem.grid_params;
     let n = problem.grid.len();
-    check_fits(gpu, &problem.grid, n as u64 * 4, "value iteration")?;
     let max_groups = gpu.limits.max_compute_workgroups_per_dimension;
     if g.nt > max_groups || g.nd.div_ceil(WG_SIZE) > max_groups {
         return Err(crate::cone::too_large(
@@ -76,7 +92,9 @@ pub fn value_iteration(
         gpu.queue.submit([encoder.finish()]);
         res = buffers::residual(gpu, &residual)?;
         sweeps += batch;
-        on_pass(sweeps, res);
+        if !on_pass(sweeps, res) {
+            break;
+        }
     }
     Ok(Solution {
         method: Method::ValueIteration,

@@ -15,7 +15,7 @@ const PANEL: (u32, u32) = (380, 420);
 /// Height of the strip with the time stamp, pixels.
 const HEADER: u32 = 44;
 /// At most this many frames (the frame rate drops to fit).
-const MAX_FRAMES: usize = 400;
+pub const MAX_FRAMES: usize = 400;
 
 /// What to animate: the family figure's contents, and how to play it.
 pub struct Animation<'a> {
@@ -41,6 +41,9 @@ pub struct Gif {
     pub height: u32,
     /// Indices of the members shown.
     pub members_shown: Vec<usize>,
+    /// Frames per second of the GIF as played: the rate asked for, or less where the frames
+    /// were capped at [`MAX_FRAMES`].
+    pub fps: f64,
 }
 
 /// Renders the animation.
@@ -160,6 +163,7 @@ pub fn render(a: &Animation) -> Result<Gif> {
         width,
         height,
         members_shown: shown,
+        fps: 1000.0 / delay_ms as f64,
     })
 }
 
@@ -189,6 +193,7 @@ fn no_plan() -> Result<Gif> {
         width,
         height,
         members_shown: Vec::new(),
+        fps: 1.0,
     })
 }
 

@@ -29,6 +29,9 @@ pub struct ReachFigure<'a> {
     pub scenario: &'a Scenario,
     /// The funnel's budget, s.
     pub budget: f64,
+    /// The budget the funnel is drawn with: `budget`, or −inf where the budget is below the
+    /// optimum and the funnel is empty.
+    pub funnel_budget: f64,
     /// A line with the optimum and the budget.
     pub subtitle: String,
 }
@@ -58,7 +61,7 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
         let (go, come) = (r.time_to_go[k].is_finite(), r.time_to_come[k].is_finite());
         if f.feasible[grid.index(i, j)] == 0 {
             infeasible_colour(px, py)
-        } else if r.in_funnel(k, f.budget) {
+        } else if r.in_funnel(k, f.funnel_budget) {
             FUNNEL
         } else if go && come {
             BOTH
@@ -81,7 +84,12 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
         .filter(|v| v.is_finite())
         .fold(0.0f32, f32::max) as f64
         * 1e3;
-    let step_ms = nice_step((f.budget * 1e3).max(1e-3), 8.0);
+    // Isochrones at a round step near the budget, but never more than 24 of them (a budget far
+    // below the longest time-to-come would otherwise draw thousands).
+    let mut step_ms = nice_step((f.budget * 1e3).max(1e-3), 8.0);
+    if max_ms / step_ms > 24.0 {
+        step_ms = nice_step(max_ms, 8.0);
+    }
     let stride = grid.nt().max(grid.nd()).div_ceil(600).max(1);
     let mut level = step_ms;
     while level < max_ms {

@@ -1,0 +1,119 @@
+//! The cone job: `[L, U]` and feasibility at every node of the scenario's grid.
+
+use super::{base_summary, finite_or_null, on_backend, secs, with_total, Saved, Timings};
+use crate::backend::{Backend, BackendInfo};
+use crate::cone::ConeField;
+use crate::error::Result;
+use crate::grid::Grid;
+use crate::model::TippingModel;
+use crate::output::{write_field, Staged};
+use crate::progress::Progress;
+use crate::scenario::Scenario;
+use serde_json::{json, Map, Value};
+use std::path::Path;
+use std::time::Instant;
+
+/// The cone field of a scenario, with what summary.json reports of it.
+#[derive(Clone, Debug)]
+pub struct ConeResult {
+    /// The scenario, resolved.
+    pub scenario: Scenario,
+    /// The field, row-major `(ND, NT)`.
+    pub field: ConeField,
+    /// The backend that ran it.
+    pub backend: BackendInfo,
+    /// The exact (f64) bounds at the start state, rad/s², where it is feasible.
+    pub at_start: Option<crate::model::Bounds>,
+    /// Wall seconds per phase.
+    pub timings: Timings,
+}
+
+/// Evaluates the cone field of `scenario` on `backend`.
+pub fn cone(scenario: &Scenario, backend: &Backend, progress: &dyn Progress) -> Result<ConeResult> {
+    scenario.validate()?;
+    let t = Instant::now();
+    let model = TippingModel::new(scenario);
+    let grid = Grid::new(scenario);
+    let (field, ran) = on_backend(backend, progress, |b| b.cone_field(&model, &grid))?;
+    let [s0, s1] = scenario.start.state;
+    Ok(ConeResult {
+        scenario: scenario.clone(),
+        field,
+        backend: ran.info(),
+        at_start: model.bounds(s0, s1),
+        timings: vec![("cone".into(), secs(t))],
+    })
+}
+
+impl ConeResult {
+    /// The grid.
+    pub fn grid(&self) -> &Grid {
+        &self.field.grid
+    }
+
+    /// The summary.json object, with `timings` as the timings.
+    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
+        let mut map = base_summary("cone", &self.scenario, self.grid(), &self.backend, timings);
+        map.insert(
+            "feasible_fraction".into(),
+            json!(self.field.feasible_fraction()),
+        );
+        map.insert(
+            "lower_at_start".into(),
+            self.at_start.map_or(Value::Null, |b| json!(b.lower)),
+        );
+        map.insert(
+            "upper_at_start".into(),
+            self.at_start.map_or(Value::Null, |b| json!(b.upper)),
+        );
+        map.insert(
+            "start_node".into(),
+            node_summary(&self.field, self.scenario.start.state),
+        );
+        map
+    }
+
+    /// What summary.json holds (the timings of the computation so far).
+    pub fn summary(&self) -> Value {
+        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+    }
+
+    /// Writes lower.npy, upper.npy, feasible.npy, cone.png and summary.json into `dir`.
+    pub fn save(&self, dir: &Path) -> Result<Saved> {
+        let t = Instant::now();
+        let png = crate::plot::cone::render(&self.field, &self.scenario)?;
+        let t_render = secs(t);
+        let t = Instant::now();
+        let grid = *self.grid();
+        let mut out = Staged::new(dir)?;
+        write_field(&mut out, "lower.npy", &grid, &self.field.lower)?;
+        write_field(&mut out, "upper.npy", &grid, &self.field.upper)?;
+        write_field(&mut out, "feasible.npy", &grid, &self.field.feasible)?;
+        out.write_bytes("cone.png", &png)?;
+        let t_write = secs(t);
+        let timings = with_total(&self.timings, &[("render", t_render), ("write", t_write)]);
+        out.write_bytes(
+            "summary.json",
+            super::summary_text(self.summary_with(&timings)).as_bytes(),
+        )?;
+        Ok(Saved {
+            files: out.commit()?,
+            timings,
+        })
+    }
+}
+
+/// The field at the node nearest a state: what the `.npy` files hold there.
+fn node_summary(field: &ConeField, state: [f64; 2]) -> Value {
+    let grid = &field.grid;
+    let (i, j) = grid.nearest(state);
+    let k = grid.index(i, j);
+    json!({
+        "index": [i, j],
+        "theta": grid.theta.coord(i),
+        "theta_dot": grid.theta_dot.coord(j),
+        "feasible": field.feasible[k] != 0,
+        "lower": finite_or_null(field.lower[k] as f64),
+        "upper": finite_or_null(field.upper[k] as f64),
+    })
+}

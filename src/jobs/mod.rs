@@ -1,0 +1,125 @@
+//! The engine's front door: one entry point per job a front end runs, each validating every
+//! input once, at the boundary, and returning a plain result that owns its arrays.
+//!
+//! | job | entry point | result |
+//! | --- | --- | --- |
+//! | the feasible cone at every node | [`cone::cone`] | [`cone::ConeResult`] |
+//! | the time-optimal cost-to-go and controller | [`solve::solve`] | [`solve::SolveResult`] |
+//! | time-to-go, time-to-come, the funnel | [`reach::reach`] | [`reach::ReachResult`] |
+//! | a parameter sweep, and the merge of its shards | [`sweep::sweep`], [`sweep::merge`] | [`sweep::SweepResult`] |
+//! | a phase-plane plan, its palm family, the physics check | [`plan::plan`] | [`plan::PlanResult`] |
+//! | the plan as a GIF | [`plan::animate`] | [`plan::AnimateResult`] |
+//!
+//! Every result has `summary()`, the object the CLI writes to summary.json (its timings so far),
+//! and `save(dir)`, which renders the figures and writes the files of the command, staged and
+//! swapped into `dir` as one ([`crate::output::Staged`]). The CLI, the Python package and the
+//! server call these and nothing below them, so the same bad input gets the same sentence
+//! everywhere.
+
+use crate::backend::{Backend, BackendInfo};
+use crate::error::{Error, Result};
+use crate::grid::Grid;
+use crate::progress::Progress;
+use crate::scenario::Scenario;
+use serde_json::{json, Map, Value};
+use std::path::PathBuf;
+
+pub mod cone;
+pub mod plan;
+pub mod reach;
+pub mod solve;
+pub mod sweep;
+
+/// Wall seconds per phase, in the order they ran (`"cone"`, `"solve"`, `"render"`, ...).
+pub type Timings = Vec<(String, f64)>;
+
+/// What [`Staged`](crate::output::Staged) wrote: the files and the timings of the save itself.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Saved {
+    /// The files, in the output directory.
+    pub files: Vec<PathBuf>,
+    /// The render and write phases, s.
+    pub timings: Timings,
+}
+
+/// The keys every summary.json has; each job adds its own.
+pub(crate) fn base_summary(
+    command: &str,
+    scenario: &Scenario,
+    grid: &Grid,
+    backend: &BackendInfo,
+    timings: &[(String, f64)],
+) -> Map<String, Value> {
+    let mut map = Map::new();
+    map.insert("command".into(), json!(command));
+    map.insert("version".into(), json!(env!("CARGO_PKG_VERSION")));
+    map.insert("scenario".into(), json!(scenario));
+    map.insert("grid".into(), grid.summary());
+    map.insert("backend".into(), json!(backend));
+    let timings: Map<String, Value> = timings.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
+    map.insert("timings_s".into(), Value::Object(timings));
+    map
+}
+
+/// `timings` with `extra` appended and `"total"` (the sum of the phases) last.
+pub(crate) fn with_total(timings: &[(String, f64)], extra: &[(&str, f64)]) -> Timings {
+    let mut all: Timings = timings
+        .iter()
+        .filter(|(k, _)| k != "total")
+        .cloned()
+        .collect();
+    all.extend(extra.iter().map(|(k, v)| (k.to_string(), *v)));
+    let total = all.iter().map(|(_, v)| v).sum();
+    all.push(("total".into(), total));
+    all
+}
+
+/// A JSON number, or null where it is not finite.
+pub(crate) fn finite_or_null(x: f64) -> Value {
+    if x.is_finite() {
+        json!(x)
+    } else {
+        Value::Null
+    }
+}
+
+/// Pretty JSON of a summary map.
+pub(crate) fn summary_text(map: Map<String, Value>) -> String {
+    serde_json::to_string_pretty(&Value::Object(map)).unwrap_or_else(|_| "{}".into())
+}
+
+/// Seconds since `t`.
+pub(crate) fn secs(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64()
+}
+
+/// Runs `f` on `backend`; where the backend is a GPU chosen by `auto` and the GPU cannot take
+/// the grid (too large for its limits, out of memory, a driver error), says so in one line and
+/// runs `f` on the CPU instead. Returns the result and the backend that ran it.
+pub(crate) fn on_backend<'b, T>(
+    backend: &'b Backend,
+    progress: &dyn Progress,
+    f: impl Fn(&Backend) -> Result<T>,
+) -> Result<(T, &'b Backend)> {
+    static CPU: Backend = Backend::Cpu;
+    match f(backend) {
+        Err(e @ (Error::GridTooLarge { .. } | Error::Gpu(_))) if backend.falls_back() => {
+            progress.notice(&format!("{e}; running on the CPU instead (--backend auto)"));
+            Ok((f(&CPU)?, &CPU))
+        }
+        other => other.map(|t| (t, backend)),
+    }
+}
+
+/// Checks that the start state is feasible (every job that starts there needs it).
+pub(crate) fn check_start(model: &crate::model::TippingModel, scenario: &Scenario) -> Result<()> {
+    let [s0, s1] = scenario.start.state;
+    if model.bounds(s0, s1).is_none() {
+        return Err(Error::invalid(
+            "start.state",
+            format!("[{s0}, {s1}]"),
+            "rolling contact cannot be kept there (the start must be a feasible state)",
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,781 @@
+//! The plan job: a phase-plane plan (forward U and backward L curves with a switch, or a fixed
+//! duration), the nullspace family of palm motions, the independent physics check of every
+//! member; and the animate job, the plan as a GIF.
+
+use super::solve::{cost_at, prepare};
+use super::{
+    base_summary, check_start, finite_or_null, on_backend, secs, summary_text, with_total, Saved,
+    Timings,
+};
+use crate::backend::{Backend, BackendInfo};
+use crate::cone::ConeField;
+use crate::dp::SolveOptions;
+use crate::error::{Error, Result};
+use crate::family::{self, FrictionStretch, Member, Schedule, Slide};
+use crate::grid::Grid;
+use crate::model::TippingModel;
+use crate::output::Staged;
+use crate::physics::{self, MemberCheck};
+use crate::plan::{self, Plan, PlanKind};
+use crate::plot;
+use crate::progress::Progress;
+use crate::scenario::Scenario;
+use serde_json::{json, Value};
+use std::path::Path;
+use std::time::Instant;
+
+/// The longest plan asked for with a duration, s: the plan's samples, and so its work and
+/// memory, grow linearly with its duration (measured: 17 s and 0.85 GB for 1000 s).
+pub const MAX_DURATION_S: f64 = 120.0;
+
+/// The most members a family may have.
+pub const MAX_FAMILY: usize = 64;
+
+/// What to plan.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlanOptions {
+    /// A plan of exactly this many seconds (at least the optimum T*), or the time-optimal plan.
+    pub duration: Option<f64>,
+    /// How many palm motions: constant β fractions spread over [0, 1], then smooth sweeps.
+    pub family: usize,
+    /// One more member whose β fraction follows `(t s, fraction)` rows (times strictly
+    /// increasing, fractions in [0, 1]).
+    pub schedule: Option<Vec<(f64, f64)>>,
+    /// Slide in a stretch where the friction cone sets the limit.
+    pub slide: bool,
+}
+
+impl Default for PlanOptions {
+    fn default() -> Self {
+        PlanOptions {
+            duration: None,
+            family: 5,
+            schedule: None,
+            slide: false,
+        }
+    }
+}
+
+/// Reads a schedule CSV: `t, fraction` rows, an optional header, times strictly increasing and
+/// fractions in [0, 1]. Quoted fields and `#` comment lines are fine.
+pub fn read_schedule(path: &Path) -> Result<Vec<(f64, f64)>> {
+    let name = path.display().to_string();
+    let bad = |what: String, allowed: &str| {
+        Error::option("--schedule", format!("{name} {what}"), allowed)
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        bad(
+            "(unreadable)".into(),
+            &format!("must be a readable CSV file ({e})"),
+        )
+    })?;
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .comment(Some(b'#'))
+        .from_reader(text.as_bytes());
+    let mut rows: Vec<(f64, f64)> = Vec::new();
+    for (n, record) in reader.records().enumerate() {
+        let record =
+            record.map_err(|e| bad(format!("row {}", n + 1), &format!("must be CSV ({e})")))?;
+        let line = record.position().map_or(n as u64 + 1, |p| p.line());
+        if record.iter().all(str::is_empty) {
+            continue;
+        }
+        let numbers: Option<Vec<f64>> = record.iter().map(|f| f.parse::<f64>().ok()).collect();
+        let Some(numbers) = numbers else {
+            if rows.is_empty() && n == 0 {
+                continue; // a header row
+            }
+            return Err(bad(
+                format!(
+                    "line {line} (`{}`)",
+                    record.iter().collect::<Vec<_>>().join(",")
+                ),
+                "each row must be two numbers: t (s), fraction",
+            ));
+        };
+        let [t, f] = numbers[..] else {
+            return Err(bad(
+                format!(
+                    "line {line} (`{}`)",
+                    record.iter().collect::<Vec<_>>().join(",")
+                ),
+                "each row must be two numbers: t (s), fraction",
+            ));
+        };
+        rows.push((t, f));
+    }
+    check_schedule(&rows, &name)?;
+    Ok(rows)
+}
+
+/// Checks schedule rows: at least one, finite times >= 0 strictly increasing, fractions in [0, 1].
+pub fn check_schedule(rows: &[(f64, f64)], source: &str) -> Result<()> {
+    let bad = |what: String, allowed: &str| {
+        Error::option("--schedule", format!("{source} {what}"), allowed)
+    };
+    if rows.is_empty() {
+        return Err(bad(
+            "(no rows)".into(),
+            "needs at least one `t, fraction` row",
+        ));
+    }
+    for (n, &(t, f)) in rows.iter().enumerate() {
+        if !(t.is_finite() && t >= 0.0) {
+            return Err(bad(
+                format!("row {} (t = {t})", n + 1),
+                "times must be finite and >= 0 s",
+            ));
+        }
+        if !(0.0..=1.0).contains(&f) {
+            return Err(bad(
+                format!("row {} (fraction {f})", n + 1),
+                "fractions must lie in [0, 1] (0: β at the bottom of its interval, 1: at the top)",
+            ));
+        }
+        if n > 0 && t <= rows[n - 1].0 {
+            return Err(bad(
+                format!("row {} (t = {t} after t = {})", n + 1, rows[n - 1].0),
+                "times must increase strictly, row by row",
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Plans `scenario`, builds the family and checks every member.
+pub fn plan(
+    scenario: &Scenario,
+    options: &PlanOptions,
+    backend: &Backend,
+    progress: &dyn Progress,
+) -> Result<PlanResult> {
+    make_plan(scenario, options, backend, progress, "plan", None)
+}
+
+/// Everything `plan` and `animate` compute before they write.
+#[derive(Clone, Debug)]
+pub struct PlanResult {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Its model.
+    pub model: TippingModel,
+    /// The grid (used only by the DP fallback).
+    pub grid: Grid,
+    /// The backend (used only by the DP fallback and the figure's cone field).
+    pub backend: BackendInfo,
+    /// The cone field behind plan.png (240 × 240 nodes).
+    pub field: ConeField,
+    /// The plan.
+    pub plan: Plan,
+    /// Why the curves failed, when the DP's rollout stands in.
+    pub fallback: Option<String>,
+    /// The time-optimal duration, s, when known.
+    pub t_star: Option<f64>,
+    /// The family (and the sliding member last, with --slide).
+    pub members: Vec<Member>,
+    /// The physics check of each member.
+    pub checks: Vec<MemberCheck>,
+    /// Friction-limited stretches of the first member.
+    pub stretches: Vec<FrictionStretch>,
+    /// The slide, with --slide.
+    pub slide: Option<Slide>,
+    /// How many slides were possible (one per friction stretch with room), with --slide.
+    pub slide_candidates: usize,
+    /// The DP's V(start), s, when the fallback ran.
+    pub dp_start_cost: Option<f64>,
+    /// Why there is no plan at all (the goal cannot be reached): the plan is then only the start
+    /// and the family is empty.
+    pub unreachable: Option<String>,
+    /// Wall seconds: plan, family + check.
+    pub timings: Timings,
+}
+
+impl PlanResult {
+    /// Whether every member passed (vacuously when there is no plan).
+    pub fn passed(&self) -> bool {
+        self.checks.iter().all(|c| c.passed)
+    }
+}
+
+/// Plans, builds the family and checks it. `default_factor`: the duration (as a multiple of
+/// T*) used when `--duration` is not given (None: the time-optimal plan).
+fn make_plan(
+    scenario: &Scenario,
+    args: &PlanOptions,
+    backend: &Backend,
+    progress: &dyn Progress,
+    command: &str,
+    default_factor: Option<f64>,
+) -> Result<PlanResult> {
+    let bad_duration = |d: f64, allowed: String| Error::InvalidOption {
+        option: "--duration".into(),
+        value: format!("{d} s"),
+        allowed,
+    };
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
+            return Err(bad_duration(
+                d,
+                format!("must be a positive number of seconds, at most {MAX_DURATION_S} s (the plan's work and memory grow with its duration)"),
+            ));
+        }
+    }
+    if args.family == 0 || args.family > 64 {
+        return Err(Error::InvalidOption {
+            option: "--family".into(),
+            value: args.family.to_string(),
+            allowed: "must be between 1 and 64 members".into(),
+        });
+    }
+    let table = args.schedule.clone();
+    if let Some(rows) = &table {
+        check_schedule(rows, "(given)")?;
+    }
+    scenario.validate()?;
+    let scenario = scenario.clone();
+    let model = TippingModel::new(&scenario);
+    check_start(&model, &scenario)?;
+    let grid = Grid::new(&scenario);
+    let say = |line: String| progress.notice(&line);
+
+    let t = Instant::now();
+    let optimum = plan::time_optimal(&model, &scenario);
+    let optimum_s = optimum.as_ref().ok().map(|p| p.duration());
+    let duration = args
+        .duration
+        .or_else(|| default_factor.and_then(|k| optimum.as_ref().ok().map(|p| k * p.duration())));
+    let mut fallback = None;
+    let mut dp_start_cost = None;
+    let mut unreachable = None;
+    let plan = match (duration, optimum) {
+        (Some(d), _) => {
+            plan::with_duration(&model, &scenario, d).map_err(|e| bad_duration(d, e.to_string()))?
+        }
+        (None, Ok(p)) => p,
+        (None, Err(why)) => {
+            say(format!(
+                "phasedp {command}: {why}; falling back to the DP's time-optimal rollout"
+            ));
+            fallback = Some(why.to_string());
+            match dp_plan(&scenario, &model, backend, progress) {
+                Ok((p, cost)) => {
+                    dp_start_cost = cost;
+                    p
+                }
+                Err(Error::Unreachable(reason)) => {
+                    unreachable = Some(reason);
+                    start_only(&scenario)
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    };
+    let t_star = match plan.kind {
+        PlanKind::TimeOptimal => Some(plan.duration()),
+        PlanKind::FixedDuration { .. } => optimum_s,
+        PlanKind::DpRollout => None,
+    };
+    let t_plan = secs(t);
+
+    let t = Instant::now();
+    let mut schedules = family::default_schedules(args.family);
+    if let Some(rows) = table {
+        schedules.push(Schedule::Table(rows));
+    }
+    let mut members: Vec<Member> = if unreachable.is_some() {
+        Vec::new()
+    } else {
+        schedules
+            .iter()
+            .map(|s| family::member(&model, &plan, s, &s.label()))
+            .collect()
+    };
+    let stretches = members
+        .first()
+        .map_or(Vec::new(), |m| family::friction_stretches(&model, m));
+    let mut slide = None;
+    let body = physics::Body::new(&scenario);
+    let mut slide_candidates = 0;
+    if args.slide && !members.is_empty() {
+        // The longest slide that the physics check confirms (sliding on the cone's edge can be
+        // unstable); if none is confirmed, the plan rolls throughout.
+        let candidates = family::sliding_members(&model, &members[0]);
+        slide_candidates = candidates.len();
+        let confirmed = candidates
+            .into_iter()
+            .find(|(m, _)| physics::check_member(&model, &body, m).passed);
+        match confirmed {
+            Some((m, s)) => {
+                members.push(m);
+                slide = Some(s);
+            }
+            None if slide_candidates == 0 => say(format!(
+                "phasedp {command}: no friction-limited stretch leaves the palm room to slide within its bounds; the plan rolls throughout"
+            )),
+            None => say(format!(
+                "phasedp {command}: none of the {slide_candidates} possible slides passes the physics check (sliding on the friction cone's edge diverges here); the plan rolls throughout"
+            )),
+        }
+    }
+    let checks: Vec<MemberCheck> = {
+        use rayon::prelude::*;
+        members
+            .par_iter()
+            .map(|m| physics::check_member(&model, &body, m))
+            .collect()
+    };
+    let t_check = secs(t);
+    if progress.cancelled() {
+        return Err(Error::Cancelled);
+    }
+    let t = Instant::now();
+    let mut background = scenario.clone();
+    background.grid.size = [240, 240];
+    let field = backend.cone_field(&model, &Grid::new(&background))?;
+    let t_field = secs(t);
+    Ok(PlanResult {
+        scenario,
+        model,
+        grid,
+        backend: backend.info(),
+        field,
+        plan,
+        fallback,
+        t_star,
+        members,
+        checks,
+        stretches,
+        slide,
+        slide_candidates,
+        dp_start_cost,
+        unreachable,
+        timings: vec![
+            ("plan".into(), t_plan),
+            ("family_and_physics".into(), t_check),
+            ("figure_field".into(), t_field),
+        ],
+    })
+}
+
+/// The plan of a scenario without one: the start alone.
+fn start_only(scenario: &Scenario) -> Plan {
+    let [theta, theta_dot] = scenario.start.state;
+    Plan {
+        points: vec![plan::PlanPoint {
+            t: 0.0,
+            theta,
+            theta_dot,
+            theta_ddot: f64::NAN,
+        }],
+        switch: None,
+        kind: PlanKind::DpRollout,
+        forward_curve: Vec::new(),
+        backward_curve: Vec::new(),
+        step: 0.0,
+        cruise_step: 0.0,
+        integration_error_s: 0.0,
+    }
+}
+
+/// The DP's time-optimal rollout as a plan (when the curves fail), with its V(start).
+fn dp_plan(
+    scenario: &Scenario,
+    model: &TippingModel,
+    backend: &Backend,
+    progress: &dyn Progress,
+) -> Result<(Plan, Option<f64>)> {
+    let options = SolveOptions::default();
+    let prepared = prepare(
+        scenario,
+        &options,
+        backend,
+        progress,
+        1,
+        "plan (DP fallback)",
+    )?;
+    let (solution, _) = on_backend(backend, progress, |b| {
+        b.solve_with(&prepared.problem, &prepared.options, progress)
+    })?;
+    let Some(cost) = cost_at(&prepared.problem, &solution, scenario.start.state) else {
+        return Err(Error::Unreachable(
+            "the goal cannot be reached from the start while keeping rolling contact (the DP finds no plan either)".into(),
+        ));
+    };
+    let plan = plan::from_controller(model, scenario, 1e-5, 10.0 * cost + 1.0, |_, theta, v| {
+        crate::rollout::choice(&prepared.problem, &solution, theta as f32, v as f32)
+            .filter(|c| c.cost.is_finite())
+            .map(|c| c.theta_ddot as f64)
+    })
+    .map_err(Error::Unreachable)?;
+    Ok((plan, Some(cost)))
+}
+
+/// Every `stride`-th index of `0..n` and the last, so tables stay a few thousand rows.
+fn thinned(n: usize, max_rows: usize) -> impl Iterator<Item = usize> {
+    let stride = n.div_ceil(max_rows).max(1);
+    (0..n).filter(move |k| k % stride == 0 || *k + 1 == n)
+}
+
+/// The plan's `summary.json` keys (shared by `plan` and `animate`).
+fn plan_summary(p: &PlanResult) -> serde_json::Map<String, Value> {
+    let mut map = serde_json::Map::new();
+    map.insert(
+        "duration_s".into(),
+        if p.unreachable.is_some() {
+            Value::Null
+        } else {
+            json!(p.plan.duration())
+        },
+    );
+    map.insert("no_plan_reason".into(), json!(p.unreachable));
+    map.insert(
+        "switch".into(),
+        p.plan
+            .switch
+            .map_or(Value::Null, |[a, b]| json!({"theta": a, "theta_dot": b})),
+    );
+    map.insert(
+        "t_star_s".into(),
+        p.t_star.map_or(Value::Null, |t| json!(t)),
+    );
+    let (kind, cruise) = match p.plan.kind {
+        PlanKind::TimeOptimal => ("time_optimal", Value::Null),
+        PlanKind::FixedDuration { cruise_speed } => ("fixed_duration", json!(cruise_speed)),
+        PlanKind::DpRollout => ("dp_rollout", Value::Null),
+    };
+    map.insert(
+        "plan".into(),
+        json!({
+            "kind": kind,
+            "cruise_speed_rad_s": cruise,
+            "samples": p.plan.points.len(),
+            "integration": "RK4 in time on the f64 model, fixed step; error = |T(step) − T(step/2)|",
+            "integration_step_s": p.plan.step,
+            "cruise_step_s": p.plan.cruise_step,
+            "integration_error_s": finite_or_null(p.plan.integration_error_s),
+            "fallback_reason": p.fallback,
+            "dp_start_cost_s": p.dp_start_cost,
+        }),
+    );
+    let failed = p.checks.iter().filter(|c| !c.passed).count();
+    let fold = |f: fn(&MemberCheck) -> f64, max: bool| {
+        p.checks
+            .iter()
+            .map(f)
+            .fold(if max { 0.0 } else { f64::INFINITY }, |a, b| {
+                if max {
+                    a.max(b)
+                } else {
+                    a.min(b)
+                }
+            })
+    };
+    map.insert(
+        "physics_check".into(),
+        json!({
+            "passed": if p.unreachable.is_some() { Value::Null } else { json!(failed == 0) },
+            "members": p.checks.len(),
+            "members_failed": failed,
+            "max_theta_error_rad": fold(|c| c.max_theta_error_rad, true),
+            "min_friction_margin": finite_or_null(fold(|c| c.min_friction_margin, false)),
+            "min_normal_force_n": finite_or_null(fold(|c| c.min_normal_force_n, false)),
+            "method": "rigid body (x, y, φ), one unilateral Coulomb contact at the lowest corner (stick / slip / separate), RK4 over the palm's knots, restarted from the plan's state every window",
+            "window_s": physics::WINDOW_S,
+            "theta_tolerance_rad": physics::THETA_TOLERANCE,
+            "friction_margin": "1 − |f_t| / (μ f_n): 1 unloaded, 0 on the cone's edge",
+            "per_member": p.checks,
+        }),
+    );
+    map.insert(
+        "family".into(),
+        Value::Array(
+            p.members
+                .iter()
+                .enumerate()
+                .map(|(k, m)| json!({"member": k, "name": m.name}))
+                .collect(),
+        ),
+    );
+    map.insert(
+        "friction_stretches".into(),
+        Value::Array(
+            p.stretches
+                .iter()
+                .map(|s| json!({"t_start_s": s.t.0, "t_end_s": s.t.1, "friction_pushes": if s.side > 0.0 {"+x"} else {"-x"}}))
+                .collect(),
+        ),
+    );
+    map.insert("slide_candidates".into(), json!(p.slide_candidates));
+    map.insert(
+        "slide".into(),
+        p.slide.map_or(Value::Null, |s| {
+            json!({
+                "t_start_s": s.t.0, "t_reverse_s": s.t.1, "t_stop_s": s.t.2,
+                "relative_accel_m_s2": s.accel, "peak_relative_speed_m_s": s.peak_speed,
+                "distance_m": s.distance,
+                "stretch": {"t_start_s": s.stretch.t.0, "t_end_s": s.stretch.t.1},
+            })
+        }),
+    );
+    map
+}
+
+/// The error when a member fails (files are written so it can be looked at).
+fn failed_error(p: &PlanResult) -> Error {
+    let names: Vec<&str> = p
+        .checks
+        .iter()
+        .filter(|c| !c.passed)
+        .map(|c| c.name.as_str())
+        .collect();
+    Error::PhysicsCheck(format!(
+        "{} of {} palm motions failed the physics check ({}); see summary.json",
+        names.len(),
+        p.checks.len(),
+        names.join(", ")
+    ))
+}
+
+impl PlanResult {
+    /// What summary.json holds (the timings of the computation so far).
+    pub fn summary(&self) -> Value {
+        let timings = with_total(&self.timings, &[]);
+        let mut map = base_summary("plan", &self.scenario, &self.grid, &self.backend, &timings);
+        map.extend(plan_summary(self));
+        Value::Object(map)
+    }
+
+    /// The error to report when a member failed the physics check (the files are written
+    /// first, so that the failure can be looked at).
+    pub fn physics_error(&self) -> Option<Error> {
+        (!self.passed()).then(|| failed_error(self))
+    }
+
+    /// Writes plan.csv, palm_family.csv, plan.png, palm_family.png and summary.json into `dir`.
+    pub fn save(&self, dir: &Path) -> Result<Saved> {
+        let p = self;
+        let t = Instant::now();
+        let plan_png = plot::plan::render(&plot::plan::PlanFigure {
+            scenario: &p.scenario,
+            field: &p.field,
+            plan: &p.plan,
+            stretches: &p.stretches,
+            slide: p.slide.as_ref(),
+            passed: p.passed(),
+            fallback: p.fallback.as_deref(),
+            no_plan: p.unreachable.as_deref(),
+        })?;
+        let family_png = plot::family::render(&plot::family::FamilyFigure {
+            model: &p.model,
+            scenario: &p.scenario,
+            members: &p.members,
+            checks: &p.checks,
+            plan: &p.plan,
+        })?;
+        let t_render = secs(t);
+
+        let t = Instant::now();
+        let mut out = Staged::new(dir)?;
+        let slide_member = p.slide.and_then(|_| p.members.last());
+        out.write("plan.csv", |w| {
+            use std::io::Write;
+            writeln!(
+                w,
+                "t,theta,theta_dot,theta_ddot,alpha,beta_min,beta_max,mode"
+            )?;
+            for (k, q) in p.plan.points.iter().enumerate() {
+                let (alpha, lo, hi) = family::nullspace_at(&p.model, q);
+                let slipping = slide_member
+                    .is_some_and(|m| m.knots[k].slip_vel.abs() > physics::PLANNED_SLIP_SPEED);
+                writeln!(
+                    w,
+                    "{},{},{},{},{},{},{},{}",
+                    q.t,
+                    q.theta,
+                    q.theta_dot,
+                    q.theta_ddot,
+                    alpha,
+                    lo,
+                    hi,
+                    if slipping { "slip" } else { "stick" }
+                )?;
+            }
+            Ok(())
+        })?;
+        out.write("palm_family.csv", |w| {
+            use std::io::Write;
+            writeln!(w, "member,t,palm_x,palm_y,block_x,block_y,theta")?;
+            for (index, m) in p.members.iter().enumerate() {
+                for k in thinned(m.knots.len(), 4000) {
+                    let knot = &m.knots[k];
+                    let c = knot.centre(&p.model);
+                    writeln!(
+                        w,
+                        "{index},{},{},{},{},{},{}",
+                        knot.t, knot.palm.x, knot.palm.y, c.x, c.y, knot.theta
+                    )?;
+                }
+            }
+            Ok(())
+        })?;
+        out.write_bytes("plan.png", &plan_png)?;
+        out.write_bytes("palm_family.png", &family_png)?;
+        let t_write = secs(t);
+        let timings = with_total(&p.timings, &[("render", t_render), ("write", t_write)]);
+        let mut map = base_summary("plan", &p.scenario, &p.grid, &p.backend, &timings);
+        map.extend(plan_summary(p));
+        out.write_bytes("summary.json", summary_text(map).as_bytes())?;
+        Ok(Saved {
+            files: out.commit()?,
+            timings,
+        })
+    }
+}
+
+/// What to animate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AnimateOptions {
+    /// The plan (without a duration, animate plans twice the optimum T* so the family has
+    /// nullspace room: along the time-optimal plan every member is the same).
+    pub plan: PlanOptions,
+    /// Family members drawn side by side (1 to 6).
+    pub panels: usize,
+    /// Slow motion: seconds of GIF per second of plan (at most 1000).
+    pub slowdown: f64,
+    /// Frames per second of the GIF (1 to 50); fewer where the GIF would exceed 400 frames.
+    pub fps: u32,
+}
+
+impl Default for AnimateOptions {
+    fn default() -> Self {
+        AnimateOptions {
+            plan: PlanOptions::default(),
+            panels: 3,
+            slowdown: 10.0,
+            fps: 20,
+        }
+    }
+}
+
+impl AnimateOptions {
+    /// Checks the options of the animation itself.
+    pub fn validate(&self) -> Result<()> {
+        if self.panels == 0 || self.panels > 6 {
+            return Err(Error::option(
+                "--panels",
+                self.panels,
+                "must be between 1 and 6",
+            ));
+        }
+        if !(self.slowdown.is_finite() && self.slowdown > 0.0 && self.slowdown <= 1000.0) {
+            return Err(Error::option(
+                "--slowdown",
+                self.slowdown,
+                "must be a number in (0, 1000]",
+            ));
+        }
+        if self.fps == 0 || self.fps > 50 {
+            return Err(Error::option(
+                "--fps",
+                self.fps,
+                "must be between 1 and 50 frames per second",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A plan to animate.
+#[derive(Clone, Debug)]
+pub struct AnimateResult {
+    /// The plan, its family and their checks.
+    pub plan: PlanResult,
+    /// The options.
+    pub options: AnimateOptions,
+}
+
+/// Plans `scenario` for an animation (twice T* unless a duration or sliding is asked for).
+pub fn animate(
+    scenario: &Scenario,
+    options: &AnimateOptions,
+    backend: &Backend,
+    progress: &dyn Progress,
+) -> Result<AnimateResult> {
+    options.validate()?;
+    let default_factor = if options.plan.slide { None } else { Some(2.0) };
+    let plan = make_plan(
+        scenario,
+        &options.plan,
+        backend,
+        progress,
+        "animate",
+        default_factor,
+    )?;
+    Ok(AnimateResult {
+        plan,
+        options: options.clone(),
+    })
+}
+
+impl AnimateResult {
+    /// Renders the GIF.
+    pub fn render(&self) -> Result<plot::animate::Gif> {
+        let p = &self.plan;
+        plot::animate::render(&plot::animate::Animation {
+            figure: plot::family::FamilyFigure {
+                model: &p.model,
+                scenario: &p.scenario,
+                members: &p.members,
+                checks: &p.checks,
+                plan: &p.plan,
+            },
+            panels: self.options.panels,
+            slowdown: self.options.slowdown,
+            fps: self.options.fps,
+        })
+    }
+
+    fn summary_with(&self, timings: &[(String, f64)], gif: Option<&plot::animate::Gif>) -> Value {
+        let p = &self.plan;
+        let mut map = base_summary("animate", &p.scenario, &p.grid, &p.backend, timings);
+        map.extend(plan_summary(p));
+        if let Some(gif) = gif {
+            map.insert(
+                "animation".into(),
+                json!({
+                    "frames": gif.frames,
+                    "fps": gif.fps,
+                    "fps_asked": self.options.fps,
+                    "frames_capped": gif.frames >= plot::animate::MAX_FRAMES && gif.fps < self.options.fps as f64,
+                    "slowdown": self.options.slowdown,
+                    "members_shown": gif.members_shown,
+                    "size_px": [gif.width, gif.height],
+                }),
+            );
+        }
+        Value::Object(map)
+    }
+
+    /// What summary.json holds before the GIF is rendered (no `"animation"` yet).
+    pub fn summary(&self) -> Value {
+        self.summary_with(&with_total(&self.plan.timings, &[]), None)
+    }
+
+    /// Renders plan.gif and writes it and summary.json into `dir`; returns the GIF's facts too.
+    pub fn save(&self, dir: &Path) -> Result<(Saved, plot::animate::Gif)> {
+        let t = Instant::now();
+        let gif = self.render()?;
+        let t_render = secs(t);
+        let mut out = Staged::new(dir)?;
+        out.write_bytes("plan.gif", &gif.bytes)?;
+        let timings = with_total(&self.plan.timings, &[("render", t_render)]);
+        let text = serde_json::to_string_pretty(&self.summary_with(&timings, Some(&gif)))
+            .unwrap_or_else(|_| "{}".into());
+        out.write_bytes("summary.json", text.as_bytes())?;
+        let files = out.commit()?;
+        Ok((Saved { files, timings }, gif))
+    }
+}

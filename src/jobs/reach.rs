@@ -1,0 +1,261 @@
+//! The reach job: time-to-go and time-to-come, the reachable sets, and the funnel of states on
+//! some start-to-goal trajectory within a time budget.
+
+use super::solve::{cost_at, prepare, Prepared};
+use super::{base_summary, finite_or_null, on_backend, secs, with_total, Saved, Timings};
+use crate::backend::{Backend, BackendInfo};
+use crate::dp::{Problem, SolveOptions};
+use crate::error::{Error, Result};
+use crate::grid::Grid;
+use crate::output::{write_field_with, Staged};
+use crate::progress::Progress;
+use crate::reach::{Areas, Reach};
+use crate::rollout::Rollout;
+use crate::scenario::Scenario;
+use serde_json::{json, Map, Value};
+use std::path::Path;
+use std::time::Instant;
+
+/// The funnel's time budget.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Budget {
+    /// This many seconds.
+    Seconds(f64),
+    /// This multiple of the grid's optimum V(start).
+    Factor(f64),
+}
+
+impl Default for Budget {
+    fn default() -> Self {
+        Budget::Factor(1.25)
+    }
+}
+
+impl Budget {
+    /// Checks that the budget is a positive, finite number.
+    pub fn validate(&self) -> Result<()> {
+        let (option, x) = match *self {
+            Budget::Seconds(b) => ("--budget", b),
+            Budget::Factor(k) => ("--budget-factor", k),
+        };
+        if x.is_finite() && x > 0.0 {
+            Ok(())
+        } else {
+            Err(Error::option(
+                option,
+                x,
+                "must be a positive, finite number",
+            ))
+        }
+    }
+}
+
+/// Both fields solved, the sets measured.
+#[derive(Clone, Debug)]
+pub struct ReachResult {
+    /// The scenario, resolved.
+    pub scenario: Scenario,
+    /// The solver options, resolved.
+    pub options: SolveOptions,
+    /// The time-to-go problem.
+    pub problem: Problem,
+    /// Feasibility per node, row-major, 0/1.
+    pub feasible: Vec<u8>,
+    /// Both fields, column-major.
+    pub reach: Reach,
+    /// The time-optimal rollout from the start.
+    pub rollout: Rollout,
+    /// The grid's V(start), s, where the goal can be reached.
+    pub t_star: Option<f64>,
+    /// The budget, s (0 where the goal cannot be reached and the budget was a factor).
+    pub budget: f64,
+    /// The budget as a multiple of `t_star`.
+    pub factor: Option<f64>,
+    /// The sets' areas.
+    pub areas: Areas,
+    /// The backend that ran the solves.
+    pub backend: BackendInfo,
+    /// Wall seconds per phase.
+    pub timings: Timings,
+}
+
+/// Solves time-to-go and time-to-come of `scenario` and measures the sets for `budget`.
+pub fn reach(
+    scenario: &Scenario,
+    options: &SolveOptions,
+    budget: Budget,
+    backend: &Backend,
+    progress: &dyn Progress,
+) -> Result<ReachResult> {
+    budget.validate()?;
+    let Prepared {
+        options,
+        problem,
+        feasible,
+        t_cone,
+    } = prepare(scenario, options, backend, progress, 2, "phasedp reach")?;
+    // Checked before solving: time-to-come needs the start on the first column.
+    problem.time_to_come(scenario.start.state)?;
+    let t = Instant::now();
+    let (reach, ran) = on_backend(backend, progress, |b| {
+        Reach::solve_with(b, &problem, scenario.start.state, &options, progress)
+    })?;
+    let t_solve = secs(t);
+    let t_star = cost_at(&problem, &reach.go, scenario.start.state);
+    let rollout = crate::rollout::rollout_solution(&problem, &reach.go, scenario.start.state);
+    let (budget, factor) = match (budget, t_star) {
+        (Budget::Seconds(b), t) => (b, t.map(|t| b / t)),
+        (Budget::Factor(k), Some(t)) => (k * t, Some(k)),
+        (Budget::Factor(_), None) => (0.0, None),
+    };
+    let areas = reach.areas(&feasible, funnel_budget(budget, t_star));
+    Ok(ReachResult {
+        scenario: scenario.clone(),
+        options,
+        problem,
+        feasible,
+        reach,
+        rollout,
+        t_star,
+        budget,
+        factor,
+        areas,
+        backend: ran.info(),
+        timings: vec![("cone".into(), t_cone), ("solve".into(), t_solve)],
+    })
+}
+
+/// The budget the funnel is measured with: no start-to-goal trajectory beats the optimum, so a
+/// budget below the grid's V(start) (or any budget, where the goal cannot be reached) gives an
+/// empty funnel, whatever the sum of the two fields says at single nodes.
+fn funnel_budget(budget: f64, t_star: Option<f64>) -> f64 {
+    match t_star {
+        Some(t) if budget >= t => budget,
+        _ => f64::NEG_INFINITY,
+    }
+}
+
+impl ReachResult {
+    /// The grid.
+    pub fn grid(&self) -> &Grid {
+        &self.problem.grid
+    }
+
+    /// The budget the funnel holds to (−inf where it is empty by [`ReachResult::budget`] < T*).
+    pub fn funnel_budget(&self) -> f64 {
+        funnel_budget(self.budget, self.t_star)
+    }
+
+    /// Whether column-major node `k` is in the funnel.
+    pub fn in_funnel(&self, k: usize) -> bool {
+        self.reach.in_funnel(k, self.funnel_budget())
+    }
+
+    /// A row-major `(ND, NT)` copy of a column-major field.
+    fn row_major<T: Copy + Send + Sync>(&self, field: &[T]) -> Vec<T> {
+        crate::dp::to_row_major(self.grid(), field, |_, v| v)
+    }
+
+    /// Time-to-go, s, row-major `(ND, NT)`.
+    pub fn time_to_go(&self) -> Vec<f32> {
+        self.row_major(&self.reach.time_to_go)
+    }
+
+    /// Time-to-come, s, row-major `(ND, NT)`.
+    pub fn time_to_come(&self) -> Vec<f32> {
+        self.row_major(&self.reach.time_to_come)
+    }
+
+    /// The funnel, row-major `(ND, NT)`, 0/1.
+    pub fn funnel(&self) -> Vec<u8> {
+        let flags: Vec<u8> = (0..self.grid().len())
+            .map(|k| self.in_funnel(k) as u8)
+            .collect();
+        self.row_major(&flags)
+    }
+
+    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
+        let mut map = base_summary("reach", &self.scenario, self.grid(), &self.backend, timings);
+        let t_star = self.t_star.map_or(Value::Null, |t| json!(t));
+        map.insert("t_star_s".into(), t_star.clone());
+        map.insert("start_cost_s".into(), t_star);
+        map.insert("budget_s".into(), json!(self.budget));
+        map.insert(
+            "budget_factor".into(),
+            self.factor.map_or(Value::Null, |k| json!(k)),
+        );
+        map.insert("funnel_empty".into(), json!(self.areas.funnel.nodes == 0));
+        map.insert("areas".into(), json!(self.areas));
+        let (go, come) = (&self.reach.go, &self.reach.come);
+        map.insert(
+            "solve".into(),
+            json!({
+                "method": self.options.method,
+                "passes": [go.passes, come.passes],
+                "residual_s": [finite_or_null(go.residual as f64), finite_or_null(come.residual as f64)],
+                "converged": go.converged && come.converged,
+            }),
+        );
+        map
+    }
+
+    /// What summary.json holds (the timings of the computation so far).
+    pub fn summary(&self) -> Value {
+        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+    }
+
+    /// The figure's subtitle.
+    pub fn subtitle(&self) -> String {
+        format!(
+            "{}x{}: T* = {}, budget {:.2} ms{}; funnel {:.2}% of the feasible area",
+            self.grid().nt(),
+            self.grid().nd(),
+            self.t_star
+                .map_or("unreachable".into(), |t| format!("{:.2} ms", t * 1e3)),
+            self.budget * 1e3,
+            self.factor
+                .map_or(String::new(), |k| format!(" ({k:.3} T*)")),
+            self.areas.funnel.fraction_of_feasible * 100.0
+        )
+    }
+
+    /// Writes time_to_go.npy, time_to_come.npy, funnel.npy, reach.png and summary.json.
+    pub fn save(&self, dir: &Path) -> Result<Saved> {
+        let t = Instant::now();
+        let png = crate::plot::reach::render(&crate::plot::reach::ReachFigure {
+            reach: &self.reach,
+            feasible: &self.feasible,
+            rollout: &self.rollout,
+            scenario: &self.scenario,
+            budget: self.budget,
+            funnel_budget: self.funnel_budget(),
+            subtitle: self.subtitle(),
+        })?;
+        let t_render = secs(t);
+        let t = Instant::now();
+        let grid = *self.grid();
+        let nd = grid.nd();
+        let r = &self.reach;
+        let mut out = Staged::new(dir)?;
+        write_field_with(&mut out, "time_to_go.npy", &grid, |i, j| {
+            r.time_to_go[i * nd + j]
+        })?;
+        write_field_with(&mut out, "time_to_come.npy", &grid, |i, j| {
+            r.time_to_come[i * nd + j]
+        })?;
+        write_field_with(&mut out, "funnel.npy", &grid, |i, j| {
+            self.in_funnel(i * nd + j) as u8
+        })?;
+        out.write_bytes("reach.png", &png)?;
+        let t_write = secs(t);
+        let timings = with_total(&self.timings, &[("render", t_render), ("write", t_write)]);
+        out.write_bytes(
+            "summary.json",
+            super::summary_text(self.summary_with(&timings)).as_bytes(),
+        )?;
+        Ok(Saved {
+            files: out.commit()?,
+            timings,
+        })
+    }
+}

@@ -1,0 +1,250 @@
+//! The solve job: the time-optimal cost-to-go and feedback controller, and the rollout from the
+//! start.
+
+use super::{
+    base_summary, check_start, finite_or_null, on_backend, secs, with_total, Saved, Timings,
+};
+use crate::backend::{Backend, BackendInfo};
+use crate::dp::{Method, Problem, Solution, SolveOptions};
+use crate::error::Result;
+use crate::grid::Grid;
+use crate::model::TippingModel;
+use crate::output::{write_field_with, Staged};
+use crate::progress::Progress;
+use crate::rollout::Rollout;
+use crate::scenario::Scenario;
+use serde_json::{json, Map, Value};
+use std::path::Path;
+use std::time::Instant;
+
+/// A solved scenario: the problem (cone field column-major), its solution, the rollout.
+#[derive(Clone, Debug)]
+pub struct SolveResult {
+    /// The scenario, resolved.
+    pub scenario: Scenario,
+    /// The options, resolved (value iteration's dt filled in).
+    pub options: SolveOptions,
+    /// The problem the solver read.
+    pub problem: Problem,
+    /// Feasibility per node, row-major `(ND, NT)`, 0/1.
+    pub feasible: Vec<u8>,
+    /// The solution, column-major.
+    pub solution: Solution,
+    /// The feedback rollout from the start.
+    pub rollout: Rollout,
+    /// V(start), s, where the goal can be reached.
+    pub start_cost_s: Option<f64>,
+    /// The backend that ran the solve.
+    pub backend: BackendInfo,
+    /// Wall seconds per phase.
+    pub timings: Timings,
+}
+
+/// A scenario turned into a problem: what `solve`, `reach` and the plan's DP fallback share.
+pub(crate) struct Prepared {
+    pub options: SolveOptions,
+    pub problem: Problem,
+    pub feasible: Vec<u8>,
+    pub t_cone: f64,
+}
+
+/// Validates the scenario and the options, checks memory for `fields` solved fields, evaluates
+/// the cone field and builds the problem.
+pub(crate) fn prepare(
+    scenario: &Scenario,
+    options: &SolveOptions,
+    backend: &Backend,
+    progress: &dyn Progress,
+    fields: usize,
+    what: &str,
+) -> Result<Prepared> {
+    scenario.validate()?;
+    let model = TippingModel::new(scenario);
+    let grid = Grid::new(scenario);
+    options.validate(&grid, Some(scenario.goal.theta_dot))?;
+    check_start(&model, scenario)?;
+    crate::cone::check_host_memory(
+        &grid,
+        crate::cone::HOST_BYTES_PER_NODE + fields * crate::dp::SOLVE_BYTES_PER_NODE,
+        what,
+    )?;
+    let t = Instant::now();
+    let (field, _) = on_backend(backend, progress, |b| b.cone_field(&model, &grid))?;
+    let t_cone = secs(t);
+    let (mut problem, feasible) = Problem::tipping_owned(scenario, &model, field)?;
+    let mut options = *options;
+    if options.method == Method::ValueIteration {
+        let dt = options.dt.unwrap_or_else(|| crate::dp::default_dt(&grid));
+        options.dt = Some(dt);
+        problem.dp.dt = dt;
+    }
+    Ok(Prepared {
+        options,
+        problem,
+        feasible,
+        t_cone,
+    })
+}
+
+/// V at a state by the controller's own interpolation, where finite.
+pub(crate) fn cost_at(problem: &Problem, solution: &Solution, state: [f64; 2]) -> Option<f64> {
+    crate::rollout::choice(problem, solution, state[0] as f32, state[1] as f32)
+        .map(|c| c.cost as f64)
+        .filter(|c| c.is_finite())
+}
+
+/// Solves the cost-to-go of `scenario` and rolls the controller out from the start.
+pub fn solve(
+    scenario: &Scenario,
+    options: &SolveOptions,
+    backend: &Backend,
+    progress: &dyn Progress,
+) -> Result<SolveResult> {
+    let Prepared {
+        options,
+        problem,
+        feasible,
+        t_cone,
+    } = prepare(scenario, options, backend, progress, 1, "phasedp solve")?;
+    let t = Instant::now();
+    let (solution, ran) = on_backend(backend, progress, |b| {
+        b.solve_with(&problem, &options, progress)
+    })?;
+    let t_solve = secs(t);
+    let t = Instant::now();
+    let start_cost_s = cost_at(&problem, &solution, scenario.start.state);
+    let rollout = crate::rollout::rollout_solution(&problem, &solution, scenario.start.state);
+    let t_rollout = secs(t);
+    Ok(SolveResult {
+        scenario: scenario.clone(),
+        options,
+        problem,
+        feasible,
+        solution,
+        rollout,
+        start_cost_s,
+        backend: ran.info(),
+        timings: vec![
+            ("cone".into(), t_cone),
+            ("solve".into(), t_solve),
+            ("rollout".into(), t_rollout),
+        ],
+    })
+}
+
+impl SolveResult {
+    /// The grid.
+    pub fn grid(&self) -> &Grid {
+        &self.problem.grid
+    }
+
+    /// The cost-to-go, s, row-major `(ND, NT)` as cost_to_go.npy holds it (+inf: unreachable).
+    pub fn value(&self) -> Vec<f32> {
+        self.solution.value_row_major(&self.problem)
+    }
+
+    /// The chosen θ̈, rad/s², row-major `(ND, NT)` as policy.npy holds it (NaN: no control).
+    pub fn policy(&self) -> Vec<f32> {
+        self.solution.policy_theta_ddot(&self.problem)
+    }
+
+    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
+        let mut map = base_summary("solve", &self.scenario, self.grid(), &self.backend, timings);
+        let s = &self.solution;
+        map.insert(
+            "start_cost_s".into(),
+            self.start_cost_s.map_or(Value::Null, |c| json!(c as f32)),
+        );
+        map.insert(
+            "solve".into(),
+            json!({
+                "method": self.options.method,
+                "passes": s.passes,
+                "residual_s": finite_or_null(s.residual as f64),
+                "converged": s.converged,
+                "tolerance_s": self.options.tolerance,
+                "dt_s": if self.options.method == Method::ValueIteration { json!(self.problem.dp.dt) } else { Value::Null },
+                "bytes_per_node": crate::cone::HOST_BYTES_PER_NODE + crate::dp::SOLVE_BYTES_PER_NODE,
+            }),
+        );
+        map.insert(
+            "rollout".into(),
+            json!({"duration_s": self.rollout.duration(), "reached_goal": self.rollout.reached_goal, "samples": self.rollout.samples.len()}),
+        );
+        map
+    }
+
+    /// What summary.json holds (the timings of the computation so far).
+    pub fn summary(&self) -> Value {
+        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+    }
+
+    /// The figure's subtitle.
+    pub fn subtitle(&self) -> String {
+        format!(
+            "{} on {}x{} ({}): V(start) = {}, {} pass{}",
+            match self.options.method {
+                Method::March => "march",
+                Method::ValueIteration => "value iteration",
+            },
+            self.grid().nt(),
+            self.grid().nd(),
+            self.backend.kind,
+            self.start_cost_s
+                .map_or("unreachable".to_string(), |c| format!("{:.2} ms", c * 1e3)),
+            self.solution.passes,
+            if self.solution.passes == 1 { "" } else { "es" }
+        )
+    }
+
+    /// Writes cost_to_go.npy, policy.npy, trajectory.csv, cost_to_go.png and summary.json.
+    pub fn save(&self, dir: &Path) -> Result<Saved> {
+        let t = Instant::now();
+        let png = crate::plot::cost_to_go::render(&crate::plot::cost_to_go::CostToGoFigure {
+            grid: self.grid(),
+            value: &self.solution.value,
+            feasible: &self.feasible,
+            rollout: &self.rollout,
+            scenario: &self.scenario,
+            subtitle: self.subtitle(),
+        })?;
+        let t_render = secs(t);
+        let t = Instant::now();
+        let grid = *self.grid();
+        let nd = grid.nd();
+        let mut out = Staged::new(dir)?;
+        write_field_with(&mut out, "cost_to_go.npy", &grid, |i, j| {
+            self.solution.value[i * nd + j]
+        })?;
+        write_field_with(&mut out, "policy.npy", &grid, |i, j| {
+            self.solution.theta_ddot(&self.problem, i * nd + j)
+        })?;
+        write_trajectory(&mut out, "trajectory.csv", &self.rollout)?;
+        out.write_bytes("cost_to_go.png", &png)?;
+        let t_write = secs(t);
+        let timings = with_total(&self.timings, &[("render", t_render), ("write", t_write)]);
+        out.write_bytes(
+            "summary.json",
+            super::summary_text(self.summary_with(&timings)).as_bytes(),
+        )?;
+        Ok(Saved {
+            files: out.commit()?,
+            timings,
+        })
+    }
+}
+
+/// A rollout as trajectory.csv: `t, theta, theta_dot, theta_ddot`.
+pub(crate) fn write_trajectory(out: &mut Staged, name: &str, rollout: &Rollout) -> Result<()> {
+    let header = ["t", "theta", "theta_dot", "theta_ddot"].map(String::from);
+    crate::output::write_csv(
+        out,
+        name,
+        &header,
+        rollout.samples.iter().map(|p| {
+            [p.t, p.theta, p.theta_dot, p.theta_ddot]
+                .into_iter()
+                .map(|x| x.to_string())
+        }),
+    )
+}
