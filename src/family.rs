@@ -288,7 +288,7 @@ const SLIDE_MARGIN: f64 = 0.1;
 /// pivot slides along the palm in the one direction friction allows (opposite to the friction
 /// force on the block), with constant relative acceleration and then the deceleration that brings
 /// the relative velocity back to zero before the stretch ends. The palm acceleration is kept
-/// within its bound, using [`SLIDE_ROOM`] of the room there is. Of the stretches with room, the one
+/// within its bound, using `SLIDE_ROOM` of the room there is. Of the stretches with room, the one
 /// with the longest slide is taken. `None` if no stretch has room.
 pub fn sliding_member(model: &TippingModel, base: &Member) -> Option<(Member, Slide)> {
     sliding_members(model, base).into_iter().next()

@@ -156,7 +156,7 @@ pub struct Common {
     /// Override one scenario key, e.g. --set contact.friction=1.3 (repeatable).
     #[arg(long = "set", global = true, value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Grid size NTxND (nodes along θ, along θ̇): shorthand for --set grid.size=[NT,ND].
+    /// Grid size NTxND (nodes along θ, along θ̇): shorthand for `--set grid.size=[NT,ND]`.
     #[arg(long, global = true, value_name = "NTxND")]
     pub grid: Option<String>,
     /// auto: a hardware GPU if found, else the CPU; gpu: any wgpu adapter (software counts); cpu.

@@ -7,7 +7,7 @@
 //! updating the θ̇ >= 0 nodes, a negative pass left to right updating the θ̇ < 0 nodes.
 //!
 //! Each column also carries a [`Rim`]: special points of the column computed exactly by the same
-//! stage kinematics, between which values are interpolated linearly (see [`sample_column`]):
+//! stage kinematics, between which values are interpolated linearly (see [`MarchInputs::sample_column`]):
 //! - the outer edges of the reachable set in each half (the fastest state that can still brake into
 //!   the set reachable at the next column), so the edge is never smeared to the nearest node;
 //! - the crease of the cost-to-go along the full-`L` arc into the goal corner `(θg, θ̇max_goal)`,

@@ -11,7 +11,7 @@ use wgpu::util::DeviceExt;
 /// The most bytes one band's output buffer holds: bounds device memory and keeps bands pipelined.
 const MAX_BAND_BYTES: u64 = 64 << 20;
 
-/// Rows per band: each output buffer within the device's binding limit and [`MAX_BAND_BYTES`],
+/// Rows per band: each output buffer within the device's binding limit and `MAX_BAND_BYTES`,
 /// and the band's row count within the dispatch limit.
 pub fn band_rows(gpu: &GpuContext, grid: &Grid) -> Result<usize> {
     let row_bytes = grid.nt() as u64 * 4;
