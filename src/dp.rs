@@ -69,7 +69,7 @@ pub struct Problem {
     pub lower: Vec<f32>,
     /// `U` per node, column-major.
     pub upper: Vec<f32>,
-    /// MODEL.md's geometric β (rad), to evaluate the cone between columns (0 for other models).
+    /// The geometric β₀ of docs/model.md (rad), to evaluate the cone between columns (0 for other models).
     pub corner_angle: f64,
     /// For time-to-come's mirrored problem, `θmin + θmax`: its state θ is the original's
     /// `θmin + θmax − θ`.

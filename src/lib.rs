@@ -7,6 +7,27 @@
 //!
 //! The grid work runs as WGSL compute stages through wgpu ([`gpu`]), each with a CPU twin
 //! ([`cpu`]) that computes the same thing where there is no GPU; [`backend::Backend`] hides which.
+//! Every front end (the command line, a Python binding, a server) calls the validated entry
+//! points of [`jobs`]; the physics they implement is written out in `docs/model.md`.
+//!
+//! ```
+//! use phasedp::{backend::Backend, dp::SolveOptions, jobs, progress::Silent, scenario::Scenario};
+//!
+//! let mut scenario = Scenario::default();
+//! scenario.apply_override("grid.size=[129, 129]")?;
+//! let result = jobs::solve::solve(&scenario, &SolveOptions::default(), &Backend::Cpu, &Silent)?;
+//! let exact = phasedp::bang_bang::optimum(&scenario).expect("the canonical block tips").time;
+//! let v = result.start_cost_s.expect("the goal is reachable");
+//! assert!(v > exact && v < 1.05 * exact); // the grid's V(start) is a little above the optimum
+//! assert_eq!(result.value().len(), 129 * 129); // row-major (ND, NT), as cost_to_go.npy
+//!
+//! // Bad input is refused with one sentence naming the value.
+//! let e = scenario.apply_override("contact.friction=-1").and_then(|_| scenario.validate());
+//! assert!(e.unwrap_err().to_string().contains("contact.friction"));
+//! # Ok::<(), phasedp::Error>(())
+//! ```
+//!
+//! The model itself:
 //!
 //! ```
 //! use phasedp::{model::TippingModel, scenario::Scenario};

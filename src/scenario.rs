@@ -1,4 +1,4 @@
-//! The scenario: every physical and numerical setting of a run, with the defaults of MODEL.md.
+//! The scenario: every physical and numerical setting of a run, with the defaults of docs/model.md (section 10).
 //!
 //! A scenario is read from a TOML file (every key optional), then `--set KEY=VALUE` overrides are
 //! applied on top, then the whole is validated. Keys are handled one by one in [`Scenario::set`],
@@ -97,7 +97,7 @@ pub struct Scenario {
 }
 
 impl Default for Scenario {
-    /// The canonical scenario of MODEL.md.
+    /// The canonical scenario of docs/model.md.
     fn default() -> Self {
         Scenario {
             block: Block {

@@ -1,7 +1,7 @@
 //! The f64 reference model against an independent computation: the raw rigid-body equations
 //! (Newton, Euler about the centre of mass, rolling kinematics) solved as a 5×5 linear system,
 //! then a linear program over the palm acceleration by vertex enumeration in q̈-space. Neither
-//! the closed form of MODEL.md's Eq. 5 nor the polygon clipping of the model is used here.
+//! the closed form of the contact constraint of docs/model.md (section 3) nor the polygon clipping of the model is used here.
 
 use glam::DVec2;
 use phasedp::model::TippingModel;

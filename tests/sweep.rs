@@ -87,7 +87,7 @@ fn a_sweep_point_equals_a_single_solve() {
     }
 }
 
-/// With a2 < g, tipping from rest needs exactly μ > l/w and a1 > (l/w)(g − a2) (MODEL.md): the
+/// With a2 < g, tipping from rest needs exactly μ > l/w and a1 > (l/w)(g − a2) (docs/model.md, section 4): the
 /// sweeps' verdicts must switch there (points within 0.02 of a threshold are not judged).
 #[test]
 fn feasibility_from_rest_matches_the_closed_form() {

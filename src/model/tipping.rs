@@ -1,4 +1,4 @@
-//! The block-tipping problem of MODEL.md in f64: the reference every fast path is checked against.
+//! The block-tipping problem of docs/model.md in f64: the reference every fast path is checked against.
 //!
 //! For a state `(θ, θ̇)` the allowed "shifted accelerations" `s = q̈ − θ̇² r + (0, g)` form a convex
 //! polygon `S(θ, θ̇)`: the palm-acceleration box shifted by `c0 = −θ̇² r + (0, g)`, clipped by the
@@ -23,7 +23,7 @@ pub struct TippingModel {
     pub max_accel: DVec2,
     /// `d = ½ √(l² + w²)`, m: pivot to centre of mass.
     pub half_diag: f64,
-    /// MODEL.md's geometric `β = atan2(w, l)`, rad: the angle of the diagonal at θ = 0.
+    /// docs/model.md's geometric `β = atan2(w, l)`, rad: the angle of the diagonal at θ = 0.
     pub corner_angle: f64,
     /// Block mass, kg.
     pub mass: f64,
