@@ -48,6 +48,28 @@ fn node_index(nt: u32, i: u32, j: u32) -> u32 {
     return j * nt + i;
 }
 
+// The solvers' fields are column-major: node (i, j) is element i * nd + j, so a column is
+// contiguous. Keep in sync with src/cpu/common.rs: column_index.
+fn column_index(nd: u32, i: u32, j: u32) -> u32 {
+    return i * nd + j;
+}
+
+// `policy` of a node with no control (goal, infeasible or unreachable).
+// Keep in sync with src/cpu/common.rs: NO_CONTROL.
+const NO_CONTROL: u32 = 0xffffffffu;
+
+// How much a backup changed a value, s: |old − new|, +inf where exactly one side is unreachable.
+// Keep in sync with src/cpu/common.rs: value_change.
+fn value_change(old_value: f32, new_value: f32) -> f32 {
+    if (old_value == new_value) {
+        return 0.0;
+    }
+    if (old_value != inf_f32() && new_value != inf_f32()) {
+        return abs(old_value - new_value);
+    }
+    return inf_f32();
+}
+
 // M v = v − ¾ (ν·v) ν
 fn contact_map(normal: vec2<f32>, v: vec2<f32>) -> vec2<f32> {
     return v - (0.75 * dot(normal, v)) * normal;

@@ -44,7 +44,6 @@ override WG_SIZE: u32 = 64u;
 
 const HALF_POSITIVE: u32 = 0u;
 const HALF_NEGATIVE: u32 = 1u;
-const NO_CONTROL: u32 = 0xffffffffu;
 const RIM_BISECTIONS: u32 = 26u;
 
 var<workgroup> rim_local: Rim;
@@ -67,7 +66,7 @@ fn theta_dot_of(j: u32) -> f32 {
 }
 
 fn node_value(i: u32, j: u32) -> f32 {
-    return value[i * grid.nd + j];
+    return value[column_index(grid.nd, i, j)];
 }
 
 fn sample_column(c: i32, r: Rim, v: f32) -> f32 {
@@ -345,7 +344,7 @@ fn march_column(
     let j = step.row_start + gid.x;
     let theta = theta_of(i);
     let v0 = theta_dot_of(j);
-    let k = i * grid.nd + j;
+    let k = column_index(grid.nd, i, j);
     let lo = lower[k];
     var result = Best(inf_f32(), NO_CONTROL);
     // Beyond the column's own exact edge every control overshoots the reachable set.
@@ -357,11 +356,7 @@ fn march_column(
     }
     let old = value[k];
     if (old != result.cost) {
-        var change = inf_f32();
-        if (old != inf_f32() && result.cost != inf_f32()) {
-            change = abs(old - result.cost);
-        }
-        atomicMax(&residual[0], bitcast<u32>(change));
+        atomicMax(&residual[0], bitcast<u32>(value_change(old, result.cost)));
     }
     value[k] = result.cost;
     policy[k] = result.k;

@@ -18,7 +18,6 @@
 
 override WG_SIZE: u32 = 64u;
 
-const NO_CONTROL: u32 = 0xffffffffu;
 
 fn bilinear_sample(theta: f32, theta_dot: f32) -> f32 {
     let x = (theta - grid.theta_min) / grid.theta_step;
@@ -30,10 +29,10 @@ fn bilinear_sample(theta: f32, theta_dot: f32) -> f32 {
     let j = min(u32(y), grid.nd - 2u);
     let fx = x - f32(i);
     let fy = y - f32(j);
-    let v00 = value_in[i * grid.nd + j];
-    let v01 = value_in[i * grid.nd + j + 1u];
-    let v10 = value_in[(i + 1u) * grid.nd + j];
-    let v11 = value_in[(i + 1u) * grid.nd + j + 1u];
+    let v00 = value_in[column_index(grid.nd, i, j)];
+    let v01 = value_in[column_index(grid.nd, i, j + 1u)];
+    let v10 = value_in[column_index(grid.nd, i + 1u, j)];
+    let v11 = value_in[column_index(grid.nd, i + 1u, j + 1u)];
     if (v00 == inf_f32() || v01 == inf_f32() || v10 == inf_f32() || v11 == inf_f32()) {
         return inf_f32();
     }
@@ -62,7 +61,7 @@ fn vi_sweep(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let theta = grid_coord(grid.theta_min, grid.theta_step, i);
     let theta_dot = grid_coord(grid.theta_dot_min, grid.theta_dot_step, j);
-    let k = i * grid.nd + j;
+    let k = column_index(grid.nd, i, j);
     var best = inf_f32();
     var best_k = NO_CONTROL;
     let lo = lower[k];
@@ -80,11 +79,7 @@ fn vi_sweep(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let old = value_in[k];
     if (old != best) {
-        var change = inf_f32();
-        if (old != inf_f32() && best != inf_f32()) {
-            change = abs(old - best);
-        }
-        atomicMax(&residual[0], bitcast<u32>(change));
+        atomicMax(&residual[0], bitcast<u32>(value_change(old, best)));
     }
     value_out[k] = best;
     policy[k] = best_k;

@@ -251,7 +251,13 @@ impl Backend {
             }
             (Backend::Cpu, Method::ValueIteration) => {
                 let (value, policy, passes, residual) = cpu::value_iteration::value_iteration(
-                    problem,
+                    &cpu::value_iteration::ViInputs {
+                        cone: &problem.cone,
+                        grid: &problem.grid_params,
+                        dp: &problem.dp,
+                        lower: &problem.lower,
+                        upper: &problem.upper,
+                    },
                     options.tolerance,
                     options.max_passes,
                     on_pass,

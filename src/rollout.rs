@@ -185,6 +185,52 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
 }
 
 /// Rolls the controller out from `start` until the goal is entered, contact would be lost, or
+/// Value iteration's backup at a continuous state.
+pub fn vi_choice(
+    problem: &Problem,
+    solution: &Solution,
+    theta: f32,
+    theta_dot: f32,
+) -> Option<Choice> {
+    let dp = &problem.dp;
+    if in_goal(dp, theta, theta_dot) {
+        return Some(Choice {
+            cost: 0.0,
+            theta_ddot: 0.0,
+            time: 0.0,
+            next: (theta, theta_dot),
+            enters_goal: true,
+        });
+    }
+    let bounds = problem.bounds_at(theta, theta_dot);
+    if bounds.feasible == 0 {
+        return None;
+    }
+    let mut best: Option<Choice> = None;
+    for k in 0..dp.controls {
+        let u = control(bounds.lower, bounds.upper, k, dp.controls);
+        let (cost, next, enters_goal) = crate::cpu::value_iteration::vi_stage_cost(
+            &problem.grid_params,
+            dp,
+            &solution.value,
+            theta,
+            theta_dot,
+            u,
+        );
+        let time = if enters_goal { cost } else { dp.dt };
+        if cost < best.map_or(f32::INFINITY, |b| b.cost) {
+            best = Some(Choice {
+                cost,
+                theta_ddot: u,
+                time,
+                next,
+                enters_goal,
+            });
+        }
+    }
+    best
+}
+
 /// `max_steps` decisions were made.
 pub fn rollout(
     start: [f64; 2],
@@ -233,9 +279,7 @@ pub fn choice(
 ) -> Option<Choice> {
     match solution.method {
         crate::dp::Method::March => march_choice(problem, solution, theta, theta_dot),
-        crate::dp::Method::ValueIteration => {
-            crate::cpu::value_iteration::vi_choice(problem, solution, theta, theta_dot)
-        }
+        crate::dp::Method::ValueIteration => vi_choice(problem, solution, theta, theta_dot),
     }
 }
 

@@ -107,3 +107,24 @@ fn cone_field_in_bands_equals_one_dispatch() {
         );
     }
 }
+
+#[test]
+fn bind_groups_are_made_by_name_from_the_stage_description() {
+    let Some(Backend::Gpu(gpu)) = gpu_backend() else {
+        return;
+    };
+    let stage = gpu.pipeline(&phasedp::stages::CONE_FIELD);
+    let buf = phasedp::gpu::buffers::storage(&gpu, "x", &[0f32; 64]);
+    let names = ["cone", "grid", "radial", "lower", "upper"];
+    let missing: Vec<_> = names
+        .iter()
+        .map(|n| (*n, buf.as_entire_binding()))
+        .collect();
+    let e = phasedp::gpu::buffers::bind_group(&gpu, stage, &missing).unwrap_err();
+    assert!(e.to_string().contains("`feasible`"), "{e}");
+    let mut extra = missing.clone();
+    extra.push(("feasible", buf.as_entire_binding()));
+    extra.push(("flags", buf.as_entire_binding()));
+    let e = phasedp::gpu::buffers::bind_group(&gpu, stage, &extra).unwrap_err();
+    assert!(e.to_string().contains("`flags`"), "{e}");
+}

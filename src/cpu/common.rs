@@ -265,6 +265,53 @@ pub fn march_stage(v0: f32, u: f32, dtheta: f32) -> Landing {
     }
 }
 
+/// The solvers' fields are column-major: node `(i, j)` is element `i · ND + j`, so a column is
+/// contiguous. Keep in sync with shaders/common.wgsl: column_index.
+pub fn column_index(nd: u32, i: u32, j: u32) -> usize {
+    i as usize * nd as usize + j as usize
+}
+
+/// `policy` of a node with no control (goal, infeasible or unreachable).
+/// Keep in sync with shaders/common.wgsl: NO_CONTROL.
+pub const NO_CONTROL: u32 = u32::MAX;
+
+/// How much a backup changed a value, s: `|old − new|`, +inf where exactly one side is
+/// unreachable. Keep in sync with shaders/common.wgsl: value_change.
+pub fn value_change(old_value: f32, new_value: f32) -> f32 {
+    if old_value == new_value {
+        0.0
+    } else if old_value.is_finite() && new_value.is_finite() {
+        (old_value - new_value).abs()
+    } else {
+        f32::INFINITY
+    }
+}
+
+/// The values a solve starts from, column-major: 0 on goal nodes, +inf elsewhere.
+pub fn goal_values(grid: &GridParams, dp: &DpParams) -> Vec<f32> {
+    let mut value = vec![f32::INFINITY; grid.nt as usize * grid.nd as usize];
+    for i in 0..grid.nt {
+        let theta = grid_coord(grid.theta_min, grid.theta_step, i);
+        if theta < dp.goal_theta {
+            continue; // only the columns at or right of θg hold goal nodes
+        }
+        for j in 0..grid.nd {
+            let theta_dot = grid_coord(grid.theta_dot_min, grid.theta_dot_step, j);
+            if in_goal(dp, theta, theta_dot) {
+                value[column_index(grid.nd, i, j)] = 0.0;
+            }
+        }
+    }
+    value
+}
+
+/// The first row with θ̇ >= 0 (ND where there is none): where the march's two halves meet.
+pub fn first_positive(grid: &GridParams) -> u32 {
+    (0..grid.nd)
+        .find(|&j| grid_coord(grid.theta_dot_min, grid.theta_dot_step, j) >= 0.0)
+        .unwrap_or(grid.nd)
+}
+
 /// Whether a state is in the goal set.
 pub fn in_goal(dp: &DpParams, theta: f32, theta_dot: f32) -> bool {
     theta >= dp.goal_theta && theta_dot >= dp.goal_theta_dot_lo && theta_dot <= dp.goal_theta_dot_hi

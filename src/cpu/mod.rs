@@ -1,8 +1,11 @@
 //! The CPU twins of the WGSL stages in `shaders/`: one file per stage under the same stem, with
 //! the same names, the same bindings in the same order, and the same order of operations.
-//! They are also the real fallback where no GPU is found.
+//! They are also the real fallback where no GPU is found. The module is a leaf: it depends only
+//! on `cpu::common`, never on the rest of the crate (`runtime.rs` is the march's threading, apart
+//! from the twin kernel in `march.rs`).
 
 pub mod common;
 pub mod cone;
 pub mod march;
+pub mod runtime;
 pub mod value_iteration;

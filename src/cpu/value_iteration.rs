@@ -7,9 +7,10 @@
 //! four corners is unreachable. A step that enters the goal costs only the time to enter it.
 //! Values are column-major (`value[i · ND + j]`), like the march's.
 
-use super::common::{control, goal_entry, grid_coord, in_goal, ConeParams, DpParams, GridParams};
-use crate::dp::{Problem, Solution};
-use crate::rollout::Choice;
+use super::common::{
+    column_index, control, goal_entry, grid_coord, in_goal, value_change, ConeParams, DpParams,
+    GridParams, NO_CONTROL,
+};
 use rayon::prelude::*;
 
 /// The value at `(θ, θ̇)` by bilinear interpolation; +inf outside the grid or next to an
@@ -23,7 +24,7 @@ pub fn bilinear_sample(grid: &GridParams, value: &[f32], theta: f32, theta_dot: 
     let i = (x as u32).min(grid.nt - 2);
     let j = (y as u32).min(grid.nd - 2);
     let (fx, fy) = (x - i as f32, y - j as f32);
-    let at = |i: u32, j: u32| value[i as usize * grid.nd as usize + j as usize];
+    let at = |i: u32, j: u32| value[column_index(grid.nd, i, j)];
     let (v00, v01, v10, v11) = (at(i, j), at(i, j + 1), at(i + 1, j), at(i + 1, j + 1));
     if v00 == f32::INFINITY || v01 == f32::INFINITY || v10 == f32::INFINITY || v11 == f32::INFINITY
     {
@@ -82,8 +83,8 @@ pub fn vi_sweep(
             let mut residual = 0.0f32;
             for j in 0..nd {
                 let theta_dot = grid_coord(grid.theta_dot_min, grid.theta_dot_step, j as u32);
-                let k = i * nd + j;
-                let (mut best, mut best_k) = (f32::INFINITY, super::march::NO_CONTROL);
+                let k = column_index(grid.nd, i as u32, j as u32);
+                let (mut best, mut best_k) = (f32::INFINITY, NO_CONTROL);
                 if in_goal(dp, theta, theta_dot) {
                     best = 0.0;
                 } else if !lower[k].is_nan() {
@@ -98,12 +99,7 @@ pub fn vi_sweep(
                 }
                 let old = value_in[k];
                 if old != best {
-                    let change = if old.is_finite() && best.is_finite() {
-                        (old - best).abs()
-                    } else {
-                        f32::INFINITY
-                    };
-                    residual = residual.max(change);
+                    residual = residual.max(value_change(old, best));
                 }
                 out[j] = best;
                 pol[j] = best_k;
@@ -113,26 +109,42 @@ pub fn vi_sweep(
         .reduce(|| 0.0, f32::max)
 }
 
-/// Value iteration to convergence on the CPU, calling `on_pass(sweeps, residual)` after each sweep.
+/// The read-only inputs of value iteration, in the shader's binding order.
+#[derive(Clone, Copy, Debug)]
+pub struct ViInputs<'a> {
+    /// Scenario constants.
+    pub cone: &'a ConeParams,
+    /// The grid.
+    pub grid: &'a GridParams,
+    /// Goal, controls and the step `dt`.
+    pub dp: &'a DpParams,
+    /// `L` per node, column-major, NaN where infeasible.
+    pub lower: &'a [f32],
+    /// `U` per node, column-major.
+    pub upper: &'a [f32],
+}
+
+/// Value iteration to convergence on the CPU, calling `on_pass(sweeps, residual)` after each
+/// sweep and stopping when it returns false. Returns (value, policy, sweeps, residual).
 pub fn value_iteration(
-    problem: &Problem,
+    inputs: &ViInputs,
     tolerance: f32,
     max_sweeps: u32,
     mut on_pass: impl FnMut(u32, f32) -> bool,
 ) -> (Vec<f32>, Vec<u32>, u32, f32) {
-    let n = problem.grid.len();
-    let g = &problem.grid_params;
+    let g = inputs.grid;
+    let n = g.nt as usize * g.nd as usize;
     let mut value = vec![f32::INFINITY; n];
     let mut next = vec![f32::INFINITY; n];
-    let mut policy = vec![super::march::NO_CONTROL; n];
+    let mut policy = vec![NO_CONTROL; n];
     let (mut sweeps, mut residual) = (0, f32::INFINITY);
     while sweeps < max_sweeps && residual > tolerance {
         residual = vi_sweep(
-            &problem.cone,
+            inputs.cone,
             g,
-            &problem.dp,
-            &problem.lower,
-            &problem.upper,
+            inputs.dp,
+            inputs.lower,
+            inputs.upper,
             &value,
             &mut next,
             &mut policy,
@@ -144,50 +156,4 @@ pub fn value_iteration(
         }
     }
     (value, policy, sweeps, residual)
-}
-
-/// Value iteration's backup at a continuous state.
-pub fn vi_choice(
-    problem: &Problem,
-    solution: &Solution,
-    theta: f32,
-    theta_dot: f32,
-) -> Option<Choice> {
-    let dp = &problem.dp;
-    if in_goal(dp, theta, theta_dot) {
-        return Some(Choice {
-            cost: 0.0,
-            theta_ddot: 0.0,
-            time: 0.0,
-            next: (theta, theta_dot),
-            enters_goal: true,
-        });
-    }
-    let bounds = problem.bounds_at(theta, theta_dot);
-    if bounds.feasible == 0 {
-        return None;
-    }
-    let mut best: Option<Choice> = None;
-    for k in 0..dp.controls {
-        let u = control(bounds.lower, bounds.upper, k, dp.controls);
-        let (cost, next, enters_goal) = vi_stage_cost(
-            &problem.grid_params,
-            dp,
-            &solution.value,
-            theta,
-            theta_dot,
-            u,
-        );
-        let time = if enters_goal { cost } else { dp.dt };
-        if cost < best.map_or(f32::INFINITY, |b| b.cost) {
-            best = Some(Choice {
-                cost,
-                theta_ddot: u,
-                time,
-                next,
-                enters_goal,
-            });
-        }
-    }
-    best
 }

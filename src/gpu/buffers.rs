@@ -58,25 +58,46 @@ pub fn check_fits(
     Ok(())
 }
 
-/// Binds `buffers` in order as bindings 0, 1, ...
+/// Binds each buffer at the binding its name has in the stage's description
+/// ([`crate::stages::Stage::bindings`]): the order of `named` does not matter, and a name the
+/// stage does not have, or a binding left without a buffer, is an error.
 pub fn bind_group(
     gpu: &GpuContext,
-    layout: &wgpu::BindGroupLayout,
-    buffers: &[wgpu::BindingResource],
-) -> wgpu::BindGroup {
-    let entries: Vec<_> = buffers
-        .iter()
-        .enumerate()
-        .map(|(k, resource)| wgpu::BindGroupEntry {
+    stage: &super::context::StagePipeline,
+    named: &[(&str, wgpu::BindingResource)],
+) -> Result<wgpu::BindGroup> {
+    let bindings = stage.stage.bindings;
+    let mut entries = Vec::with_capacity(bindings.len());
+    for (k, binding) in bindings.iter().enumerate() {
+        let resource = named
+            .iter()
+            .find(|(name, _)| *name == binding.name)
+            .map(|(_, r)| r.clone())
+            .ok_or_else(|| {
+                gpu.error(&format!(
+                    "stage {} binds no buffer to `{}`",
+                    stage.stage.name, binding.name
+                ))
+            })?;
+        entries.push(wgpu::BindGroupEntry {
             binding: k as u32,
-            resource: resource.clone(),
-        })
-        .collect();
-    gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: None,
-        layout,
+            resource,
+        });
+    }
+    if let Some((name, _)) = named
+        .iter()
+        .find(|(name, _)| !bindings.iter().any(|b| b.name == *name))
+    {
+        return Err(gpu.error(&format!(
+            "stage {} has no binding `{name}`",
+            stage.stage.name
+        )));
+    }
+    Ok(gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(stage.stage.name),
+        layout: &stage.layout,
         entries: &entries,
-    })
+    }))
 }
 
 /// Copies `buffer` back to the host (blocking).

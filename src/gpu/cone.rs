@@ -102,18 +102,18 @@ pub fn cone_field_in_bands(
         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
-    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("cone_field"),
-        layout: &stage.layout,
-        entries: &[
-            entry(0, &cone),
-            entry(1, &grid_buf),
-            entry(2, &radial),
-            entry(3, &outputs[0]),
-            entry(4, &outputs[1]),
-            entry(5, &outputs[2]),
+    let bind_group = super::buffers::bind_group(
+        gpu,
+        stage,
+        &[
+            ("cone", cone.as_entire_binding()),
+            ("grid", grid_buf.as_entire_binding()),
+            ("radial", radial.as_entire_binding()),
+            ("lower", outputs[0].as_entire_binding()),
+            ("upper", outputs[1].as_entire_binding()),
+            ("feasible", outputs[2].as_entire_binding()),
         ],
-    });
+    )?;
 
     let mut row_offset = 0;
     while row_offset < grid.nd() {
@@ -145,13 +145,6 @@ pub fn cone_field_in_bands(
         row_offset += rows;
     }
     Ok(())
-}
-
-fn entry(binding: u32, buffer: &wgpu::Buffer) -> wgpu::BindGroupEntry<'_> {
-    wgpu::BindGroupEntry {
-        binding,
-        resource: buffer.as_entire_binding(),
-    }
 }
 
 /// Maps `readback`, hands each of its regions `k` (of `bytes` bytes, `stride` apart) to `sink`.

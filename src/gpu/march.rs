@@ -4,7 +4,7 @@
 
 use super::buffers::{self, check_fits};
 use super::context::{GpuContext, WG_SIZE};
-use crate::cpu::common::in_goal;
+use crate::cpu::common::{first_positive, goal_values};
 use crate::cpu::march::{half_step, Rim, HALF_NEGATIVE, HALF_POSITIVE, NO_CONTROL};
 use crate::dp::{Method, Problem, Solution, SolveOptions};
 use crate::error::Result;
@@ -37,19 +37,8 @@ fn march_scoped(
     let n = problem.grid.len();
     let stage = gpu.pipeline(&MARCH_COLUMN);
 
-    let mut value = vec![f32::INFINITY; n];
-    for i in 0..nt {
-        let theta = crate::cpu::common::grid_coord(g.theta_min, g.theta_step, i);
-        for j in 0..nd {
-            let v = crate::cpu::common::grid_coord(g.theta_dot_min, g.theta_dot_step, j);
-            if in_goal(&problem.dp, theta, v) {
-                value[i as usize * nd as usize + j as usize] = 0.0;
-            }
-        }
-    }
-    let first_positive = (0..nd)
-        .find(|&j| crate::cpu::common::grid_coord(g.theta_dot_min, g.theta_dot_step, j) >= 0.0)
-        .unwrap_or(nd);
+    let value = goal_values(g, &problem.dp);
+    let first_positive = first_positive(g);
 
     // The steps of one pass, in order: the positive half right to left, the negative left to right.
     let stride = gpu.limits.min_uniform_buffer_offset_alignment.max(16) as usize;
@@ -73,27 +62,28 @@ fn march_scoped(
     let policy_buf = buffers::storage(gpu, "policy", &vec![NO_CONTROL; n]);
     let rim_buf = buffers::storage(gpu, "rim", &vec![Rim::UNREACHED; nt as usize]);
     let residual = buffers::storage(gpu, "residual", &[0u32]);
+    let step = wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+        buffer: &step_buf,
+        offset: 0,
+        size: wgpu::BufferSize::new(16),
+    });
     let bind_group = buffers::bind_group(
         gpu,
-        &stage.layout,
+        stage,
         &[
-            cone.as_entire_binding(),
-            grid.as_entire_binding(),
-            dp.as_entire_binding(),
-            wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                buffer: &step_buf,
-                offset: 0,
-                size: wgpu::BufferSize::new(16),
-            }),
-            radial.as_entire_binding(),
-            lower.as_entire_binding(),
-            upper.as_entire_binding(),
-            value_buf.as_entire_binding(),
-            policy_buf.as_entire_binding(),
-            rim_buf.as_entire_binding(),
-            residual.as_entire_binding(),
+            ("cone", cone.as_entire_binding()),
+            ("grid", grid.as_entire_binding()),
+            ("dp", dp.as_entire_binding()),
+            ("step", step),
+            ("radial", radial.as_entire_binding()),
+            ("lower", lower.as_entire_binding()),
+            ("upper", upper.as_entire_binding()),
+            ("value", value_buf.as_entire_binding()),
+            ("policy", policy_buf.as_entire_binding()),
+            ("rim", rim_buf.as_entire_binding()),
+            ("residual", residual.as_entire_binding()),
         ],
-    );
+    )?;
 
     let (mut passes, mut res) = (0, f32::INFINITY);
     while passes < options.max_passes && res > options.tolerance {

@@ -59,21 +59,21 @@ fn value_iteration_scoped(
     let groups = |from: usize| {
         buffers::bind_group(
             gpu,
-            &stage.layout,
+            stage,
             &[
-                cone.as_entire_binding(),
-                grid.as_entire_binding(),
-                dp.as_entire_binding(),
-                lower.as_entire_binding(),
-                upper.as_entire_binding(),
-                values[from].as_entire_binding(),
-                values[1 - from].as_entire_binding(),
-                policy.as_entire_binding(),
-                residual.as_entire_binding(),
+                ("cone", cone.as_entire_binding()),
+                ("grid", grid.as_entire_binding()),
+                ("dp", dp.as_entire_binding()),
+                ("lower", lower.as_entire_binding()),
+                ("upper", upper.as_entire_binding()),
+                ("value_in", values[from].as_entire_binding()),
+                ("value_out", values[1 - from].as_entire_binding()),
+                ("policy", policy.as_entire_binding()),
+                ("residual", residual.as_entire_binding()),
             ],
         )
     };
-    let bind_groups = [groups(0), groups(1)];
+    let bind_groups = [groups(0)?, groups(1)?];
     let (mut sweeps, mut res, mut current) = (0u32, f32::INFINITY, 0usize);
     while sweeps < options.max_passes && res > options.tolerance {
         let batch = SWEEPS_PER_SUBMIT.min(options.max_passes - sweeps);
