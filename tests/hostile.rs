@@ -566,3 +566,56 @@ fn the_readme_cluster_recipe_runs_under_gnu_parallel() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("shard 3/4 is missing"));
 }
+
+#[test]
+fn a_start_the_block_cannot_leave_is_a_result_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = phasedp::scenario::Scenario::default();
+    let ratio = s.block.length / s.block.width;
+    let [_, a2] = s.palm.max_accel;
+    // Both thresholds of docs/model.md section 4 at equality: μ = l/w, a1 = (l/w)(g − a2).
+    let mu = format!("contact.friction={ratio}");
+    let a1 = format!("palm.max_accel=[{}, {a2}]", ratio * (s.world.gravity - a2));
+    for (set, names) in [(&mu, "μ > l/w"), (&a1, "a1 > (l/w)(g − a2)")] {
+        for cmd in ["plan", "animate"] {
+            run_ok(
+                d,
+                &[
+                    cmd,
+                    "--set",
+                    set,
+                    "--backend",
+                    "cpu",
+                    "--quiet",
+                    "--out",
+                    cmd,
+                ],
+            );
+            let summary = summary(&d.join(cmd));
+            assert_eq!(summary["duration_s"], serde_json::Value::Null, "{set}");
+            let reason = summary["no_plan_reason"].as_str().unwrap();
+            assert!(reason.contains(names), "{set}: {reason}");
+        }
+        let o = phasedp(d, &["plan", "--set", set, "--duration", "1", "--quiet"]);
+        assert_eq!(o.status.code(), Some(2));
+    }
+    // The sweep marks the point not feasible from rest, with no artefact values.
+    let vary = format!("contact.friction={}:{}:3", ratio - 0.05, ratio + 0.05);
+    run_ok(
+        d,
+        &[
+            "sweep",
+            "--vary",
+            &vary,
+            "--grid",
+            "65x65",
+            "--backend",
+            "cpu",
+            "--quiet",
+        ],
+    );
+    let text = std::fs::read_to_string(d.join("out/sweep.csv")).unwrap();
+    let middle: Vec<&str> = text.lines().nth(2).unwrap().split(',').collect();
+    assert_eq!(&middle[2..5], ["0", "", ""], "{text}");
+}

@@ -242,6 +242,15 @@ fn make_plan(
     let say = |line: String| progress.notice(&line);
 
     let t = Instant::now();
+    if let Some(reason) = model.start_blocked(&scenario) {
+        if let Some(d) = args.duration {
+            return Err(bad_duration(
+                d,
+                format!("no plan of any duration exists: {reason}"),
+            ));
+        }
+    }
+    let blocked = model.start_blocked(&scenario);
     let optimum = plan::time_optimal(&model, &scenario);
     let optimum_s = optimum.as_ref().ok().map(|p| p.duration());
     let duration = args
@@ -251,6 +260,10 @@ fn make_plan(
     let mut dp_start_cost = None;
     let mut unreachable = None;
     let plan = match (duration, optimum) {
+        _ if blocked.is_some() => {
+            unreachable = blocked;
+            start_only(&scenario)
+        }
         (Some(d), _) => {
             plan::with_duration(&model, &scenario, d).map_err(|e| bad_duration(d, e.to_string()))?
         }

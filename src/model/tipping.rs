@@ -66,6 +66,55 @@ impl TippingModel {
         0.75 / self.half_diag
     }
 
+    /// The tolerance below which `U` counts as zero, rad/s²: rounding of the polygon's vertices
+    /// (ε₆₄ · 10⁶ of the largest acceleration the gain can produce, `3/(4d) · (g + a1 + a2)`;
+    /// 1.6e-14 rad/s² at μ = l/w, 3.5e-7 rad/s² the tolerance, for the canonical block).
+    pub fn zero_tolerance(&self) -> f64 {
+        f64::EPSILON
+            * 1e6
+            * self.accel_gain()
+            * (self.gravity + self.max_accel.x + self.max_accel.y)
+    }
+
+    /// Why the block cannot leave a start at rest, if it cannot: `U(θ, 0) <= 0` within
+    /// [`TippingModel::zero_tolerance`] (an equilibrium, or a state it can only fall back from).
+    /// From lying flat (θ = 0) with `a2 < g`, tipping needs `μ > l/w` and `a1 > (l/w)(g − a2)`:
+    /// the sentence names whichever threshold fails, with the scenario's numbers.
+    pub fn start_blocked(&self, scenario: &Scenario) -> Option<String> {
+        let [theta, theta_dot] = scenario.start.state;
+        if theta_dot != 0.0 {
+            return None;
+        }
+        let tol = self.zero_tolerance();
+        let upper = match self.bounds(theta, 0.0) {
+            Some(b) if b.upper > tol => return None,
+            Some(b) => b.upper,
+            None => return None, // infeasible starts are refused elsewhere
+        };
+        let (l, w) = (scenario.block.length, scenario.block.width);
+        let ratio = l / w;
+        let (mu, g, [a1, a2]) = (self.friction, self.gravity, scenario.palm.max_accel);
+        let size = if upper < -tol {
+            "below zero".to_string()
+        } else {
+            format!("zero within rounding, |U| <= {tol:.1e}")
+        };
+        let at = format!(
+            "at rest at θ = {theta} rad the largest θ̈ is U = {upper:.3e} rad/s² ({size}), so the block cannot begin to tip"
+        );
+        let why = if theta == 0.0 && mu <= ratio * (1.0 + 1e-9) {
+            format!(": tipping from lying flat needs μ > l/w, and μ = {mu} while l/w = {l}/{w} = {ratio:.6}")
+        } else if theta == 0.0 && a2 < g && a1 <= ratio * (g - a2) * (1.0 + 1e-9) {
+            format!(
+                ": tipping from lying flat needs a1 > (l/w)(g − a2), and a1 = {a1} m/s² while (l/w)(g − a2) = {:.6} m/s²",
+                ratio * (g - a2)
+            )
+        } else {
+            String::new()
+        };
+        Some(format!("{at}{why}"))
+    }
+
     /// The body frame at angle θ (rad).
     pub fn frame(&self, theta: f64) -> Frame {
         let (sin, cos) = (theta + self.corner_angle).sin_cos();

@@ -115,9 +115,12 @@ pub fn equal_ranges(
     pad: f64,
 ) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
     let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
-    for p in points {
+    for p in points.filter(|p| p.is_finite()) {
         lo = lo.min(p);
         hi = hi.max(p);
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        (lo, hi) = (DVec2::splat(-1.0), DVec2::splat(1.0)); // nothing finite to show
     }
     let span = (hi - lo).max(DVec2::splat(1e-3)) + DVec2::splat(2.0 * pad);
     let scale = (width / span.x).min(height / span.y);
