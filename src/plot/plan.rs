@@ -195,9 +195,15 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
         what,
     )?;
     super::draw_legend(&mut chart, SeriesLabelPosition::LowerLeft, what)?;
-    if let Some(why) = f.fallback {
-        let mut lines = vec![format!("the curves failed: {why}")];
-        lines.extend(f.no_plan.map(String::from));
+    let mut lines: Vec<String> = f
+        .fallback
+        .map(|why| format!("the curves failed: {why}"))
+        .into_iter()
+        .chain(f.no_plan.map(String::from))
+        .flat_map(|text| wrap(&text, 120))
+        .collect();
+    lines.dedup();
+    {
         for (n, line) in lines.iter().enumerate() {
             root.draw(&Text::new(
                 line.clone(),
@@ -208,4 +214,21 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// `text` cut into lines of at most `width` characters at spaces.
+fn wrap(text: &str, width: usize) -> Vec<String> {
+    let mut lines = vec![String::new()];
+    for word in text.split_whitespace() {
+        let last = lines.last_mut().expect("one line at least");
+        if !last.is_empty() && last.chars().count() + 1 + word.chars().count() > width {
+            lines.push(word.to_string());
+        } else {
+            if !last.is_empty() {
+                last.push(' ');
+            }
+            last.push_str(word);
+        }
+    }
+    lines
 }
