@@ -165,6 +165,21 @@ fn sweep_and_plan_equal_the_cli_files() {
     let file = summary(&d.join("plan"));
     assert_eq!(file["duration_s"], serde_json::json!(p.plan.duration()));
     assert_eq!(untimed(file), untimed(p.summary()));
+
+    run_ok(d, &["animate", "--backend", "cpu", "--quiet", "--fps", "5", "--out", "gif"]);
+    let options = jobs::plan::AnimateOptions {
+        fps: 5,
+        ..Default::default()
+    };
+    let a = jobs::plan::animate(&Scenario::default(), &options, &Backend::Cpu, &Silent).unwrap();
+    let (saved, gif) = a.save(&d.join("lib-gif")).unwrap();
+    assert_eq!(saved.files.len(), 2);
+    assert_eq!(
+        std::fs::read(d.join("gif/plan.gif")).unwrap(),
+        gif.bytes,
+        "the same GIF"
+    );
+    assert_eq!(untimed(summary(&d.join("gif"))), untimed(summary(&d.join("lib-gif"))));
 }
 
 /// Counts updates and cancels after `after` of them.
