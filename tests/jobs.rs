@@ -166,7 +166,19 @@ fn sweep_and_plan_equal_the_cli_files() {
     assert_eq!(file["duration_s"], serde_json::json!(p.plan.duration()));
     assert_eq!(untimed(file), untimed(p.summary()));
 
-    run_ok(d, &["animate", "--backend", "cpu", "--quiet", "--fps", "5", "--out", "gif"]);
+    run_ok(
+        d,
+        &[
+            "animate",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--fps",
+            "5",
+            "--out",
+            "gif",
+        ],
+    );
     let options = jobs::plan::AnimateOptions {
         fps: 5,
         ..Default::default()
@@ -179,7 +191,10 @@ fn sweep_and_plan_equal_the_cli_files() {
         gif.bytes,
         "the same GIF"
     );
-    assert_eq!(untimed(summary(&d.join("gif"))), untimed(summary(&d.join("lib-gif"))));
+    assert_eq!(
+        untimed(summary(&d.join("gif"))),
+        untimed(summary(&d.join("lib-gif")))
+    );
 }
 
 /// Counts updates and cancels after `after` of them.

@@ -76,13 +76,14 @@ fn time_optimal_plan_agrees_with_the_dp_and_passes_the_physics_check_on_random_s
         let Ok(p) = plan::time_optimal(&model, &s) else {
             continue;
         };
-        let v = dp_start_cost(&s, 257);
+        let v = dp_start_cost(&s, 513);
         println!(
-            "plan {:.5} s, DP 257² {v:.5} s ({:+.3}%)",
+            "plan {:.5} s, DP 513² {v:.5} s ({:+.3}%)",
             p.duration(),
             (v / p.duration() - 1.0) * 100.0
         );
-        // Within the grid's error at 257² (the DP is usually above by 0.1–1%; where L > 0 near
+        // Within the grid's error at 513² (at 257² the DP is above by 0.1–2% on slow scenarios, so
+        // a 1.5% bound failed one seed in three; where L > 0 near
         // the goal its interpolation can sit up to ~0.5% below, e.g. 0.4644 vs 0.4669 s, and
         // 0.4664 s at 2049²).
         assert!((v / p.duration() - 1.0).abs() < 0.015);
