@@ -552,7 +552,98 @@ fn failed_error(p: &PlanResult) -> Error {
     ))
 }
 
+/// A table of named columns (plan.csv, palm_family.csv), each a number or a word per row.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Table {
+    /// Column names, in order.
+    pub names: Vec<&'static str>,
+    /// Columns of numbers (SI units), one per name but the last `words` names.
+    pub numbers: Vec<Vec<f64>>,
+    /// Columns of words (for example `mode`: `stick` / `slip`), after the numbers.
+    pub words: Vec<Vec<&'static str>>,
+}
+
+impl Table {
+    /// Rows as text, numbers written as Rust writes f64 (shortest round trip).
+    fn rows(&self) -> impl Iterator<Item = Vec<String>> + '_ {
+        let n = self.numbers.first().map_or(0, Vec::len);
+        (0..n).map(move |k| {
+            self.numbers
+                .iter()
+                .map(|c| c[k].to_string())
+                .chain(self.words.iter().map(|c| c[k].to_string()))
+                .collect()
+        })
+    }
+}
+
+fn write_table(out: &mut Staged, name: &str, table: &Table) -> Result<()> {
+    let header: Vec<String> = table.names.iter().map(|n| n.to_string()).collect();
+    crate::output::write_csv(out, name, &header, table.rows())
+}
+
 impl PlanResult {
+    /// plan.csv: `t, theta, theta_dot, theta_ddot, alpha, beta_min, beta_max` (s, rad, rad/s,
+    /// rad/s², m/s²) and `mode` (`slip` where the sliding member slides, else `stick`).
+    pub fn plan_table(&self) -> Table {
+        let slide_member = self.slide.and_then(|_| self.members.last());
+        let mut numbers = vec![Vec::with_capacity(self.plan.points.len()); 7];
+        let mut mode = Vec::with_capacity(self.plan.points.len());
+        for (k, q) in self.plan.points.iter().enumerate() {
+            let (alpha, lo, hi) = family::nullspace_at(&self.model, q);
+            let row = [q.t, q.theta, q.theta_dot, q.theta_ddot, alpha, lo, hi];
+            for (column, x) in numbers.iter_mut().zip(row) {
+                column.push(x);
+            }
+            let slipping = slide_member
+                .is_some_and(|m| m.knots[k].slip_vel.abs() > physics::PLANNED_SLIP_SPEED);
+            mode.push(if slipping { "slip" } else { "stick" });
+        }
+        Table {
+            names: vec![
+                "t",
+                "theta",
+                "theta_dot",
+                "theta_ddot",
+                "alpha",
+                "beta_min",
+                "beta_max",
+                "mode",
+            ],
+            numbers,
+            words: vec![mode],
+        }
+    }
+
+    /// palm_family.csv: `member, t, palm_x, palm_y, block_x, block_y, theta` (index, s, m, rad),
+    /// every member's knots thinned to at most 4000 rows.
+    pub fn family_table(&self) -> Table {
+        let mut numbers = vec![Vec::new(); 7];
+        for (index, m) in self.members.iter().enumerate() {
+            for k in thinned(m.knots.len(), 4000) {
+                let knot = &m.knots[k];
+                let c = knot.centre(&self.model);
+                let row = [
+                    index as f64,
+                    knot.t,
+                    knot.palm.x,
+                    knot.palm.y,
+                    c.x,
+                    c.y,
+                    knot.theta,
+                ];
+                for (column, x) in numbers.iter_mut().zip(row) {
+                    column.push(x);
+                }
+            }
+        }
+        Table {
+            names: vec!["member", "t", "palm_x", "palm_y", "block_x", "block_y", "theta"],
+            numbers,
+            words: Vec::new(),
+        }
+    }
+
     /// What summary.json holds (the timings of the computation so far).
     pub fn summary(&self) -> Value {
         let timings = with_total(&self.timings, &[]);
@@ -592,48 +683,8 @@ impl PlanResult {
 
         let t = Instant::now();
         let mut out = Staged::new(dir)?;
-        let slide_member = p.slide.and_then(|_| p.members.last());
-        out.write("plan.csv", |w| {
-            use std::io::Write;
-            writeln!(
-                w,
-                "t,theta,theta_dot,theta_ddot,alpha,beta_min,beta_max,mode"
-            )?;
-            for (k, q) in p.plan.points.iter().enumerate() {
-                let (alpha, lo, hi) = family::nullspace_at(&p.model, q);
-                let slipping = slide_member
-                    .is_some_and(|m| m.knots[k].slip_vel.abs() > physics::PLANNED_SLIP_SPEED);
-                writeln!(
-                    w,
-                    "{},{},{},{},{},{},{},{}",
-                    q.t,
-                    q.theta,
-                    q.theta_dot,
-                    q.theta_ddot,
-                    alpha,
-                    lo,
-                    hi,
-                    if slipping { "slip" } else { "stick" }
-                )?;
-            }
-            Ok(())
-        })?;
-        out.write("palm_family.csv", |w| {
-            use std::io::Write;
-            writeln!(w, "member,t,palm_x,palm_y,block_x,block_y,theta")?;
-            for (index, m) in p.members.iter().enumerate() {
-                for k in thinned(m.knots.len(), 4000) {
-                    let knot = &m.knots[k];
-                    let c = knot.centre(&p.model);
-                    writeln!(
-                        w,
-                        "{index},{},{},{},{},{},{}",
-                        knot.t, knot.palm.x, knot.palm.y, c.x, c.y, knot.theta
-                    )?;
-                }
-            }
-            Ok(())
-        })?;
+        write_table(&mut out, "plan.csv", &p.plan_table())?;
+        write_table(&mut out, "palm_family.csv", &p.family_table())?;
         out.write_bytes("plan.png", &plan_png)?;
         out.write_bytes("palm_family.png", &family_png)?;
         let t_write = secs(t);

@@ -1,0 +1,141 @@
+"""Type stubs of phasedp: what Python sees of the Rust engine.
+
+Arrays are numpy, shape (ND, NT): row j is θ̇_j (rad/s), column i is θ_i (rad), as the CLI's
+.npy files. Every ``summary`` is the dict the CLI writes to summary.json for the same inputs.
+Bad input raises ValueError with the CLI's sentence; other failures RuntimeError; Ctrl-C
+(KeyboardInterrupt) stops a long call between passes.
+"""
+
+import os
+import pathlib
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Progress = Callable[[int, int], Any]
+"""Called as progress(done, total) between passes (total: the pass limit) or sweep points."""
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+class Scenario:
+    """Every physical and numerical setting of a run; Scenario() is the canonical one."""
+
+    def __init__(self) -> None: ...
+    @staticmethod
+    def load(path: PathLike) -> "Scenario":
+        """A scenario from a TOML file (the CLI's --config); every key optional."""
+    def with_values(self, values: Mapping[str, Union[float, int, Sequence[float]]]) -> "Scenario":
+        """A validated copy with --set-style overrides, e.g. {"contact.friction": 1.3,
+        "grid.size": [2048, 2048], "palm.max_accel.0": 12}."""
+    def to_dict(self) -> Dict[str, Any]:
+        """Every resolved value, nested as in the TOML file (summary["scenario"])."""
+
+def grid_axes(scenario: Scenario) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """(theta, theta_dot): the coordinates of the nodes, rad and rad/s."""
+
+def optimum(scenario: Scenario) -> Optional[float]:
+    """The exact, grid-free time-optimal duration T* (s) where it is one bang-bang switch."""
+
+class ConeResult:
+    lower: npt.NDArray[np.float32]
+    """L, rad/s², NaN where rolling contact cannot be kept."""
+    upper: npt.NDArray[np.float32]
+    """U, rad/s²."""
+    feasible: npt.NDArray[np.bool_]
+    summary: Dict[str, Any]
+    def save(self, dir: PathLike) -> List[pathlib.Path]:
+        """Writes lower.npy, upper.npy, feasible.npy, cone.png, summary.json."""
+
+def cone(scenario: Scenario, backend: str = "auto", progress: Optional[Progress] = None) -> ConeResult:
+    """The feasible cone [L, U] of θ̈ at every node; backend "auto" | "gpu" | "cpu"."""
+
+class SolveResult:
+    value: npt.NDArray[np.float32]
+    """The cost-to-go V, s; inf where the goal cannot be reached."""
+    policy: npt.NDArray[np.float32]
+    """The chosen θ̈, rad/s²; NaN where there is no control."""
+    start_cost_s: Optional[float]
+    trajectory: Dict[str, npt.NDArray[np.float64]]
+    """The feedback rollout from the start: t, theta, theta_dot, theta_ddot."""
+    summary: Dict[str, Any]
+    def save(self, dir: PathLike) -> List[pathlib.Path]:
+        """Writes cost_to_go.npy, policy.npy, trajectory.csv, cost_to_go.png, summary.json."""
+
+def solve(
+    scenario: Scenario,
+    method: str = "march",
+    backend: str = "auto",
+    extrapolate: bool = False,
+    tolerance: float = 1e-7,
+    max_passes: Optional[int] = None,
+    dt: Optional[float] = None,
+    progress: Optional[Progress] = None,
+) -> SolveResult:
+    """The time-optimal cost-to-go and feedback controller; method "march" | "value-iteration"
+    (dt: value iteration's step, s). extrapolate=True is not implemented yet (ValueError)."""
+
+class ReachResult:
+    time_to_go: npt.NDArray[np.float32]
+    time_to_come: npt.NDArray[np.float32]
+    funnel: npt.NDArray[np.bool_]
+    summary: Dict[str, Any]
+    def save(self, dir: PathLike) -> List[pathlib.Path]:
+        """Writes time_to_go.npy, time_to_come.npy, funnel.npy, reach.png, summary.json."""
+
+def reach(
+    scenario: Scenario,
+    budget: Optional[float] = None,
+    budget_factor: float = 1.25,
+    method: str = "march",
+    backend: str = "auto",
+    extrapolate: bool = False,
+    progress: Optional[Progress] = None,
+) -> ReachResult:
+    """Time-to-go, time-to-come and the funnel within budget seconds (or budget_factor × the
+    grid's optimum)."""
+
+class PlanResult:
+    duration_s: Optional[float]
+    switch: Optional[Tuple[float, float]]
+    trajectory: Dict[str, Any]
+    """plan.csv: t, theta, theta_dot, theta_ddot, alpha, beta_min, beta_max (float64 arrays),
+    mode (list of "stick" / "slip")."""
+    members: List[Dict[str, Any]]
+    """name, passed, check, and the arrays t, palm_x, palm_y, block_x, block_y, theta."""
+    physics_check: Dict[str, Any]
+    summary: Dict[str, Any]
+    def save(self, dir: PathLike) -> List[pathlib.Path]:
+        """Writes plan.csv, palm_family.csv, plan.png, palm_family.png, summary.json."""
+
+def plan(
+    scenario: Scenario,
+    duration: Optional[float] = None,
+    family: int = 5,
+    slide: bool = False,
+    schedule: Optional[Sequence[Tuple[float, float]]] = None,
+    backend: str = "cpu",
+    progress: Optional[Progress] = None,
+) -> PlanResult:
+    """A phase-plane plan (time-optimal, or of duration seconds) and its palm family, each member
+    checked by the independent physics simulation."""
+
+class SweepResult:
+    table: Dict[str, npt.NDArray[Any]]
+    """sweep.csv's columns: point (int64), the keys and numbers (float64, NaN where empty),
+    feasible_from_rest (bool)."""
+    summary: Dict[str, Any]
+    def save(self, dir: PathLike) -> List[pathlib.Path]:
+        """Writes sweep.csv, sweep.png, summary.json."""
+
+def sweep(
+    scenario: Scenario,
+    vary: Mapping[str, Tuple[float, float, int]],
+    shard: Optional[Tuple[int, int]] = None,
+    method: str = "march",
+    backend: str = "auto",
+    progress: Optional[Progress] = None,
+) -> SweepResult:
+    """One or two keys over ranges, {key: (start, stop, count)}, a solve per point."""

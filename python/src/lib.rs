@@ -1,0 +1,639 @@
+//! `phasedp._phasedp`: the Python face of the engine. A thin adapter over `phasedp::jobs`:
+//! arguments converted, every computation run with the GIL released (`Python::detach`), errors
+//! mapped to exceptions (bad input `ValueError` with the CLI's sentence, cancellation
+//! `KeyboardInterrupt`, anything else `RuntimeError`), arrays handed to numpy without a copy
+//! (each `Vec` the engine returns becomes the array's buffer). Nothing is computed here.
+
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods};
+use phasedp::backend::{Backend, BackendChoice};
+use phasedp::dp::{Method, SolveOptions};
+use phasedp::jobs;
+use phasedp::progress::Progress;
+use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// The engine's error as a Python exception.
+fn py_err(e: phasedp::Error) -> PyErr {
+    match e {
+        phasedp::Error::Cancelled => PyKeyboardInterrupt::new_err(e.to_string()),
+        e if e.is_invalid_input() => PyValueError::new_err(e.to_string()),
+        e => PyRuntimeError::new_err(e.to_string()),
+    }
+}
+
+/// A JSON value as the Python object `json.loads` makes of it.
+fn to_python(py: Python<'_>, value: &serde_json::Value) -> PyResult<Py<PyAny>> {
+    let json = py.import("json")?;
+    Ok(json.call_method1("loads", (value.to_string(),))?.unbind())
+}
+
+/// An `(ND, NT)` float32 array from a row-major vector, without a copy.
+fn field<'py, T: numpy::Element>(
+    py: Python<'py>,
+    data: Vec<T>,
+    grid: &phasedp::grid::Grid,
+) -> PyResult<Py<PyAny>> {
+    let array = data.into_pyarray(py);
+    Ok(array.reshape([grid.nd(), grid.nt()])?.into_any().unbind())
+}
+
+/// Progress from the engine: the caller's `progress(done, total)` and Ctrl-C, both checked with
+/// the GIL taken for a moment between passes or points.
+struct PyProgress {
+    callback: Option<Py<PyAny>>,
+    interrupted: AtomicBool,
+    error: std::sync::Mutex<Option<PyErr>>,
+}
+
+impl PyProgress {
+    fn new(callback: Option<Py<PyAny>>) -> Self {
+        PyProgress {
+            callback,
+            interrupted: AtomicBool::new(false),
+            error: std::sync::Mutex::new(None),
+        }
+    }
+
+    /// The callback's own exception, if it raised one (it stops the job, then is re-raised).
+    fn take_error(&self) -> Option<PyErr> {
+        self.error.lock().ok().and_then(|mut e| e.take())
+    }
+}
+
+impl Progress for PyProgress {
+    fn update(&self, _what: &str, done: u64, total: u64, _detail: &str) {
+        Python::attach(|py| {
+            if let Some(callback) = &self.callback {
+                if let Err(e) = callback.call1(py, (done, total)) {
+                    if let Ok(mut slot) = self.error.lock() {
+                        slot.get_or_insert(e);
+                    }
+                    self.interrupted.store(true, Ordering::SeqCst);
+                }
+            }
+        });
+    }
+
+    fn cancelled(&self) -> bool {
+        if self.interrupted.load(Ordering::SeqCst) {
+            return true;
+        }
+        let stop = Python::attach(|py| py.check_signals().is_err());
+        if stop {
+            self.interrupted.store(true, Ordering::SeqCst);
+        }
+        stop
+    }
+}
+
+/// Runs `job` without the GIL and maps its error (a progress callback's own exception first).
+fn run<T: Send>(
+    py: Python<'_>,
+    progress: Option<Py<PyAny>>,
+    job: impl FnOnce(&PyProgress) -> phasedp::Result<T> + Send,
+) -> PyResult<T> {
+    let watcher = PyProgress::new(progress);
+    let out = py.detach(|| job(&watcher));
+    if let Some(e) = watcher.take_error() {
+        return Err(e);
+    }
+    out.map_err(py_err)
+}
+
+fn backend(choice: &str) -> phasedp::Result<Backend> {
+    Backend::open(choice.parse::<BackendChoice>()?)
+}
+
+/// A Python scalar or list as the TOML value `--set` would read.
+fn toml_value(key: &str, value: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
+    let wrong = || {
+        py_err(phasedp::Error::invalid(
+            key,
+            value.repr().map(|r| r.to_string()).unwrap_or_default(),
+            "the value must be a number or a list of numbers, e.g. 1.3 or [2048, 2048]",
+        ))
+    };
+    if value.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(wrong());
+    }
+    if let Ok(i) = value.extract::<i64>() {
+        return Ok(toml::Value::Integer(i));
+    }
+    if let Ok(x) = value.extract::<f64>() {
+        return Ok(toml::Value::Float(x));
+    }
+    if value.is_instance_of::<pyo3::types::PyString>() {
+        return Err(wrong());
+    }
+    if let Ok(items) = value.try_iter() {
+        let items: PyResult<Vec<toml::Value>> =
+            items.map(|item| toml_value(key, &item?)).collect();
+        return Ok(toml::Value::Array(items.map_err(|_| wrong())?));
+    }
+    Err(wrong())
+}
+
+/// A scenario: every physical and numerical setting of a run (the canonical one by default).
+#[pyclass(module = "phasedp", frozen)]
+#[derive(Clone)]
+struct Scenario {
+    inner: phasedp::scenario::Scenario,
+}
+
+#[pymethods]
+impl Scenario {
+    /// The canonical scenario.
+    #[new]
+    fn new() -> Self {
+        Scenario {
+            inner: phasedp::scenario::Scenario::default(),
+        }
+    }
+
+    /// A scenario from a TOML file (the CLI's `--config`).
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        let inner = phasedp::scenario::Scenario::load(Some(&path), &[]).map_err(py_err)?;
+        Ok(Scenario { inner })
+    }
+
+    /// A copy with `--set`-style overrides, e.g. `{"contact.friction": 1.3, "grid.size": [2048,
+    /// 2048]}`, validated.
+    fn with_values(&self, values: &Bound<'_, PyDict>) -> PyResult<Self> {
+        let mut inner = self.inner.clone();
+        for (key, value) in values.iter() {
+            let key: String = key.extract()?;
+            let value = toml_value(&key, &value)?;
+            inner.set(&key, &value).map_err(py_err)?;
+        }
+        inner.validate().map_err(py_err)?;
+        Ok(Scenario { inner })
+    }
+
+    /// Every resolved value, nested as in the TOML file and summary["scenario"].
+    fn to_dict(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        to_python(py, &serde_json::json!(self.inner))
+    }
+
+    fn __repr__(&self) -> String {
+        format!("phasedp.Scenario({})", serde_json::json!(self.inner))
+    }
+
+    fn __eq__(&self, other: &Scenario) -> bool {
+        self.inner == other.inner
+    }
+}
+
+/// `(theta, theta_dot)`: the float64 coordinates of the grid's nodes (columns, rows).
+#[pyfunction]
+fn grid_axes(py: Python<'_>, scenario: &Scenario) -> PyResult<(Py<PyAny>, Py<PyAny>)> {
+    scenario.inner.validate().map_err(py_err)?;
+    let g = phasedp::grid::Grid::new(&scenario.inner);
+    let theta: Vec<f64> = (0..g.nt()).map(|i| g.theta.coord(i)).collect();
+    let theta_dot: Vec<f64> = (0..g.nd()).map(|j| g.theta_dot.coord(j)).collect();
+    Ok((
+        theta.into_pyarray(py).into_any().unbind(),
+        theta_dot.into_pyarray(py).into_any().unbind(),
+    ))
+}
+
+/// The exact (grid-free) time-optimal duration T*, s, where the optimum is one switch of
+/// bang-bang control; None otherwise.
+#[pyfunction]
+fn optimum(scenario: &Scenario) -> Option<f64> {
+    phasedp::bang_bang::optimum(&scenario.inner).map(|b| b.time)
+}
+
+/// The feasible cone at every node.
+#[pyclass(module = "phasedp", frozen)]
+struct ConeResult {
+    inner: jobs::cone::ConeResult,
+    /// L, rad/s², float32 (ND, NT), NaN where infeasible.
+    #[pyo3(get)]
+    lower: Py<PyAny>,
+    /// U, rad/s², float32 (ND, NT).
+    #[pyo3(get)]
+    upper: Py<PyAny>,
+    /// Whether rolling contact can be kept, bool (ND, NT).
+    #[pyo3(get)]
+    feasible: Py<PyAny>,
+    /// summary.json for the same inputs.
+    #[pyo3(get)]
+    summary: Py<PyAny>,
+}
+
+#[pymethods]
+impl ConeResult {
+    /// Writes lower.npy, upper.npy, feasible.npy, cone.png and summary.json into `dir`.
+    fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
+        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
+    }
+}
+
+/// `[L, U]` and feasibility at every node of the scenario's grid.
+#[pyfunction]
+#[pyo3(signature = (scenario, backend = "auto", progress = None))]
+fn cone(
+    py: Python<'_>,
+    scenario: &Scenario,
+    backend: &str,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<ConeResult> {
+    let choice = backend.to_string();
+    let inner = run(py, progress, |p| {
+        jobs::cone::cone(&scenario.inner, &self::backend(&choice)?, p)
+    })?;
+    let grid = *inner.grid();
+    let f = &inner.field;
+    let feasible: Vec<bool> = f.feasible.iter().map(|&x| x != 0).collect();
+    Ok(ConeResult {
+        lower: field(py, f.lower.clone(), &grid)?,
+        upper: field(py, f.upper.clone(), &grid)?,
+        feasible: field(py, feasible, &grid)?,
+        summary: to_python(py, &inner.summary())?,
+        inner,
+    })
+}
+
+/// A trajectory as a dict of equal-length float64 arrays.
+fn trajectory(py: Python<'_>, columns: &[(&str, Vec<f64>)]) -> PyResult<Py<PyAny>> {
+    let dict = PyDict::new(py);
+    for (name, column) in columns {
+        dict.set_item(*name, column.clone().into_pyarray(py))?;
+    }
+    Ok(dict.into_any().unbind())
+}
+
+fn rollout_columns(rollout: &phasedp::rollout::Rollout) -> Vec<(&'static str, Vec<f64>)> {
+    let s = &rollout.samples;
+    vec![
+        ("t", s.iter().map(|p| p.t).collect()),
+        ("theta", s.iter().map(|p| p.theta).collect()),
+        ("theta_dot", s.iter().map(|p| p.theta_dot).collect()),
+        ("theta_ddot", s.iter().map(|p| p.theta_ddot).collect()),
+    ]
+}
+
+fn solve_options(
+    method: &str,
+    tolerance: f64,
+    max_passes: Option<u32>,
+    dt: Option<f64>,
+) -> phasedp::Result<SolveOptions> {
+    let method: Method = method.parse()?;
+    let defaults = SolveOptions::for_method(method);
+    Ok(SolveOptions {
+        method,
+        tolerance: tolerance as f32,
+        max_passes: max_passes.unwrap_or(defaults.max_passes),
+        dt: dt.map(|d| d as f32),
+        threads: None,
+    })
+}
+
+fn no_extrapolation(extrapolate: bool) -> PyResult<()> {
+    if extrapolate {
+        return Err(PyValueError::new_err(
+            "option `extrapolate` = True is not allowed: Richardson extrapolation is not implemented yet (only extrapolate=False)",
+        ));
+    }
+    Ok(())
+}
+
+/// A solved cost-to-go.
+#[pyclass(module = "phasedp", frozen)]
+struct SolveResult {
+    inner: jobs::solve::SolveResult,
+    /// The cost-to-go V, s, float32 (ND, NT), inf where the goal cannot be reached.
+    #[pyo3(get)]
+    value: Py<PyAny>,
+    /// The chosen θ̈, rad/s², float32 (ND, NT), NaN where there is no control.
+    #[pyo3(get)]
+    policy: Py<PyAny>,
+    /// V at the start, s, or None where the goal cannot be reached.
+    #[pyo3(get)]
+    start_cost_s: Option<f64>,
+    /// The feedback rollout from the start: t, theta, theta_dot, theta_ddot.
+    #[pyo3(get)]
+    trajectory: Py<PyAny>,
+    /// summary.json for the same inputs.
+    #[pyo3(get)]
+    summary: Py<PyAny>,
+}
+
+#[pymethods]
+impl SolveResult {
+    /// Writes cost_to_go.npy, policy.npy, trajectory.csv, cost_to_go.png and summary.json.
+    fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
+        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
+    }
+}
+
+/// The time-optimal cost-to-go and feedback controller, and the rollout from the start.
+#[pyfunction]
+#[pyo3(signature = (scenario, method = "march", backend = "auto", extrapolate = false, tolerance = 1e-7, max_passes = None, dt = None, progress = None))]
+#[allow(clippy::too_many_arguments)]
+fn solve(
+    py: Python<'_>,
+    scenario: &Scenario,
+    method: &str,
+    backend: &str,
+    extrapolate: bool,
+    tolerance: f64,
+    max_passes: Option<u32>,
+    dt: Option<f64>,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<SolveResult> {
+    no_extrapolation(extrapolate)?;
+    let options = solve_options(method, tolerance, max_passes, dt).map_err(py_err)?;
+    let choice = backend.to_string();
+    let inner = run(py, progress, |p| {
+        jobs::solve::solve(&scenario.inner, &options, &self::backend(&choice)?, p)
+    })?;
+    let grid = *inner.grid();
+    Ok(SolveResult {
+        value: field(py, inner.value(), &grid)?,
+        policy: field(py, inner.policy(), &grid)?,
+        start_cost_s: inner.start_cost_s,
+        trajectory: trajectory(py, &rollout_columns(&inner.rollout))?,
+        summary: to_python(py, &inner.summary())?,
+        inner,
+    })
+}
+
+/// Time-to-go, time-to-come and the funnel.
+#[pyclass(module = "phasedp", frozen)]
+struct ReachResult {
+    inner: jobs::reach::ReachResult,
+    /// Least time to the goal, s, float32 (ND, NT), inf where unreachable.
+    #[pyo3(get)]
+    time_to_go: Py<PyAny>,
+    /// Least time from the start, s, float32 (ND, NT), inf where unreachable.
+    #[pyo3(get)]
+    time_to_come: Py<PyAny>,
+    /// States on some start-to-goal trajectory within the budget, bool (ND, NT).
+    #[pyo3(get)]
+    funnel: Py<PyAny>,
+    /// summary.json for the same inputs.
+    #[pyo3(get)]
+    summary: Py<PyAny>,
+}
+
+#[pymethods]
+impl ReachResult {
+    /// Writes time_to_go.npy, time_to_come.npy, funnel.npy, reach.png and summary.json.
+    fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
+        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
+    }
+}
+
+/// Time-to-go, time-to-come and the funnel within `budget` seconds (or `budget_factor` times
+/// the grid's optimum).
+#[pyfunction]
+#[pyo3(signature = (scenario, budget = None, budget_factor = 1.25, method = "march", backend = "auto", extrapolate = false, progress = None))]
+#[allow(clippy::too_many_arguments)]
+fn reach(
+    py: Python<'_>,
+    scenario: &Scenario,
+    budget: Option<f64>,
+    budget_factor: f64,
+    method: &str,
+    backend: &str,
+    extrapolate: bool,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<ReachResult> {
+    no_extrapolation(extrapolate)?;
+    let options = solve_options(method, 1e-7, None, None).map_err(py_err)?;
+    let budget = match budget {
+        Some(b) => jobs::reach::Budget::Seconds(b),
+        None => jobs::reach::Budget::Factor(budget_factor),
+    };
+    let choice = backend.to_string();
+    let inner = run(py, progress, |p| {
+        jobs::reach::reach(&scenario.inner, &options, budget, &self::backend(&choice)?, p)
+    })?;
+    let grid = *inner.grid();
+    let funnel: Vec<bool> = inner.funnel().into_iter().map(|f| f != 0).collect();
+    Ok(ReachResult {
+        time_to_go: field(py, inner.time_to_go(), &grid)?,
+        time_to_come: field(py, inner.time_to_come(), &grid)?,
+        funnel: field(py, funnel, &grid)?,
+        summary: to_python(py, &inner.summary())?,
+        inner,
+    })
+}
+
+/// A plan, its family of palm motions and the physics check of each.
+#[pyclass(module = "phasedp", frozen)]
+struct PlanResult {
+    inner: jobs::plan::PlanResult,
+    /// The plan's duration, s, or None where there is no plan.
+    #[pyo3(get)]
+    duration_s: Option<f64>,
+    /// The switch `(theta, theta_dot)`, or None.
+    #[pyo3(get)]
+    switch: Option<(f64, f64)>,
+    /// plan.csv as a dict of arrays: t, theta, theta_dot, theta_ddot, alpha, beta_min, beta_max
+    /// (float64) and mode (str).
+    #[pyo3(get)]
+    trajectory: Py<PyAny>,
+    /// One dict per member: name, passed, check (the physics check's numbers), and the arrays t,
+    /// palm_x, palm_y, block_x, block_y, theta of palm_family.csv.
+    #[pyo3(get)]
+    members: Py<PyAny>,
+    /// summary["physics_check"].
+    #[pyo3(get)]
+    physics_check: Py<PyAny>,
+    /// summary.json for the same inputs.
+    #[pyo3(get)]
+    summary: Py<PyAny>,
+}
+
+#[pymethods]
+impl PlanResult {
+    /// Writes plan.csv, palm_family.csv, plan.png, palm_family.png and summary.json.
+    fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
+        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
+    }
+}
+
+/// A phase-plane plan (time-optimal, or of `duration` seconds), `family` palm motions, a β
+/// `schedule` of `(t, fraction)` rows, sliding with `slide`; every member checked by the
+/// independent physics simulation.
+#[pyfunction]
+#[pyo3(signature = (scenario, duration = None, family = 5, slide = false, schedule = None, backend = "cpu", progress = None))]
+#[allow(clippy::too_many_arguments)]
+fn plan(
+    py: Python<'_>,
+    scenario: &Scenario,
+    duration: Option<f64>,
+    family: usize,
+    slide: bool,
+    schedule: Option<Vec<(f64, f64)>>,
+    backend: &str,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<PlanResult> {
+    let options = jobs::plan::PlanOptions {
+        duration,
+        family,
+        schedule,
+        slide,
+    };
+    let choice = backend.to_string();
+    let inner = run(py, progress, |p| {
+        jobs::plan::plan(&scenario.inner, &options, &self::backend(&choice)?, p)
+    })?;
+    let summary = inner.summary();
+    let table = inner.plan_table();
+    let traj = PyDict::new(py);
+    for (name, column) in table.names.iter().zip(&table.numbers) {
+        traj.set_item(*name, column.clone().into_pyarray(py))?;
+    }
+    for (name, column) in table.names[table.numbers.len()..].iter().zip(&table.words) {
+        traj.set_item(*name, PyList::new(py, column)?)?;
+    }
+    let family_table = inner.family_table();
+    let members = PyList::empty(py);
+    let checks = summary["physics_check"]["per_member"].as_array().cloned();
+    for (index, m) in inner.members.iter().enumerate() {
+        let rows: Vec<usize> = (0..family_table.numbers[0].len())
+            .filter(|&k| family_table.numbers[0][k] == index as f64)
+            .collect();
+        let member = PyDict::new(py);
+        member.set_item("name", &m.name)?;
+        member.set_item("passed", inner.checks.get(index).map(|c| c.passed))?;
+        let check = checks.as_ref().and_then(|c| c.get(index)).cloned();
+        member.set_item("check", to_python(py, &check.unwrap_or_default())?)?;
+        for (name, column) in family_table.names.iter().zip(&family_table.numbers).skip(1) {
+            let values: Vec<f64> = rows.iter().map(|&k| column[k]).collect();
+            member.set_item(*name, PyArray1::from_vec(py, values))?;
+        }
+        members.append(member)?;
+    }
+    Ok(PlanResult {
+        duration_s: summary["duration_s"].as_f64(),
+        switch: inner.plan.switch.map(|[a, b]| (a, b)),
+        trajectory: traj.into_any().unbind(),
+        members: members.into_any().unbind(),
+        physics_check: to_python(py, &summary["physics_check"])?,
+        summary: to_python(py, &summary)?,
+        inner,
+    })
+}
+
+/// A sweep's table.
+#[pyclass(module = "phasedp", frozen)]
+struct SweepResult {
+    inner: jobs::sweep::SweepResult,
+    /// sweep.csv as a dict of numpy columns: point (int64), the swept keys and the numbers
+    /// (float64, NaN where empty), feasible_from_rest (bool).
+    #[pyo3(get)]
+    table: Py<PyAny>,
+    /// summary.json for the same inputs.
+    #[pyo3(get)]
+    summary: Py<PyAny>,
+}
+
+#[pymethods]
+impl SweepResult {
+    /// Writes sweep.csv, sweep.png and summary.json.
+    fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
+        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
+    }
+}
+
+/// A sweep of one or two keys: `vary={key: (start, stop, count)}`, a solve per point.
+#[pyfunction]
+#[pyo3(signature = (scenario, vary, shard = None, method = "march", backend = "auto", progress = None))]
+fn sweep(
+    py: Python<'_>,
+    scenario: &Scenario,
+    vary: &Bound<'_, PyDict>,
+    shard: Option<(usize, usize)>,
+    method: &str,
+    backend: &str,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<SweepResult> {
+    let mut varies = Vec::new();
+    for (key, range) in vary.iter() {
+        let key: String = key.extract()?;
+        let (start, stop, count): (f64, f64, usize) = range.extract().map_err(|_| {
+            py_err(phasedp::Error::option(
+                "vary",
+                &key,
+                "each key takes a (start, stop, count) tuple",
+            ))
+        })?;
+        let v = phasedp::sweep::Vary {
+            key,
+            start,
+            stop,
+            count,
+        };
+        v.check().map_err(py_err)?;
+        varies.push(v);
+    }
+    let shard = match shard {
+        Some((index, count)) => Some(
+            phasedp::sweep::Shard::parse(&format!("{index}/{count}")).map_err(py_err)?,
+        ),
+        None => None,
+    };
+    let options = jobs::sweep::SweepOptions {
+        vary: varies,
+        shard,
+        solve: solve_options(method, 1e-7, None, None).map_err(py_err)?,
+    };
+    let choice = backend.to_string();
+    let inner = run(py, progress, |p| {
+        jobs::sweep::sweep(&scenario.inner, &options, &self::backend(&choice)?, p)
+    })?;
+    let table = PyDict::new(py);
+    let header = phasedp::sweep::header(&inner.keys());
+    let records: Vec<Vec<String>> = inner.points.iter().map(phasedp::sweep::record).collect();
+    for (c, name) in header.iter().enumerate() {
+        let text = records.iter().map(|r| r[c].as_str());
+        match name.as_str() {
+            "point" => {
+                let column: Vec<i64> = inner.points.iter().map(|p| p.index as i64).collect();
+                table.set_item(name, column.into_pyarray(py))?;
+            }
+            "feasible_from_rest" => {
+                let column: Vec<bool> = inner.points.iter().map(|p| p.feasible_from_rest).collect();
+                table.set_item(name, column.into_pyarray(py))?;
+            }
+            _ => {
+                let column: Vec<f64> = text.map(|t| t.parse().unwrap_or(f64::NAN)).collect();
+                table.set_item(name, column.into_pyarray(py))?;
+            }
+        }
+    }
+    Ok(SweepResult {
+        table: table.into_any().unbind(),
+        summary: to_python(py, &inner.summary())?,
+        inner,
+    })
+}
+
+/// The engine of `phasedp` for Python.
+#[pymodule]
+fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<Scenario>()?;
+    m.add_class::<ConeResult>()?;
+    m.add_class::<SolveResult>()?;
+    m.add_class::<ReachResult>()?;
+    m.add_class::<PlanResult>()?;
+    m.add_class::<SweepResult>()?;
+    m.add_function(wrap_pyfunction!(grid_axes, m)?)?;
+    m.add_function(wrap_pyfunction!(optimum, m)?)?;
+    m.add_function(wrap_pyfunction!(cone, m)?)?;
+    m.add_function(wrap_pyfunction!(solve, m)?)?;
+    m.add_function(wrap_pyfunction!(reach, m)?)?;
+    m.add_function(wrap_pyfunction!(plan, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep, m)?)?;
+    Ok(())
+}

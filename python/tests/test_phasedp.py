@@ -1,0 +1,319 @@
+"""phasedp from Python: the same arrays and summaries as the CLI, independent truths, bad input,
+the GIL released, Ctrl-C. Run with `pytest python/tests` after `pip install ./python`."""
+
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import phasedp
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def cli_binary():
+    """The CLI to compare with: $PHASEDP_BIN, else the release build of the repository."""
+    path = Path(os.environ.get("PHASEDP_BIN", REPO / "target" / "release" / "phasedp"))
+    if not path.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"the CLI binary {path} is missing (cargo build --release first)")
+        pytest.skip(f"the CLI binary {path} is missing")
+    return path
+
+
+def run_cli(tmp_path, *args):
+    out = subprocess.run(
+        [str(cli_binary()), *args, "--quiet"], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    return out
+
+
+def summary(path):
+    return json.loads((path / "summary.json").read_text())
+
+
+def untimed(s):
+    s = json.loads(json.dumps(s))
+    s.pop("timings_s", None)
+    return s
+
+
+def small():
+    return phasedp.Scenario().with_values({"grid.size": [65, 73]})
+
+
+def assert_same(a, b):
+    assert a.shape == b.shape and a.dtype == b.dtype, (a.shape, a.dtype, b.shape, b.dtype)
+    assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+
+
+def test_every_entry_point_equals_the_cli_files(tmp_path):
+    grid = ["--grid", "65x73", "--backend", "cpu"]
+    sc = small()
+
+    run_cli(tmp_path, "cone", *grid, "--out", "cone")
+    c = phasedp.cone(sc, backend="cpu")
+    assert_same(c.lower, np.load(tmp_path / "cone/lower.npy"))
+    assert_same(c.upper, np.load(tmp_path / "cone/upper.npy"))
+    assert_same(c.feasible, np.load(tmp_path / "cone/feasible.npy").astype(bool))
+    assert untimed(c.summary) == untimed(summary(tmp_path / "cone"))
+
+    run_cli(tmp_path, "solve", *grid, "--out", "solve")
+    s = phasedp.solve(sc, backend="cpu")
+    assert_same(s.value, np.load(tmp_path / "solve/cost_to_go.npy"))
+    assert_same(s.policy, np.load(tmp_path / "solve/policy.npy"))
+    assert untimed(s.summary) == untimed(summary(tmp_path / "solve"))
+    traj = np.genfromtxt(tmp_path / "solve/trajectory.csv", delimiter=",", names=True)
+    for name in ["t", "theta", "theta_dot", "theta_ddot"]:
+        assert np.array_equal(s.trajectory[name], traj[name], equal_nan=True), name
+    s.save(tmp_path / "py-solve")
+    for f in ["cost_to_go.npy", "policy.npy", "trajectory.csv"]:
+        assert (tmp_path / "py-solve" / f).read_bytes() == (tmp_path / "solve" / f).read_bytes()
+
+    run_cli(tmp_path, "reach", *grid, "--out", "reach")
+    r = phasedp.reach(sc, backend="cpu")
+    assert_same(r.time_to_go, np.load(tmp_path / "reach/time_to_go.npy"))
+    assert_same(r.time_to_come, np.load(tmp_path / "reach/time_to_come.npy"))
+    assert_same(r.funnel, np.load(tmp_path / "reach/funnel.npy").astype(bool))
+    assert untimed(r.summary) == untimed(summary(tmp_path / "reach"))
+
+    run_cli(tmp_path, "plan", "--backend", "cpu", "--out", "plan")
+    p = phasedp.plan(phasedp.Scenario())
+    assert untimed(p.summary) == untimed(summary(tmp_path / "plan"))
+    table = np.genfromtxt(tmp_path / "plan/plan.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    assert np.array_equal(p.trajectory["theta"], table["theta"])
+    assert p.trajectory["mode"] == list(table["mode"])
+    family = np.genfromtxt(tmp_path / "plan/palm_family.csv", delimiter=",", names=True)
+    first = family[family["member"] == 0]
+    assert np.array_equal(p.members[0]["palm_x"], first["palm_x"])
+
+    run_cli(tmp_path, "sweep", "--vary", "contact.friction=1.3:1.7:3", *grid, "--out", "sweep")
+    w = phasedp.sweep(sc, vary={"contact.friction": (1.3, 1.7, 3)}, backend="cpu")
+    with open(tmp_path / "sweep/sweep.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert list(w.table) == list(rows[0])
+    for name in rows[0]:
+        if name != "wall_s":
+            column = np.array([float(r[name]) if r[name] else np.nan for r in rows])
+            assert np.array_equal(np.asarray(w.table[name], dtype=float), column, equal_nan=True), name
+    assert untimed(w.summary) == untimed(summary(tmp_path / "sweep"))
+
+
+def test_start_cost_approaches_the_exact_optimum_and_the_plan_equals_it():
+    exact = phasedp.optimum(phasedp.Scenario())
+    errors = []
+    for n in [129, 257, 513]:
+        s = phasedp.solve(phasedp.Scenario().with_values({"grid.size": [n, n]}), backend="cpu")
+        errors.append(s.start_cost_s / exact - 1)
+    assert all(e > 0 for e in errors), errors
+    assert errors[0] > errors[1] > errors[2], errors
+    assert errors[2] < 0.01, errors
+    p = phasedp.plan(phasedp.Scenario())
+    assert abs(p.duration_s / exact - 1) < 1e-6
+
+
+def test_time_to_come_is_zero_at_the_start():
+    sc = small()
+    r = phasedp.reach(sc, backend="cpu")
+    theta, theta_dot = phasedp.grid_axes(sc)
+    j = int(np.argmin(abs(theta_dot - 0.0)))
+    assert r.time_to_come[j, 0] == 0.0
+    assert r.time_to_go[j, 0] > 0.2
+
+
+def cone_bounds(s, theta, theta_dot):
+    """[L, U] from docs/model.md sections 3-4, by enumerating the polygon's candidate vertices:
+    an independent numpy implementation (no code of the engine)."""
+    l, w = s["block"]["length"], s["block"]["width"]
+    mu, g = s["contact"]["friction"], s["world"]["gravity"]
+    a1, a2 = s["palm"]["max_accel"]
+    d = 0.5 * math.hypot(l, w)
+    beta = math.atan2(w, l)
+    r = d * np.array([math.cos(theta + beta), math.sin(theta + beta)])
+    n = d * np.array([-math.sin(theta + beta), math.cos(theta + beta)])
+    k = 3.0 / (4.0 * d * d)
+    m = np.eye(2) - k * np.outer(n, n)  # f/m = M s
+    h = [m.T @ np.array([-1.0, mu]), m.T @ np.array([1.0, mu])]  # h·s >= 0
+    c0 = -theta_dot**2 * r + np.array([0.0, g])
+    lo, hi = c0 - [a1, a2], c0 + [a1, a2]
+    candidates = [np.array([x, y]) for x in (lo[0], hi[0]) for y in (lo[1], hi[1])]
+    candidates.append(np.zeros(2))
+    for hv in h:
+        for axis in (0, 1):
+            for value in (lo[axis], hi[axis]):
+                other = 1 - axis
+                if abs(hv[other]) > 1e-15:
+                    p = np.zeros(2)
+                    p[axis] = value
+                    p[other] = -hv[axis] * value / hv[other]
+                    candidates.append(p)
+    tol = 1e-9 * (1 + np.abs(c0).sum() + a1 + a2)
+    inside = [
+        p
+        for p in candidates
+        if lo[0] - tol <= p[0] <= hi[0] + tol
+        and lo[1] - tol <= p[1] <= hi[1] + tol
+        and all(hv @ p >= -tol for hv in h)
+    ]
+    if not inside:
+        return None
+    acc = [-k * (n @ p) for p in inside]
+    return min(acc), max(acc)
+
+
+def test_array_orientation_matches_grid_axes_and_the_closed_form():
+    sc = phasedp.Scenario().with_values({"grid.size": [41, 57]})
+    c = phasedp.cone(sc, backend="cpu")
+    theta, theta_dot = phasedp.grid_axes(sc)
+    assert c.lower.shape == (57, 41) and theta.shape == (41,) and theta_dot.shape == (57,)
+    assert theta[0] == 0.0 and abs(theta[-1] - math.pi / 2) < 1e-12
+    assert theta_dot[0] == -20.0 and theta_dot[-1] == 20.0
+    s = sc.to_dict()
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(60):
+        i, j = int(rng.integers(41)), int(rng.integers(57))
+        want = cone_bounds(s, theta[i], theta_dot[j])
+        assert c.feasible[j, i] == (want is not None), (i, j)
+        if want is not None:
+            scale = 1e-4 * (1 + abs(want[0]) + abs(want[1]))
+            assert abs(c.lower[j, i] - want[0]) < scale and abs(c.upper[j, i] - want[1]) < scale
+            checked += 1
+    assert checked > 20
+    # The value is not symmetric in θ̇: its row j is θ̇_j (braking into the goal from above).
+    v = phasedp.solve(sc, backend="cpu").value
+    jg = int(np.argmin(abs(theta_dot - 0.5)))
+    assert v[jg, -1] == 0.0  # (θ = π/2, θ̇ = 0.5) is in the goal set
+    assert v[int(np.argmin(abs(theta_dot + 0.5))), -1] > 0.0
+
+
+@pytest.mark.parametrize(
+    "values, key",
+    [
+        ({"contact.frction": 1.3}, "contact.frction"),
+        ({"contact.friction": "abc"}, "contact.friction"),
+        ({"contact.friction": True}, "contact.friction"),
+        ({"contact.friction": float("nan")}, "contact.friction"),
+        ({"grid.size": [1024]}, "grid.size"),
+        ({"grid.size": [1048576, 1048576]}, "1048576"),
+        ({"dp.controls": 1}, "dp.controls"),
+    ],
+)
+def test_bad_input_raises_value_error_naming_it(values, key):
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")) as e:
+        sc = phasedp.Scenario().with_values(values)
+        phasedp.solve(sc, backend="cpu")
+    assert "\n" not in str(e.value)
+    # The interpreter survives and a later call works.
+    assert phasedp.solve(small(), backend="cpu").start_cost_s > 0.2
+
+
+def test_bad_options_raise_value_error():
+    for call, name in [
+        (lambda: phasedp.solve(small(), method="newton"), "newton"),
+        (lambda: phasedp.solve(small(), backend="tpu"), "tpu"),
+        (lambda: phasedp.solve(small(), dt=0.01), "--dt"),
+        (lambda: phasedp.reach(small(), budget=-1.0, backend="cpu"), "--budget"),
+        (lambda: phasedp.plan(phasedp.Scenario(), duration=1e9), "--duration"),
+        (lambda: phasedp.sweep(small(), vary={"contact.friction": (1, 2, 10**10)}), "COUNT"),
+        (lambda: phasedp.Scenario.load("/nonexistent.toml"), "nonexistent"),
+    ]:
+        with pytest.raises(ValueError, match=name):
+            call()
+
+
+def test_progress_is_called_and_its_exception_stops_the_solve():
+    calls = []
+    phasedp.solve(small(), backend="cpu", method="value-iteration", progress=lambda d, t: calls.append((d, t)))
+    assert calls and calls[-1][0] >= 2 and all(t == 100000 for _, t in calls)
+
+    def stop(done, total):
+        raise RuntimeError("stop here")
+
+    with pytest.raises(RuntimeError, match="stop here"):
+        phasedp.solve(small(), backend="cpu", method="value-iteration", progress=stop)
+
+
+def test_the_gil_is_released_during_a_solve():
+    sc = phasedp.Scenario().with_values({"grid.size": [513, 513]})
+    phasedp.solve(sc, backend="cpu")  # warm
+    t = time.perf_counter()
+    phasedp.solve(sc, backend="cpu")
+    phasedp.solve(sc, backend="cpu")
+    sequential = time.perf_counter() - t
+
+    spans = []
+
+    def one():
+        a = time.perf_counter()
+        phasedp.solve(sc, backend="cpu")
+        spans.append((a, time.perf_counter()))
+
+    threads = [threading.Thread(target=one) for _ in range(2)]
+    t = time.perf_counter()
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    parallel = time.perf_counter() - t
+    print(f"two solves at 513²: one after the other {sequential:.3f} s, two threads {parallel:.3f} s")
+    (a0, e0), (a1, e1) = spans
+    assert max(a0, a1) < min(e0, e1), "the two solves did not overlap"
+
+    # A pure-Python thread keeps running while a solve runs.
+    ticks = []
+    done = threading.Event()
+
+    def ticker():
+        while not done.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    th = threading.Thread(target=ticker)
+    th.start()
+    a = time.perf_counter()
+    phasedp.solve(sc, backend="cpu")
+    e = time.perf_counter()
+    done.set()
+    th.join()
+    inside = [x for x in ticks if a < x < e]
+    # Held, the ticker would not run at all; released, it ticks about once a millisecond.
+    assert len(inside) >= 20, (len(inside), e - a)
+
+
+def test_ctrl_c_interrupts_a_long_solve(tmp_path):
+    code = (
+        "import phasedp\n"
+        "sc = phasedp.Scenario().with_values({'grid.size': [1025, 1025]})\n"
+        "print('start', flush=True)\n"
+        "phasedp.solve(sc, method='value-iteration', backend='cpu', max_passes=100000, tolerance=1e-30)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "start"
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        pytest.fail("Ctrl-C did not stop the solve")
+    assert proc.returncode != 0
+    assert "KeyboardInterrupt" in err, err
+
+
+def test_scenario_round_trips(tmp_path):
+    sc = phasedp.Scenario().with_values({"contact.friction": 1.3, "palm.max_accel.0": 12})
+    d = sc.to_dict()
+    assert d["contact"]["friction"] == 1.3 and d["palm"]["max_accel"] == [12.0, 5.0]
+    (tmp_path / "s.toml").write_text("[contact]\nfriction = 1.3\n[palm]\nmax_accel = [12.0, 5.0]\n")
+    assert phasedp.Scenario.load(tmp_path / "s.toml") == sc
