@@ -100,7 +100,7 @@ impl TippingModel {
             format!("zero within rounding, |U| <= {tol:.1e}")
         };
         let at = format!(
-            "at rest at θ = {theta} rad the largest θ̈ is U = {upper:.3e} rad/s² ({size}), so the block cannot begin to tip"
+            "the goal cannot be reached from the start: at rest at θ = {theta} rad the largest θ̈ is U = {upper:.3e} rad/s² ({size}), so the block cannot begin to tip"
         );
         let why = if theta == 0.0 && mu <= ratio * (1.0 + 1e-9) {
             format!(": tipping from lying flat needs μ > l/w, and μ = {mu} while l/w = {l}/{w} = {ratio:.6}")
