@@ -129,8 +129,7 @@ fn toml_value(key: &str, value: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
         return Err(wrong());
     }
     if let Ok(items) = value.try_iter() {
-        let items: PyResult<Vec<toml::Value>> =
-            items.map(|item| toml_value(key, &item?)).collect();
+        let items: PyResult<Vec<toml::Value>> = items.map(|item| toml_value(key, &item?)).collect();
         return Ok(toml::Value::Array(items.map_err(|_| wrong())?));
     }
     Err(wrong())
@@ -413,7 +412,13 @@ fn reach(
     };
     let choice = backend.to_string();
     let inner = run(py, progress, |p| {
-        jobs::reach::reach(&scenario.inner, &options, budget, &self::backend(&choice)?, p)
+        jobs::reach::reach(
+            &scenario.inner,
+            &options,
+            budget,
+            &self::backend(&choice)?,
+            p,
+        )
     })?;
     let grid = *inner.grid();
     let funnel: Vec<bool> = inner.funnel().into_iter().map(|f| f != 0).collect();
@@ -577,9 +582,9 @@ fn sweep(
         varies.push(v);
     }
     let shard = match shard {
-        Some((index, count)) => Some(
-            phasedp::sweep::Shard::parse(&format!("{index}/{count}")).map_err(py_err)?,
-        ),
+        Some((index, count)) => {
+            Some(phasedp::sweep::Shard::parse(&format!("{index}/{count}")).map_err(py_err)?)
+        }
         None => None,
     };
     let options = jobs::sweep::SweepOptions {

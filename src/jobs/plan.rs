@@ -638,7 +638,9 @@ impl PlanResult {
             }
         }
         Table {
-            names: vec!["member", "t", "palm_x", "palm_y", "block_x", "block_y", "theta"],
+            names: vec![
+                "member", "t", "palm_x", "palm_y", "block_x", "block_y", "theta",
+            ],
             numbers,
             words: Vec::new(),
         }
