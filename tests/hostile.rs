@@ -619,3 +619,21 @@ fn a_start_the_block_cannot_leave_is_a_result_not_a_panic() {
     let middle: Vec<&str> = text.lines().nth(2).unwrap().split(',').collect();
     assert_eq!(&middle[2..5], ["0", "", ""], "{text}");
 }
+
+#[test]
+fn a_quiet_gpu_run_prints_nothing() {
+    // The software Vulkan driver complains about XDG_RUNTIME_DIR on every probe when it is unset;
+    // the binary points it at a private directory first, so --quiet is quiet.
+    if common::gpu().is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_phasedp"))
+        .current_dir(dir.path())
+        .env_remove("XDG_RUNTIME_DIR")
+        .args(["cone", "--grid", "33x33", "--backend", "gpu", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert_eq!(String::from_utf8_lossy(&o.stderr), "");
+}

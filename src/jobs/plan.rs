@@ -587,7 +587,8 @@ impl PlanResult {
     /// rad/s², m/s²) and `mode` (`slip` where the sliding member slides, else `stick`).
     pub fn plan_table(&self) -> Table {
         let slide_member = self.slide.and_then(|_| self.members.last());
-        let mut numbers = vec![Vec::with_capacity(self.plan.points.len()); 7];
+        let n = self.plan.points.len();
+        let mut numbers: Vec<Vec<f64>> = (0..7).map(|_| Vec::with_capacity(n)).collect();
         let mut mode = Vec::with_capacity(self.plan.points.len());
         for (k, q) in self.plan.points.iter().enumerate() {
             let (alpha, lo, hi) = family::nullspace_at(&self.model, q);
