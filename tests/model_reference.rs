@@ -312,3 +312,32 @@ fn nullspace_interval_keeps_theta_ddot_and_contact() {
         .beta_interval(0.3, 4.0, (b.upper + 1.0) / model.accel_gain())
         .is_none());
 }
+
+#[test]
+fn the_nullspace_interval_at_a_bound_survives_a_constraint_nearly_along_r() {
+    // A random scenario's time-optimal plan brakes at θ̈ = L through θ + β ≈ π/2, where the palm
+    // box's x edge is nearly parallel to r̂: rounding once made the one-point interval empty.
+    let mut s = Scenario::default();
+    s.block.length = 0.18308930232753007;
+    s.block.width = 0.11715572070436878;
+    s.contact.friction = 2.5251919022970664;
+    s.palm.max_accel = [12.432116507546615, 3.1046042533062503];
+    s.world.gravity = 8.636319527778603;
+    let model = TippingModel::new(&s);
+    let (theta, theta_dot) = (1.0015660111634122, 8.893630753231738);
+    let b = model.bounds(theta, theta_dot).unwrap();
+    for theta_ddot in [b.lower, b.upper] {
+        let alpha = theta_ddot / model.accel_gain();
+        let (lo, hi) = model
+            .beta_interval(theta, theta_dot, alpha)
+            .expect("an interval at a bound of the cone");
+        assert!(lo <= hi);
+        let frame = model.frame(theta);
+        for beta in [lo, hi] {
+            let s_vec = model.nullspace_point(&frame, alpha, beta);
+            let q = model.palm_accel(&frame, theta_dot, s_vec);
+            assert!(q.x.abs() <= s.palm.max_accel[0] * (1.0 + 1e-9), "{q}");
+            assert!(q.y.abs() <= s.palm.max_accel[1] * (1.0 + 1e-9), "{q}");
+        }
+    }
+}

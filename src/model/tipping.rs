@@ -207,25 +207,35 @@ impl TippingModel {
             (DVec2::Y, centre.y - a.y),
             (-DVec2::Y, -centre.y - a.y),
         ]);
+        // The same interval with every constraint relaxed by rounding's scale (1e-12 of its
+        // terms, m/s²), for when the exact one comes out empty by a hair: at α = L or U the point
+        // sits on a constraint exactly, and one nearly along r̂ (a small slope, as the palm box's x
+        // edge is at θ + β ≈ π/2) turns rounding into a large, spurious gap.
+        let (mut relaxed_lo, mut relaxed_hi) = (f64::NEG_INFINITY, f64::INFINITY);
         for (h, k) in constraints {
             let slope = h.dot(frame.radial);
             let slack = h.dot(base) - k;
+            let relaxed = slack + 1e-12 * (1.0 + k.abs() + h.dot(base).abs());
             if slope.abs() < 1e-12 {
-                if slack < 0.0 {
+                if relaxed < 0.0 {
                     return None;
                 }
             } else if slope > 0.0 {
                 lo = lo.max(-slack / slope);
+                relaxed_lo = relaxed_lo.max(-relaxed / slope);
             } else {
                 hi = hi.min(-slack / slope);
+                relaxed_hi = relaxed_hi.min(-relaxed / slope);
             }
         }
         // At α = L or U the interval is one point; let rounding not make it empty.
         let slop = 1e-9 * (1.0 + lo.abs().max(hi.abs()));
         if lo <= hi {
             Some((lo, hi))
-        } else if lo <= hi + slop {
-            let mid = 0.5 * (lo + hi);
+        } else if lo <= hi + slop || relaxed_lo <= relaxed_hi {
+            // One point: the exact bounds' middle, kept inside the relaxed interval.
+            let mid =
+                (0.5 * (lo + hi)).clamp(relaxed_lo.min(relaxed_hi), relaxed_hi.max(relaxed_lo));
             Some((mid, mid))
         } else {
             None
