@@ -89,19 +89,32 @@ pub fn to_column_major<T: Copy + Send + Sync>(grid: &Grid, row_major: &[T]) -> V
     out
 }
 
-/// Transposes a column-major field to row-major `(ND, NT)`, mapping each element.
-pub fn to_row_major<T: Copy + Send + Sync, U: Send>(
+/// Transposes a column-major field to row-major `(ND, NT)`, mapping each element (`f(c, value)`
+/// with `c` the column-major index). In bands of 32 rows, one band per task: a column's 32
+/// values are read contiguously and written to 32 rows whose cache lines the next columns reuse
+/// (element by element with a stride of ND it was ~20 ns per node at 4096²).
+pub fn to_row_major<T: Copy + Send + Sync, U: Copy + Default + Send>(
     grid: &Grid,
     column_major: &[T],
     f: impl Fn(usize, T) -> U + Sync,
 ) -> Vec<U> {
     use rayon::prelude::*;
+    const BAND: usize = 32;
     let (nt, nd) = (grid.nt(), grid.nd());
-    let mut out = Vec::with_capacity(nt * nd);
-    out.par_extend((0..nt * nd).into_par_iter().map(|k| {
-        let c = (k % nt) * nd + k / nt;
-        f(c, column_major[c])
-    }));
+    let mut out = vec![U::default(); nt * nd];
+    out.par_chunks_mut(BAND * nt)
+        .enumerate()
+        .for_each(|(band, rows)| {
+            let j0 = band * BAND;
+            let count = rows.len() / nt;
+            for i in 0..nt {
+                let base = i * nd + j0;
+                for r in 0..count {
+                    let c = base + r;
+                    rows[r * nt + i] = f(c, column_major[c]);
+                }
+            }
+        });
     out
 }
 

@@ -152,7 +152,7 @@ impl ReachResult {
     }
 
     /// A row-major `(ND, NT)` copy of a column-major field.
-    fn row_major<T: Copy + Send + Sync>(&self, field: &[T]) -> Vec<T> {
+    fn row_major<T: Copy + Default + Send + Sync>(&self, field: &[T]) -> Vec<T> {
         crate::dp::to_row_major(self.grid(), field, |_, v| v)
     }
 
