@@ -92,14 +92,7 @@ impl ConeResult {
         out.write_bytes("cone.png", &png)?;
         let t_write = secs(t);
         let timings = with_total(&self.timings, &[("render", t_render), ("write", t_write)]);
-        out.write_bytes(
-            "summary.json",
-            super::summary_text(self.summary_with(&timings)).as_bytes(),
-        )?;
-        Ok(Saved {
-            files: out.commit()?,
-            timings,
-        })
+        super::commit_with_summary(out, timings, |t| Value::Object(self.summary_with(t)))
     }
 }
 

@@ -83,9 +83,19 @@ pub(crate) fn finite_or_null(x: f64) -> Value {
     }
 }
 
-/// Pretty JSON of a summary map.
-pub(crate) fn summary_text(map: Map<String, Value>) -> String {
-    serde_json::to_string_pretty(&Value::Object(map)).unwrap_or_else(|_| "{}".into())
+/// Writes summary.json (made by `summary` from the final timings) last and commits the run's
+/// files: the end of every `save`.
+pub(crate) fn commit_with_summary(
+    mut out: crate::output::Staged,
+    timings: Timings,
+    summary: impl FnOnce(&[(String, f64)]) -> Value,
+) -> Result<Saved> {
+    let text = serde_json::to_string_pretty(&summary(&timings)).unwrap_or_else(|_| "{}".into());
+    out.write_bytes("summary.json", text.as_bytes())?;
+    Ok(Saved {
+        files: out.commit()?,
+        timings,
+    })
 }
 
 /// Seconds since `t`.

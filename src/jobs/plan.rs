@@ -4,8 +4,7 @@
 
 use super::solve::{cost_at, prepare};
 use super::{
-    base_summary, check_start, finite_or_null, on_backend, secs, summary_text, with_total, Saved,
-    Timings,
+    base_summary, check_start, finite_or_null, on_backend, secs, with_total, Saved, Timings,
 };
 use crate::backend::{Backend, BackendInfo};
 use crate::cone::ConeField;
@@ -692,12 +691,10 @@ impl PlanResult {
         out.write_bytes("palm_family.png", &family_png)?;
         let t_write = secs(t);
         let timings = with_total(&p.timings, &[("render", t_render), ("write", t_write)]);
-        let mut map = base_summary("plan", &p.scenario, &p.grid, &p.backend, &timings);
-        map.extend(plan_summary(p));
-        out.write_bytes("summary.json", summary_text(map).as_bytes())?;
-        Ok(Saved {
-            files: out.commit()?,
-            timings,
+        super::commit_with_summary(out, timings, |t| {
+            let mut map = base_summary("plan", &p.scenario, &p.grid, &p.backend, t);
+            map.extend(plan_summary(p));
+            Value::Object(map)
         })
     }
 }
@@ -839,10 +836,7 @@ impl AnimateResult {
         let mut out = Staged::new(dir)?;
         out.write_bytes("plan.gif", &gif.bytes)?;
         let timings = with_total(&self.plan.timings, &[("render", t_render)]);
-        let text = serde_json::to_string_pretty(&self.summary_with(&timings, Some(&gif)))
-            .unwrap_or_else(|_| "{}".into());
-        out.write_bytes("summary.json", text.as_bytes())?;
-        let files = out.commit()?;
-        Ok((Saved { files, timings }, gif))
+        let saved = super::commit_with_summary(out, timings, |t| self.summary_with(t, Some(&gif)))?;
+        Ok((saved, gif))
     }
 }

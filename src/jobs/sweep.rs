@@ -202,14 +202,7 @@ impl SweepResult {
         )?;
         out.write_bytes("sweep.png", &png)?;
         let timings = with_total(&self.timings, &[("render", t_render)]);
-        out.write_bytes(
-            "summary.json",
-            super::summary_text(self.summary_with(&timings)).as_bytes(),
-        )?;
-        Ok(Saved {
-            files: out.commit()?,
-            timings,
-        })
+        super::commit_with_summary(out, timings, |t| Value::Object(self.summary_with(t)))
     }
 }
 
