@@ -7,20 +7,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{assert_bad_inputs, phasedp, snapshot};
-
-fn run_ok(dir: &Path, args: &[&str]) {
-    let o = phasedp(dir, args);
-    assert!(
-        o.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
+use common::{assert_bad_inputs, phasedp, run_ok, snapshot, summary_json as summary};
 
 #[test]
 fn counts_and_sizes_are_checked_before_anything_is_allocated() {

@@ -10,7 +10,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 mod common;
-use common::phasedp;
+use common::{run_ok, summary_json as summary};
 
 fn read_npy<T: npyz::Deserialize>(path: &Path) -> (Vec<u64>, Vec<T>) {
     let bytes = std::fs::read(path).unwrap();
@@ -19,25 +19,12 @@ fn read_npy<T: npyz::Deserialize>(path: &Path) -> (Vec<u64>, Vec<T>) {
     (shape, npy.into_vec().unwrap())
 }
 
-fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
 /// A summary without its timings (which differ run to run), as its JSON text reads back (an f32
 /// is written with its own shortest digits).
 fn untimed(v: serde_json::Value) -> serde_json::Value {
     let mut v: serde_json::Value = serde_json::from_str(&v.to_string()).unwrap();
     v.as_object_mut().unwrap().remove("timings_s");
     v
-}
-
-fn run_ok(dir: &Path, args: &[&str]) {
-    let o = phasedp(dir, args);
-    assert!(
-        o.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
 }
 
 /// Bits of f32 values, so NaN and inf compare as the file holds them.

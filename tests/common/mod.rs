@@ -131,6 +131,22 @@ pub fn phasedp(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
         .expect("run phasedp")
 }
 
+/// Runs the built binary in `dir` with `args` and fails the test, with its stderr, unless it
+/// succeeds.
+pub fn run_ok(dir: &std::path::Path, args: &[&str]) {
+    let o = phasedp(dir, args);
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// The summary.json in `dir`.
+pub fn summary_json(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
 /// Every file in `dir` with its bytes.
 pub fn snapshot(dir: &std::path::Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {
     std::fs::read_dir(dir)
