@@ -18,9 +18,14 @@ pub struct BangBang {
 
 /// The exact continuous-time bang-bang optimum of a tipping scenario, independent of any grid;
 /// `None` if a curve loses contact before the curves meet or the forward curve passes above the
-/// goal (the one-switch form does not apply).
+/// goal (the one-switch form does not apply), and where the start cannot be left at rest
+/// ([`TippingModel::start_blocked`]: a curve crawling at θ̈ = 1e-14 is no optimum).
 pub fn optimum(s: &Scenario) -> Option<BangBang> {
-    let plan = crate::plan::time_optimal(&TippingModel::new(s), s).ok()?;
+    let model = TippingModel::new(s);
+    if model.start_blocked(s).is_some() {
+        return None;
+    }
+    let plan = crate::plan::time_optimal(&model, s).ok()?;
     let end = plan.points.last()?;
     Some(BangBang {
         time: plan.duration(),

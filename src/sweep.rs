@@ -271,13 +271,8 @@ pub fn run_point(
     };
     let go = backend.solve_with(&problem, options, progress)?;
     let start_feasible = model.bounds(a, b).is_some();
-    // A start the block cannot leave (U = 0 within rounding, at rest) is not feasible from rest,
-    // whatever the grid's interpolation or a curve crawling at θ̈ = 1e-14 makes of it.
-    let blocked = model.start_blocked(&s).is_some();
-    let start_cost = if start_feasible && !blocked {
-        crate::rollout::choice(&problem, &go, a as f32, b as f32)
-            .map(|c| c.cost as f64)
-            .filter(|c| c.is_finite())
+    let start_cost = if start_feasible {
+        crate::rollout::start_cost(&problem, &go, &s)
     } else {
         None
     };
@@ -298,11 +293,7 @@ pub fn run_point(
         values: values.to_vec(),
         feasible_from_rest: start_cost.is_some(),
         start_cost_s: start_cost,
-        bang_bang_s: if blocked {
-            None
-        } else {
-            crate::bang_bang::optimum(&s).map(|b| b.time)
-        },
+        bang_bang_s: crate::bang_bang::optimum(&s).map(|b| b.time),
         backward_area: backward.area,
         forward_area: forward.area,
         backward_fraction: backward.fraction_of_feasible,

@@ -361,7 +361,7 @@ fn reach_writes_every_file_and_reports_an_empty_funnel() {
     let out = dir.path().join("out");
     let s = summary(&out);
     assert_eq!(s["command"], "reach");
-    let t = s["t_star_s"].as_f64().unwrap();
+    let t = s["start_cost_s"].as_f64().unwrap();
     assert!((t / 0.241947 - 1.0).abs() < 0.01);
     assert!((s["budget_s"].as_f64().unwrap() - 1.5 * t).abs() < 1e-9);
     assert_eq!(s["funnel_empty"], false);

@@ -584,6 +584,32 @@ fn a_start_the_block_cannot_leave_is_a_result_not_a_panic() {
             let reason = summary["no_plan_reason"].as_str().unwrap();
             assert!(reason.contains(names), "{set}: {reason}");
         }
+        // Every command says why, in the same words.
+        for cmd in ["plan", "solve", "reach", "cone"] {
+            run_ok(
+                d,
+                &[
+                    cmd,
+                    "--set",
+                    set,
+                    "--grid",
+                    "65x65",
+                    "--backend",
+                    "cpu",
+                    "--quiet",
+                    "--out",
+                    cmd,
+                ],
+            );
+            let summary = summary(&d.join(cmd));
+            let reason = summary["unreachable_reason"].as_str().unwrap_or("");
+            assert!(reason.contains(names), "{cmd} {set}: {reason}");
+            if cmd == "reach" {
+                assert!(summary["budget_s"].is_null(), "{set}");
+                assert!(summary["t_star_s"].is_null(), "{set}");
+                assert!(summary["start_cost_s"].is_null(), "{set}");
+            }
+        }
         let o = phasedp(d, &["plan", "--set", set, "--duration", "1", "--quiet"]);
         assert_eq!(o.status.code(), Some(2));
     }

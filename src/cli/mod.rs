@@ -342,6 +342,9 @@ pub fn cone(common: &Common, progress: &Bar) -> Result<()> {
         b.map_or("-".into(), |b| format!("{:.4}", b.lower)),
         b.map_or("-".into(), |b| format!("{:.4}", b.upper)),
     ));
+    if let Some(reason) = &result.unreachable_reason {
+        common.say(reason);
+    }
     common.say(&format!(
         "{}; {}",
         phases(&saved.timings),
@@ -391,7 +394,13 @@ pub fn solve(common: &Common, args: &SolveArgs, progress: &Bar) -> Result<()> {
                 "did NOT reach the goal"
             }
         )),
-        None => common.say("the goal cannot be reached from the start while keeping rolling contact (start_cost_s: null)"),
+        None => common.say(&format!(
+            "{} (start_cost_s: null)",
+            result
+                .unreachable_reason
+                .as_deref()
+                .unwrap_or("the goal cannot be reached from the start")
+        )),
     }
     let s = &result.solution;
     common.say(&format!(
@@ -420,20 +429,25 @@ pub fn reach(common: &Common, args: &ReachArgs, progress: &Bar) -> Result<()> {
     let r = jobs::reach::reach(&scenario, &options, budget, &backend, progress)?;
     progress.finish();
     let saved = r.save(&common.out)?;
-    match r.t_star {
-        Some(t) if r.areas.funnel.nodes == 0 => common.say(&format!(
-            "T* = {:.3} ms; the budget {:.3} ms is below what the grid can do: the funnel is empty",
+    match (r.start_cost, r.budget) {
+        (Some(t), Some(b)) if r.areas.funnel.nodes == 0 => common.say(&format!(
+            "V(start) = {:.3} ms; the budget {:.3} ms is below what the grid can do: the funnel is empty",
             t * 1e3,
-            r.budget * 1e3
+            b * 1e3
         )),
-        Some(t) => common.say(&format!(
-            "T* = {:.3} ms; funnel within {:.3} ms: {:.4} rad²/s, {:.2}% of the feasible area",
+        (Some(t), Some(b)) => common.say(&format!(
+            "V(start) = {:.3} ms{}; funnel within {:.3} ms: {:.4} rad²/s, {:.2}% of the feasible area",
             t * 1e3,
-            r.budget * 1e3,
+            r.t_star
+                .map_or(String::new(), |x| format!(" (exact T* = {:.3} ms)", x * 1e3)),
+            b * 1e3,
             r.areas.funnel.area,
             r.areas.funnel.fraction_of_feasible * 100.0
         )),
-        None => common.say("the goal cannot be reached from the start: no funnel (t_star_s: null)"),
+        _ => common.say(&format!(
+            "{}: no funnel (start_cost_s, t_star_s and budget_s: null)",
+            r.unreachable_reason.as_deref().unwrap_or("the goal cannot be reached from the start")
+        )),
     }
     common.say(&format!(
         "{}; {}",
@@ -482,6 +496,19 @@ pub fn sweep(common: &Common, args: &SweepArgs, progress: &Bar) -> Result<()> {
     };
     progress.finish();
     let saved = result.save(&common.out)?;
+    if let Some((k, why)) = result.unreachable.first() {
+        let others = result.unreachable.len() - 1;
+        common.say(&format!(
+            "point {k}: {why}{}",
+            match others {
+                0 => String::new(),
+                n => format!(
+                    " ({n} more unreachable point{}: see summary.json)",
+                    if n == 1 { "" } else { "s" }
+                ),
+            }
+        ));
+    }
     common.say(&format!(
         "{}; {}; wrote sweep.csv, sweep.png, summary.json to {}",
         result.title(),

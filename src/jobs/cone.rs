@@ -24,6 +24,10 @@ pub struct ConeResult {
     pub backend: BackendInfo,
     /// The exact (f64) bounds at the start state, rad/s², where it is feasible.
     pub at_start: Option<crate::model::Bounds>,
+    /// Why the goal cannot be reached, where the cone alone shows it: a start that is
+    /// infeasible or cannot be left at rest (whether the goal is reachable from a start that can
+    /// be left takes a solve).
+    pub unreachable_reason: Option<String>,
     /// Wall seconds per phase.
     pub timings: Timings,
 }
@@ -36,11 +40,17 @@ pub fn cone(scenario: &Scenario, backend: &Backend, progress: &dyn Progress) -> 
     let grid = Grid::new(scenario);
     let (field, ran) = on_backend(backend, progress, |b| b.cone_field(&model, &grid))?;
     let [s0, s1] = scenario.start.state;
+    let at_start = model.bounds(s0, s1);
+    let unreachable_reason = match at_start {
+        None => Some(crate::plan::unreachable_reason(&model, scenario)),
+        Some(_) => model.start_blocked(scenario),
+    };
     Ok(ConeResult {
         scenario: scenario.clone(),
         field,
         backend: ran.info(),
-        at_start: model.bounds(s0, s1),
+        at_start,
+        unreachable_reason,
         timings: vec![("cone".into(), secs(t))],
     })
 }
@@ -70,6 +80,7 @@ impl ConeResult {
             "start_node".into(),
             node_summary(&self.field, self.scenario.start.state),
         );
+        super::insert_reason(&mut map, self.unreachable_reason.as_deref());
         map
     }
 

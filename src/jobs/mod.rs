@@ -98,6 +98,14 @@ pub(crate) fn commit_with_summary(
     })
 }
 
+/// `"unreachable_reason"`, present only where the goal cannot be reached (docs: "when the goal
+/// cannot be reached from the start, `unreachable_reason` says why").
+pub(crate) fn insert_reason(map: &mut Map<String, Value>, reason: Option<&str>) {
+    if let Some(reason) = reason {
+        map.insert("unreachable_reason".into(), json!(reason));
+    }
+}
+
 /// Seconds since `t`.
 pub(crate) fn secs(t: std::time::Instant) -> f64 {
     t.elapsed().as_secs_f64()

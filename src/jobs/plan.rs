@@ -2,7 +2,7 @@
 //! duration), the nullspace family of palm motions, the independent physics check of every
 //! member; and the animate job, the plan as a GIF.
 
-use super::solve::{cost_at, prepare};
+use super::solve::prepare;
 use super::{
     base_summary, check_start, finite_or_null, on_backend, secs, with_total, Saved, Timings,
 };
@@ -18,6 +18,7 @@ use crate::physics::{self, MemberCheck};
 use crate::plan::{self, Plan, PlanKind};
 use crate::plot;
 use crate::progress::Progress;
+use crate::rollout::start_cost;
 use crate::scenario::Scenario;
 use serde_json::{json, Value};
 use std::path::Path;
@@ -411,10 +412,10 @@ fn dp_plan(
     let (solution, _) = on_backend(backend, progress, |b| {
         b.solve_with(&prepared.problem, &prepared.options, progress)
     })?;
-    let Some(cost) = cost_at(&prepared.problem, &solution, scenario.start.state) else {
-        return Err(Error::Unreachable(
-            "the goal cannot be reached from the start while keeping rolling contact (the DP finds no plan either)".into(),
-        ));
+    let Some(cost) = start_cost(&prepared.problem, &solution, scenario) else {
+        return Err(Error::Unreachable(crate::plan::unreachable_reason(
+            model, scenario,
+        )));
     };
     let plan = plan::from_controller(model, scenario, 1e-5, 10.0 * cost + 1.0, |_, theta, v| {
         crate::rollout::choice(&prepared.problem, &solution, theta as f32, v as f32)
@@ -443,6 +444,7 @@ fn plan_summary(p: &PlanResult) -> serde_json::Map<String, Value> {
         },
     );
     map.insert("no_plan_reason".into(), json!(p.unreachable));
+    super::insert_reason(&mut map, p.unreachable.as_deref());
     map.insert(
         "switch".into(),
         p.plan

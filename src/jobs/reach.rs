@@ -1,7 +1,7 @@
 //! The reach job: time-to-go and time-to-come, the reachable sets, and the funnel of states on
 //! some start-to-goal trajectory within a time budget.
 
-use super::solve::{cost_at, prepare, Prepared};
+use super::solve::{prepare, Prepared};
 use super::{base_summary, finite_or_null, on_backend, secs, with_total, Saved, Timings};
 use crate::backend::{Backend, BackendInfo};
 use crate::dp::{Problem, SolveOptions};
@@ -10,6 +10,7 @@ use crate::grid::Grid;
 use crate::output::{write_field_with, Staged};
 use crate::progress::Progress;
 use crate::reach::{Areas, Reach};
+use crate::rollout::start_cost;
 use crate::rollout::Rollout;
 use crate::scenario::Scenario;
 use serde_json::{json, Map, Value};
@@ -66,10 +67,15 @@ pub struct ReachResult {
     /// The time-optimal rollout from the start.
     pub rollout: Rollout,
     /// The grid's V(start), s, where the goal can be reached.
+    pub start_cost: Option<f64>,
+    /// The exact grid-free optimum, s, where the one-switch bang-bang plan exists.
     pub t_star: Option<f64>,
-    /// The budget, s (0 where the goal cannot be reached and the budget was a factor).
-    pub budget: f64,
-    /// The budget as a multiple of `t_star`.
+    /// Why the goal cannot be reached, where it cannot.
+    pub unreachable_reason: Option<String>,
+    /// The budget, s (None where the goal cannot be reached and the budget was a factor of a
+    /// V(start) that does not exist).
+    pub budget: Option<f64>,
+    /// The budget as a multiple of the grid's V(start), `start_cost`.
     pub factor: Option<f64>,
     /// The sets' areas.
     pub areas: Areas,
@@ -101,14 +107,17 @@ pub fn reach(
         Reach::solve_with(b, &problem, scenario.start.state, &options, progress)
     })?;
     let t_solve = secs(t);
-    let t_star = cost_at(&problem, &reach.go, scenario.start.state);
+    let start_cost = start_cost(&problem, &reach.go, scenario);
     let rollout = crate::rollout::rollout_solution(&problem, &reach.go, scenario.start.state);
-    let (budget, factor) = match (budget, t_star) {
-        (Budget::Seconds(b), t) => (b, t.map(|t| b / t)),
-        (Budget::Factor(k), Some(t)) => (k * t, Some(k)),
-        (Budget::Factor(_), None) => (0.0, None),
+    let (budget, factor) = match (budget, start_cost) {
+        (Budget::Seconds(b), t) => (Some(b), t.map(|t| b / t)),
+        (Budget::Factor(k), Some(t)) => (Some(k * t), Some(k)),
+        (Budget::Factor(_), None) => (None, None),
     };
-    let areas = reach.areas(&feasible, funnel_budget(budget, t_star));
+    let areas = reach.areas(&feasible, funnel_budget(budget, start_cost));
+    let t = Instant::now();
+    let (t_star, unreachable_reason) = super::solve::exact_optimum(scenario, start_cost.is_some());
+    let t_exact = secs(t);
     Ok(ReachResult {
         scenario: scenario.clone(),
         options,
@@ -116,21 +125,27 @@ pub fn reach(
         feasible,
         reach,
         rollout,
+        start_cost,
         t_star,
+        unreachable_reason,
         budget,
         factor,
         areas,
         backend: ran.info(),
-        timings: vec![("cone".into(), t_cone), ("solve".into(), t_solve)],
+        timings: vec![
+            ("cone".into(), t_cone),
+            ("solve".into(), t_solve),
+            ("exact_optimum".into(), t_exact),
+        ],
     })
 }
 
 /// The budget the funnel is measured with: no start-to-goal trajectory beats the optimum, so a
 /// budget below the grid's V(start) (or any budget, where the goal cannot be reached) gives an
 /// empty funnel, whatever the sum of the two fields says at single nodes.
-fn funnel_budget(budget: f64, t_star: Option<f64>) -> f64 {
-    match t_star {
-        Some(t) if budget >= t => budget,
+fn funnel_budget(budget: Option<f64>, start_cost: Option<f64>) -> f64 {
+    match (budget, start_cost) {
+        (Some(b), Some(t)) if b >= t => b,
         _ => f64::NEG_INFINITY,
     }
 }
@@ -141,9 +156,10 @@ impl ReachResult {
         &self.problem.grid
     }
 
-    /// The budget the funnel holds to (−inf where it is empty by [`ReachResult::budget`] < T*).
+    /// The budget the funnel holds to (−inf where it is empty: [`ReachResult::budget`] below the
+    /// grid's V(start), or no V(start)).
     pub fn funnel_budget(&self) -> f64 {
-        funnel_budget(self.budget, self.t_star)
+        funnel_budget(self.budget, self.start_cost)
     }
 
     /// Whether column-major node `k` is in the funnel.
@@ -176,10 +192,11 @@ impl ReachResult {
 
     fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
         let mut map = base_summary("reach", &self.scenario, self.grid(), &self.backend, timings);
-        let t_star = self.t_star.map_or(Value::Null, |t| json!(t));
-        map.insert("t_star_s".into(), t_star.clone());
-        map.insert("start_cost_s".into(), t_star);
-        map.insert("budget_s".into(), json!(self.budget));
+        let opt = |x: Option<f64>| x.map_or(Value::Null, |t| json!(t));
+        map.insert("t_star_s".into(), opt(self.t_star));
+        map.insert("start_cost_s".into(), opt(self.start_cost));
+        super::insert_reason(&mut map, self.unreachable_reason.as_deref());
+        map.insert("budget_s".into(), opt(self.budget));
         map.insert(
             "budget_factor".into(),
             self.factor.map_or(Value::Null, |k| json!(k)),
@@ -206,17 +223,20 @@ impl ReachResult {
 
     /// The figure's subtitle.
     pub fn subtitle(&self) -> String {
-        format!(
-            "{}x{}: T* = {}, budget {:.2} ms{}; funnel {:.2}% of the feasible area",
-            self.grid().nt(),
-            self.grid().nd(),
-            self.t_star
-                .map_or("unreachable".into(), |t| format!("{:.2} ms", t * 1e3)),
-            self.budget * 1e3,
-            self.factor
-                .map_or(String::new(), |k| format!(" ({k:.3} T*)")),
-            self.areas.funnel.fraction_of_feasible * 100.0
-        )
+        let (nt, nd) = (self.grid().nt(), self.grid().nd());
+        let ms = |t: f64| format!("{:.2} ms", t * 1e3);
+        match (self.start_cost, self.budget) {
+            (Some(v), Some(b)) => format!(
+                "{nt}x{nd}: V(start) = {} on the grid (exact T* = {}); budget {}{}; funnel {:.2}% of the feasible area",
+                ms(v),
+                self.t_star.map_or("n/a".into(), ms),
+                ms(b),
+                self.factor
+                    .map_or(String::new(), |k| format!(" = {k:.3} V(start)")),
+                self.areas.funnel.fraction_of_feasible * 100.0
+            ),
+            _ => format!("{nt}x{nd}: the goal cannot be reached from the start, so there is no funnel"),
+        }
     }
 
     /// Writes time_to_go.npy, time_to_come.npy, funnel.npy, reach.png and summary.json.

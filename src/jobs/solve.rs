@@ -32,8 +32,13 @@ pub struct SolveResult {
     pub solution: Solution,
     /// The feedback rollout from the start.
     pub rollout: Rollout,
-    /// V(start), s, where the goal can be reached.
+    /// V(start), s (the grid's value), where the goal can be reached.
     pub start_cost_s: Option<f64>,
+    /// The exact grid-free optimum, s, where the one-switch bang-bang plan exists
+    /// ([`crate::bang_bang::optimum`]).
+    pub t_star_s: Option<f64>,
+    /// Why the goal cannot be reached, where it cannot ([`crate::plan::unreachable_reason`]).
+    pub unreachable_reason: Option<String>,
     /// The backend that ran the solve.
     pub backend: BackendInfo,
     /// Wall seconds per phase.
@@ -86,11 +91,13 @@ pub(crate) fn prepare(
     })
 }
 
-/// V at a state by the controller's own interpolation, where finite.
-pub(crate) fn cost_at(problem: &Problem, solution: &Solution, state: [f64; 2]) -> Option<f64> {
-    crate::rollout::choice(problem, solution, state[0] as f32, state[1] as f32)
-        .map(|c| c.cost as f64)
-        .filter(|c| c.is_finite())
+/// The exact grid-free optimum T* (where the one-switch plan exists) and, where the grid finds
+/// the goal unreachable (`reachable` false), why.
+pub(crate) fn exact_optimum(scenario: &Scenario, reachable: bool) -> (Option<f64>, Option<String>) {
+    let t_star = crate::bang_bang::optimum(scenario).map(|b| b.time);
+    let reason = (!reachable)
+        .then(|| crate::plan::unreachable_reason(&TippingModel::new(scenario), scenario));
+    (t_star, reason)
 }
 
 /// Solves the cost-to-go of `scenario` and rolls the controller out from the start.
@@ -112,9 +119,12 @@ pub fn solve(
     })?;
     let t_solve = secs(t);
     let t = Instant::now();
-    let start_cost_s = cost_at(&problem, &solution, scenario.start.state);
+    let start_cost_s = crate::rollout::start_cost(&problem, &solution, scenario);
     let rollout = crate::rollout::rollout_solution(&problem, &solution, scenario.start.state);
     let t_rollout = secs(t);
+    let t = Instant::now();
+    let (t_star_s, unreachable_reason) = exact_optimum(scenario, start_cost_s.is_some());
+    let t_exact = secs(t);
     Ok(SolveResult {
         scenario: scenario.clone(),
         options,
@@ -123,11 +133,14 @@ pub fn solve(
         solution,
         rollout,
         start_cost_s,
+        t_star_s,
+        unreachable_reason,
         backend: ran.info(),
         timings: vec![
             ("cone".into(), t_cone),
             ("solve".into(), t_solve),
             ("rollout".into(), t_rollout),
+            ("exact_optimum".into(), t_exact),
         ],
     })
 }
@@ -155,6 +168,11 @@ impl SolveResult {
             "start_cost_s".into(),
             self.start_cost_s.map_or(Value::Null, |c| json!(c as f32)),
         );
+        map.insert(
+            "t_star_s".into(),
+            self.t_star_s.map_or(Value::Null, |t| json!(t)),
+        );
+        super::insert_reason(&mut map, self.unreachable_reason.as_deref());
         map.insert(
             "solve".into(),
             json!({

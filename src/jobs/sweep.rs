@@ -38,6 +38,8 @@ pub struct SweepResult {
     pub options: SolveOptions,
     /// The points, by index.
     pub points: Vec<SweepPoint>,
+    /// Why the goal cannot be reached, for each point not feasible from rest: `(index, reason)`.
+    pub unreachable: Vec<(usize, String)>,
     /// The backend that ran the points.
     pub backend: BackendInfo,
     /// Wall seconds per phase.
@@ -136,10 +138,27 @@ pub fn sweep(
         vary: options.vary.clone(),
         shard: options.shard,
         options: options.solve,
+        unreachable: reasons(scenario, &options.vary, &points)?,
         points,
         backend: ran.info(),
         timings: vec![("points".into(), secs(t))],
     })
+}
+
+/// [`crate::plan::unreachable_reason`] for each point not feasible from rest.
+fn reasons(base: &Scenario, vary: &[Vary], points: &[SweepPoint]) -> Result<Vec<(usize, String)>> {
+    points
+        .iter()
+        .filter(|p| !p.feasible_from_rest)
+        .map(|p| {
+            let mut s = base.clone();
+            for (v, &x) in vary.iter().zip(&p.values) {
+                s.set_number(&v.key, x)?;
+            }
+            let model = crate::model::TippingModel::new(&s);
+            Ok((p.index, crate::plan::unreachable_reason(&model, &s)))
+        })
+        .collect()
 }
 
 impl SweepResult {
@@ -170,6 +189,24 @@ impl SweepResult {
         map.insert("vary".into(), json!(self.vary));
         map.insert("points".into(), json!(self.points.len()));
         map.insert("reachable_from_rest".into(), json!(self.reachable()));
+        map.insert(
+            "unreachable".into(),
+            Value::Array(
+                self.unreachable
+                    .iter()
+                    .map(|(k, why)| {
+                        let point = self.points.iter().find(|p| p.index == *k);
+                        let values: Map<String, Value> = self
+                            .vary
+                            .iter()
+                            .zip(point.map_or(&[][..], |p| &p.values))
+                            .map(|(v, x)| (v.key.clone(), json!(x)))
+                            .collect();
+                        json!({"point": k, "values": values, "unreachable_reason": why})
+                    })
+                    .collect(),
+            ),
+        );
         map.insert(
             "shard".into(),
             self.shard
@@ -351,6 +388,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
     let backend = Backend::Cpu.info();
     progress.update("point", total as u64, total as u64, "merged");
     Ok(SweepResult {
+        unreachable: reasons(&scenario, &vary, &points)?,
         scenario,
         vary,
         shard: None,

@@ -1,9 +1,7 @@
 //! `cone.png`: the feasible region shaded by the cone's width `U − L`, the infeasible region
 //! hatched, and a lattice of wedges showing the allowed tangent directions (the paper's Fig. 1(ii)).
 
-use super::{
-    colour_bar, infeasible_colour, plot_error, render_png, short, viridis, Area, PhasePixels,
-};
+use super::{colour_bar, infeasible_colour, plot_error, render_png, viridis, Area, PhasePixels};
 use crate::cone::ConeField;
 use crate::error::Result;
 use crate::scenario::Scenario;
@@ -38,13 +36,8 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
         .max(1e-6) as f64;
 
     let title = format!(
-        "Feasible tangent cone, θ'' ∈ [L, U]:  l = {} m, w = {} m, μ = {}, a = ({}, {}) m/s², g = {} m/s²",
-        short(scenario.block.length),
-        short(scenario.block.width),
-        short(scenario.contact.friction),
-        short(scenario.palm.max_accel[0]),
-        short(scenario.palm.max_accel[1]),
-        short(scenario.world.gravity)
+        "Feasible tangent cone, θ'' ∈ [L, U]:  {}",
+        super::scenario_line(scenario)
     );
     let (mut chart, pixels) = super::phase_chart(&main, grid, &title, "cone.png")?;
     pixels.raster(root, grid, |(i, j), px, py| {

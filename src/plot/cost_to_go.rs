@@ -3,8 +3,7 @@
 //! infeasible regions.
 
 use super::{
-    colour_bar, contour, infeasible_colour, nice_step, plot_error, render_png, short, viridis,
-    Area, FONT,
+    colour_bar, contour, infeasible_colour, nice_step, plot_error, render_png, viridis, Area, FONT,
 };
 use crate::error::Result;
 use crate::grid::Grid;
@@ -56,14 +55,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
     };
     let step_ms = nice_step(cap_ms, 12.0);
 
-    let title = format!(
-        "Time-optimal cost-to-go (ms):  l = {} m, w = {} m, μ = {}, a = ({}, {}) m/s²",
-        short(s.block.length),
-        short(s.block.width),
-        short(s.contact.friction),
-        short(s.palm.max_accel[0]),
-        short(s.palm.max_accel[1])
-    );
+    let title = format!("Time-optimal cost-to-go (ms):  {}", super::scenario_line(s));
     let (mut chart, pixels) = super::phase_chart(&main, grid, &title, "cost_to_go.png")?;
     let value = |i: usize, j: usize| f.value[i * grid.nd() + j];
     pixels.raster(root, grid, |(i, j), px, py| {

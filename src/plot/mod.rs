@@ -280,6 +280,19 @@ pub fn short(x: f64) -> String {
     }
 }
 
+/// The scenario in a title: `l = 0.1 m, w = 0.08 m, μ = 1.5, a = (10, 5) m/s², g = 9.81 m/s²`.
+pub fn scenario_line(s: &crate::scenario::Scenario) -> String {
+    format!(
+        "l = {} m, w = {} m, μ = {}, a = ({}, {}) m/s², g = {} m/s²",
+        short(s.block.length),
+        short(s.block.width),
+        short(s.contact.friction),
+        short(s.palm.max_accel[0]),
+        short(s.palm.max_accel[1]),
+        short(s.world.gravity)
+    )
+}
+
 /// A chart over the (θ, θ̇) plane.
 pub type PhaseChart<'a, 'b> = ChartContext<
     'a,

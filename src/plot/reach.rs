@@ -16,6 +16,7 @@ const BACKWARD: RGBColor = RGBColor(158, 202, 225);
 const FORWARD: RGBColor = RGBColor(253, 190, 133);
 const BOTH: RGBColor = RGBColor(188, 189, 220);
 const FUNNEL: RGBColor = RGBColor(49, 163, 84);
+const WITHIN: RGBColor = RGBColor(140, 70, 10);
 
 /// What the figure shows.
 pub struct ReachFigure<'a> {
@@ -27,8 +28,8 @@ pub struct ReachFigure<'a> {
     pub rollout: &'a Rollout,
     /// The scenario.
     pub scenario: &'a Scenario,
-    /// The funnel's budget, s.
-    pub budget: f64,
+    /// The funnel's budget, s (None where the goal cannot be reached).
+    pub budget: Option<f64>,
     /// The budget the funnel is drawn with: `budget`, or −inf where the budget is below the
     /// optimum and the funnel is empty.
     pub funnel_budget: f64,
@@ -48,13 +49,15 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
     let grid = &r.grid;
     let s = f.scenario;
     let nd = grid.nd();
-    let title = format!(
-        "Reachable sets and the funnel of trajectories within {} ms:  μ = {}, a = ({}, {}) m/s²",
-        short(f.budget * 1e3),
-        short(s.contact.friction),
-        short(s.palm.max_accel[0]),
-        short(s.palm.max_accel[1])
-    );
+    let scenario = super::scenario_line(s);
+    let title = match f.budget {
+        Some(b) => format!(
+            "Reachable sets and the funnel within {} ms:  {scenario}",
+            short(b * 1e3)
+        ),
+        None => format!("Reachable sets (the goal cannot be reached: no funnel):  {scenario}"),
+    };
+    let budget = f.budget.unwrap_or(f64::NEG_INFINITY) as f32;
     let (mut chart, pixels) = super::phase_chart(root, grid, &title, "reach.png")?;
     pixels.raster(root, grid, |(i, j), px, py| {
         let k = i * nd + j;
@@ -63,6 +66,9 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
             infeasible_colour(px, py)
         } else if r.in_funnel(k, f.funnel_budget) {
             FUNNEL
+        } else if r.time_to_come[k] <= budget && (px + py) % 9 < 2 {
+            // Reachable from the start within the budget: hatched over whatever lies beneath.
+            WITHIN
         } else if go && come {
             BOTH
         } else if go {
@@ -86,7 +92,7 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
         * 1e3;
     // Isochrones at a round step near the budget, but never more than 24 of them (a budget far
     // below the longest time-to-come would otherwise draw thousands).
-    let mut step_ms = nice_step((f.budget * 1e3).max(1e-3), 8.0);
+    let mut step_ms = nice_step(f.budget.map_or(max_ms, |b| b * 1e3).max(1e-3), 8.0);
     if max_ms / step_ms > 24.0 {
         step_ms = nice_step(max_ms, 8.0);
     }
@@ -116,6 +122,14 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
         FUNNEL,
         WHAT,
     )?;
+    if f.budget.is_some() {
+        super::legend_swatch(
+            &mut chart,
+            "reachable from the start within the budget (brown hatching)",
+            WITHIN,
+            WHAT,
+        )?;
+    }
     super::legend_swatch(
         &mut chart,
         "reachable from the start and can reach the goal",
