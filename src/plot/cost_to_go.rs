@@ -3,7 +3,7 @@
 //! infeasible regions.
 
 use super::{
-    colour_bar, contour, infeasible_colour, nice_step, plot_error, render_png, viridis, Area, FONT,
+    contour, infeasible_colour, nice_step, plot_error, render_png, short, viridis, Area, FONT,
 };
 use crate::error::Result;
 use crate::grid::Grid;
@@ -125,10 +125,22 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
     ))
     .map_err(err)?;
 
-    colour_bar(
+    // Values above the 95th percentile share the top colour: the bar's triangle says so.
+    let max_ms = f
+        .value
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f32, f32::max) as f64
+        * 1e3;
+    super::colour_bar_extended(
         &bar,
         0.0..cap_ms,
-        &format!("cost-to-go (ms), contours every {step_ms} ms"),
+        &format!(
+            "cost-to-go (ms), contours every {step_ms} ms; top colour: {} ms and above",
+            short(cap_ms)
+        ),
+        max_ms,
     )
 }
 

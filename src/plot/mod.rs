@@ -170,6 +170,24 @@ impl PhasePixels {
 
 /// A vertical colour bar in `area` for values `range` with a label, viridis from bottom to top.
 pub fn colour_bar(area: &Area, range: Range<f64>, label: &str) -> Result<()> {
+    colour_bar_extended(area, range.clone(), label, range.end)
+}
+
+/// [`colour_bar`] for data reaching `max`: where `max` is above the range, the bar ends in a
+/// triangle of the top colour (matplotlib's `extend="max"`) labelled with the largest value, so
+/// a saturated band is marked as saturated.
+pub fn colour_bar_extended(area: &Area, range: Range<f64>, label: &str, max: f64) -> Result<()> {
+    colour_bar_with(area, range, label, max, viridis)
+}
+
+/// [`colour_bar_extended`] with the colour map `colour` (of `t` in [0, 1]).
+pub fn colour_bar_with(
+    area: &Area,
+    range: Range<f64>,
+    label: &str,
+    max: f64,
+    colour: impl Fn(f64) -> RGBColor,
+) -> Result<()> {
     let mut chart = ChartBuilder::on(area)
         .margin_top(60)
         .margin_bottom(70)
@@ -195,9 +213,30 @@ pub fn colour_bar(area: &Area, range: Range<f64>, label: &str) -> Result<()> {
             let a = lo + (hi - lo) * k as f64 / steps as f64;
             let b = lo + (hi - lo) * (k + 1) as f64 / steps as f64;
             let t = (k as f64 + 0.5) / steps as f64;
-            Rectangle::new([(0.0, a), (1.0, b)], viridis(t).filled())
+            Rectangle::new([(0.0, a), (1.0, b)], colour(t).filled())
         }))
         .map_err(|e| plot_error("colour bar", e))?;
+    if max > hi * (1.0 + 1e-6) {
+        // The plotting area's pixels are the backend's; `area` draws relative to its corner.
+        let (x, y) = chart.plotting_area().get_pixel_range();
+        let (bx, by) = area.get_base_pixel();
+        let (x, top) = (x.start - bx..x.end - bx, y.start - by - 1);
+        area.draw(&Polygon::new(
+            vec![
+                (x.start, top),
+                (x.end - 1, top),
+                ((x.start + x.end) / 2, top - 26),
+            ],
+            colour(1.0).filled(),
+        ))
+        .map_err(|e| plot_error("colour bar", e))?;
+        area.draw(&Text::new(
+            format!("max {}", short(max)),
+            (x.start - 6, top - 48),
+            (FONT, 14).into_font().color(&BLACK),
+        ))
+        .map_err(|e| plot_error("colour bar", e))?;
+    }
     Ok(())
 }
 

@@ -56,7 +56,8 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
         }
         PlanKind::DpRollout => "DP rollout (the curves failed)".to_string(),
     };
-    let title = if f.no_plan.is_some() {
+    let title = format!("Phase-plane plan:  {}", super::scenario_line(f.scenario));
+    let subtitle = if f.no_plan.is_some() {
         "No plan: the goal cannot be reached from the start while keeping rolling contact"
             .to_string()
     } else {
@@ -69,7 +70,8 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
             if f.passed { "passed" } else { "FAILED" }
         )
     };
-    let (mut chart, pixels) = super::phase_chart(root, grid, &title, what)?;
+    let (main, bar) = root.split_horizontally(SIZE.0 - 130);
+    let (mut chart, pixels) = super::phase_chart(&main, grid, &title, what)?;
     // The feasible region, washed-out cone width, so the curves stand out.
     let width_max = f
         .field
@@ -85,9 +87,7 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
         if f.field.feasible[k] == 0 {
             infeasible_colour(px, py)
         } else {
-            let c = viridis((f.field.upper[k] - f.field.lower[k]) as f64 / width_max);
-            let wash = |x: u8| (255.0 - 0.35 * (255.0 - x as f64)).round() as u8;
-            RGBColor(wash(c.0), wash(c.1), wash(c.2))
+            washed((f.field.upper[k] - f.field.lower[k]) as f64 / width_max)
         }
     });
     super::draw_phase_axes(&mut chart, what)?;
@@ -95,34 +95,6 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
 
     let path =
         |points: &[[f64; 2]]| -> Vec<(f64, f64)> { points.iter().map(|p| (p[0], p[1])).collect() };
-    if !plan.backward_curve.is_empty() {
-        chart
-            .draw_series(std::iter::once(DashedPathElement::new(
-                path(&plan.backward_curve),
-                8,
-                5,
-                BACKWARD.stroke_width(3),
-            )))
-            .map_err(err)?
-            .label("backward curve from the goal corner: full L")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BACKWARD.stroke_width(3)));
-    }
-    if plan.kind != PlanKind::DpRollout {
-        let label = match plan.kind {
-            PlanKind::FixedDuration { .. } => "forward curve: full U, then cruise (θ'' = 0)",
-            _ => "forward curve: full U",
-        };
-        chart
-            .draw_series(std::iter::once(DashedPathElement::new(
-                path(&plan.forward_curve),
-                8,
-                5,
-                FORWARD.stroke_width(3),
-            )))
-            .map_err(err)?
-            .label(label)
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], FORWARD.stroke_width(3)));
-    }
     let plan_path: Vec<(f64, f64)> = plan.points.iter().map(|p| (p.theta, p.theta_dot)).collect();
     if f.no_plan.is_none() {
         chart
@@ -176,6 +148,35 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
             ))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], SLIDE.stroke_width(7)));
     }
+    // The curves over the plan, dashed, so that where the plan follows one both show.
+    if !plan.backward_curve.is_empty() {
+        chart
+            .draw_series(std::iter::once(DashedPathElement::new(
+                path(&plan.backward_curve),
+                8,
+                5,
+                BACKWARD.stroke_width(3),
+            )))
+            .map_err(err)?
+            .label("backward curve from the goal corner: full L")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BACKWARD.stroke_width(3)));
+    }
+    if plan.kind != PlanKind::DpRollout {
+        let label = match plan.kind {
+            PlanKind::FixedDuration { .. } => "forward curve: full U, then cruise (θ'' = 0)",
+            _ => "forward curve: full U",
+        };
+        chart
+            .draw_series(std::iter::once(DashedPathElement::new(
+                path(&plan.forward_curve),
+                8,
+                5,
+                FORWARD.stroke_width(3),
+            )))
+            .map_err(err)?
+            .label(label)
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], FORWARD.stroke_width(3)));
+    }
     if let Some([a, b]) = plan.switch {
         chart
             .draw_series(std::iter::once(Cross::new(
@@ -195,6 +196,19 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
         what,
     )?;
     super::draw_legend(&mut chart, SeriesLabelPosition::LowerLeft, what)?;
+    root.draw(&Text::new(
+        subtitle,
+        (90, 44),
+        (super::FONT, 15).into_font().color(&BLACK),
+    ))
+    .map_err(err)?;
+    super::colour_bar_with(
+        &bar,
+        0.0..width_max,
+        "background: cone width U − L (rad/s²)",
+        width_max,
+        washed,
+    )?;
     let mut lines: Vec<String> = f
         .fallback
         .map(|why| format!("the curves failed: {why}"))
@@ -207,13 +221,20 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
         for (n, line) in lines.iter().enumerate() {
             root.draw(&Text::new(
                 line.clone(),
-                (pixels.x.start + 10, pixels.y.start + 10 + 20 * n as i32),
+                (pixels.x.start + 10, pixels.y.start + 32 + 20 * n as i32),
                 (super::FONT, 15).into_font().color(&RED),
             ))
             .map_err(err)?;
         }
     }
     Ok(())
+}
+
+/// Viridis washed out towards white, so the curves stand out over the cone's width.
+fn washed(t: f64) -> RGBColor {
+    let c = viridis(t);
+    let wash = |x: u8| (255.0 - 0.35 * (255.0 - x as f64)).round() as u8;
+    RGBColor(wash(c.0), wash(c.1), wash(c.2))
 }
 
 /// `text` cut into lines of at most `width` characters at spaces.
