@@ -320,26 +320,43 @@ pub struct Solution {
 impl Solution {
     /// The chosen θ̈ (rad/s², NaN where none) at column-major node `c`.
     pub fn theta_ddot(&self, problem: &Problem, c: usize) -> f32 {
-        match self.policy[c] {
+        self.control_of(problem, c, self.policy[c])
+    }
+
+    /// θ̈ of policy index `k` at node `c`: one of the K spread controls, or (index K) the march's
+    /// control that lands exactly on the next column's reachable edge
+    /// ([`crate::cpu::march::edge_control`], from the converged rims).
+    fn control_of(&self, problem: &Problem, c: usize, k: u32) -> f32 {
+        let (lower, upper) = (problem.lower[c], problem.upper[c]);
+        let controls = problem.dp.controls;
+        match k {
             NO_CONTROL => f32::NAN,
-            k => crate::cpu::common::control(
-                problem.lower[c],
-                problem.upper[c],
-                k,
-                problem.dp.controls,
-            ),
+            k if k < controls => crate::cpu::common::control(lower, upper, k, controls),
+            _ => {
+                let g = &problem.grid_params;
+                let nd = g.nd as usize;
+                let (i, j) = (c / nd, (c % nd) as u32);
+                let v0 = crate::cpu::common::grid_coord(g.theta_dot_min, g.theta_dot_step, j);
+                let rim = |col: usize| self.rims.get(col).copied();
+                let next = if v0 > 0.0 {
+                    i.checked_add(1)
+                } else {
+                    i.checked_sub(1)
+                };
+                match next.and_then(rim) {
+                    Some(r) => {
+                        crate::cpu::march::edge_control(&[r; 3], v0, lower, upper, g.theta_step)
+                    }
+                    None => f32::NAN,
+                }
+            }
         }
     }
 
     /// The chosen θ̈ per node (rad/s², NaN where none), row-major `(ND, NT)` as policy.npy holds it.
     pub fn policy_theta_ddot(&self, problem: &Problem) -> Vec<f32> {
-        let k_max = problem.dp.controls;
         to_row_major(&problem.grid, &self.policy, |c, k| {
-            if k == NO_CONTROL {
-                f32::NAN
-            } else {
-                crate::cpu::common::control(problem.lower[c], problem.upper[c], k, k_max)
-            }
+            self.control_of(problem, c, k)
         })
     }
 

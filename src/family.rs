@@ -22,9 +22,57 @@ pub fn beta_at(lo: f64, hi: f64, fraction: f64) -> f64 {
     lo + (BETA_EDGE + fraction * (1.0 - 2.0 * BETA_EDGE)) * (hi - lo)
 }
 
-/// How a member places `β` inside its interval: `β = beta_at(β_min, β_max, fraction)`.
+/// The β (m/s²) of least palm acceleration `|q̈|` at `(θ, θ̇)`, kept within the fractions 0 and
+/// 1 of `[lo, hi]` ([`beta_at`]; a one-point interval gives its point).
+///
+/// `q̈ = s + θ̇² d r̂ − (0, g)` with `s = −α ν + β r̂` and `ν ⟂ r̂`: β moves `q̈` along `r̂` only,
+/// so `|q̈|` is least where its `r̂` component `β + θ̇² d − g r̂_y` vanishes, clipped to the
+/// interval (the norm is convex in β).
+pub fn least_norm_beta(model: &TippingModel, theta: f64, theta_dot: f64, lo: f64, hi: f64) -> f64 {
+    let radial = model.frame(theta).radial;
+    let best = model.gravity * radial.y - theta_dot * theta_dot * model.half_diag;
+    best.clamp(beta_at(lo, hi, 0.0), beta_at(lo, hi, 1.0))
+}
+
+/// The palm acceleration `(q̈1, q̈2)` (m/s²) that gives `θ̈` (rad/s²) at `(θ, θ̇)` with the
+/// least-norm β ([`least_norm_beta`]): what policy_palm.npy holds for the policy's θ̈. A θ̈ a
+/// hair outside `[L, U]` (f32 rounding of the DP) is clipped into it, as along a plan
+/// ([`nullspace_at`]). `None` where the state is infeasible or θ̈ is not a number.
+pub fn palm_command(
+    model: &TippingModel,
+    theta: f64,
+    theta_dot: f64,
+    theta_ddot: f64,
+) -> Option<DVec2> {
+    if !theta_ddot.is_finite() {
+        return None;
+    }
+    let p = PlanPoint {
+        t: 0.0,
+        theta,
+        theta_dot,
+        theta_ddot,
+    };
+    let (alpha, lo, hi) = nullspace_at(model, &p);
+    if !(lo.is_finite() && hi.is_finite()) {
+        return None;
+    }
+    let beta = least_norm_beta(model, theta, theta_dot, lo, hi);
+    let frame = model.frame(theta);
+    Some(model.palm_accel(
+        &frame,
+        theta_dot,
+        model.nullspace_point(&frame, alpha, beta),
+    ))
+}
+
+/// How a member places `β` inside its interval: `β = beta_at(β_min, β_max, fraction)`, or by a
+/// rule of the state.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Schedule {
+    /// The palm acceleration of least norm at every sample ([`least_norm_beta`]): the choice
+    /// policy_palm.npy makes at every node.
+    LeastNorm,
     /// The same fraction throughout. Fractions outside [0, 1] leave the interval on purpose (the
     /// physics check must then fail); the command line only accepts [0, 1].
     Constant(f64),
@@ -40,8 +88,10 @@ pub enum Schedule {
 
 impl Schedule {
     /// The fraction at time `t` of a plan lasting `duration` seconds.
+    /// ([`Schedule::LeastNorm`] has no fraction of time: NaN.)
     pub fn fraction(&self, t: f64, duration: f64) -> f64 {
         match self {
+            Schedule::LeastNorm => f64::NAN,
             Schedule::Constant(f) => *f,
             Schedule::Sweep { cycles } => {
                 0.5 - 0.5 * (std::f64::consts::TAU * cycles * t / duration.max(1e-12)).cos()
@@ -63,6 +113,7 @@ impl Schedule {
     /// A short label for legends and CSV member names.
     pub fn label(&self) -> String {
         match self {
+            Schedule::LeastNorm => "least palm acceleration".into(),
             Schedule::Constant(f) => format!("β fraction {}", crate::plot::short(*f)),
             Schedule::Sweep { cycles } => format!("β sweep ×{}", crate::plot::short(*cycles)),
             Schedule::Table(_) => "β from schedule file".into(),
@@ -176,8 +227,10 @@ pub fn member(model: &TippingModel, plan: &Plan, schedule: &Schedule, name: &str
             *p
         };
         let (alpha, lo, hi) = nullspace_at(model, &p);
-        let fraction = schedule.fraction(p.t, duration);
-        let beta = beta_at(lo, hi, fraction);
+        let beta = match schedule {
+            Schedule::LeastNorm => least_norm_beta(model, p.theta, p.theta_dot, lo, hi),
+            _ => beta_at(lo, hi, schedule.fraction(p.t, duration)),
+        };
         let frame = model.frame(p.theta);
         let s = model.nullspace_point(&frame, alpha, beta);
         let acc = model.palm_accel(&frame, p.theta_dot, s);
@@ -211,6 +264,112 @@ pub fn member(model: &TippingModel, plan: &Plan, schedule: &Schedule, name: &str
         name: name.to_string(),
         knots,
     }
+}
+
+/// Pieces of the near-home schedule ([`near_home_schedule`]).
+pub const NEAR_HOME_PIECES: usize = 64;
+
+/// The mean squared distance of a member's palm from where it starts, m², over the plan's time
+/// (trapezoidal in time): what [`near_home_schedule`] minimises.
+pub fn mean_square_travel(member: &Member) -> f64 {
+    let k = &member.knots;
+    let duration = k.last().map_or(0.0, |e| e.t) - k.first().map_or(0.0, |s| s.t);
+    if duration <= 0.0 {
+        return 0.0;
+    }
+    let home = k[0].palm;
+    let sum: f64 = k
+        .windows(2)
+        .map(|w| {
+            0.5 * (w[1].t - w[0].t)
+                * ((w[0].palm - home).length_squared() + (w[1].palm - home).length_squared())
+        })
+        .sum();
+    sum / duration
+}
+
+/// The schedule that keeps the palm nearest home: of the β fractions piecewise linear in time
+/// over [`NEAR_HOME_PIECES`] equal pieces (each in [0, 1]), the one whose palm has the least
+/// [`mean_square_travel`].
+///
+/// β is linear in its fraction and the palm's position is linear in β (double integration of
+/// `q̈ = −α ν + β r̂ + θ̇² d r̂ − (0, g)`), so the palm's path is `p0 + G f` for the knot fractions
+/// `f`; the columns of `G` are members of unit fractions. The problem is a 65-variable
+/// least-squares in a box, solved by projected coordinate descent on the normal equations to a
+/// relative change of 1e-12 (it is convex: the constant fractions are among its candidates, so
+/// the result is never worse than any of them).
+pub fn near_home_schedule(model: &TippingModel, plan: &Plan) -> Schedule {
+    let duration = plan.duration();
+    let n = NEAR_HOME_PIECES + 1;
+    let times: Vec<f64> = (0..n)
+        .map(|k| duration * k as f64 / NEAR_HOME_PIECES as f64)
+        .collect();
+    let table = |f: &[f64]| Schedule::Table(times.iter().copied().zip(f.iter().copied()).collect());
+    if duration <= 0.0 {
+        return table(&vec![0.5; n]);
+    }
+    // The path at fractions f, as the stacked offsets from home, weighted by sqrt of the
+    // trapezoid's time weights so that a plain sum of squares is the mean square travel.
+    let path = |f: &[f64]| -> Vec<f64> {
+        let m = member(model, plan, &table(f), "");
+        let k = &m.knots;
+        let mut out = Vec::with_capacity(2 * k.len());
+        for (i, knot) in k.iter().enumerate() {
+            let dt_left = if i > 0 { knot.t - k[i - 1].t } else { 0.0 };
+            let dt_right = if i + 1 < k.len() {
+                k[i + 1].t - knot.t
+            } else {
+                0.0
+            };
+            let w = (0.5 * (dt_left + dt_right) / duration).sqrt();
+            let d = knot.palm - k[0].palm;
+            out.push(w * d.x);
+            out.push(w * d.y);
+        }
+        out
+    };
+    let zero = vec![0.0; n];
+    let p0 = path(&zero);
+    let columns: Vec<Vec<f64>> = (0..n)
+        .map(|c| {
+            let mut unit = zero.clone();
+            unit[c] = 1.0;
+            path(&unit).iter().zip(&p0).map(|(a, b)| a - b).collect()
+        })
+        .collect();
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let gram: Vec<Vec<f64>> = columns
+        .iter()
+        .map(|a| columns.iter().map(|b| dot(a, b)).collect())
+        .collect();
+    let linear: Vec<f64> = columns.iter().map(|a| dot(a, &p0)).collect();
+    // Minimise ½ fᵀ H f + cᵀ f over the box [0, 1]ⁿ, from the best constant fraction (exact
+    // along the all-ones direction), so that the descent, which never goes uphill, ends at
+    // least as near home as every constant member.
+    let ones_h: f64 = gram.iter().map(|row| row.iter().sum::<f64>()).sum();
+    let ones_c: f64 = linear.iter().sum();
+    let start = if ones_h > 0.0 {
+        (-ones_c / ones_h).clamp(0.0, 1.0)
+    } else {
+        0.5
+    };
+    let mut f = vec![start; n];
+    for _ in 0..20_000 {
+        let mut change: f64 = 0.0;
+        for c in 0..n {
+            if gram[c][c] <= 0.0 {
+                continue;
+            }
+            let grad = dot(&gram[c], &f) + linear[c];
+            let next = (f[c] - grad / gram[c][c]).clamp(0.0, 1.0);
+            change = change.max((next - f[c]).abs());
+            f[c] = next;
+        }
+        if change < 1e-12 {
+            break;
+        }
+    }
+    table(&f)
 }
 
 /// A stretch of a plan where the friction cone sets the limit: the contact force is on the cone's

@@ -292,6 +292,37 @@ pub fn write_field_with<T: npy::NpyElement + Default>(
     })
 }
 
+/// Writes a field of pairs as an `(ND, NT, 2)` float32 `.npy`: `at(i, j)` for node `(θ_i, θ̇_j)`,
+/// computed a band of rows at a time, the rows of a band in parallel.
+pub fn write_pairs_with(
+    out: &mut Staged,
+    name: &str,
+    grid: &Grid,
+    at: impl Fn(usize, usize) -> [f32; 2] + Sync,
+) -> Result<()> {
+    use rayon::prelude::*;
+    const BAND: usize = 64;
+    let (nt, nd) = (grid.nt(), grid.nd());
+    out.write(name, |w| {
+        use std::io::Write;
+        w.write_all(&npy::header::<f32>(&[nd, nt, 2]))?;
+        let mut band = vec![0f32; BAND * nt * 2];
+        for j0 in (0..nd).step_by(BAND) {
+            let rows = BAND.min(nd - j0);
+            band[..rows * nt * 2]
+                .par_chunks_mut(nt * 2)
+                .enumerate()
+                .for_each(|(r, row)| {
+                    for (i, pair) in row.chunks_exact_mut(2).enumerate() {
+                        pair.copy_from_slice(&at(i, j0 + r));
+                    }
+                });
+            w.write_all(bytemuck::cast_slice(&band[..rows * nt * 2]))?;
+        }
+        Ok(())
+    })
+}
+
 /// Writes a CSV table: a header row, then one row per record.
 pub fn write_csv<I, R>(out: &mut Staged, name: &str, header: &[String], rows: I) -> Result<()>
 where

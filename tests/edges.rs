@@ -129,3 +129,142 @@ fn t_star_is_the_exact_optimum_and_start_cost_the_grid_value() {
         assert!((b - 1.25 * v).abs() < 1e-9 * b);
     }
 }
+
+/// policy_palm.npy against the model, at every node with a control of a small grid of random
+/// scenarios: the palm acceleration reproduces the policy's θ̈ through the block's dynamics
+/// (written out here from docs/model.md, not through the library's polygon), lies in the palm's
+/// box and keeps the contact force in the friction cone; NaN exactly where there is no control.
+#[test]
+fn policy_palm_reproduces_the_policy_within_the_box_and_the_cone() {
+    let mut rng = common::rng();
+    for k in 0..3 {
+        let mut s = if k == 0 {
+            Scenario::default()
+        } else {
+            common::random_scenario(&mut rng)
+        };
+        s.grid.size = [97, 89];
+        let r = solve(&s);
+        let (nt, nd) = (r.grid().nt(), r.grid().nd());
+        let palm = r.policy_palm();
+        let policy = r.policy();
+        assert_eq!(palm.len(), nt * nd * 2);
+        let (l, w) = (s.block.length, s.block.width);
+        let d = 0.5 * l.hypot(w);
+        let corner = w.atan2(l);
+        let (g, mu, [a1, a2]) = (s.world.gravity, s.contact.friction, s.palm.max_accel);
+        let mut checked = 0;
+        for j in 0..nd {
+            for i in 0..nt {
+                let (theta, theta_dot) = (r.grid().theta.coord(i), r.grid().theta_dot.coord(j));
+                let want = policy[j * nt + i] as f64;
+                let [q1, q2] = [
+                    palm[(j * nt + i) * 2] as f64,
+                    palm[(j * nt + i) * 2 + 1] as f64,
+                ];
+                if want.is_nan() {
+                    assert!(q1.is_nan() && q2.is_nan(), "({i}, {j})");
+                    continue;
+                }
+                // s = q̈ − θ̇² d r̂ + (0, g); θ̈ = −(3/(4d)) ν·s; f/m = s − ¾ (ν·s) ν.
+                let (sin, cos) = (theta + corner).sin_cos();
+                let (rx, ry, nx, ny) = (cos, sin, -sin, cos);
+                let sx = q1 - theta_dot * theta_dot * d * rx;
+                let sy = q2 - theta_dot * theta_dot * d * ry + g;
+                let ns = nx * sx + ny * sy;
+                let theta_ddot = -0.75 / d * ns;
+                let (fx, fy) = (sx - 0.75 * ns * nx, sy - 0.75 * ns * ny);
+                let scale = 0.75 / d * (g + a1 + a2 + theta_dot * theta_dot * d);
+                // The policy itself lies in the cone (the march's edge control included).
+                let b = phasedp::model::TippingModel::new(&s)
+                    .bounds(theta, theta_dot)
+                    .expect("a control only where feasible");
+                assert!(
+                    want >= b.lower - 1e-5 * scale && want <= b.upper + 1e-5 * scale,
+                    "({i}, {j}): the policy's θ̈ {want} is outside [{}, {}]",
+                    b.lower,
+                    b.upper
+                );
+                assert!(
+                    (theta_ddot - want).abs() <= 2e-5 * scale,
+                    "({i}, {j}): θ̈ {theta_ddot} vs the policy's {want}"
+                );
+                let tol = 1e-5 * (g + a1 + a2);
+                assert!(
+                    q1.abs() <= a1 + tol && q2.abs() <= a2 + tol,
+                    "({i}, {j}): {q1}, {q2}"
+                );
+                assert!(
+                    fy >= -tol && fx.abs() <= mu * fy + tol,
+                    "({i}, {j}): f = {fx}, {fy}"
+                );
+                checked += 1;
+            }
+        }
+        assert!(checked > 0 || r.start_cost_s.is_none(), "{checked}");
+    }
+}
+
+/// The least-norm choice against a brute-force search over β, and the near-home member against
+/// every other member of a slow plan (it minimises the mean square distance of the palm from
+/// its start, and all of them pass the physics check).
+#[test]
+fn least_norm_and_near_home_members_are_what_they_say() {
+    use phasedp::family::{beta_at, least_norm_beta, mean_square_travel};
+    use phasedp::model::TippingModel;
+    let mut rng = common::rng();
+    use rand::Rng;
+    for _ in 0..3 {
+        let s = common::random_scenario(&mut rng);
+        let model = TippingModel::new(&s);
+        for _ in 0..200 {
+            let theta = rng.random_range(0.0..1.5);
+            let theta_dot = rng.random_range(-10.0..10.0);
+            let Some(b) = model.bounds(theta, theta_dot) else {
+                continue;
+            };
+            let alpha = rng.random_range(b.lower..=b.upper) / model.accel_gain();
+            let Some((lo, hi)) = model.beta_interval(theta, theta_dot, alpha) else {
+                continue;
+            };
+            let frame = model.frame(theta);
+            let norm = |beta: f64| {
+                let q = model.palm_accel(
+                    &frame,
+                    theta_dot,
+                    model.nullspace_point(&frame, alpha, beta),
+                );
+                q.length()
+            };
+            let chosen = norm(least_norm_beta(&model, theta, theta_dot, lo, hi));
+            let best = (0..=2000)
+                .map(|k| norm(beta_at(lo, hi, k as f64 / 2000.0)))
+                .fold(f64::INFINITY, f64::min);
+            assert!(chosen <= best + 1e-9 * (1.0 + best), "{chosen} vs {best}");
+        }
+    }
+    let options = jobs::plan::PlanOptions {
+        duration: Some(1.0),
+        ..Default::default()
+    };
+    let p = jobs::plan::plan(&Scenario::default(), &options, &Backend::Cpu, &Silent).unwrap();
+    assert!(p.passed());
+    let near = p
+        .members
+        .iter()
+        .find(|m| m.name == jobs::plan::NEAR_HOME)
+        .expect("the near-home member");
+    assert!(p
+        .members
+        .iter()
+        .any(|m| m.name == "least palm acceleration"));
+    let travel = mean_square_travel(near);
+    for m in p.members.iter().filter(|m| m.name != near.name) {
+        assert!(
+            travel <= mean_square_travel(m),
+            "{}: {} < {travel}",
+            m.name,
+            mean_square_travel(m)
+        );
+    }
+}

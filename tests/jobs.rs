@@ -75,8 +75,16 @@ fn cone_solve_and_reach_equal_the_cli_files() {
     assert_eq!(untimed(summary(&d.join("solve"))), untimed(r.summary()));
     // save() writes the same files the CLI does.
     let saved = r.save(&d.join("lib-solve")).unwrap();
-    assert_eq!(saved.files.len(), 5);
-    for f in ["cost_to_go.npy", "policy.npy", "trajectory.csv"] {
+    assert_eq!(saved.files.len(), 6);
+    let (shape, palm) = read_npy::<f32>(&d.join("solve/policy_palm.npy"));
+    assert_eq!(shape, [r.grid().nd() as u64, r.grid().nt() as u64, 2]);
+    assert_eq!(bits(&palm), bits(&r.policy_palm()));
+    for f in [
+        "cost_to_go.npy",
+        "policy.npy",
+        "policy_palm.npy",
+        "trajectory.csv",
+    ] {
         assert_eq!(
             std::fs::read(d.join("solve").join(f)).unwrap(),
             std::fs::read(d.join("lib-solve").join(f)).unwrap(),

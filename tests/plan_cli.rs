@@ -41,12 +41,13 @@ fn plan_writes_every_file() {
     assert!((s["switch"]["theta_dot"].as_f64().unwrap() - 14.2894).abs() < 1e-3);
     let check = &s["physics_check"];
     assert_eq!(check["passed"], true);
-    assert_eq!(check["members"], 5);
+    // The five fractions and sweeps, the least palm acceleration, the palm near home.
+    assert_eq!(check["members"], 7);
     assert_eq!(check["members_failed"], 0);
     assert!(check["max_theta_error_rad"].as_f64().unwrap() <= 1e-6);
     assert!(check["min_normal_force_n"].as_f64().unwrap() > 0.0);
     assert!(check["min_friction_margin"].is_number());
-    assert_eq!(check["per_member"].as_array().unwrap().len(), 5);
+    assert_eq!(check["per_member"].as_array().unwrap().len(), 7);
 
     let (header, rows) = csv(&out.join("plan.csv"));
     assert_eq!(
@@ -78,7 +79,7 @@ fn plan_writes_every_file() {
         ["member", "t", "palm_x", "palm_y", "block_x", "block_y", "theta"]
     );
     let members: std::collections::BTreeSet<&str> = rows.iter().map(|r| r[0].as_str()).collect();
-    assert_eq!(members.len(), 5);
+    assert_eq!(members.len(), 7);
     // The block's centre is d from the palm point under the pivot while rolling.
     for r in rows.iter().step_by(131) {
         let v: Vec<f64> = r[2..6].iter().map(|x| x.parse().unwrap()).collect();
@@ -116,9 +117,11 @@ fn plan_with_a_duration_and_a_schedule_file() {
     assert!((s["duration_s"].as_f64().unwrap() - 2.5).abs() < 1e-6);
     assert_eq!(s["plan"]["kind"], "fixed_duration");
     assert!(s["plan"]["integration_error_s"].as_f64().unwrap() < 1e-6);
-    assert_eq!(s["physics_check"]["members"], 4);
+    assert_eq!(s["physics_check"]["members"], 6);
     assert_eq!(s["physics_check"]["passed"], true);
-    assert_eq!(s["family"][3]["name"], "β from schedule file");
+    assert_eq!(s["family"][3]["name"], "least palm acceleration");
+    assert_eq!(s["family"][4]["name"], "palm near home");
+    assert_eq!(s["family"][5]["name"], "β from schedule file");
 }
 
 #[test]

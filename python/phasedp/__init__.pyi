@@ -57,12 +57,19 @@ class SolveResult:
     """The cost-to-go V, s; inf where the goal cannot be reached."""
     policy: npt.NDArray[np.float32]
     """The chosen θ̈, rad/s²; NaN where there is no control."""
+    policy_palm: npt.NDArray[np.float32]
+    """(ND, NT, 2): the palm acceleration (q̈1, q̈2), m/s², for the policy's θ̈ (β of least |q̈|)."""
     start_cost_s: Optional[float]
+    """V(start), s: the grid's value."""
+    t_star_s: Optional[float]
+    """The exact grid-free optimum, s, where the one-switch plan exists."""
+    unreachable_reason: Optional[str]
+    """Why the goal cannot be reached, or None."""
     trajectory: Dict[str, npt.NDArray[np.float64]]
     """The feedback rollout from the start: t, theta, theta_dot, theta_ddot."""
     summary: Dict[str, Any]
     def save(self, dir: PathLike) -> List[pathlib.Path]:
-        """Writes cost_to_go.npy, policy.npy, trajectory.csv, cost_to_go.png, summary.json."""
+        """Writes cost_to_go.npy, policy.npy, policy_palm.npy, trajectory.csv, cost_to_go.png, summary.json."""
 
 def solve(
     scenario: Scenario,

@@ -312,9 +312,19 @@ struct SolveResult {
     /// The chosen θ̈, rad/s², float32 (ND, NT), NaN where there is no control.
     #[pyo3(get)]
     policy: Py<PyAny>,
-    /// V at the start, s, or None where the goal cannot be reached.
+    /// The palm acceleration (q̈1, q̈2), m/s², float32 (ND, NT, 2), for the policy's θ̈ with the
+    /// β of least |q̈|; NaN where there is no control.
+    #[pyo3(get)]
+    policy_palm: Py<PyAny>,
+    /// V at the start, s (the grid's value), or None where the goal cannot be reached.
     #[pyo3(get)]
     start_cost_s: Option<f64>,
+    /// The exact grid-free optimum T*, s, where the one-switch plan exists.
+    #[pyo3(get)]
+    t_star_s: Option<f64>,
+    /// Why the goal cannot be reached, or None.
+    #[pyo3(get)]
+    unreachable_reason: Option<String>,
     /// The feedback rollout from the start: t, theta, theta_dot, theta_ddot.
     #[pyo3(get)]
     trajectory: Py<PyAny>,
@@ -325,7 +335,8 @@ struct SolveResult {
 
 #[pymethods]
 impl SolveResult {
-    /// Writes cost_to_go.npy, policy.npy, trajectory.csv, cost_to_go.png and summary.json.
+    /// Writes cost_to_go.npy, policy.npy, policy_palm.npy, trajectory.csv, cost_to_go.png and
+    /// summary.json.
     fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
         Ok(run(py, None, |_| self.inner.save(&dir))?.files)
     }
@@ -356,7 +367,15 @@ fn solve(
     Ok(SolveResult {
         value: field(py, inner.value(), &grid)?,
         policy: field(py, inner.policy(), &grid)?,
+        policy_palm: inner
+            .policy_palm()
+            .into_pyarray(py)
+            .reshape([grid.nd(), grid.nt(), 2])?
+            .into_any()
+            .unbind(),
         start_cost_s: inner.start_cost_s,
+        t_star_s: inner.t_star_s,
+        unreachable_reason: inner.unreachable_reason.clone(),
         trajectory: trajectory(py, &rollout_columns(&inner.rollout))?,
         summary: to_python(py, &inner.summary())?,
         inner,

@@ -72,12 +72,15 @@ def test_every_entry_point_equals_the_cli_files(tmp_path):
     s = phasedp.solve(sc, backend="cpu")
     assert_same(s.value, np.load(tmp_path / "solve/cost_to_go.npy"))
     assert_same(s.policy, np.load(tmp_path / "solve/policy.npy"))
+    assert s.policy_palm.shape == s.policy.shape + (2,)
+    assert_same(s.policy_palm, np.load(tmp_path / "solve/policy_palm.npy"))
+    assert np.array_equal(np.isnan(s.policy_palm[..., 0]), np.isnan(s.policy))
     assert untimed(s.summary) == untimed(summary(tmp_path / "solve"))
     traj = np.genfromtxt(tmp_path / "solve/trajectory.csv", delimiter=",", names=True)
     for name in ["t", "theta", "theta_dot", "theta_ddot"]:
         assert np.array_equal(s.trajectory[name], traj[name], equal_nan=True), name
     s.save(tmp_path / "py-solve")
-    for f in ["cost_to_go.npy", "policy.npy", "trajectory.csv"]:
+    for f in ["cost_to_go.npy", "policy.npy", "policy_palm.npy", "trajectory.csv"]:
         assert (tmp_path / "py-solve" / f).read_bytes() == (tmp_path / "solve" / f).read_bytes()
 
     run_cli(tmp_path, "reach", *grid, "--out", "reach")
@@ -120,6 +123,20 @@ def test_start_cost_approaches_the_exact_optimum_and_the_plan_equals_it():
     assert errors[2] < 0.01, errors
     p = phasedp.plan(phasedp.Scenario())
     assert abs(p.duration_s / exact - 1) < 1e-6
+
+
+def test_an_unreachable_goal_says_why_and_t_star_is_the_exact_optimum():
+    sc = phasedp.Scenario().with_values({"block.length": 0.15, "block.width": 0.05, "grid.size": [65, 65]})
+    s = phasedp.solve(sc, backend="cpu")
+    assert s.start_cost_s is None and s.t_star_s is None
+    assert "μ > l/w" in s.unreachable_reason
+    assert s.summary["unreachable_reason"] == s.unreachable_reason
+    r = phasedp.reach(sc, backend="cpu")
+    assert r.summary["budget_s"] is None and "μ > l/w" in r.summary["unreachable_reason"]
+    ok = phasedp.solve(phasedp.Scenario().with_values({"grid.size": [129, 129]}), backend="cpu")
+    assert ok.unreachable_reason is None and "unreachable_reason" not in ok.summary
+    assert abs(ok.t_star_s / phasedp.optimum(phasedp.Scenario()) - 1) < 1e-12
+    assert ok.start_cost_s > ok.t_star_s
 
 
 def test_time_to_come_is_zero_at_the_start():

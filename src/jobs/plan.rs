@@ -200,6 +200,9 @@ impl PlanResult {
     }
 }
 
+/// The name of the member whose palm stays nearest home ([`family::near_home_schedule`]).
+pub const NEAR_HOME: &str = "palm near home";
+
 /// Plans, builds the family and checks it. `default_factor`: the duration (as a multiple of
 /// T*) used when `--duration` is not given (None: the time-optimal plan).
 fn make_plan(
@@ -301,9 +304,19 @@ fn make_plan(
     let mut members: Vec<Member> = if unreachable.is_some() {
         Vec::new()
     } else {
-        schedules
+        // After the fractions and sweeps: the palm of least acceleration (policy_palm.npy's
+        // choice) and the palm that stays nearest home.
+        let mut named: Vec<(Schedule, String)> =
+            schedules.iter().map(|s| (s.clone(), s.label())).collect();
+        let at = args.family.min(named.len());
+        named.insert(at, (Schedule::LeastNorm, Schedule::LeastNorm.label()));
+        named.insert(
+            at + 1,
+            (family::near_home_schedule(&model, &plan), NEAR_HOME.into()),
+        );
+        named
             .iter()
-            .map(|s| family::member(&model, &plan, s, &s.label()))
+            .map(|(s, name)| family::member(&model, &plan, s, name))
             .collect()
     };
     let stretches = members

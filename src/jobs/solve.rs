@@ -161,6 +161,39 @@ impl SolveResult {
         self.solution.policy_theta_ddot(&self.problem)
     }
 
+    /// The palm acceleration `(q̈1, q̈2)` (m/s²) for the policy's θ̈ at column-major node `k`,
+    /// with the least-norm β ([`crate::family::palm_command`]); NaN where there is no control.
+    pub fn palm_command_at(&self, k: usize) -> [f32; 2] {
+        self.palm_command_with(&TippingModel::new(&self.scenario), k)
+    }
+
+    fn palm_command_with(&self, model: &TippingModel, k: usize) -> [f32; 2] {
+        let grid = self.grid();
+        let (i, j) = (k / grid.nd(), k % grid.nd());
+        let theta_ddot = self.solution.theta_ddot(&self.problem, k) as f64;
+        crate::family::palm_command(
+            model,
+            grid.theta.coord(i),
+            grid.theta_dot.coord(j),
+            theta_ddot,
+        )
+        .map_or([f32::NAN; 2], |q| [q.x as f32, q.y as f32])
+    }
+
+    /// The palm commands of every node, row-major `(ND, NT, 2)` as policy_palm.npy holds them.
+    pub fn policy_palm(&self) -> Vec<f32> {
+        use rayon::prelude::*;
+        let (nt, nd) = (self.grid().nt(), self.grid().nd());
+        let model = TippingModel::new(&self.scenario);
+        let mut out = vec![0f32; nt * nd * 2];
+        out.par_chunks_mut(nt * 2).enumerate().for_each(|(j, row)| {
+            for (i, pair) in row.chunks_exact_mut(2).enumerate() {
+                pair.copy_from_slice(&self.palm_command_with(&model, i * nd + j));
+            }
+        });
+        out
+    }
+
     fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
         let mut map = base_summary("solve", &self.scenario, self.grid(), &self.backend, timings);
         let s = &self.solution;
@@ -173,6 +206,15 @@ impl SolveResult {
             self.t_star_s.map_or(Value::Null, |t| json!(t)),
         );
         super::insert_reason(&mut map, self.unreachable_reason.as_deref());
+        map.insert(
+            "policy_palm".into(),
+            json!({
+                "file": "policy_palm.npy",
+                "shape": [self.grid().nd(), self.grid().nt(), 2],
+                "meaning": "the palm acceleration (q̈1, q̈2) in m/s² that gives the policy's θ̈ at each node, NaN where there is no control",
+                "beta": "the nullspace coordinate β of least |q̈|, kept within 2% of the ends of its interval (the plan's family member `least palm acceleration`)",
+            }),
+        );
         map.insert(
             "solve".into(),
             json!({
@@ -215,7 +257,8 @@ impl SolveResult {
         )
     }
 
-    /// Writes cost_to_go.npy, policy.npy, trajectory.csv, cost_to_go.png and summary.json.
+    /// Writes cost_to_go.npy, policy.npy, policy_palm.npy, trajectory.csv, cost_to_go.png and
+    /// summary.json.
     pub fn save(&self, dir: &Path) -> Result<Saved> {
         let t = Instant::now();
         let png = crate::plot::cost_to_go::render(&crate::plot::cost_to_go::CostToGoFigure {
@@ -236,6 +279,10 @@ impl SolveResult {
         })?;
         write_field_with(&mut out, "policy.npy", &grid, |i, j| {
             self.solution.theta_ddot(&self.problem, i * nd + j)
+        })?;
+        let model = TippingModel::new(&self.scenario);
+        crate::output::write_pairs_with(&mut out, "policy_palm.npy", &grid, |i, j| {
+            self.palm_command_with(&model, i * nd + j)
         })?;
         write_trajectory(&mut out, "trajectory.csv", &self.rollout)?;
         out.write_bytes("cost_to_go.png", &png)?;
