@@ -215,6 +215,19 @@ pub fn integrate_linear(p: DVec2, v: DVec2, a0: DVec2, a1: DVec2, d: f64) -> (DV
 /// The member of `plan` with β placed by `schedule`; pivot and palm start at the origin, at rest.
 pub fn member(model: &TippingModel, plan: &Plan, schedule: &Schedule, name: &str) -> Member {
     let duration = plan.duration();
+    member_with(model, plan, name, |p, lo, hi| match schedule {
+        Schedule::LeastNorm => least_norm_beta(model, p.theta, p.theta_dot, lo, hi),
+        _ => beta_at(lo, hi, schedule.fraction(p.t, duration)),
+    })
+}
+
+/// The member of `plan` with β = `beta(sample, β_min, β_max)` at each sample.
+pub fn member_with(
+    model: &TippingModel,
+    plan: &Plan,
+    name: &str,
+    beta: impl Fn(&PlanPoint, f64, f64) -> f64,
+) -> Member {
     let mut knots: Vec<Knot> = Vec::with_capacity(plan.points.len());
     for (k, p) in plan.points.iter().enumerate() {
         // A sample without θ̈ of its own ends the previous segment.
@@ -227,10 +240,7 @@ pub fn member(model: &TippingModel, plan: &Plan, schedule: &Schedule, name: &str
             *p
         };
         let (alpha, lo, hi) = nullspace_at(model, &p);
-        let beta = match schedule {
-            Schedule::LeastNorm => least_norm_beta(model, p.theta, p.theta_dot, lo, hi),
-            _ => beta_at(lo, hi, schedule.fraction(p.t, duration)),
-        };
+        let beta = beta(&p, lo, hi);
         let frame = model.frame(p.theta);
         let s = model.nullspace_point(&frame, alpha, beta);
         let acc = model.palm_accel(&frame, p.theta_dot, s);
@@ -484,62 +494,207 @@ pub fn sliding_members(model: &TippingModel, base: &Member) -> Vec<(Member, Slid
             continue;
         }
         let accel = SLIDE_ROOM * room;
-        // Relative acceleration at each knot, then a scale on the second half so the relative
-        // velocity (integrated as the palm will be, linearly between knots) returns to zero.
-        let profile = |t: f64, scale: f64| -> f64 {
-            if t > ts && t <= tm {
-                dir * accel
-            } else if t > tm && t < te {
-                -dir * accel * scale
-            } else {
-                0.0
-            }
-        };
-        let integral = |scale: f64| -> f64 {
-            base.knots
-                .windows(2)
-                .map(|w| {
-                    0.5 * (w[1].t - w[0].t) * (profile(w[0].t, scale) + profile(w[1].t, scale))
-                })
-                .sum()
-        };
-        let (i0, i1) = (integral(0.0), integral(1.0) - integral(0.0));
-        if i1 == 0.0 {
+        let Some((member, slide)) = slide_on(base, stretch, (ts, te), dir, accel) else {
             continue;
-        }
-        let scale = -i0 / i1;
-        let mut member = base.clone();
-        member.name = "sliding".into();
-        let (mut rel, mut rel_vel) = (0.0, 0.0);
-        let mut peak: f64 = 0.0;
-        let mut prev: Option<(f64, f64)> = None;
-        for k in member.knots.iter_mut() {
-            let a = profile(k.t, scale);
-            if let Some((t_prev, a_prev)) = prev {
-                let d = k.t - t_prev;
-                rel += d * rel_vel + d * d / 6.0 * (2.0 * a_prev + a);
-                rel_vel += 0.5 * d * (a_prev + a);
-            }
-            prev = Some((k.t, a));
-            peak = if rel_vel.abs() > peak.abs() {
-                rel_vel
-            } else {
-                peak
-            };
-            k.slip_vel = rel_vel;
-            k.palm = k.pivot - DVec2::new(rel, 0.0);
-            k.palm_vel = k.pivot_vel - DVec2::new(rel_vel, 0.0);
-            k.palm_acc = k.pivot_acc - DVec2::new(a, 0.0);
-        }
-        let slide = Slide {
-            stretch,
-            t: (ts, tm, te),
-            accel: dir * accel,
-            peak_speed: peak,
-            distance: rel,
         };
         all.push((member, slide));
     }
     all.sort_by(|a, b| b.1.distance.abs().total_cmp(&a.1.distance.abs()));
     all
+}
+
+/// `base` with the pivot sliding along the palm in direction `dir` (±1 along x) between
+/// `window.0` and `window.1`: relative acceleration `dir · accel` in the first half, then the
+/// deceleration (scaled so that the relative velocity, integrated linearly between knots as the
+/// palm is, returns to zero at the end). `None` if the window holds no knot to decelerate on.
+fn slide_on(
+    base: &Member,
+    stretch: FrictionStretch,
+    window: (f64, f64),
+    dir: f64,
+    accel: f64,
+) -> Option<(Member, Slide)> {
+    let (ts, te) = window;
+    let tm = 0.5 * (ts + te);
+    let profile = |t: f64, scale: f64| -> f64 {
+        if t > ts && t <= tm {
+            dir * accel
+        } else if t > tm && t < te {
+            -dir * accel * scale
+        } else {
+            0.0
+        }
+    };
+    let integral = |scale: f64| -> f64 {
+        base.knots
+            .windows(2)
+            .map(|w| 0.5 * (w[1].t - w[0].t) * (profile(w[0].t, scale) + profile(w[1].t, scale)))
+            .sum()
+    };
+    let (i0, i1) = (integral(0.0), integral(1.0) - integral(0.0));
+    if i1 == 0.0 {
+        return None;
+    }
+    let scale = -i0 / i1;
+    let mut member = base.clone();
+    member.name = "sliding".into();
+    let (mut rel, mut rel_vel) = (0.0, 0.0);
+    let mut peak: f64 = 0.0;
+    let mut prev: Option<(f64, f64)> = None;
+    for k in member.knots.iter_mut() {
+        let a = profile(k.t, scale);
+        if let Some((t_prev, a_prev)) = prev {
+            let d = k.t - t_prev;
+            rel += d * rel_vel + d * d / 6.0 * (2.0 * a_prev + a);
+            rel_vel += 0.5 * d * (a_prev + a);
+        }
+        prev = Some((k.t, a));
+        peak = if rel_vel.abs() > peak.abs() {
+            rel_vel
+        } else {
+            peak
+        };
+        k.slip_vel = rel_vel;
+        k.palm = k.pivot - DVec2::new(rel, 0.0);
+        k.palm_vel = k.pivot_vel - DVec2::new(rel_vel, 0.0);
+        k.palm_acc = k.pivot_acc - DVec2::new(a, 0.0);
+    }
+    let slide = Slide {
+        stretch,
+        t: (ts, tm, te),
+        accel: dir * accel,
+        peak_speed: peak,
+        distance: rel,
+    };
+    Some((member, slide))
+}
+
+/// The largest slide, m, any plan may ask for.
+pub const MAX_SLIDE_DISTANCE: f64 = 10.0;
+
+/// A slide of a given distance: the plan it rides on, the sliding member, the slide, and the
+/// palm acceleration held in reserve for it.
+#[derive(Clone, Debug)]
+pub struct DistanceSlide {
+    /// The plan, made for a palm with `a1 − reserve`.
+    pub plan: Plan,
+    /// The sliding member.
+    pub member: Member,
+    /// Where and how it slides.
+    pub slide: Slide,
+    /// The palm's x acceleration held back from the plan, m/s².
+    pub reserve: f64,
+}
+
+/// Shares of a1 tried as the reserve for a slide, smallest first.
+const RESERVES: [f64; 6] = [0.05, 0.1, 0.2, 0.3, 0.45, 0.6];
+
+/// A plan whose pivot slides `distance` metres along the palm, with the paper's relative motion
+/// (constant acceleration, then deceleration back to rest relative to the palm).
+///
+/// Sliding keeps θ(t) only where the contact force is on the friction cone's edge (kinetic
+/// friction then gives the rolling plan's force), and along an extremal plan the palm's x
+/// acceleration is then at its bound, or the edge is left within milliseconds. So the plan
+/// accelerates along the edge itself ([`crate::plan::along_friction_edge`]) with the palm's x
+/// acceleration `reserve` short of its bound, then brakes with full L. The member puts β on
+/// friction's end of its interval over that stretch (blended in and out from the interval's
+/// middle over its first and last [`SLIDE_MARGIN`]), and slides in the rest of it, in the
+/// direction friction opposes. The smallest reserve of [`RESERVES`] that fits the slide and
+/// whose sliding member (and a member that rolls) `accept` confirms (the physics check) is
+/// taken; where none does, the sentence says how far a slide can go, or that none held.
+pub fn slide_by_distance(
+    model: &TippingModel,
+    scenario: &crate::scenario::Scenario,
+    distance: f64,
+    accept: impl Fn(&Member) -> bool,
+) -> Result<DistanceSlide, String> {
+    let a1 = model.max_accel.x;
+    let mut longest: f64 = 0.0;
+    let mut rejected = 0;
+    let mut why = String::new();
+    for share in RESERVES {
+        let reserve = share * a1;
+        let plan = match crate::plan::along_friction_edge(model, scenario, reserve) {
+            Ok(p) => p,
+            Err(e) => {
+                why = e.to_string();
+                continue;
+            }
+        };
+        // β at friction's end of the interval: the end with the larger f_x / (μ f_y).
+        let ratio = |p: &PlanPoint, alpha: f64, beta: f64| {
+            let frame = model.frame(p.theta);
+            let f = model.force_per_mass(&frame, model.nullspace_point(&frame, alpha, beta));
+            f.x / (model.friction * f.y)
+        };
+        let edge_beta = |p: &PlanPoint, lo: f64, hi: f64| {
+            let alpha = p.theta_ddot / model.accel_gain();
+            if ratio(p, alpha, lo) >= ratio(p, alpha, hi) {
+                lo
+            } else {
+                hi
+            }
+        };
+        let on_edge = member_with(model, &plan, "sliding", edge_beta);
+        let Some(stretch) = friction_stretches(model, &on_edge)
+            .into_iter()
+            .filter(|s| s.side > 0.0)
+            .max_by(|a, b| (a.t.1 - a.t.0).total_cmp(&(b.t.1 - b.t.0)))
+        else {
+            continue;
+        };
+        let (t0, t1) = stretch.t;
+        let ramp = SLIDE_MARGIN * (t1 - t0);
+        let base = member_with(model, &plan, "sliding", |p, lo, hi| {
+            let w = ((p.t - t0).min(t1 - p.t) / ramp).clamp(0.0, 1.0);
+            let middle = beta_at(lo, hi, 0.5);
+            middle + w * (edge_beta(p, lo, hi) - middle)
+        });
+        let window = (t0 + 1.5 * ramp, t1 - 1.5 * ramp);
+        let dir = -stretch.side;
+        let Some((unit, unit_slide)) = slide_on(&base, stretch, window, dir, 1.0) else {
+            continue;
+        };
+        let per_unit = unit_slide.distance.abs();
+        // |pivot_x − A rel| <= a1 for the slide's A: A <= (a1 + sign(rel) pivot_x) / |rel|.
+        let room = unit
+            .knots
+            .iter()
+            .map(|k| (k.pivot_acc.x - k.palm_acc.x, k.pivot_acc.x))
+            .filter(|(rel, _)| *rel != 0.0)
+            .map(|(rel, pivot)| (a1 + rel.signum() * pivot) / rel.abs())
+            .fold(f64::INFINITY, f64::min);
+        longest = longest.max(room * per_unit);
+        let accel = distance / per_unit;
+        if per_unit > 0.0 && accel <= room {
+            if let Some((mut m, slide)) = slide_on(&base, stretch, window, dir, accel) {
+                m.name = format!("sliding {} m", crate::plot::short(distance));
+                if accept(&m) && accept(&member(model, &plan, &Schedule::Constant(0.5), "")) {
+                    return Ok(DistanceSlide {
+                        plan,
+                        member: m,
+                        slide,
+                        reserve,
+                    });
+                }
+                rejected += 1;
+            }
+        }
+    }
+    Err(if rejected > 0 {
+        format!(
+            "the slide fits {rejected} plan{} along the friction cone's edge (up to {:.0}% of a1 in reserve), and the physics check confirms none of them (in the simulation the sliding block leaves the plan; a lower μ keeps the force on the cone's edge where the palm has room)",
+            if rejected == 1 { "" } else { "s" },
+            100.0 * RESERVES[RESERVES.len() - 1]
+        )
+    } else if longest > 0.0 {
+        format!(
+            "the longest slide a plan along the friction cone's edge allows here, with up to {:.0}% of a1 held in reserve, is {longest:.6} m",
+            100.0 * RESERVES[RESERVES.len() - 1]
+        )
+    } else if why.is_empty() {
+        "no plan keeps the contact force on the friction cone's edge long enough to slide".into()
+    } else {
+        format!("no plan along the friction cone's edge reaches the goal ({why})")
+    })
 }

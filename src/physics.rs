@@ -469,6 +469,12 @@ pub struct MemberCheck {
     pub slip_knots: usize,
     /// Why it failed: each kind of failure once, first occurrence.
     pub failures: Vec<String>,
+    /// How far the corner slid along the palm in the simulation, m (signed along x): the
+    /// simulated slip velocity integrated over the plan (each window starts from the plan's).
+    pub simulated_slide_m: f64,
+    /// `(t s, simulated slide so far m)` at every knot, for members that plan to slide.
+    #[serde(skip)]
+    pub slide_trace: Vec<(f64, f64)>,
 }
 
 /// Replays `member` in windows of [`WINDOW_S`] and checks it against its plan: θ within
@@ -486,7 +492,10 @@ pub fn check_member(model: &TippingModel, body: &Body, member: &Member) -> Membe
         mode_mismatches: 0,
         slip_knots: 0,
         failures: Vec::new(),
+        simulated_slide_m: 0.0,
+        slide_trace: Vec::new(),
     };
+    let slides = knots.iter().any(|k| k.slip_vel != 0.0);
     // One message per kind of failure (the text before " at t =").
     let fail = |check: &mut MemberCheck, why: String| {
         check.passed = false;
@@ -554,6 +563,12 @@ pub fn check_member(model: &TippingModel, body: &Body, member: &Member) -> Membe
             let rho = rotate(state.angle, body.corners()[c.corner]);
             let palm = palm_at(member, k, knots[k + 1].t - knots[k].t);
             let slip = state.velocity.x - state.spin * rho.y - palm.velocity.x;
+            check.simulated_slide_m += slip * (knots[k + 1].t - knots[k].t);
+            if slides {
+                check
+                    .slide_trace
+                    .push((knots[k + 1].t, check.simulated_slide_m));
+            }
             let slipping = slip.abs() > SLIP_DETECT;
             check.slip_knots += slipping as usize;
             // The planned mode, where it holds on both sides of the knot.

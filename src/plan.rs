@@ -41,6 +41,97 @@ pub enum PlanKind {
     },
     /// The DP's feedback controller rolled out with a small step (the curves failed).
     DpRollout,
+    /// Forward along the friction cone's edge ([`ForwardRule::FrictionEdge`]), full L backward:
+    /// a plan along which the palm can slide.
+    FrictionEdge {
+        /// The palm's x acceleration held back, m/s².
+        reserve: f64,
+    },
+}
+
+impl PlanKind {
+    /// In words, for titles and the terminal.
+    pub fn describe(&self) -> String {
+        match self {
+            PlanKind::TimeOptimal => "time-optimal plan".into(),
+            PlanKind::FixedDuration { cruise_speed } => {
+                format!("fixed-duration plan, cruise at {cruise_speed:.4} rad/s")
+            }
+            PlanKind::DpRollout => "DP rollout (the curves failed)".into(),
+            PlanKind::FrictionEdge { reserve } => format!(
+                "sliding plan: forward on the friction cone's edge with {reserve:.3} m/s² of a1 spare"
+            ),
+        }
+    }
+}
+
+/// How the forward curve accelerates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ForwardRule {
+    /// Full U (at a finite cap: cruise there).
+    Upper,
+    /// A θ̈ with the contact force on the friction cone's edge where friction pushes the block
+    /// towards +x, midway along the edge's stretch with the palm's x acceleration within
+    /// `a1 − reserve` (m/s²) ([`friction_edge_accel`]): the
+    /// force kinetic friction would give, with `reserve` left for the palm to slide. Where the
+    /// edge leaves that box (friction cannot be saturated there), full U.
+    FrictionEdge {
+        /// m/s².
+        reserve: f64,
+    },
+}
+
+/// θ̈ (rad/s²) of the friction-edge rule at `x`, or `None` where the edge leaves the palm's box.
+///
+/// On the edge `f_x = μ f_y`, `f/m = M s` with `M⁻¹ = I + 3 ν νᵀ`, so `s = t e` with
+/// `e = M⁻¹ (μ, 1)` and `t >= 0`; the box `|s − c0| <= (a1 − reserve, a2)` bounds `t` to an
+/// interval, and the rule takes its middle, θ̈ = −(3/(4d)) t ν·e there.
+pub fn friction_edge_accel(model: &TippingModel, x: [f64; 2], reserve: f64) -> Option<f64> {
+    use glam::DVec2;
+    let frame = model.frame(x[0]);
+    let c0 = model.box_centre(&frame, x[1]);
+    let edge = DVec2::new(model.friction, 1.0);
+    let e = edge + 3.0 * frame.normal.dot(edge) * frame.normal;
+    let half = DVec2::new(model.max_accel.x - reserve, model.max_accel.y);
+    let (mut lo, mut hi) = (0.0f64, f64::INFINITY);
+    for (ek, ck, hk) in [(e.x, c0.x, half.x), (e.y, c0.y, half.y)] {
+        if ek.abs() < 1e-300 {
+            if (ck).abs() > hk {
+                return None;
+            }
+            continue;
+        }
+        let (a, b) = ((ck - hk) / ek, (ck + hk) / ek);
+        lo = lo.max(a.min(b));
+        hi = hi.min(a.max(b));
+    }
+    if !(lo <= hi && hi.is_finite()) {
+        return None;
+    }
+    // The middle of the edge's stretch inside the box: on no other constraint, so the palm has
+    // room both ways and β an interval, not a point.
+    let rate = -model.accel_gain() * frame.normal.dot(e);
+    Some(rate * 0.5 * (lo + hi))
+}
+
+impl ForwardRule {
+    /// θ̈ at `x` under this rule (`cap`: the cruise speed of [`ForwardRule::Upper`]), or `None`
+    /// where it cannot be followed.
+    fn accel(self, model: &TippingModel, x: [f64; 2], cap: f64) -> Option<f64> {
+        match self {
+            ForwardRule::Upper => model
+                .bounds(x[0], x[1])
+                .map(|b| forward_field(b.upper, x[1], cap)),
+            ForwardRule::FrictionEdge { reserve } => {
+                let b = model.bounds(x[0], x[1])?;
+                Some(
+                    friction_edge_accel(model, x, reserve)
+                        .filter(|u| *u <= b.upper + 1e-9 * (1.0 + b.upper.abs()))
+                        .unwrap_or(b.upper),
+                )
+            }
+        }
+    }
 }
 
 /// A plan in the phase plane.
@@ -247,11 +338,37 @@ fn forward_step(
     x: [f64; 2],
     steps: Steps,
     cap: f64,
+    rule: ForwardRule,
 ) -> Result<(f64, [f64; 2]), CurveFailure> {
     let infeasible = CurveFailure::Infeasible {
         curve: "forward",
         at: x,
     };
+    if let ForwardRule::FrictionEdge { reserve } = rule {
+        // θ̈ jumps where the edge enters or leaves the box (the rule falls back to U there): a
+        // step that would cross is halved until it is below 1e-9 s, so that no step of size
+        // straddles the jump (RK4 across it would be first order, and the physics check sees it).
+        let f = |x: [f64; 2]| -> Option<[f64; 2]> { Some([x[1], rule.accel(model, x, cap)?]) };
+        let on_edge = |x: [f64; 2]| friction_edge_accel(model, x, reserve).is_some();
+        let step = |h: f64| -> Option<[f64; 2]> {
+            let k1 = f(x)?;
+            let k2 = f([x[0] + 0.5 * h * k1[0], x[1] + 0.5 * h * k1[1]])?;
+            let k3 = f([x[0] + 0.5 * h * k2[0], x[1] + 0.5 * h * k2[1]])?;
+            let k4 = f([x[0] + h * k3[0], x[1] + h * k3[1]])?;
+            Some([
+                x[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+                x[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            ])
+        };
+        let mut h = steps.turn;
+        loop {
+            let y = step(h).ok_or(infeasible.clone())?;
+            if on_edge(y) == on_edge(x) || h < 1e-9 {
+                return Ok((h, y));
+            }
+            h *= 0.5;
+        }
+    }
     if x[1] >= cap {
         let b = model.bounds(x[0], x[1]).ok_or(infeasible)?;
         if b.lower > 0.0 || b.upper < 0.0 {
@@ -287,14 +404,25 @@ pub fn connect(
     steps: Steps,
     t_max: f64,
 ) -> Result<Plan, CurveFailure> {
+    connect_with(model, s, ForwardRule::Upper, cap, steps, t_max)
+}
+
+/// [`connect`] with the forward curve following `rule`.
+pub fn connect_with(
+    model: &TippingModel,
+    s: &Scenario,
+    rule: ForwardRule,
+    cap: f64,
+    steps: Steps,
+    t_max: f64,
+) -> Result<Plan, CurveFailure> {
     let (back, cut_short) = backward_curve(model, s, steps.turn, t_max)?;
     let infeasible = |x: [f64; 2]| CurveFailure::Infeasible {
         curve: "forward",
         at: x,
     };
     let forward_u = |x: [f64; 2]| -> Result<f64, CurveFailure> {
-        let b = model.bounds(x[0], x[1]).ok_or_else(|| infeasible(x))?;
-        Ok(forward_field(b.upper, x[1], cap))
+        rule.accel(model, x, cap).ok_or_else(|| infeasible(x))
     };
     let point = |t: f64, x: [f64; 2], theta_ddot: f64| PlanPoint {
         t,
@@ -313,7 +441,7 @@ pub fn connect(
     let mut prev_gap: Option<f64> = backward_at(&back, x[0]).map(|(v, _)| x[1] - v);
     let mut switch = None;
     loop {
-        let (dt, y) = forward_step(model, x, steps, cap)?;
+        let (dt, y) = forward_step(model, x, steps, cap, rule)?;
         if y[1] <= 0.0 || t + dt > t_max {
             return Err(CurveFailure::TooSlow);
         }
@@ -381,7 +509,7 @@ pub fn connect(
         forward_curve.push(y);
         let mut extra = 0.0;
         while extra < t_max && y[0] < s.grid.theta[1] && y[1] > 0.0 {
-            match forward_step(model, y, steps, cap) {
+            match forward_step(model, y, steps, cap, rule) {
                 Ok((dt, z)) => {
                     y = z;
                     extra += dt;
@@ -394,10 +522,10 @@ pub fn connect(
     Ok(Plan {
         points,
         switch: switch_state,
-        kind: if cap.is_infinite() {
-            PlanKind::TimeOptimal
-        } else {
-            PlanKind::FixedDuration { cruise_speed: cap }
+        kind: match rule {
+            ForwardRule::FrictionEdge { reserve } => PlanKind::FrictionEdge { reserve },
+            _ if cap.is_infinite() => PlanKind::TimeOptimal,
+            _ => PlanKind::FixedDuration { cruise_speed: cap },
         },
         forward_curve,
         backward_curve: back.iter().map(|p| [p[1], p[2]]).collect(),
@@ -586,6 +714,29 @@ fn closing_bound(model: &TippingModel, x: [f64; 2]) -> String {
             a.x, a.y
         ),
     }
+}
+
+/// The plan along the friction cone's edge with `reserve` (m/s²) of the palm's x acceleration
+/// held back ([`ForwardRule::FrictionEdge`]), stepped and error-measured as
+/// [`time_optimal`].
+pub fn along_friction_edge(
+    model: &TippingModel,
+    s: &Scenario,
+    reserve: f64,
+) -> Result<Plan, CurveFailure> {
+    let t_max = 60.0;
+    let rule = ForwardRule::FrictionEdge { reserve };
+    let coarse_steps = Steps {
+        turn: 1e-4,
+        cruise: 1e-4,
+    };
+    let coarse = connect_with(model, s, rule, f64::INFINITY, coarse_steps, t_max)?;
+    let h = (coarse.duration() / STEPS_PER_PLAN).clamp(1e-7, 1e-4);
+    let steps = Steps { turn: h, cruise: h };
+    let mut plan = connect_with(model, s, rule, f64::INFINITY, steps, t_max)?;
+    let fine = connect_with(model, s, rule, f64::INFINITY, steps.halved(), t_max)?;
+    plan.integration_error_s = (fine.duration() - plan.duration()).abs();
+    Ok(plan)
 }
 
 /// Why no plan of the asked-for duration exists.

@@ -268,3 +268,65 @@ fn least_norm_and_near_home_members_are_what_they_say() {
         );
     }
 }
+
+/// `--slide-distance`: the plan slides exactly the asked-for distance, the physics simulation
+/// slides the same (its slip velocity integrated, to 1%) and passes, and slide.png is written;
+/// where no slide holds (the canonical μ = 1.5 leaves the friction edge outside the palm's box
+/// for most of the plan), one sentence says how far a slide can go, exit 2.
+#[test]
+fn a_slide_of_a_given_distance_is_what_the_simulation_slides() {
+    for (mu, distance) in [(1.3, 0.005), (1.3, 0.01), (1.35, 0.004)] {
+        let mut s = Scenario::default();
+        s.contact.friction = mu;
+        let options = jobs::plan::PlanOptions {
+            slide_distance: Some(distance),
+            ..Default::default()
+        };
+        let p = jobs::plan::plan(&s, &options, &Backend::Cpu, &Silent).unwrap();
+        assert!(
+            p.passed(),
+            "μ {mu}: {:?}",
+            p.checks.iter().map(|c| &c.failures).collect::<Vec<_>>()
+        );
+        let slide = p.slide.expect("a slide");
+        assert!((slide.distance.abs() - distance).abs() < 1e-9 * distance);
+        let check = p.checks.last().unwrap();
+        assert!(check.slip_knots > 0);
+        let simulated = check.simulated_slide_m;
+        assert!(
+            (simulated - slide.distance).abs() < 0.01 * distance,
+            "μ {mu}: simulated {simulated} vs planned {}",
+            slide.distance
+        );
+        // The rolling members do not slide.
+        for c in &p.checks[..p.checks.len() - 1] {
+            assert!(
+                c.simulated_slide_m.abs() < 1e-9,
+                "{}: {}",
+                c.name,
+                c.simulated_slide_m
+            );
+        }
+        let dir = tempfile::tempdir().unwrap();
+        p.save(dir.path()).unwrap();
+        assert!(dir.path().join("slide.png").exists());
+        let summary: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(summary["plan"]["kind"], "friction_edge");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let o = common::phasedp(dir.path(), &["plan", "--slide-distance", "0.05", "--quiet"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--slide-distance") && err.contains("0.05 m"),
+        "{err}"
+    );
+    for bad in ["0", "-0.01", "20", "nan"] {
+        let o = common::phasedp(dir.path(), &["plan", "--slide-distance", bad, "--quiet"]);
+        assert_eq!(o.status.code(), Some(2), "{bad}");
+    }
+    assert!(!dir.path().join("out").exists());
+}

@@ -125,9 +125,11 @@ def plan(
     schedule: Optional[Sequence[Tuple[float, float]]] = None,
     backend: str = "cpu",
     progress: Optional[Progress] = None,
+    slide_distance: Optional[float] = None,
 ) -> PlanResult:
     """A phase-plane plan (time-optimal, or of duration seconds) and its palm family, each member
-    checked by the independent physics simulation."""
+    checked by the independent physics simulation; slide_distance (m): a plan whose pivot slides
+    that far along the palm (as --slide-distance)."""
 
 class SweepResult:
     table: Dict[str, npt.NDArray[Any]]

@@ -478,17 +478,18 @@ struct PlanResult {
 
 #[pymethods]
 impl PlanResult {
-    /// Writes plan.csv, palm_family.csv, plan.png, palm_family.png and summary.json.
+    /// Writes plan.csv, palm_family.csv, plan.png, palm_family.png (slide.png with a slide) and
+    /// summary.json.
     fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
         Ok(run(py, None, |_| self.inner.save(&dir))?.files)
     }
 }
 
 /// A phase-plane plan (time-optimal, or of `duration` seconds), `family` palm motions, a β
-/// `schedule` of `(t, fraction)` rows, sliding with `slide`; every member checked by the
-/// independent physics simulation.
+/// `schedule` of `(t, fraction)` rows, sliding with `slide` (or by `slide_distance` metres, as
+/// `--slide-distance`); every member checked by the independent physics simulation.
 #[pyfunction]
-#[pyo3(signature = (scenario, duration = None, family = 5, slide = false, schedule = None, backend = "cpu", progress = None))]
+#[pyo3(signature = (scenario, duration = None, family = 5, slide = false, schedule = None, backend = "cpu", progress = None, slide_distance = None))]
 #[allow(clippy::too_many_arguments)]
 fn plan(
     py: Python<'_>,
@@ -499,12 +500,14 @@ fn plan(
     schedule: Option<Vec<(f64, f64)>>,
     backend: &str,
     progress: Option<Py<PyAny>>,
+    slide_distance: Option<f64>,
 ) -> PyResult<PlanResult> {
     let options = jobs::plan::PlanOptions {
         duration,
         family,
         schedule,
         slide,
+        slide_distance,
     };
     let choice = backend.to_string();
     let inner = run(py, progress, |p| {

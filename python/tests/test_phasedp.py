@@ -139,6 +139,16 @@ def test_an_unreachable_goal_says_why_and_t_star_is_the_exact_optimum():
     assert ok.start_cost_s > ok.t_star_s
 
 
+def test_a_slide_of_a_given_distance():
+    sc = phasedp.Scenario().with_values({"contact.friction": 1.3})
+    p = phasedp.plan(sc, slide_distance=0.01)
+    assert abs(abs(p.summary["slide"]["distance_m"]) - 0.01) < 1e-9
+    sliding = p.summary["physics_check"]["per_member"][-1]
+    assert sliding["passed"] and abs(abs(sliding["simulated_slide_m"]) - 0.01) < 1e-4
+    with pytest.raises(ValueError, match="--slide-distance"):
+        phasedp.plan(phasedp.Scenario(), slide_distance=-1.0)
+
+
 def test_time_to_come_is_zero_at_the_start():
     sc = small()
     r = phasedp.reach(sc, backend="cpu")

@@ -4,7 +4,6 @@ use super::{Bar, Common};
 use crate::error::Result;
 use crate::jobs::plan::{AnimateOptions, PlanOptions, PlanResult};
 use crate::physics::MemberCheck;
-use crate::plan::PlanKind;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -27,6 +26,16 @@ pub struct PlanArgs {
     /// under the pivot (constant relative acceleration, then deceleration back to rest).
     #[arg(long, conflicts_with = "duration")]
     pub slide: bool,
+    /// Plan with a slide of this many metres: the plan accelerates with the contact force on the
+    /// friction cone's edge and palm acceleration to spare, and in that stretch the pivot slides
+    /// along the palm (constant relative acceleration, then deceleration back to rest).
+    #[arg(
+        long,
+        value_name = "METRES",
+        allow_negative_numbers = true,
+        conflicts_with_all = ["slide", "duration"]
+    )]
+    pub slide_distance: Option<f64>,
 }
 
 /// Options of `animate`.
@@ -59,6 +68,7 @@ impl PlanArgs {
                 .map(crate::jobs::plan::read_schedule)
                 .transpose()?,
             slide: self.slide,
+            slide_distance: self.slide_distance,
         })
     }
 }
@@ -71,13 +81,7 @@ fn report(common: &Common, p: &PlanResult, command: &str) {
         eprintln!("phasedp {command}: no plan: {reason} (duration_s: null)");
         return;
     }
-    let what = match p.plan.kind {
-        PlanKind::TimeOptimal => "time-optimal plan".to_string(),
-        PlanKind::FixedDuration { cruise_speed } => {
-            format!("fixed-duration plan (cruise at {cruise_speed:.4} rad/s)")
-        }
-        PlanKind::DpRollout => "DP rollout (the curves failed)".to_string(),
-    };
+    let what = p.plan.kind.describe();
     eprintln!(
         "phasedp {command}: {what}, {:.6} s{}; integration error {:.2e} s",
         p.plan.duration(),

@@ -43,6 +43,9 @@ pub struct PlanOptions {
     pub schedule: Option<Vec<(f64, f64)>>,
     /// Slide in a stretch where the friction cone sets the limit.
     pub slide: bool,
+    /// Slide this many metres ([`family::slide_by_distance`]); without a duration, the plan
+    /// takes twice the optimum T*, so that the palm has room.
+    pub slide_distance: Option<f64>,
 }
 
 impl Default for PlanOptions {
@@ -52,6 +55,7 @@ impl Default for PlanOptions {
             family: 5,
             schedule: None,
             slide: false,
+            slide_distance: None,
         }
     }
 }
@@ -184,6 +188,8 @@ pub struct PlanResult {
     pub slide: Option<Slide>,
     /// How many slides were possible (one per friction stretch with room), with --slide.
     pub slide_candidates: usize,
+    /// The palm's x acceleration the plan holds back for a slide of a given distance, m/s².
+    pub slide_reserve: Option<f64>,
     /// The DP's V(start), s, when the fallback ran.
     pub dp_start_cost: Option<f64>,
     /// Why there is no plan at all (the goal cannot be reached): the plan is then only the start
@@ -233,6 +239,25 @@ fn make_plan(
             allowed: "must be between 1 and 64 members".into(),
         });
     }
+    if let Some(d) = args.slide_distance {
+        if !(d.is_finite() && d > 0.0 && d <= family::MAX_SLIDE_DISTANCE) {
+            return Err(Error::option(
+                "--slide-distance",
+                format!("{d} m"),
+                format!(
+                    "must be a positive distance in metres, at most {} m",
+                    family::MAX_SLIDE_DISTANCE
+                ),
+            ));
+        }
+        if args.slide {
+            return Err(Error::option(
+                "--slide-distance",
+                format!("{d} m"),
+                "asks for a slide of its own: give it without --slide",
+            ));
+        }
+    }
     let table = args.schedule.clone();
     if let Some(rows) = &table {
         check_schedule(rows, "(given)")?;
@@ -262,11 +287,22 @@ fn make_plan(
     let mut fallback = None;
     let mut dp_start_cost = None;
     let mut unreachable = None;
+    // A slide of a given distance brings its own plan: one that holds palm acceleration back.
+    let mut distance_slide = match (args.slide_distance, &blocked) {
+        (Some(d), None) => Some(
+            family::slide_by_distance(&model, &scenario, d, |m| {
+                physics::check_member(&model, &physics::Body::new(&scenario), m).passed
+            })
+            .map_err(|why| Error::option("--slide-distance", format!("{d} m"), why))?,
+        ),
+        _ => None,
+    };
     let plan = match (duration, optimum) {
         _ if blocked.is_some() => {
             unreachable = blocked;
             start_only(&scenario)
         }
+        _ if distance_slide.is_some() => distance_slide.as_ref().expect("checked").plan.clone(),
         (Some(d), _) => {
             plan::with_duration(&model, &scenario, d).map_err(|e| bad_duration(d, e.to_string()))?
         }
@@ -293,6 +329,7 @@ fn make_plan(
         PlanKind::TimeOptimal => Some(plan.duration()),
         PlanKind::FixedDuration { .. } => optimum_s,
         PlanKind::DpRollout => None,
+        PlanKind::FrictionEdge { .. } => optimum_s,
     };
     let t_plan = secs(t);
 
@@ -325,6 +362,7 @@ fn make_plan(
     let mut slide = None;
     let body = physics::Body::new(&scenario);
     let mut slide_candidates = 0;
+    let mut slide_reserve = None;
     if args.slide && !members.is_empty() {
         // The longest slide that the physics check confirms (sliding on the cone's edge can be
         // unstable); if none is confirmed, the plan rolls throughout.
@@ -345,6 +383,12 @@ fn make_plan(
                 "phasedp {command}: none of the {slide_candidates} possible slides passes the physics check (sliding on the friction cone's edge diverges here); the plan rolls throughout"
             )),
         }
+    }
+    if let Some(ds) = distance_slide.take() {
+        members.push(ds.member);
+        slide = Some(ds.slide);
+        slide_reserve = Some(ds.reserve);
+        slide_candidates = 1;
     }
     let checks: Vec<MemberCheck> = {
         use rayon::prelude::*;
@@ -376,6 +420,7 @@ fn make_plan(
         stretches,
         slide,
         slide_candidates,
+        slide_reserve,
         dp_start_cost,
         unreachable,
         timings: vec![
@@ -472,6 +517,7 @@ fn plan_summary(p: &PlanResult) -> serde_json::Map<String, Value> {
         PlanKind::TimeOptimal => ("time_optimal", Value::Null),
         PlanKind::FixedDuration { cruise_speed } => ("fixed_duration", json!(cruise_speed)),
         PlanKind::DpRollout => ("dp_rollout", Value::Null),
+        PlanKind::FrictionEdge { .. } => ("friction_edge", Value::Null),
     };
     map.insert(
         "plan".into(),
@@ -543,6 +589,7 @@ fn plan_summary(p: &PlanResult) -> serde_json::Map<String, Value> {
                 "t_start_s": s.t.0, "t_reverse_s": s.t.1, "t_stop_s": s.t.2,
                 "relative_accel_m_s2": s.accel, "peak_relative_speed_m_s": s.peak_speed,
                 "distance_m": s.distance,
+                "palm_reserve_m_s2": p.slide_reserve,
                 "stretch": {"t_start_s": s.stretch.t.0, "t_end_s": s.stretch.t.1},
             })
         }),
@@ -696,10 +743,25 @@ impl PlanResult {
             checks: &p.checks,
             plan: &p.plan,
         })?;
+        // The sliding member is last, with its check.
+        let slide_png = match (&p.slide, p.members.last(), p.checks.last()) {
+            (Some(slide), Some(member), Some(check)) => {
+                Some(plot::slide::render(&plot::slide::SlideFigure {
+                    scenario: &p.scenario,
+                    member,
+                    check,
+                    slide,
+                })?)
+            }
+            _ => None,
+        };
         let t_render = secs(t);
 
         let t = Instant::now();
         let mut out = Staged::new(dir)?;
+        if let Some(png) = &slide_png {
+            out.write_bytes("slide.png", png)?;
+        }
         write_table(&mut out, "plan.csv", &p.plan_table())?;
         write_table(&mut out, "palm_family.csv", &p.family_table())?;
         out.write_bytes("plan.png", &plan_png)?;

@@ -7,6 +7,7 @@ pub mod cost_to_go;
 pub mod family;
 pub mod plan;
 pub mod reach;
+pub mod slide;
 pub mod sweep;
 
 use crate::error::{Error, Result};
@@ -303,6 +304,17 @@ pub fn nice_step(max: f64, count: f64) -> f64 {
         .map(|m| m * power)
         .find(|s| *s >= raw)
         .unwrap_or(10.0 * power)
+}
+
+/// A length in the unit that reads best: µm below 1 mm, mm below 1 m, else m.
+pub fn length_text(metres: f64) -> String {
+    if metres < 1e-3 {
+        format!("{:.2} µm", metres * 1e6)
+    } else if metres < 1.0 {
+        format!("{:.2} mm", metres * 1e3)
+    } else {
+        format!("{metres:.3} m")
+    }
 }
 
 /// A scenario value for a title: at most 4 significant digits, no trailing zeros.

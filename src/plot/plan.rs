@@ -49,13 +49,7 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
     let err = |e| plot_error(what, e);
     let grid = &f.field.grid;
     let plan = f.plan;
-    let kind = match plan.kind {
-        PlanKind::TimeOptimal => "time-optimal plan".to_string(),
-        PlanKind::FixedDuration { cruise_speed } => {
-            format!("fixed-duration plan, cruise at {cruise_speed:.3} rad/s")
-        }
-        PlanKind::DpRollout => "DP rollout (the curves failed)".to_string(),
-    };
+    let kind = plan.kind.describe();
     let title = format!("Phase-plane plan:  {}", super::scenario_line(f.scenario));
     let subtitle = if f.no_plan.is_some() {
         "No plan: the goal cannot be reached from the start while keeping rolling contact"
@@ -142,8 +136,8 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
             )))
             .map_err(err)?
             .label(format!(
-                "the palm slides {:.2} µm under the pivot (peak {:.1} mm/s)",
-                s.distance.abs() * 1e6,
+                "the palm slides {} under the pivot (peak {:.1} mm/s)",
+                super::length_text(s.distance.abs()),
                 s.peak_speed.abs() * 1e3
             ))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], SLIDE.stroke_width(7)));
