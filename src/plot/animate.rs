@@ -12,6 +12,10 @@ use plotters::prelude::*;
 
 /// Pixel size of one panel.
 const PANEL: (u32, u32) = (380, 420);
+/// Pixel size of the inset with the palm's whole path.
+const INSET: (i32, i32) = (120, 90);
+/// The view follows the pivot: this many `l + w` wide.
+const VIEW_SPAN: f64 = 3.0;
 /// Height of the strip with the time stamp, pixels.
 const HEADER: u32 = 44;
 /// At most this many frames (the frame rate drops to fit).
@@ -76,21 +80,19 @@ pub fn render(a: &Animation) -> Result<Gif> {
     }
     let delay_ms = (frame_dt * a.slowdown * 1000.0).round().max(20.0) as u32;
 
-    // One scale for every panel (the widest member's), each panel centred on its own member.
+    // The inset of each panel: the member's whole palm path, at one scale for every panel (the
+    // widest member's), each centred on its own member.
     let l = a.figure.scenario.block.length;
-    let palm_half = 0.5 * super::family::PALM_LENGTHS * l;
-    let inner = (PANEL.0 as f64 - 70.0, PANEL.1 as f64 - 80.0);
     let ranges: Vec<_> = shown
         .iter()
         .map(|&i| {
             let m = &a.figure.members[i];
-            let mut extent: Vec<DVec2> = Vec::new();
-            for k in m.knots.iter().step_by(m.knots.len().div_ceil(300).max(1)) {
-                extent.extend(block_corners(a.figure.scenario, k));
-                extent.push(k.palm - DVec2::new(palm_half, 0.0));
-                extent.push(k.palm + DVec2::new(palm_half, 0.0));
-            }
-            equal_ranges(extent.into_iter(), inner.0, inner.1, 0.1 * l)
+            let path = m
+                .knots
+                .iter()
+                .step_by(m.knots.len().div_ceil(300).max(1))
+                .map(|k| k.palm);
+            equal_ranges(path, INSET.0 as f64, INSET.1 as f64 - 14.0, 0.5 * l)
         })
         .collect();
     let widest = ranges
@@ -127,7 +129,7 @@ pub fn render(a: &Animation) -> Result<Gif> {
                 header
                     .draw(&Text::new(
                         format!(
-                            "t = {:6.1} ms of {:.1} ms   ({}× slow motion; same θ(t), {} palm motion{}; axes in m)",
+                            "t = {:6.1} ms of {:.1} ms   ({}× slow motion; same θ(t), {} palm motion{}; the view follows the pivot, m)",
                             t * 1e3,
                             duration * 1e3,
                             super::short(a.slowdown),
@@ -209,6 +211,19 @@ fn draw_panel(
     let colour = COLOURS[index % COLOURS.len()];
     let check = &a.figure.checks[index];
     let e = |e: &dyn std::fmt::Display| e.to_string();
+    let now = knot_at(m, t);
+    // A window of fixed size that follows the pivot (palm low in it, the block above), so the
+    // block is drawn large at any duration; the grid lines move as the palm does.
+    let (l, w) = (
+        a.figure.scenario.block.length,
+        a.figure.scenario.block.width,
+    );
+    let span = VIEW_SPAN * (l + w);
+    let aspect = (PANEL.1 as f64 - 80.0) / (PANEL.0 as f64 - 70.0);
+    let (view_x, view_y) = (
+        now.pivot.x - 0.5 * span..now.pivot.x + 0.5 * span,
+        now.pivot.y - 0.3 * span * aspect..now.pivot.y + 0.7 * span * aspect,
+    );
     let mut chart = ChartBuilder::on(panel)
         .caption(
             format!(
@@ -221,7 +236,7 @@ fn draw_panel(
         .margin(8)
         .x_label_area_size(30)
         .y_label_area_size(50)
-        .build_cartesian_2d(xr, yr)
+        .build_cartesian_2d(view_x, view_y)
         .map_err(|x| e(&x))?;
     chart
         .configure_mesh()
@@ -231,7 +246,6 @@ fn draw_panel(
         .label_style((FONT, 12))
         .draw()
         .map_err(|x| e(&x))?;
-    let now = knot_at(m, t);
     let step = m.knots.len().div_ceil(1500).max(1);
     let trail = |f: &dyn Fn(&crate::family::Knot) -> DVec2| -> Vec<(f64, f64)> {
         m.knots
@@ -245,15 +259,27 @@ fn draw_panel(
             })
             .collect()
     };
+    // In the moving view, only the recent part of a trail that lies inside it (the backend
+    // would pin the rest to the frame's edge).
+    let (x0, x1) = (now.pivot.x - 0.5 * span, now.pivot.x + 0.5 * span);
+    let (y0, y1) = (
+        now.pivot.y - 0.3 * span * aspect,
+        now.pivot.y + 0.7 * span * aspect,
+    );
+    let in_view = |points: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
+        let inside = |p: &(f64, f64)| p.0 >= x0 && p.0 <= x1 && p.1 >= y0 && p.1 <= y1;
+        let keep = points.iter().rev().take_while(|p| inside(p)).count();
+        points[points.len() - keep..].to_vec()
+    };
     chart
         .draw_series(std::iter::once(PathElement::new(
-            trail(&|k| k.palm),
+            in_view(trail(&|k| k.palm)),
             colour.mix(0.6).stroke_width(2),
         )))
         .map_err(|x| e(&x))?;
     chart
         .draw_series(std::iter::once(DashedPathElement::new(
-            trail(&|k| k.centre(a.figure.model)),
+            in_view(trail(&|k| k.centre(a.figure.model))),
             5,
             4,
             colour.mix(0.8).stroke_width(1),
@@ -286,6 +312,57 @@ fn draw_panel(
             Circle::new((c.x, c.y), 3, BLACK.filled()),
             Circle::new((now.pivot.x, now.pivot.y), 4, RED.filled()),
         ])
+        .map_err(|x| e(&x))?;
+
+    // The inset: the palm's whole path, where it is now.
+    let (xs, ys) = chart.plotting_area().get_pixel_range();
+    let (px, py) = (xs.end, ys.start);
+    let (bx, by) = panel.get_base_pixel();
+    let corner = (px - bx - INSET.0 - 6, py - by + 6);
+    let inset = panel
+        .clone()
+        .shrink(corner, (INSET.0 as u32, INSET.1 as u32));
+    inset.fill(&WHITE.mix(0.85)).map_err(|x| e(&x))?;
+    let mut small = ChartBuilder::on(&inset)
+        .build_cartesian_2d(xr, yr)
+        .map_err(|x| e(&x))?;
+    inset
+        .draw(&Text::new(
+            "the palm's whole path",
+            (4, 3),
+            (FONT, 11).into_font().color(&BLACK),
+        ))
+        .map_err(|x| e(&x))?;
+    let whole: Vec<(f64, f64)> = m
+        .knots
+        .iter()
+        .step_by(step)
+        .map(|k| (k.palm.x, k.palm.y))
+        .collect();
+    small
+        .draw_series(std::iter::once(PathElement::new(
+            whole,
+            RGBColor(170, 170, 170).stroke_width(1),
+        )))
+        .map_err(|x| e(&x))?;
+    small
+        .draw_series(std::iter::once(PathElement::new(
+            trail(&|k| k.palm),
+            colour.stroke_width(2),
+        )))
+        .map_err(|x| e(&x))?;
+    small
+        .draw_series(std::iter::once(Circle::new(
+            (now.palm.x, now.palm.y),
+            3,
+            RED.filled(),
+        )))
+        .map_err(|x| e(&x))?;
+    inset
+        .draw(&Rectangle::new(
+            [(0, 0), (INSET.0 - 1, INSET.1 - 1)],
+            BLACK.stroke_width(1),
+        ))
         .map_err(|x| e(&x))?;
     Ok(())
 }
