@@ -250,6 +250,7 @@ impl ReachResult {
             budget: self.budget,
             funnel_budget: self.funnel_budget(),
             subtitle: self.subtitle(),
+            reason: self.unreachable_reason.as_deref(),
         })?;
         let t_render = secs(t);
         let t = Instant::now();

@@ -268,6 +268,7 @@ impl SolveResult {
             rollout: &self.rollout,
             scenario: &self.scenario,
             subtitle: self.subtitle(),
+            reason: self.unreachable_reason.as_deref(),
         })?;
         let t_render = secs(t);
         let t = Instant::now();

@@ -31,6 +31,8 @@ pub struct CostToGoFigure<'a> {
     pub scenario: &'a Scenario,
     /// A line saying which method ran and what it found at the start.
     pub subtitle: String,
+    /// Why the goal cannot be reached, where it cannot.
+    pub reason: Option<&'a str>,
 }
 
 /// Renders `cost_to_go.png`.
@@ -124,6 +126,19 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
         (FONT, 15).into_font().color(&BLACK),
     ))
     .map_err(err)?;
+    for (n, line) in f
+        .reason
+        .map_or(Vec::new(), |r| super::wrap(r, 110))
+        .iter()
+        .enumerate()
+    {
+        root.draw(&Text::new(
+            line.clone(),
+            (90, 66 + 20 * n as i32),
+            (FONT, 15).into_font().color(&RED),
+        ))
+        .map_err(err)?;
+    }
 
     // Values above the 95th percentile share the top colour: the bar's triangle says so.
     let max_ms = f

@@ -208,7 +208,7 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
         .map(|why| format!("the curves failed: {why}"))
         .into_iter()
         .chain(f.no_plan.map(String::from))
-        .flat_map(|text| wrap(&text, 120))
+        .flat_map(|text| super::wrap(&text, 120))
         .collect();
     lines.dedup();
     {
@@ -229,21 +229,4 @@ fn washed(t: f64) -> RGBColor {
     let c = viridis(t);
     let wash = |x: u8| (255.0 - 0.35 * (255.0 - x as f64)).round() as u8;
     RGBColor(wash(c.0), wash(c.1), wash(c.2))
-}
-
-/// `text` cut into lines of at most `width` characters at spaces.
-fn wrap(text: &str, width: usize) -> Vec<String> {
-    let mut lines = vec![String::new()];
-    for word in text.split_whitespace() {
-        let last = lines.last_mut().expect("one line at least");
-        if !last.is_empty() && last.chars().count() + 1 + word.chars().count() > width {
-            lines.push(word.to_string());
-        } else {
-            if !last.is_empty() {
-                last.push(' ');
-            }
-            last.push_str(word);
-        }
-    }
-    lines
 }

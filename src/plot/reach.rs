@@ -35,6 +35,8 @@ pub struct ReachFigure<'a> {
     pub funnel_budget: f64,
     /// A line with the optimum and the budget.
     pub subtitle: String,
+    /// Why the goal cannot be reached, where it cannot.
+    pub reason: Option<&'a str>,
 }
 
 /// Renders `reach.png`.
@@ -172,5 +174,18 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
         (FONT, 15).into_font().color(&BLACK),
     ))
     .map_err(err)?;
+    for (n, line) in f
+        .reason
+        .map_or(Vec::new(), |r| super::wrap(r, 120))
+        .iter()
+        .enumerate()
+    {
+        root.draw(&Text::new(
+            line.clone(),
+            (90, 66 + 20 * n as i32),
+            (FONT, 15).into_font().color(&RED),
+        ))
+        .map_err(err)?;
+    }
     Ok(())
 }
