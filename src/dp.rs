@@ -404,6 +404,9 @@ pub struct SolveOptions {
     /// Worker threads of the CPU march (None: every core; a sweep runs points side by side on
     /// one thread each instead).
     pub threads: Option<usize>,
+    /// Solve `solve` and `reach` on the grid and on the nested grid of `(N + 1)/2` nodes per
+    /// axis too, and report Richardson's `2 V_h − V_2h` ([`crate::extrapolate`]).
+    pub extrapolate: bool,
 }
 
 impl Default for SolveOptions {
@@ -428,6 +431,7 @@ impl SolveOptions {
             },
             dt: None,
             threads: None,
+            extrapolate: false,
         }
     }
 
@@ -435,6 +439,17 @@ impl SolveOptions {
     /// `goal_theta_dot`: the goal set's θ̇ range (rad/s), which sets value iteration's least step
     /// ([`least_dt`]; not checked without it).
     pub fn validate(&self, grid: &Grid, goal_theta_dot: Option<[f64; 2]>) -> Result<()> {
+        if self.extrapolate && crate::extrapolate::coarse_size([grid.nt(), grid.nd()]).is_none() {
+            return Err(Error::option(
+                "--extrapolate",
+                format!("on a {}x{} grid", grid.nt(), grid.nd()),
+                format!(
+                    "needs an odd number of nodes, at least 5, along both axes, so that the grid of (N + 1)/2 nodes shares every other node: try --grid {}x{}",
+                    (grid.nt() | 1).max(5),
+                    (grid.nd() | 1).max(5)
+                ),
+            ));
+        }
         if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
             return Err(Error::option(
                 "--tolerance",

@@ -449,9 +449,9 @@ pub struct Slide {
 }
 
 /// The share of the palm's spare acceleration the slide uses.
-const SLIDE_ROOM: f64 = 0.9;
+pub const SLIDE_ROOM: f64 = 0.9;
 /// Fraction of the stretch left at each end without sliding.
-const SLIDE_MARGIN: f64 = 0.1;
+pub const SLIDE_MARGIN: f64 = 0.1;
 
 /// The sliding member: in the longest friction stretch whose palm acceleration has room, the
 /// pivot slides along the palm in the one direction friction allows (opposite to the friction
@@ -587,7 +587,7 @@ pub struct DistanceSlide {
 }
 
 /// Shares of a1 tried as the reserve for a slide, smallest first.
-const RESERVES: [f64; 6] = [0.05, 0.1, 0.2, 0.3, 0.45, 0.6];
+pub const RESERVES: [f64; 6] = [0.05, 0.1, 0.2, 0.3, 0.45, 0.6];
 
 /// A plan whose pivot slides `distance` metres along the palm, with the paper's relative motion
 /// (constant acceleration, then deceleration back to rest relative to the palm).

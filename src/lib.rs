@@ -48,6 +48,7 @@ pub mod cone;
 pub mod cpu;
 pub mod dp;
 pub mod error;
+pub mod extrapolate;
 pub mod family;
 pub mod gpu;
 pub mod grid;

@@ -29,6 +29,7 @@ fn dp_solve(s: &Scenario, n: usize) -> (Problem, Solution) {
         max_passes: 50,
         dt: None,
         threads: None,
+        extrapolate: false,
     };
     let solution = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
     (problem, solution)

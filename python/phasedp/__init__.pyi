@@ -82,7 +82,8 @@ def solve(
     progress: Optional[Progress] = None,
 ) -> SolveResult:
     """The time-optimal cost-to-go and feedback controller; method "march" | "value-iteration"
-    (dt: value iteration's step, s). extrapolate=True is not implemented yet (ValueError)."""
+    (dt: value iteration's step, s). extrapolate=True: also solve the nested grid of (N + 1)/2
+    nodes per axis (odd sizes) and report Richardson's 2 V_h − V_2h (summary["extrapolation"])."""
 
 class ReachResult:
     time_to_go: npt.NDArray[np.float32]
@@ -102,7 +103,7 @@ def reach(
     progress: Optional[Progress] = None,
 ) -> ReachResult:
     """Time-to-go, time-to-come and the funnel within budget seconds (or budget_factor × the
-    grid's optimum)."""
+    grid's optimum); extrapolate=True as for solve, both fields."""
 
 class PlanResult:
     duration_s: Optional[float]

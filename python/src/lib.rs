@@ -290,16 +290,8 @@ fn solve_options(
         max_passes: max_passes.unwrap_or(defaults.max_passes),
         dt: dt.map(|d| d as f32),
         threads: None,
+        extrapolate: false,
     })
-}
-
-fn no_extrapolation(extrapolate: bool) -> PyResult<()> {
-    if extrapolate {
-        return Err(PyValueError::new_err(
-            "option `extrapolate` = True is not allowed: Richardson extrapolation is not implemented yet (only extrapolate=False)",
-        ));
-    }
-    Ok(())
 }
 
 /// A solved cost-to-go.
@@ -357,8 +349,10 @@ fn solve(
     dt: Option<f64>,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<SolveResult> {
-    no_extrapolation(extrapolate)?;
-    let options = solve_options(method, tolerance, max_passes, dt).map_err(py_err)?;
+    let options = SolveOptions {
+        extrapolate,
+        ..solve_options(method, tolerance, max_passes, dt).map_err(py_err)?
+    };
     let choice = backend.to_string();
     let inner = run(py, progress, |p| {
         jobs::solve::solve(&scenario.inner, &options, &self::backend(&choice)?, p)
@@ -423,8 +417,10 @@ fn reach(
     extrapolate: bool,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<ReachResult> {
-    no_extrapolation(extrapolate)?;
-    let options = solve_options(method, 1e-7, None, None).map_err(py_err)?;
+    let options = SolveOptions {
+        extrapolate,
+        ..solve_options(method, 1e-7, None, None).map_err(py_err)?
+    };
     let budget = match budget {
         Some(b) => jobs::reach::Budget::Seconds(b),
         None => jobs::reach::Budget::Factor(budget_factor),

@@ -149,6 +149,17 @@ def test_a_slide_of_a_given_distance():
         phasedp.plan(phasedp.Scenario(), slide_distance=-1.0)
 
 
+def test_extrapolation_is_closer_to_the_exact_optimum():
+    sc = phasedp.Scenario().with_values({"grid.size": [513, 513]})
+    s = phasedp.solve(sc, backend="cpu", extrapolate=True)
+    e = s.summary["extrapolation"]
+    exact = phasedp.optimum(phasedp.Scenario())
+    assert e["grids"] == [[513, 513], [257, 257]]
+    assert abs(s.start_cost_s / exact - 1) < 0.25 * abs(e["fine_start_cost_s"] / exact - 1)
+    with pytest.raises(ValueError, match="--extrapolate"):
+        phasedp.solve(phasedp.Scenario().with_values({"grid.size": [64, 64]}), extrapolate=True)
+
+
 def test_time_to_come_is_zero_at_the_start():
     sc = small()
     r = phasedp.reach(sc, backend="cpu")

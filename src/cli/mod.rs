@@ -102,6 +102,10 @@ pub struct SolveArgs {
     /// sweeps for value iteration).
     #[arg(long, value_name = "N")]
     pub max_passes: Option<u32>,
+    /// Also solve on the nested grid of (N + 1)/2 nodes per axis (the grid's sizes must be odd)
+    /// and report Richardson's 2 V_h − V_2h, second order where trusted (solve and reach).
+    #[arg(long)]
+    pub extrapolate: bool,
 }
 
 impl Default for SolveArgs {
@@ -111,6 +115,7 @@ impl Default for SolveArgs {
             dt: None,
             tolerance: 1e-7,
             max_passes: None,
+            extrapolate: false,
         }
     }
 }
@@ -143,6 +148,7 @@ impl SolveArgs {
             max_passes: self.max_passes.unwrap_or(defaults.max_passes),
             dt: self.dt.map(|d| d as f32),
             threads: None,
+            extrapolate: self.extrapolate,
         })
     }
 }

@@ -72,6 +72,8 @@ pub struct ReachResult {
     pub t_star: Option<f64>,
     /// Why the goal cannot be reached, where it cannot.
     pub unreachable_reason: Option<String>,
+    /// With `extrapolate`: the nested grid's solve (its field is the time-to-go's combination).
+    pub extrapolation: Option<super::solve::Extrapolation>,
     /// The budget, s (None where the goal cannot be reached and the budget was a factor of a
     /// V(start) that does not exist).
     pub budget: Option<f64>,
@@ -103,11 +105,52 @@ pub fn reach(
     // Checked before solving: time-to-come needs the start on the first column.
     problem.time_to_come(scenario.start.state)?;
     let t = Instant::now();
-    let (reach, ran) = on_backend(backend, progress, |b| {
+    let (mut reach, ran) = on_backend(backend, progress, |b| {
         Reach::solve_with(b, &problem, scenario.start.state, &options, progress)
     })?;
     let t_solve = secs(t);
-    let start_cost = start_cost(&problem, &reach.go, scenario);
+    let mut start_cost = start_cost(&problem, &reach.go, scenario);
+    // With `extrapolate`: both fields from the nested grid too, combined.
+    let mut extrapolation = None;
+    if options.extrapolate {
+        let coarse_fields = std::cell::RefCell::new(None);
+        let go = super::solve::extrapolate_field(
+            scenario,
+            &options,
+            backend,
+            progress,
+            &reach.time_to_go,
+            start_cost,
+            |p, s| {
+                let (r, _) = on_backend(backend, progress, |b| {
+                    Reach::solve_with(b, &p.problem, s.start.state, &p.options, progress)
+                })?;
+                let start = crate::rollout::start_cost(&p.problem, &r.go, s);
+                let value = r.time_to_go.clone();
+                // The nested grid's (the first call; the second is the check's third grid).
+                if coarse_fields.borrow().is_none() {
+                    *coarse_fields.borrow_mut() = Some((p.problem.grid, r.time_to_come));
+                }
+                Ok((value, start))
+            },
+        )?;
+        if let Some((coarse_grid, come)) = coarse_fields.into_inner() {
+            reach.time_to_come = crate::extrapolate::combine(
+                &problem.grid,
+                &reach.time_to_come,
+                &coarse_grid,
+                &come,
+            )
+            .0;
+        }
+        reach.time_to_go = go.value.clone();
+        start_cost = crate::extrapolate::combine_value(
+            go.start_cost_s[0],
+            go.start_cost_s[1],
+            go.quarter_start_cost_s,
+        );
+        extrapolation = Some(go);
+    }
     let rollout = crate::rollout::rollout_solution(&problem, &reach.go, scenario.start.state);
     let (budget, factor) = match (budget, start_cost) {
         (Budget::Seconds(b), t) => (Some(b), t.map(|t| b / t)),
@@ -115,6 +158,9 @@ pub fn reach(
         (Budget::Factor(_), None) => (None, None),
     };
     let areas = reach.areas(&feasible, funnel_budget(budget, start_cost));
+    let extra_seconds = extrapolation
+        .as_ref()
+        .map(|e: &super::solve::Extrapolation| e.seconds);
     let t = Instant::now();
     let (t_star, unreachable_reason) = super::solve::exact_optimum(scenario, start_cost.is_some());
     let t_exact = secs(t);
@@ -128,6 +174,7 @@ pub fn reach(
         start_cost,
         t_star,
         unreachable_reason,
+        extrapolation,
         budget,
         factor,
         areas,
@@ -136,7 +183,10 @@ pub fn reach(
             ("cone".into(), t_cone),
             ("solve".into(), t_solve),
             ("exact_optimum".into(), t_exact),
-        ],
+        ]
+        .into_iter()
+        .chain(extra_seconds.map(|s| ("extrapolate".to_string(), s)))
+        .collect(),
     })
 }
 
@@ -196,6 +246,9 @@ impl ReachResult {
         map.insert("t_star_s".into(), opt(self.t_star));
         map.insert("start_cost_s".into(), opt(self.start_cost));
         super::insert_reason(&mut map, self.unreachable_reason.as_deref());
+        if let Some(e) = &self.extrapolation {
+            map.insert("extrapolation".into(), e.summary(self.scenario.grid.size));
+        }
         map.insert("budget_s".into(), opt(self.budget));
         map.insert(
             "budget_factor".into(),

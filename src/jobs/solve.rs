@@ -39,10 +39,95 @@ pub struct SolveResult {
     pub t_star_s: Option<f64>,
     /// Why the goal cannot be reached, where it cannot ([`crate::plan::unreachable_reason`]).
     pub unreachable_reason: Option<String>,
+    /// With `extrapolate`: the nested grid's solve and the combined field.
+    pub extrapolation: Option<Extrapolation>,
     /// The backend that ran the solve.
     pub backend: BackendInfo,
     /// Wall seconds per phase.
     pub timings: Timings,
+}
+
+/// The Richardson extrapolation of a solve ([`crate::extrapolate`]).
+#[derive(Clone, Debug)]
+pub struct Extrapolation {
+    /// The nested grid's size `[NT, ND]`.
+    pub coarse_size: [usize; 2],
+    /// `2 V_h − V_2h` where trusted, else V_h, column-major, s.
+    pub value: Vec<f32>,
+    /// Nodes where the combination was made.
+    pub combined_nodes: usize,
+    /// V(start) on the fine grid and on the nested grid, s.
+    pub start_cost_s: [Option<f64>; 2],
+    /// V(start) on the grid nested in the nested grid (cells four times the fine ones), where
+    /// its size is odd too: the check of first order ([`crate::extrapolate::combine_value`]).
+    pub quarter_start_cost_s: Option<Option<f64>>,
+    /// The nested grid's wall seconds: cone and solve.
+    pub seconds: f64,
+}
+
+impl Extrapolation {
+    /// The summary.json object.
+    pub fn summary(&self, fine_size: [usize; 2]) -> Value {
+        json!({
+            "grids": [fine_size, self.coarse_size],
+            "fine_start_cost_s": self.start_cost_s[0],
+            "coarse_start_cost_s": self.start_cost_s[1],
+            "quarter_start_cost_s": self.quarter_start_cost_s.flatten(),
+            "start_cost_combined": crate::extrapolate::combine_value(self.start_cost_s[0], self.start_cost_s[1], self.quarter_start_cost_s) != self.start_cost_s[0],
+            "combined_nodes": self.combined_nodes,
+            "rule": format!("2 V_h − V_2h at the nodes the grids share (corrections interpolated bilinearly between them), where both values are finite at every shared node used and each correction is at most {}% of the fine value plus 1 µs; elsewhere the fine value", crate::extrapolate::MAX_CORRECTION * 100.0),
+        })
+    }
+}
+
+/// Solves the nested grid of `scenario` and combines its field with the fine one (`fine`,
+/// column-major, with V(start) `fine_start`).
+pub(crate) fn extrapolate_field(
+    scenario: &Scenario,
+    options: &SolveOptions,
+    backend: &Backend,
+    progress: &dyn Progress,
+    fine: &[f32],
+    fine_start: Option<f64>,
+    solve: impl Fn(&Prepared, &Scenario) -> Result<(Vec<f32>, Option<f64>)>,
+) -> Result<Extrapolation> {
+    let t = Instant::now();
+    let size = scenario.grid.size;
+    let coarse_size = crate::extrapolate::coarse_size(size).ok_or_else(|| {
+        crate::error::Error::option("--extrapolate", "(grid)", "needs odd grid sizes")
+    })?;
+    let mut coarse = scenario.clone();
+    coarse.grid.size = coarse_size;
+    let options = SolveOptions {
+        extrapolate: false,
+        ..*options
+    };
+    let prepared = prepare(&coarse, &options, backend, progress, 1, "--extrapolate")?;
+    let (coarse_value, coarse_start) = solve(&prepared, &coarse)?;
+    // The third grid, for the check of first order at the start.
+    let quarter_start_cost_s = match crate::extrapolate::coarse_size(coarse_size) {
+        Some(quarter_size) => {
+            let mut quarter = scenario.clone();
+            quarter.grid.size = quarter_size;
+            let prepared = prepare(&quarter, &options, backend, progress, 1, "--extrapolate")?;
+            Some(solve(&prepared, &quarter)?.1)
+        }
+        None => None,
+    };
+    let (value, combined_nodes) = crate::extrapolate::combine(
+        &Grid::new(scenario),
+        fine,
+        &prepared.problem.grid,
+        &coarse_value,
+    );
+    Ok(Extrapolation {
+        coarse_size,
+        value,
+        combined_nodes,
+        start_cost_s: [fine_start, coarse_start],
+        quarter_start_cost_s,
+        seconds: secs(t),
+    })
 }
 
 /// A scenario turned into a problem: what `solve`, `reach` and the plan's DP fallback share.
@@ -125,6 +210,33 @@ pub fn solve(
     let t = Instant::now();
     let (t_star_s, unreachable_reason) = exact_optimum(scenario, start_cost_s.is_some());
     let t_exact = secs(t);
+    let extrapolation = if options.extrapolate {
+        Some(extrapolate_field(
+            scenario,
+            &options,
+            backend,
+            progress,
+            &solution.value,
+            start_cost_s,
+            |p, s| {
+                let (sol, _) = on_backend(backend, progress, |b| {
+                    b.solve_with(&p.problem, &p.options, progress)
+                })?;
+                let start = crate::rollout::start_cost(&p.problem, &sol, s);
+                Ok((sol.value, start))
+            },
+        )?)
+    } else {
+        None
+    };
+    let start_cost_s = match &extrapolation {
+        Some(e) => crate::extrapolate::combine_value(
+            e.start_cost_s[0],
+            e.start_cost_s[1],
+            e.quarter_start_cost_s,
+        ),
+        None => start_cost_s,
+    };
     Ok(SolveResult {
         scenario: scenario.clone(),
         options,
@@ -136,12 +248,19 @@ pub fn solve(
         t_star_s,
         unreachable_reason,
         backend: ran.info(),
-        timings: vec![
-            ("cone".into(), t_cone),
-            ("solve".into(), t_solve),
-            ("rollout".into(), t_rollout),
-            ("exact_optimum".into(), t_exact),
-        ],
+        timings: {
+            let mut t = vec![
+                ("cone".into(), t_cone),
+                ("solve".into(), t_solve),
+                ("rollout".into(), t_rollout),
+                ("exact_optimum".into(), t_exact),
+            ];
+            if let Some(e) = &extrapolation {
+                t.push(("extrapolate".into(), e.seconds));
+            }
+            t
+        },
+        extrapolation,
     })
 }
 
@@ -153,7 +272,17 @@ impl SolveResult {
 
     /// The cost-to-go, s, row-major `(ND, NT)` as cost_to_go.npy holds it (+inf: unreachable).
     pub fn value(&self) -> Vec<f32> {
-        self.solution.value_row_major(&self.problem)
+        match &self.extrapolation {
+            Some(e) => crate::dp::to_row_major(self.grid(), &e.value, |_, v| v),
+            None => self.solution.value_row_major(&self.problem),
+        }
+    }
+
+    /// The cost-to-go column-major: the extrapolated field with `extrapolate`, else the solve's.
+    pub fn value_column_major(&self) -> &[f32] {
+        self.extrapolation
+            .as_ref()
+            .map_or(&self.solution.value, |e| &e.value)
     }
 
     /// The chosen θ̈, rad/s², row-major `(ND, NT)` as policy.npy holds it (NaN: no control).
@@ -206,6 +335,9 @@ impl SolveResult {
             self.t_star_s.map_or(Value::Null, |t| json!(t)),
         );
         super::insert_reason(&mut map, self.unreachable_reason.as_deref());
+        if let Some(e) = &self.extrapolation {
+            map.insert("extrapolation".into(), e.summary(self.scenario.grid.size));
+        }
         map.insert(
             "policy_palm".into(),
             json!({
@@ -242,7 +374,7 @@ impl SolveResult {
     /// The figure's subtitle.
     pub fn subtitle(&self) -> String {
         format!(
-            "{} on {}x{} ({}): V(start) = {}, {} pass{}",
+            "{} on {}x{} ({}): V(start) = {}{}, {} pass{}",
             match self.options.method {
                 Method::March => "march",
                 Method::ValueIteration => "value iteration",
@@ -251,7 +383,13 @@ impl SolveResult {
             self.grid().nd(),
             self.backend.kind,
             self.start_cost_s
-                .map_or("unreachable".to_string(), |c| format!("{:.2} ms", c * 1e3)),
+                .map_or("unreachable".to_string(), |c| format!("{:.3} ms", c * 1e3)),
+            self.extrapolation
+                .as_ref()
+                .map_or(String::new(), |e| format!(
+                    " (Richardson with {}x{})",
+                    e.coarse_size[0], e.coarse_size[1]
+                )),
             self.solution.passes,
             if self.solution.passes == 1 { "" } else { "es" }
         )
@@ -263,7 +401,7 @@ impl SolveResult {
         let t = Instant::now();
         let png = crate::plot::cost_to_go::render(&crate::plot::cost_to_go::CostToGoFigure {
             grid: self.grid(),
-            value: &self.solution.value,
+            value: self.value_column_major(),
             feasible: &self.feasible,
             rollout: &self.rollout,
             scenario: &self.scenario,
@@ -275,9 +413,8 @@ impl SolveResult {
         let grid = *self.grid();
         let nd = grid.nd();
         let mut out = Staged::new(dir)?;
-        write_field_with(&mut out, "cost_to_go.npy", &grid, |i, j| {
-            self.solution.value[i * nd + j]
-        })?;
+        let value = self.value_column_major();
+        write_field_with(&mut out, "cost_to_go.npy", &grid, |i, j| value[i * nd + j])?;
         write_field_with(&mut out, "policy.npy", &grid, |i, j| {
             self.solution.theta_ddot(&self.problem, i * nd + j)
         })?;

@@ -66,6 +66,13 @@ pub fn sweep(
     scenario.validate()?;
     let total = check_varies(&options.vary)?;
     let grid = Grid::new(scenario);
+    if options.solve.extrapolate {
+        return Err(Error::option(
+            "--extrapolate",
+            "in a sweep",
+            "applies to solve and reach (a sweep reports each point's grid value)",
+        ));
+    }
     options
         .solve
         .validate(&grid, Some(scenario.goal.theta_dot))?;
@@ -383,6 +390,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
         max_passes: first.summary["solve"]["max_passes"].as_u64().unwrap_or(50) as u32,
         dt: first.summary["solve"]["dt_s"].as_f64().map(|d| d as f32),
         threads: None,
+        extrapolate: false,
     };
     // The merge itself computes nothing: it reports the CPU, as it runs there.
     let backend = Backend::Cpu.info();
