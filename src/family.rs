@@ -594,8 +594,9 @@ pub const RESERVES: [f64; 6] = [0.05, 0.1, 0.2, 0.3, 0.45, 0.6];
 ///
 /// Sliding keeps θ(t) only where the contact force is on the friction cone's edge (kinetic
 /// friction then gives the rolling plan's force), and along an extremal plan the palm's x
-/// acceleration is then at its bound, or the edge is left within milliseconds. So the plan
-/// accelerates along the edge itself ([`crate::plan::along_friction_edge`]) with the palm's x
+/// acceleration is then at its bound, or the edge is left within milliseconds: the time-optimal
+/// plan is tried first (its stretches with room, as `--slide`, allow micrometres), then a plan
+/// that accelerates along the edge itself ([`crate::plan::along_friction_edge`]) with the palm's x
 /// acceleration `reserve` short of its bound, then brakes with full L. The member puts β on
 /// friction's end of its interval over that stretch (blended in and out from the interval's
 /// middle over its first and last [`SLIDE_MARGIN`]), and slides in the rest of it, in the
@@ -612,6 +613,37 @@ pub fn slide_by_distance(
     let mut longest: f64 = 0.0;
     let mut rejected = 0;
     let mut why = String::new();
+    let mut optimal_longest: f64 = 0.0;
+    // First the time-optimal plan itself, where its friction stretches leave room (the slides
+    // of `--slide`, scaled to the distance): micrometres, but on the optimal plan.
+    if let Ok(plan) = crate::plan::time_optimal(model, scenario) {
+        let base = member(model, &plan, &Schedule::Constant(0.5), "sliding");
+        for (_, s) in sliding_members(model, &base) {
+            let per_unit = s.distance.abs() / s.accel.abs();
+            let room = s.accel.abs() / SLIDE_ROOM;
+            longest = longest.max(room * per_unit);
+            optimal_longest = optimal_longest.max(room * per_unit);
+            let accel = distance / per_unit;
+            if accel > room {
+                continue;
+            }
+            let window = (s.t.0, s.t.2);
+            if let Some((mut m, slide)) =
+                slide_on(&base, s.stretch, window, s.accel.signum(), accel)
+            {
+                m.name = format!("sliding {} m", crate::plot::short(distance));
+                if accept(&m) {
+                    return Ok(DistanceSlide {
+                        plan,
+                        member: m,
+                        slide,
+                        reserve: 0.0,
+                    });
+                }
+                rejected += 1;
+            }
+        }
+    }
     for share in RESERVES {
         let reserve = share * a1;
         let plan = match crate::plan::along_friction_edge(model, scenario, reserve) {
@@ -683,7 +715,7 @@ pub fn slide_by_distance(
     }
     Err(if rejected > 0 {
         format!(
-            "the slide fits {rejected} plan{} along the friction cone's edge (up to {:.0}% of a1 in reserve), and the physics check confirms none of them (in the simulation the sliding block leaves the plan; a lower μ keeps the force on the cone's edge where the palm has room)",
+            "the slide fits {rejected} plan{} (the time-optimal one, or along the friction cone's edge with up to {:.0}% of a1 in reserve), and the physics check confirms none of them (in the simulation the sliding block leaves the plan; a lower μ keeps the force on the cone's edge where the palm has room); the time-optimal plan's friction stretches allow at most {optimal_longest:.3e} m",
             if rejected == 1 { "" } else { "s" },
             100.0 * RESERVES[RESERVES.len() - 1]
         )

@@ -275,7 +275,13 @@ fn least_norm_and_near_home_members_are_what_they_say() {
 /// for most of the plan), one sentence says how far a slide can go, exit 2.
 #[test]
 fn a_slide_of_a_given_distance_is_what_the_simulation_slides() {
-    for (mu, distance) in [(1.3, 0.005), (1.3, 0.01), (1.35, 0.004)] {
+    for (mu, distance, kind) in [
+        (1.3, 0.005, "friction_edge"),
+        (1.3, 0.01, "friction_edge"),
+        (1.35, 0.004, "friction_edge"),
+        // The canonical block slides micrometres, on the time-optimal plan itself.
+        (1.5, 5e-6, "time_optimal"),
+    ] {
         let mut s = Scenario::default();
         s.contact.friction = mu;
         let options = jobs::plan::PlanOptions {
@@ -314,7 +320,7 @@ fn a_slide_of_a_given_distance_is_what_the_simulation_slides() {
             &std::fs::read_to_string(dir.path().join("summary.json")).unwrap(),
         )
         .unwrap();
-        assert_eq!(summary["plan"]["kind"], "friction_edge");
+        assert_eq!(summary["plan"]["kind"], kind);
     }
     let dir = tempfile::tempdir().unwrap();
     let o = common::phasedp(dir.path(), &["plan", "--slide-distance", "0.05", "--quiet"]);
