@@ -2,9 +2,7 @@
 //! milliseconds, the optimal trajectory from the start, the goal set, and the unreachable and
 //! infeasible regions.
 
-use super::{
-    contour, infeasible_colour, nice_step, plot_error, render_png, short, viridis, Area, FONT,
-};
+use super::{contour, infeasible_colour, nice_step, plot_error, render_png, short, viridis, Area};
 use crate::error::Result;
 use crate::grid::Grid;
 use crate::rollout::Rollout;
@@ -120,25 +118,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
         "cost_to_go.png",
     )?;
     super::draw_legend(&mut chart, SeriesLabelPosition::LowerLeft, "cost_to_go.png")?;
-    root.draw(&Text::new(
-        f.subtitle.clone(),
-        (90, 44),
-        (FONT, 15).into_font().color(&BLACK),
-    ))
-    .map_err(err)?;
-    for (n, line) in f
-        .reason
-        .map_or(Vec::new(), |r| super::wrap(r, 110))
-        .iter()
-        .enumerate()
-    {
-        root.draw(&Text::new(
-            line.clone(),
-            (90, 66 + 20 * n as i32),
-            (FONT, 15).into_font().color(&RED),
-        ))
-        .map_err(err)?;
-    }
+    super::draw_subtitle(root, &f.subtitle, f.reason, 110, "cost_to_go.png")?;
 
     // Values above the 95th percentile share the top colour: the bar's triangle says so.
     let max_ms = f

@@ -331,6 +331,29 @@ pub fn short(x: f64) -> String {
     }
 }
 
+/// The line under a phase-plane figure's title, and in red below it, wrapped at `width`
+/// characters, why the goal cannot be reached where it cannot.
+pub fn draw_subtitle(
+    root: &Area,
+    subtitle: &str,
+    reason: Option<&str>,
+    width: usize,
+    what: &str,
+) -> Result<()> {
+    let lines = reason.map_or(Vec::new(), |r| wrap(r, width));
+    let texts =
+        std::iter::once((subtitle.to_string(), BLACK)).chain(lines.into_iter().map(|l| (l, RED)));
+    for (n, (text, colour)) in texts.enumerate() {
+        root.draw(&Text::new(
+            text,
+            (90, 44 + 22 * n as i32),
+            (FONT, 15).into_font().color(&colour),
+        ))
+        .map_err(|e| plot_error(what, e))?;
+    }
+    Ok(())
+}
+
 /// The scenario in a title: `l = 0.1 m, w = 0.08 m, μ = 1.5, a = (10, 5) m/s², g = 9.81 m/s²`.
 pub fn scenario_line(s: &crate::scenario::Scenario) -> String {
     format!(

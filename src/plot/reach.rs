@@ -1,7 +1,7 @@
 //! `reach.png`: the feasible region, the backward and forward reachable sets and the funnel as
 //! distinct overlays, isochrones of time-to-come, the time-optimal trajectory, start and goal.
 
-use super::{contour, infeasible_colour, nice_step, plot_error, render_png, short, Area, FONT};
+use super::{contour, infeasible_colour, nice_step, plot_error, render_png, short, Area};
 use crate::error::Result;
 use crate::reach::Reach;
 use crate::rollout::Rollout;
@@ -168,24 +168,6 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
             )
         });
     super::draw_legend(&mut chart, SeriesLabelPosition::LowerLeft, WHAT)?;
-    root.draw(&Text::new(
-        f.subtitle.clone(),
-        (90, 44),
-        (FONT, 15).into_font().color(&BLACK),
-    ))
-    .map_err(err)?;
-    for (n, line) in f
-        .reason
-        .map_or(Vec::new(), |r| super::wrap(r, 120))
-        .iter()
-        .enumerate()
-    {
-        root.draw(&Text::new(
-            line.clone(),
-            (90, 66 + 20 * n as i32),
-            (FONT, 15).into_font().color(&RED),
-        ))
-        .map_err(err)?;
-    }
+    super::draw_subtitle(root, &f.subtitle, f.reason, 120, WHAT)?;
     Ok(())
 }
