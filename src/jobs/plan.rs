@@ -43,8 +43,9 @@ pub struct PlanOptions {
     pub schedule: Option<Vec<(f64, f64)>>,
     /// Slide in a stretch where the friction cone sets the limit.
     pub slide: bool,
-    /// Slide this many metres ([`family::slide_by_distance`]); without a duration, the plan
-    /// takes twice the optimum T*, so that the palm has room.
+    /// Slide this many metres ([`family::slide_by_distance`]: the time-optimal plan where its
+    /// friction stretches have room, else a plan along the friction cone's edge); not with
+    /// `duration` or `slide`.
     pub slide_distance: Option<f64>,
 }
 
@@ -250,11 +251,11 @@ fn make_plan(
                 ),
             ));
         }
-        if args.slide {
+        if args.slide || args.duration.is_some() {
             return Err(Error::option(
                 "--slide-distance",
                 format!("{d} m"),
-                "asks for a slide of its own: give it without --slide",
+                "brings its own plan (the time-optimal one, or one along the friction cone's edge): give it without --slide and --duration",
             ));
         }
     }
