@@ -226,10 +226,15 @@ fn rk4_step(
     sign: f64,
     field: &impl Fn(f64, f64, f64) -> f64,
 ) -> Option<[f64; 2]> {
-    let f = |x: [f64; 2]| -> Option<[f64; 2]> {
+    rk4(x, h, |x: [f64; 2]| -> Option<[f64; 2]> {
         let b = model.bounds(x[0], x[1])?;
         Some([sign * x[1], sign * field(b.lower, b.upper, x[1])])
-    };
+    })
+}
+
+/// One classical RK4 step of `dx/dt = f(x)` from `x` over `h`; `None` if `f` is undefined at a
+/// stage.
+fn rk4(x: [f64; 2], h: f64, f: impl Fn([f64; 2]) -> Option<[f64; 2]>) -> Option<[f64; 2]> {
     let k1 = f(x)?;
     let k2 = f([x[0] + 0.5 * h * k1[0], x[1] + 0.5 * h * k1[1]])?;
     let k3 = f([x[0] + 0.5 * h * k2[0], x[1] + 0.5 * h * k2[1]])?;
@@ -350,19 +355,9 @@ fn forward_step(
         // straddles the jump (RK4 across it would be first order, and the physics check sees it).
         let f = |x: [f64; 2]| -> Option<[f64; 2]> { Some([x[1], rule.accel(model, x, cap)?]) };
         let on_edge = |x: [f64; 2]| friction_edge_accel(model, x, reserve).is_some();
-        let step = |h: f64| -> Option<[f64; 2]> {
-            let k1 = f(x)?;
-            let k2 = f([x[0] + 0.5 * h * k1[0], x[1] + 0.5 * h * k1[1]])?;
-            let k3 = f([x[0] + 0.5 * h * k2[0], x[1] + 0.5 * h * k2[1]])?;
-            let k4 = f([x[0] + h * k3[0], x[1] + h * k3[1]])?;
-            Some([
-                x[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-                x[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-            ])
-        };
         let mut h = steps.turn;
         loop {
-            let y = step(h).ok_or(infeasible.clone())?;
+            let y = rk4(x, h, f).ok_or(infeasible.clone())?;
             if on_edge(y) == on_edge(x) || h < 1e-9 {
                 return Ok((h, y));
             }
