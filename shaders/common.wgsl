@@ -146,7 +146,7 @@ struct DpParams {
     goal_theta_dot_hi: f32, // goal: θ̇ <= hi, rad/s
     dt: f32,                // value iteration's time step, s
     controls: u32,          // K >= 2
-    _pad0: u32,
+    goal_point: u32,        // 1: the goal is the state (goal_theta, goal_theta_dot_lo), entered by point_entry
     _pad1: u32,
     _pad2: u32,
 }
@@ -199,7 +199,32 @@ fn march_stage(v0: f32, u: f32, dtheta: f32) -> Landing {
 }
 
 fn in_goal(dp: DpParams, theta: f32, theta_dot: f32) -> bool {
+    if (dp.goal_point == 1u) {
+        return theta == dp.goal_theta && theta_dot == dp.goal_theta_dot_lo;
+    }
     return theta >= dp.goal_theta && theta_dot >= dp.goal_theta_dot_lo && theta_dot <= dp.goal_theta_dot_hi;
+}
+
+// For a point goal (θg, s): the time of the stage from (θ0, v0) under constant u that ends exactly
+// at the goal point, the next column in the direction of motion (a stage of dtheta, like every
+// march stage), without reversing; or −1.
+fn point_entry(dp: DpParams, theta0: f32, v0: f32, u: f32, dtheta: f32) -> f32 {
+    let s = dp.goal_theta_dot_lo;
+    let to_goal = dp.goal_theta - theta0;
+    let adjacent = abs(to_goal) > 0.5 * dtheta && abs(to_goal) < 1.5 * dtheta;
+    var step = -dtheta;
+    if (to_goal > 0.0) {
+        step = dtheta;
+    }
+    if (!adjacent || v0 * step < 0.0 || s * step < 0.0 || v0 + s == 0.0) {
+        return -1.0;
+    }
+    let reach = 2.0 * u * step;
+    let tol = 1e-5 * (v0 * v0 + abs(reach) + s * s);
+    if (abs(v0 * v0 + reach - s * s) > tol) {
+        return -1.0;
+    }
+    return stage_time(step, v0, s);
 }
 
 // The first time in [0, t_end] at which θ(t) = θ0 + v0 t + ½ u t², θ̇(t) = v0 + u t is in the

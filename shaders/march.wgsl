@@ -69,8 +69,25 @@ fn node_value(i: u32, j: u32) -> f32 {
     return value[column_index(grid.nd, i, j)];
 }
 
-fn sample_column(c: i32, r: Rim, v: f32) -> f32 {
-    if (c < 0 || c >= i32(grid.nt) || v > r.edge_pos || v < r.edge_neg) {
+// v, or the rim's edge it lies within 8 ulp of (outside the edge).
+fn snap_to_edges(r: Rim, v: f32) -> f32 {
+    let ulps = 8.0 * 1.1920929e-7 * abs(v);
+    if (v > r.edge_pos && v <= r.edge_pos + ulps) {
+        return r.edge_pos;
+    }
+    if (v < r.edge_neg && v >= r.edge_neg - ulps) {
+        return r.edge_neg;
+    }
+    return v;
+}
+
+fn sample_column(c: i32, r: Rim, v_in: f32) -> f32 {
+    if (c < 0 || c >= i32(grid.nt)) {
+        return inf_f32();
+    }
+    // The edge-landing control lands on an edge up to the rounding of its square root.
+    let v = snap_to_edges(r, v_in);
+    if (v > r.edge_pos || v < r.edge_neg) {
         return inf_f32();
     }
     let inv_step = 1.0 / grid.theta_dot_step;
@@ -139,7 +156,12 @@ fn stage_cost(i: u32, rims: array<Rim, 3>, v0: f32, u: f32) -> f32 {
     var rs = rims;
     let theta = theta_of(i);
     let land = march_stage(v0, u, grid.theta_step);
-    if (theta + grid.theta_step >= dp.goal_theta) {
+    if (dp.goal_point == 1u) {
+        let t = point_entry(dp, theta, v0, u, grid.theta_step);
+        if (t >= 0.0) {
+            return t;
+        }
+    } else if (theta + grid.theta_step >= dp.goal_theta) {
         let t = goal_entry(dp, theta, v0, u, land.time);
         if (t >= 0.0) {
             return t;
@@ -168,7 +190,74 @@ fn neighbour_rims(i: u32, rim_i: Rim) -> array<Rim, 3> {
     return array<Rim, 3>(prev, rim_i, next);
 }
 
-fn backup(i: u32, rims: array<Rim, 3>, v0: f32, lo: f32, up: f32) -> Best {
+// (L, U) at column c and velocity v by linear interpolation between the column's nodes; NaN
+// where v is off the grid or next to an infeasible node.
+fn bounds_between(c: u32, v: f32) -> vec2<f32> {
+    let x = (v - grid.theta_dot_min) / grid.theta_dot_step;
+    if (!(x >= 0.0 && x <= f32(grid.nd - 1u))) {
+        return vec2<f32>(nan_f32(), nan_f32());
+    }
+    let j = min(u32(x), grid.nd - 2u);
+    let w = x - f32(j);
+    let k = column_index(grid.nd, c, j);
+    return vec2<f32>(lower[k] + (lower[k + 1u] - lower[k]) * w, upper[k] + (upper[k + 1u] - upper[k]) * w);
+}
+
+// [lower, upper] narrowed to end_lower and end_upper where they are numbers and leave a control.
+fn narrow_cone(lower_in: f32, upper_in: f32, end_lower: f32, end_upper: f32) -> vec2<f32> {
+    var lo = lower_in;
+    var hi = upper_in;
+    if (end_lower > lo) {
+        lo = end_lower;
+    }
+    if (end_upper < hi) {
+        hi = end_upper;
+    }
+    if (lo <= hi) {
+        return vec2<f32>(lo, hi);
+    }
+    return vec2<f32>(lower_in, upper_in);
+}
+
+// The bounds at the end of the stage of control u from (θ_i, v0): where it lands on the next
+// column, or, for a motion that reverses, at its turning point (at rest, v0² / 2|u| towards the
+// next column: the bounds at rest interpolated between the two columns); NaN off the grid or
+// next to an infeasible node.
+fn stage_end_bounds(i: u32, v0: f32, u: f32) -> vec2<f32> {
+    let dtheta = grid.theta_step;
+    let land = march_stage(v0, u, dtheta);
+    var dcol = land.dcol;
+    if (land.dcol == 0) {
+        dcol = -1;
+        if (v0 > 0.0) {
+            dcol = 1;
+        }
+    }
+    let c = i32(i) + dcol;
+    if (land.time == inf_f32() || c < 0 || c >= i32(grid.nt)) {
+        return vec2<f32>(nan_f32(), nan_f32());
+    }
+    if (land.dcol != 0) {
+        return bounds_between(u32(c), land.v1);
+    }
+    let turn = min(v0 * v0 / (2.0 * abs(u) * dtheta), 1.0);
+    let here = bounds_between(i, 0.0);
+    let there = bounds_between(u32(c), 0.0);
+    return here + (there - here) * turn;
+}
+
+// The cone a stage from (θ_i, v0) holds its constant control in: [lower, upper] narrowed to L
+// where lower lands and U where upper lands on the next column (in the cone at both ends).
+fn stage_cone(i: u32, v0: f32, lower_in: f32, upper_in: f32) -> vec2<f32> {
+    let end_lower = stage_end_bounds(i, v0, lower_in).x;
+    let end_upper = stage_end_bounds(i, v0, upper_in).y;
+    return narrow_cone(lower_in, upper_in, end_lower, end_upper);
+}
+
+fn backup(i: u32, rims: array<Rim, 3>, v0: f32, lo_in: f32, up_in: f32) -> Best {
+    let narrowed = stage_cone(i, v0, lo_in, up_in);
+    let lo = narrowed.x;
+    let up = narrowed.y;
     var best = Best(inf_f32(), NO_CONTROL);
     for (var k = 0u; k < dp.controls; k++) {
         let u = control(lo, up, k, dp.controls);
@@ -215,9 +304,10 @@ fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
     if (b.feasible == 0u) {
         return false;
     }
-    var brake = b.lower;
+    let narrowed = stage_cone(i, v, b.lower, b.upper);
+    var brake = narrowed.x;
     if (half == HALF_NEGATIVE) {
-        brake = b.upper;
+        brake = narrowed.y;
     }
     let land = march_stage(v, brake, dtheta);
     return land.dcol == 0 || (half == HALF_POSITIVE && land.v1 <= limit) || (half == HALF_NEGATIVE && land.v1 >= limit);
@@ -293,7 +383,7 @@ fn column_rim(i: u32, half: u32) -> Rim {
             if (!is_nan(limit)) {
                 let crease = largest_speed(i, half, top, limit, reach);
                 let b = cone_clip(cone, radial[i], crease);
-                let land = march_stage(crease, b.lower, reach);
+                let land = march_stage(crease, stage_cone(i, crease, b.lower, b.upper).x, reach);
                 if (crease < top && crease < edge && land.dcol == 1 && abs(land.v1 - limit) <= 1e-3 * (1.0 + limit)) {
                     r.crease = crease;
                     r.crease_value = point_value(i, r, crease);

@@ -216,10 +216,12 @@ impl Backend {
                     .filter(|&d| d > 0.0)
                     .or(Some(problem.dp.dt).filter(|&d| d > 0.0))
                     .unwrap_or_else(|| crate::dp::default_dt(&problem.grid));
-                if dt == problem.dp.dt {
+                let dp = problem.value_iteration_dp();
+                if dt == problem.dp.dt && dp == problem.dp {
                     problem
                 } else {
                     let mut p = problem.clone();
+                    p.dp = dp;
                     p.dp.dt = dt;
                     with_dt = p;
                     &with_dt

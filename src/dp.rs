@@ -201,12 +201,14 @@ impl Problem {
         crate::cpu::common::cone_clip(&self.cone, radial, theta_dot)
     }
 
-    /// Time-to-come as a cost-to-go: the least time from the start set to `(θ, θ̇)` is the
-    /// least time to go from `(θmin + θmax − θ, θ̇)` to the mirrored start set in the system
+    /// Time-to-come as a cost-to-go: the least time from the start to `(θ, θ̇)` is the
+    /// least time to go from `(θmin + θmax − θ, θ̇)` to the mirrored start in the system
     /// reversed in time and reflected in θ, whose bounds are `[−U, −L]` of the original at the
-    /// reflected state. The start set is the start's cell: `θ <= θmin + Δθ` and
-    /// `|θ̇ − θ̇_start| <= Δθ̇`; the start must lie at `θ = θmin`. Column `i` of the result is
-    /// column `NT − 1 − i` of the original grid.
+    /// reflected state. The start is the point it is (the mirrored goal has
+    /// [`DpParams::goal_point`] set): the march's first stage out of it is the exact stage from
+    /// the start to each state of the next column, as time-to-go's last stage enters the goal
+    /// exactly. The start must lie at `θ = θmin`, within the grid's θ̇ range. Column `i` of the
+    /// result is column `NT − 1 − i` of the original grid.
     pub fn time_to_come(&self, start: [f64; 2]) -> Result<Problem> {
         let g = &self.grid;
         if (start[0] - g.theta.min).abs() > 1e-9 * (1.0 + g.theta.min.abs()) {
@@ -216,6 +218,16 @@ impl Problem {
                 format!(
                     "time-to-come needs the start at the grid's first column, θ = {} rad",
                     g.theta.min
+                ),
+            ));
+        }
+        if !(g.theta_dot.min..=g.theta_dot.max).contains(&start[1]) {
+            return Err(Error::invalid(
+                "start.state",
+                format!("[{}, {}]", start[0], start[1]),
+                format!(
+                    "time-to-come needs the start's θ̇ within the grid's range [{}, {}] rad/s",
+                    g.theta_dot.min, g.theta_dot.max
                 ),
             ));
         }
@@ -233,10 +245,18 @@ impl Problem {
         radial.reverse();
         let mut cone = self.cone;
         cone.mirror = 1;
+        // The start is a point, the mirrored problem's goal: the march enters it exactly (the
+        // stage onto the last column that ends at θ̇ = s), as time-to-go enters its goal set.
         let mut dp = self.dp;
-        dp.goal_theta = (g.theta.max - g.theta.step()) as f32;
-        dp.goal_theta_dot_lo = (start[1] - g.theta_dot.step()) as f32;
-        dp.goal_theta_dot_hi = (start[1] + g.theta_dot.step()) as f32;
+        let last = crate::cpu::common::grid_coord(
+            self.grid_params.theta_min,
+            self.grid_params.theta_step,
+            self.grid_params.nt - 1,
+        );
+        dp.goal_theta = last;
+        dp.goal_theta_dot_lo = start[1] as f32;
+        dp.goal_theta_dot_hi = start[1] as f32;
+        dp.goal_point = 1;
         let problem = Problem {
             cone,
             grid: *g,
@@ -248,8 +268,25 @@ impl Problem {
             corner_angle: self.corner_angle,
             reflect: Some(g.theta.min + g.theta.max),
         };
-        problem.check_goal_covers_a_node()?;
         Ok(problem)
+    }
+
+    /// The goal value iteration solves for: a point goal (time-to-come's start) cannot be hit
+    /// by its fixed time steps, so it is widened to the start's cell, `θ >= θg − Δθ` and
+    /// `|θ̇ − s| <= Δθ̇` (a cell of head start: value iteration is first order at best).
+    pub fn value_iteration_dp(&self) -> DpParams {
+        let mut dp = self.dp;
+        if dp.goal_point == 1 {
+            let (dtheta, dv) = (
+                self.grid.theta.step() as f32,
+                self.grid.theta_dot.step() as f32,
+            );
+            dp.goal_theta -= dtheta;
+            dp.goal_theta_dot_lo -= dv;
+            dp.goal_theta_dot_hi += dv;
+            dp.goal_point = 0;
+        }
+        dp
     }
 
     /// The march's view of the problem.
@@ -327,16 +364,24 @@ impl Solution {
     /// control that lands exactly on the next column's reachable edge
     /// ([`crate::cpu::march::edge_control`], from the converged rims).
     fn control_of(&self, problem: &Problem, c: usize, k: u32) -> f32 {
-        let (lower, upper) = (problem.lower[c], problem.upper[c]);
+        let g = &problem.grid_params;
+        let nd = g.nd as usize;
+        let (i, j) = (c / nd, (c % nd) as u32);
+        let v0 = crate::cpu::common::grid_coord(g.theta_dot_min, g.theta_dot_step, j);
+        // The march spreads its controls over the stage cone.
+        let (lower, upper) = match (self.method, k) {
+            (_, NO_CONTROL) => return f32::NAN,
+            (Method::March, _) => {
+                problem
+                    .march_inputs()
+                    .stage_cone(i as u32, v0, problem.lower[c], problem.upper[c])
+            }
+            (Method::ValueIteration, _) => (problem.lower[c], problem.upper[c]),
+        };
         let controls = problem.dp.controls;
         match k {
-            NO_CONTROL => f32::NAN,
             k if k < controls => crate::cpu::common::control(lower, upper, k, controls),
             _ => {
-                let g = &problem.grid_params;
-                let nd = g.nd as usize;
-                let (i, j) = (c / nd, (c % nd) as u32);
-                let v0 = crate::cpu::common::grid_coord(g.theta_dot_min, g.theta_dot_step, j);
                 let rim = |col: usize| self.rims.get(col).copied();
                 let next = if v0 > 0.0 {
                     i.checked_add(1)

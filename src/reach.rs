@@ -15,7 +15,7 @@ pub struct Reach {
     pub grid: Grid,
     /// Least time from the node to the goal set, s.
     pub time_to_go: Vec<f32>,
-    /// Least time from the start set to the node, s.
+    /// Least time from the start to the node, s.
     pub time_to_come: Vec<f32>,
     /// The time-to-go solution (its rims and policy serve the rollout).
     pub go: Solution,

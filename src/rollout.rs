@@ -69,10 +69,6 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
             enters_goal: true,
         });
     }
-    let bounds = problem.bounds_at(theta, v0);
-    if bounds.feasible == 0 {
-        return None;
-    }
     let col = |c: i64| grid_coord(g.theta_min, g.theta_step, c as u32);
     // The column at or left of θ; a state within 1e-4 of a cell (or 8 ulp) of a column is on it
     // (the rollout lands on columns up to f32 rounding).
@@ -81,6 +77,25 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
         <= (1e-4 * g.theta_step).max(8.0 * f32::EPSILON * theta.abs());
     let c_left = (if on_column { x.round() } else { x.floor() } as i64).clamp(0, g.nt as i64 - 1);
     let theta = if on_column { col(c_left) } else { theta };
+    // A state on a column's reachable edge up to rounding (where the edge-landing control put
+    // it) is on the edge: a hair beyond it every control would overshoot the next edge.
+    let v0 = if on_column {
+        let rim = state.rim(c_left as u32);
+        let near = |e: f32| (v0 - e).abs() <= 1e-5 * (1.0 + e.abs());
+        if v0 > rim.edge_pos && near(rim.edge_pos) {
+            rim.edge_pos
+        } else if v0 < rim.edge_neg && near(rim.edge_neg) {
+            rim.edge_neg
+        } else {
+            v0
+        }
+    } else {
+        v0
+    };
+    let bounds = problem.bounds_at(theta, v0);
+    if bounds.feasible == 0 {
+        return None;
+    }
     let mut best: Option<Choice> = None;
     // The K spread controls, then the one that lands on the next column's edge (as the march).
     let next_column = if v0 > 0.0 {
@@ -90,22 +105,8 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
     } else {
         c_left
     };
-    let edge_u = if (0..g.nt as i64).contains(&next_column) {
-        let rim = state.rim(next_column as u32);
-        let dtheta = (col(next_column) - theta).abs();
-        crate::cpu::march::edge_control(&[rim; 3], v0, bounds.lower, bounds.upper, dtheta)
-    } else {
-        f32::NAN
-    };
-    for k in 0..=dp.controls {
-        let u = if k < dp.controls {
-            control(bounds.lower, bounds.upper, k, dp.controls)
-        } else {
-            edge_u
-        };
-        if u.is_nan() {
-            continue;
-        }
+    // The target column and stage length of a control (as the march's stages).
+    let target_of = |u: f32| {
         let right = v0 > 0.0 || (v0 == 0.0 && u > 0.0);
         let target = if right {
             c_left + 1
@@ -114,11 +115,63 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
         } else {
             c_left
         };
-        let dtheta = if target < 0 || target >= g.nt as i64 {
+        // On a column a stage covers the grid's step, as the march's stages (the difference of
+        // two column coordinates is rounded differently).
+        let dtheta = if on_column || target < 0 || target >= g.nt as i64 {
             g.theta_step
         } else {
             (col(target) - theta).abs()
         };
+        (target, dtheta)
+    };
+    // The march's stage cone: the bounds narrowed to those where the extreme controls land.
+    let end = |u: f32| {
+        let (target, dtheta) = target_of(u);
+        let land = march_stage(v0, u, dtheta);
+        if land.time == f32::INFINITY || !(0..g.nt as i64).contains(&target) {
+            return (f32::NAN, f32::NAN);
+        }
+        if land.dcol != 0 {
+            return inputs.bounds_between(target as u32, land.v1);
+        }
+        // A reversal turns between here and the target column, at rest (as the march's).
+        let turn = (v0 * v0 / (2.0 * u.abs() * dtheta)).min(1.0);
+        let here = problem.bounds_at(theta, 0.0);
+        let there = inputs.bounds_between(target as u32, 0.0);
+        (
+            here.lower + (there.0 - here.lower) * turn,
+            here.upper + (there.1 - here.upper) * turn,
+        )
+    };
+    let (lower, upper) = crate::cpu::march::narrow_cone(
+        bounds.lower,
+        bounds.upper,
+        end(bounds.lower).0,
+        end(bounds.upper).1,
+    );
+    let edge_u = if (0..g.nt as i64).contains(&next_column) {
+        let rim = state.rim(next_column as u32);
+        let dtheta = if on_column {
+            g.theta_step
+        } else {
+            (col(next_column) - theta).abs()
+        };
+        // Within rounding of the cone: the march found this edge with its own rounding.
+        let slack = 1e-5 * (lower.abs() + upper.abs());
+        crate::cpu::march::edge_control(&[rim; 3], v0, lower - slack, upper + slack, dtheta)
+    } else {
+        f32::NAN
+    };
+    for k in 0..=dp.controls {
+        let u = if k < dp.controls {
+            control(lower, upper, k, dp.controls)
+        } else {
+            edge_u
+        };
+        if u.is_nan() {
+            continue;
+        }
+        let (target, dtheta) = target_of(u);
         let land = march_stage(v0, u, dtheta);
         let t_goal = goal_entry(dp, theta, v0, u, land.time);
         let choice = if t_goal >= 0.0 {

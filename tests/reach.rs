@@ -9,9 +9,25 @@ use phasedp::reach::Reach;
 use phasedp::rollout;
 use phasedp::scenario::Scenario;
 
+use rand::Rng;
+
 mod common;
 
-const T_STAR: f64 = 0.241947;
+fn reach_of(s: &Scenario) -> (Problem, Reach) {
+    let model = TippingModel::new(s);
+    let grid = Grid::new(s);
+    let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+    let problem = Problem::tipping(s, &model, &field).unwrap();
+    let r = Reach::solve(
+        &Backend::Cpu,
+        &problem,
+        s.start.state,
+        &SolveOptions::default(),
+        |_, _| {},
+    )
+    .unwrap();
+    (problem, r)
+}
 
 fn reach(backend: &Backend, n: usize) -> (Problem, Reach, Vec<u8>) {
     let mut s = Scenario::default();
@@ -32,46 +48,32 @@ fn reach(backend: &Backend, n: usize) -> (Problem, Reach, Vec<u8>) {
     (problem, r, feasible)
 }
 
-/// Forward and backward agree: at the nodes nearest the optimal trajectory, time-to-come +
-/// time-to-go equals T* within the grid's error; no node has a sum below T* by more than it; and
-/// the least time-to-come over the goal approaches T*. The start set is the start's cell (a cell
-/// of head start), so sums come out below T* by about a cell's worth: measured along the path
-/// 2.0%, 1.1%, 0.55% at 257², 513², 1025²; least sum −2.1%, −1.1%, −0.55%; least time-to-come
-/// over the goal −1.6%, −0.70%, −0.43%. We assert twice the measured errors at 257² and 513².
+/// Time-to-come + time-to-go is least on the optimal trajectory, where it is T*. Both fields
+/// are computed from above (every stage's control is in the cone at both its ends, and the
+/// start is the point it is), so the least sum over the nodes lies above T* by the grid's error
+/// and never below it. Measured at 513² and 1025²: canonical +0.063%, +0.047%; 30 random
+/// scenarios at most +0.23% and +0.14%. Asserted at 513²: within [−0.01%, +0.4%] (the −0.01%:
+/// f32 rounding), on the canonical scenario and three random ones; the least time-to-come over
+/// the goal likewise (measured +0.38% canonical, at most +1.3% random; asserted +2.5%).
 #[test]
-fn time_to_come_and_time_to_go_are_consistent() {
-    let mut errors = Vec::new();
-    for (n, tolerance) in [(257, 0.04), (513, 0.022)] {
-        let (p, r, _) = reach(&Backend::Cpu, n);
-        let nd = p.grid.nd();
-        let s = Scenario::default();
-        let path = rollout::rollout_solution(&p, &r.go, s.start.state);
-        let (mut worst, mut finite, mut total) = (0.0f64, 0, 0);
-        for sample in path.samples.iter().step_by(4) {
-            let (i, j) = p.grid.nearest([sample.theta, sample.theta_dot]);
-            let sum = r.time_to_come[i * nd + j] as f64 + r.time_to_go[i * nd + j] as f64;
-            total += 1;
-            if sum.is_finite() {
-                finite += 1;
-                worst = worst.max((sum / T_STAR - 1.0).abs());
-            }
+fn least_total_time_is_the_exact_optimum_from_above() {
+    let mut rng = common::rng();
+    let mut scenarios = vec![Scenario::default()];
+    while scenarios.len() < 4 {
+        let s = common::random_scenario(&mut rng);
+        // Long crawls (T* of seconds) are the grid's hard cases; they have their own test.
+        if phasedp::bang_bang::optimum(&s).is_some_and(|b| b.time < 1.0) {
+            scenarios.push(s);
         }
-        // The path rides the reachable set's edge: some nearest nodes lie just outside it.
-        assert!(
-            finite * 4 >= total * 3,
-            "{n}²: only {finite} of {total} path nodes reachable both ways"
-        );
-        assert!(
-            worst < tolerance,
-            "{n}²: C + V off T* by {worst} along the path"
-        );
+    }
+    for mut s in scenarios {
+        s.grid.size = [513, 513];
+        let t_star = phasedp::bang_bang::optimum(&s).unwrap().time;
+        let (p, r) = reach_of(&s);
+        let nd = p.grid.nd();
         let least = (0..r.time_to_go.len())
             .map(|k| r.time_to_come[k] as f64 + r.time_to_go[k] as f64)
             .fold(f64::INFINITY, f64::min);
-        assert!(
-            least > T_STAR * (1.0 - tolerance),
-            "{n}²: a node has C + V = {least}"
-        );
         let goal = (0..p.grid.nt())
             .flat_map(|i| (0..nd).map(move |j| (i, j)))
             .filter(|&(i, j)| {
@@ -80,10 +82,124 @@ fn time_to_come_and_time_to_go_are_consistent() {
             })
             .map(|(i, j)| r.time_to_come[i * nd + j] as f64)
             .fold(f64::INFINITY, f64::min);
-        println!("{n}²: along the path {worst:.4}, least sum {least:.5}, least C over the goal {goal:.5}");
-        errors.push((goal / T_STAR - 1.0).abs());
+        let (e_least, e_goal) = (least / t_star - 1.0, goal / t_star - 1.0);
+        println!(
+            "T* {t_star:.5}: least C + V {:+.4}%, least C over the goal {:+.4}%",
+            e_least * 100.0,
+            e_goal * 100.0
+        );
+        assert!(
+            (-1e-4..0.004).contains(&e_least),
+            "{s:?}: least C + V off T* by {e_least}"
+        );
+        assert!(
+            (-1e-4..0.025).contains(&e_goal),
+            "{s:?}: least C over the goal off T* by {e_goal}"
+        );
     }
-    assert!(errors[1] < errors[0] && errors[1] < 0.015, "{errors:?}");
+}
+
+/// The start is a point, not a cell: on the first column to its right, time-to-come is at least
+/// the time to cover Δθ from rest under the largest U anywhere (√(2Δθ / Umax)) and at most the
+/// exact one-stage time `2Δθ / (v + s)` wherever that stage's constant control is inside the cone
+/// at both ends. The start's cell of old gave the nodes near the start a time of 0.
+#[test]
+fn time_to_come_leaves_the_start_point_exactly() {
+    let mut s = Scenario::default();
+    s.grid.size = [257, 257];
+    let (p, r) = reach_of(&s);
+    let nd = p.grid.nd();
+    let dtheta = p.grid.theta.step();
+    let u_max = p
+        .upper
+        .iter()
+        .filter(|u| u.is_finite())
+        .fold(0.0f32, |a, &b| a.max(b)) as f64;
+    let floor = (2.0 * dtheta / u_max).sqrt();
+    let (mut checked, mut direct) = (0, 0);
+    for j in 0..nd {
+        let v = p.grid.theta_dot.coord(j);
+        let c = r.time_to_come[nd + j] as f64;
+        if v <= 0.0 || !c.is_finite() {
+            continue;
+        }
+        checked += 1;
+        assert!(c >= floor * (1.0 - 1e-5), "C(θ1, {v}) = {c} below {floor}");
+        // The one-stage control from the start (rest) and the cone at both of its ends.
+        let u = v * v / (2.0 * dtheta);
+        let at_start = p.bounds_at(p.grid.theta.min as f32, 0.0);
+        let at_node = (p.lower[nd + j] as f64, p.upper[nd + j] as f64);
+        let inside = |lo: f64, hi: f64| u > lo + 1e-3 * hi.abs() && u < hi - 1e-3 * hi.abs();
+        if inside(at_start.lower as f64, at_start.upper as f64) && inside(at_node.0, at_node.1) {
+            direct += 1;
+            let t = 2.0 * dtheta / v;
+            assert!(
+                c <= t * (1.0 + 1e-5),
+                "C(θ1, {v}) = {c} above the direct {t}"
+            );
+        }
+    }
+    println!("{checked} nodes of the first column checked, {direct} against the direct stage");
+    assert!(checked >= 3 && direct >= 3, "{checked} {direct}");
+}
+
+/// Wide blocks (w > l) brake into the goal where braking weakens (L rises towards the goal).
+/// A stage that held the start's L all the way braked harder than the block can, and V(start)
+/// came out up to 1.2% below the exact optimum at 257² (13 of 300 random scenarios below it,
+/// one by 24%); the feedback controller then ran off the reachable set's edge and stopped short
+/// of the goal. Now every stage's control is in the cone at both ends: V(start) is at or above
+/// T*, and the rollout reaches the goal in V(start).
+#[test]
+fn wide_blocks_are_never_solved_below_the_exact_optimum() {
+    let mut rng = common::rng();
+    let mut checked = 0;
+    for _ in 0..80 {
+        let mut s = common::random_scenario(&mut rng);
+        s.block.width = s.block.length * rng.random_range(1.1..1.4);
+        let ratio = s.block.length / s.block.width;
+        s.contact.friction = ratio * rng.random_range(1.02..1.5);
+        s.palm.max_accel[0] =
+            ratio * (s.world.gravity - s.palm.max_accel[1]) * rng.random_range(1.1..3.0);
+        s.grid.size = [257, 257];
+        let Some(bb) = phasedp::bang_bang::optimum(&s) else {
+            continue;
+        };
+        let model = TippingModel::new(&s);
+        let grid = Grid::new(&s);
+        let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+        let p = Problem::tipping(&s, &model, &field).unwrap();
+        let go = Backend::Cpu
+            .solve(&p, &SolveOptions::default(), |_, _| {})
+            .unwrap();
+        let Some(v) = rollout::start_cost(&p, &go, &s) else {
+            continue;
+        };
+        checked += 1;
+        assert!(
+            v >= bb.time * (1.0 - 1e-4),
+            "{s:?}: V(start) {v} below T* {}",
+            bb.time
+        );
+        let path = rollout::rollout_solution(&p, &go, s.start.state);
+        assert!(
+            path.reached_goal,
+            "{s:?}: the rollout stopped at {:?}",
+            path.samples.last()
+        );
+        // The rollout's states lie between nodes: its time differs from V(start) by the grid's
+        // interpolation error, and as a trajectory of the block it cannot beat T*.
+        let d = path.duration();
+        assert!(
+            d >= bb.time * (1.0 - 1e-3) && d <= v * 1.03,
+            "{s:?}: rollout {d} s, V(start) {v} s, T* {} s",
+            bb.time
+        );
+    }
+    println!("{checked} wide-block scenarios checked");
+    assert!(
+        checked >= 10,
+        "only {checked} scenarios had an optimum and a grid value"
+    );
 }
 
 /// The double integrator, |u| <= 1 from the start (−1, 0): time-to-come to (x, v) has the closed
@@ -115,15 +231,13 @@ fn double_integrator_time_to_come_matches_the_closed_form() {
             |_, _| {},
         )
         .unwrap();
-        // Mirrored (time reversed, x reflected: x̂ = xmin + xmax − x), the start set {x <= xmin + Δx,
-        // |v| <= Δv} is the goal {x̂ >= xmax − Δx, |v| <= Δv}; the closed form below is for the
-        // band 0 <= v <= Δv (the start set's upper half), so the two differ by less than the
-        // time to cross one cell of v. Measured: 0.080, 0.067, 0.051 s at 65², 129², 257².
+        // Mirrored (time reversed, x reflected: x̂ = xmin + xmax − x), the start (xmin, 0) is the
+        // goal point (xmax, 0): the closed form with the goal {x >= xmax, 0 <= v <= 0}.
         let (dx, dv) = (grid.theta.step(), grid.theta_dot.step());
-        let xg = bounds[1] - dx;
+        let xg = bounds[1];
         let exact = |i: usize, j: usize| {
             let (x, v) = (grid.theta.coord(i), grid.theta_dot.coord(j));
-            common::double_integrator_time(bounds[0] + bounds[1] - x, v, xg, dv, bounds)
+            common::double_integrator_time(bounds[0] + bounds[1] - x, v, xg, 0.0, bounds)
         };
         let mut worst = 0.0f64;
         for i in 1..n - 1 {
@@ -144,7 +258,11 @@ fn double_integrator_time_to_come_matches_the_closed_form() {
         println!("{n}²: time-to-come max error {worst:.4} s");
         errors.push(worst);
     }
-    assert!(errors[2] < errors[1] && errors[1] < errors[0], "{errors:?}");
+    // Measured 0.0091, 0.0075, 0.0052 s (with the start's cell of old: 0.080, 0.067, 0.051 s).
+    assert!(
+        errors[2] < errors[1] && errors[1] < errors[0] && errors[2] < 0.01,
+        "{errors:?}"
+    );
 }
 
 #[test]

@@ -184,8 +184,10 @@ pub struct DpParams {
     pub dt: f32,
     /// Number of discrete controls K >= 2.
     pub controls: u32,
-    /// Padding to 16 bytes.
-    pub _pad0: u32,
+    /// 1: the goal is the single state `(goal_theta, goal_theta_dot_lo)` (`goal_theta_dot_hi`
+    /// equal to it), entered exactly by [`point_entry`]: the start of time-to-come's mirrored
+    /// problem. 0: the set `θ >= goal_theta`, `θ̇` within `[lo, hi]`, entered by [`goal_entry`].
+    pub goal_point: u32,
     /// Padding to 16 bytes.
     pub _pad1: u32,
     /// Padding to 16 bytes.
@@ -312,9 +314,33 @@ pub fn first_positive(grid: &GridParams) -> u32 {
         .unwrap_or(grid.nd)
 }
 
-/// Whether a state is in the goal set.
+/// Whether a state is in the goal set (is the goal point, for a point goal).
 pub fn in_goal(dp: &DpParams, theta: f32, theta_dot: f32) -> bool {
+    if dp.goal_point == 1 {
+        return theta == dp.goal_theta && theta_dot == dp.goal_theta_dot_lo;
+    }
     theta >= dp.goal_theta && theta_dot >= dp.goal_theta_dot_lo && theta_dot <= dp.goal_theta_dot_hi
+}
+
+/// For a point goal `(θg, s)`: the time the stage from `(θ0, v0)` under constant `u` takes to
+/// end exactly at the goal point (within rounding of `θ̇²`), or −1 if it does not. The goal must
+/// be the next column in the direction of motion, reached without reversing; like every march
+/// stage the stage covers `dtheta` (rad): `s² = v0² ± 2 u dθ`, after `2 dθ / |v0 + s|` seconds.
+pub fn point_entry(dp: &DpParams, theta0: f32, v0: f32, u: f32, dtheta: f32) -> f32 {
+    let s = dp.goal_theta_dot_lo;
+    let to_goal = dp.goal_theta - theta0;
+    let adjacent = to_goal.abs() > 0.5 * dtheta && to_goal.abs() < 1.5 * dtheta;
+    let step = if to_goal > 0.0 { dtheta } else { -dtheta };
+    // θ̇ keeps the sign of the displacement all the way (it is monotone in time).
+    if !adjacent || v0 * step < 0.0 || s * step < 0.0 || v0 + s == 0.0 {
+        return -1.0;
+    }
+    let reach = 2.0 * u * step;
+    let tol = 1e-5 * (v0 * v0 + reach.abs() + s * s);
+    if (v0 * v0 + reach - s * s).abs() > tol {
+        return -1.0;
+    }
+    stage_time(step, v0, s)
 }
 
 /// The first time in `[0, t_end]` at which the motion `θ(t) = θ0 + v0 t + ½ u t²`,

@@ -17,8 +17,8 @@
 //! Values are stored column-major (`value[i · ND + j]`), so a column is contiguous.
 
 use super::common::{
-    cone_clip, control, goal_entry, grid_coord, in_goal, march_stage, ConeParams, DpParams,
-    GridParams, Landing,
+    column_index, cone_clip, control, goal_entry, grid_coord, in_goal, march_stage, point_entry,
+    ConeParams, DpParams, GridParams, Landing,
 };
 use bytemuck::{Pod, Zeroable};
 use glam::Vec2;
@@ -129,7 +129,12 @@ impl MarchInputs<'_> {
     /// The value at `(θ_c, v)` by linear interpolation between the column's nodes and its rim
     /// points; +inf outside the rim's edges, outside the grid, or next to an unreachable node.
     pub fn sample_column(&self, state: &impl MarchState, c: i32, rim: &Rim, v: f32) -> f32 {
-        if c < 0 || c >= self.grid.nt as i32 || v > rim.edge_pos || v < rim.edge_neg {
+        if c < 0 || c >= self.grid.nt as i32 {
+            return f32::INFINITY;
+        }
+        // The edge-landing control lands on an edge up to the rounding of its square root.
+        let v = snap_to_edges(rim, v);
+        if v > rim.edge_pos || v < rim.edge_neg {
             return f32::INFINITY;
         }
         let inv_step = 1.0 / self.grid.theta_dot_step;
@@ -199,7 +204,12 @@ impl MarchInputs<'_> {
     ) -> (f32, Landing) {
         let theta = self.theta(i);
         let land = march_stage(v0, u, self.grid.theta_step);
-        if theta + self.grid.theta_step >= self.dp.goal_theta {
+        if self.dp.goal_point == 1 {
+            let t = point_entry(self.dp, theta, v0, u, self.grid.theta_step);
+            if t >= 0.0 {
+                return (t, land);
+            }
+        } else if theta + self.grid.theta_step >= self.dp.goal_theta {
             let t = goal_entry(self.dp, theta, v0, u, land.time);
             if t >= 0.0 {
                 return (t, land);
@@ -242,6 +252,7 @@ impl MarchInputs<'_> {
         lower: f32,
         upper: f32,
     ) -> (f32, u32) {
+        let (lower, upper) = self.stage_cone(i, v0, lower, upper);
         let mut best = (f32::INFINITY, NO_CONTROL);
         for k in 0..self.dp.controls {
             let u = control(lower, upper, k, self.dp.controls);
@@ -263,6 +274,69 @@ impl MarchInputs<'_> {
         best
     }
 
+    /// The bounds at column `c` and velocity `v` by linear interpolation between the column's
+    /// nodes: `(L, U)`, NaN where `v` is off the grid or next to an infeasible node.
+    pub fn bounds_between(&self, c: u32, v: f32) -> (f32, f32) {
+        let x = (v - self.grid.theta_dot_min) / self.grid.theta_dot_step;
+        if !(x >= 0.0 && x <= (self.grid.nd - 1) as f32) {
+            return (f32::NAN, f32::NAN);
+        }
+        // x >= 0: truncation is floor.
+        let j = (x as u32).min(self.grid.nd - 2);
+        let w = x - j as f32;
+        let k = column_index(self.grid.nd, c, j);
+        let lerp = |a: f32, b: f32| a + (b - a) * w;
+        (
+            lerp(self.lower[k], self.lower[k + 1]),
+            lerp(self.upper[k], self.upper[k + 1]),
+        )
+    }
+
+    /// The cone a stage from `(θ_i, v0)` holds its constant control in: the start's
+    /// `[lower, upper]` narrowed to the bounds where its ends land on the next column (`L` where
+    /// `lower` lands, `U` where `upper` lands), so that the control stays in the cone at both
+    /// ends of the stage. Without it a stage brakes with the start's `L` into a column where
+    /// braking is weaker (or pushes with a `U` that is gone by the landing), and the values come
+    /// out below the exact optimum. A landing off the grid or next to an infeasible node, or a
+    /// narrowing that would leave no control, keeps the start's bounds.
+    pub fn stage_cone(&self, i: u32, v0: f32, lower: f32, upper: f32) -> (f32, f32) {
+        let end_lower = self.stage_end_bounds(i, v0, lower).0;
+        let end_upper = self.stage_end_bounds(i, v0, upper).1;
+        narrow_cone(lower, upper, end_lower, end_upper)
+    }
+
+    /// The bounds at the end of the stage of control `u` from `(θ_i, v0)`: where it lands on the
+    /// next column, or, for a motion that reverses, at its turning point (at rest, `v0² / 2|u|`
+    /// towards the next column: the bounds at rest interpolated between the two columns); NaN off
+    /// the grid or next to an infeasible node.
+    pub fn stage_end_bounds(&self, i: u32, v0: f32, u: f32) -> (f32, f32) {
+        let dtheta = self.grid.theta_step;
+        let land = march_stage(v0, u, dtheta);
+        let dcol = if land.dcol != 0 {
+            land.dcol
+        } else if v0 > 0.0 {
+            1
+        } else {
+            -1
+        };
+        let c = i as i32 + dcol;
+        if land.time == f32::INFINITY || c < 0 || c >= self.grid.nt as i32 {
+            return (f32::NAN, f32::NAN);
+        }
+        if land.dcol != 0 {
+            return self.bounds_between(c as u32, land.v1);
+        }
+        let turn = (v0 * v0 / (2.0 * u.abs() * dtheta)).min(1.0);
+        let (here, there) = (
+            self.bounds_between(i, 0.0),
+            self.bounds_between(c as u32, 0.0),
+        );
+        (
+            here.0 + (there.0 - here.0) * turn,
+            here.1 + (there.1 - here.1) * turn,
+        )
+    }
+
     /// Whether the state at column `i` moving in `half`'s direction at `speed` (rad/s) can brake
     /// (u = L rightward, u = U leftward) over `dtheta` to a velocity no faster than `limit`
     /// (a signed θ̇). A motion that reverses first does not bound the edge and counts as braking.
@@ -273,11 +347,8 @@ impl MarchInputs<'_> {
         if b.feasible == 0 {
             return false;
         }
-        let brake = if half == HALF_POSITIVE {
-            b.lower
-        } else {
-            b.upper
-        };
+        let (lower, upper) = self.stage_cone(i, v, b.lower, b.upper);
+        let brake = if half == HALF_POSITIVE { lower } else { upper };
         let land = march_stage(v, brake, dtheta);
         land.dcol == 0
             || (half == HALF_POSITIVE && land.v1 <= limit)
@@ -351,7 +422,8 @@ impl MarchInputs<'_> {
                 if !limit.is_nan() {
                     let crease = self.largest_speed(i, half, top, limit, reach);
                     let b = cone_clip(self.cone, Vec2::from(self.radial[i as usize]), crease);
-                    let land = march_stage(crease, b.lower, reach);
+                    let (brake, _) = self.stage_cone(i, crease, b.lower, b.upper);
+                    let land = march_stage(crease, brake, reach);
                     // A crease that ends at the feasibility boundary or above the edge is no crease.
                     if crease < top
                         && crease < edge
@@ -475,6 +547,30 @@ pub fn edge_control(rims: &[Rim; 3], v0: f32, lower: f32, upper: f32, dtheta: f3
         u
     } else {
         f32::NAN
+    }
+}
+
+/// `v`, or the rim's edge it lies within 8 ulp of (outside the edge).
+pub fn snap_to_edges(rim: &Rim, v: f32) -> f32 {
+    let ulps = 8.0 * f32::EPSILON * v.abs();
+    if v > rim.edge_pos && v <= rim.edge_pos + ulps {
+        rim.edge_pos
+    } else if v < rim.edge_neg && v >= rim.edge_neg - ulps {
+        rim.edge_neg
+    } else {
+        v
+    }
+}
+
+/// `[lower, upper]` narrowed to `end_lower` and `end_upper` where they are numbers and leave a
+/// control; else `[lower, upper]`. See [`MarchInputs::stage_cone`].
+pub fn narrow_cone(lower: f32, upper: f32, end_lower: f32, end_upper: f32) -> (f32, f32) {
+    let lo = if end_lower > lower { end_lower } else { lower };
+    let hi = if end_upper < upper { end_upper } else { upper };
+    if lo <= hi {
+        (lo, hi)
+    } else {
+        (lower, upper)
     }
 }
 
