@@ -425,6 +425,9 @@ impl MarchState for SolutionState<'_> {
     fn value(&self, i: u32, j: u32) -> f32 {
         self.value[i as usize * self.nd + j as usize]
     }
+    fn column(&self, i: u32) -> &[f32] {
+        &self.value[i as usize * self.nd..(i as usize + 1) * self.nd]
+    }
     fn rim(&self, i: u32) -> Rim {
         self.rims[i as usize]
     }

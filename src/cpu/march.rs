@@ -83,6 +83,9 @@ impl Rim {
     };
 }
 
+/// The most controls the fast form of the backup takes (more: the scalar form).
+const LANE_CONTROLS: usize = 64;
+
 /// Bisection steps for the rim's edges (2⁻²⁶ of the θ̇ range: below f32 resolution of θ̇).
 const RIM_BISECTIONS: u32 = 26;
 
@@ -107,6 +110,8 @@ pub struct MarchInputs<'a> {
 pub trait MarchState {
     /// Value of node `(i, j)`.
     fn value(&self, i: u32, j: u32) -> f32;
+    /// The values of column `i`, which must not be the column being written.
+    fn column(&self, i: u32) -> &[f32];
     /// Rim of column `i`.
     fn rim(&self, i: u32) -> Rim;
 }
@@ -242,8 +247,9 @@ impl MarchInputs<'_> {
         [prev, *rim_i, next]
     }
 
-    /// The best of the K controls at `(θ_i, v0)` with cone `[lower, upper]`: (value, control index).
-    pub fn backup(
+    /// [`MarchInputs::backup`] with every control by the scalar [`MarchInputs::stage_cost`], the
+    /// shader's form (the reference the fast form is tested against).
+    pub fn backup_scalar(
         &self,
         state: &impl MarchState,
         i: u32,
@@ -261,6 +267,55 @@ impl MarchInputs<'_> {
                 best = (cost, k);
             }
         }
+        self.edge_backup(state, i, rims, v0, lower, upper, best)
+    }
+
+    /// The best of the K controls at `(θ_i, v0)` with cone `[lower, upper]`: (value, control index).
+    pub fn backup(
+        &self,
+        state: &impl MarchState,
+        i: u32,
+        rims: &[Rim; 3],
+        v0: f32,
+        lower: f32,
+        upper: f32,
+    ) -> (f32, u32) {
+        let (lower, upper) = self.stage_cone(i, v0, lower, upper);
+        let mut best = (f32::INFINITY, NO_CONTROL);
+        let controls = self.dp.controls as usize;
+        if controls <= LANE_CONTROLS && self.lanes_apply(i, v0) {
+            // The fast form: the same costs, several controls at a time.
+            let mut costs = [0.0f32; LANE_CONTROLS];
+            self.spread_costs(state, i, rims, v0, lower, upper, &mut costs[..controls]);
+            for (k, &cost) in costs[..controls].iter().enumerate() {
+                if cost < best.0 {
+                    best = (cost, k as u32);
+                }
+            }
+        } else {
+            for k in 0..self.dp.controls {
+                let u = control(lower, upper, k, self.dp.controls);
+                let (cost, _) = self.stage_cost(state, i, rims, v0, u);
+                if cost < best.0 {
+                    best = (cost, k);
+                }
+            }
+        }
+        self.edge_backup(state, i, rims, v0, lower, upper, best)
+    }
+
+    /// `best` of the spread controls, or the edge-landing control where it does better.
+    #[allow(clippy::too_many_arguments)]
+    fn edge_backup(
+        &self,
+        state: &impl MarchState,
+        i: u32,
+        rims: &[Rim; 3],
+        v0: f32,
+        lower: f32,
+        upper: f32,
+        mut best: (f32, u32),
+    ) -> (f32, u32) {
         // One more: the control that lands exactly on the next column's reachable edge. Where the
         // window between reversing and overshooting is narrower than the spacing of the K
         // controls (a weak brake, a fine grid), it is the only one that gets through.

@@ -6,6 +6,7 @@
 
 pub mod common;
 pub mod cone;
+pub mod lanes;
 pub mod march;
 pub mod runtime;
 pub mod value_iteration;

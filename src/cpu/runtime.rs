@@ -43,6 +43,11 @@ impl MarchState for Shared {
         // SAFETY: in bounds (i < NT, j < ND), and not written concurrently (type comment).
         unsafe { *self.value.add(column_index(self.nd as u32, i, j)) }
     }
+    fn column(&self, i: u32) -> &[f32] {
+        // SAFETY: in bounds, and only the current column is written between barriers, never the
+        // column a stage lands on (the trait's contract).
+        unsafe { std::slice::from_raw_parts(self.value.add(i as usize * self.nd), self.nd) }
+    }
     fn rim(&self, i: u32) -> Rim {
         // SAFETY: as above.
         unsafe { *self.rims.add(i as usize) }

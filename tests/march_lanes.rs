@@ -1,0 +1,75 @@
+//! The CPU march's fast backup (several controls at a time, `cpu::lanes`) against its scalar
+//! form, the shader's: at every node of converged solutions, time-to-go and time-to-come, on the
+//! canonical and random scenarios, the value and the chosen control are identical, bit for bit
+//! (the fast form does the same f32 operations in the same order).
+
+use phasedp::backend::Backend;
+use phasedp::cpu::common::cone_clip;
+use phasedp::dp::{Problem, SolutionState, SolveOptions};
+use phasedp::grid::Grid;
+use phasedp::model::TippingModel;
+use phasedp::scenario::Scenario;
+
+mod common;
+
+fn compare(problem: &Problem) -> usize {
+    let solution = Backend::Cpu
+        .solve(problem, &SolveOptions::default(), |_, _| {})
+        .unwrap();
+    let inputs = problem.march_inputs();
+    let g = &problem.grid_params;
+    let state = SolutionState {
+        value: &solution.value,
+        rims: &solution.rims,
+        nd: g.nd as usize,
+    };
+    let mut fast = 0;
+    for i in 0..g.nt {
+        let rims = inputs.neighbour_rims(&state, i, &solution.rims[i as usize]);
+        let rim = solution.rims[i as usize];
+        // The nodes and the rim's points (the edges sit between nodes).
+        let speeds =
+            (0..g.nd)
+                .map(|j| inputs.theta_dot(j))
+                .chain([rim.edge_pos, rim.edge_neg, rim.crease]);
+        for v0 in speeds.filter(|v| v.is_finite()) {
+            let b = cone_clip(
+                problem.march_inputs().cone,
+                glam::Vec2::from(problem.radial[i as usize]),
+                v0,
+            );
+            if b.feasible == 0 {
+                continue;
+            }
+            let a = inputs.backup(&state, i, &rims, v0, b.lower, b.upper);
+            let s = inputs.backup_scalar(&state, i, &rims, v0, b.lower, b.upper);
+            assert_eq!(
+                (a.0.to_bits(), a.1),
+                (s.0.to_bits(), s.1),
+                "column {i}, θ̇ {v0}: fast {a:?}, scalar {s:?}"
+            );
+            fast += inputs.lanes_apply(i, v0) as usize;
+        }
+    }
+    fast
+}
+
+#[test]
+fn fast_backup_equals_the_scalar_backup_bit_for_bit() {
+    let mut rng = common::rng();
+    let mut scenarios = vec![Scenario::default()];
+    scenarios.extend((0..3).map(|_| common::random_scenario(&mut rng)));
+    for (n, mut s) in scenarios.into_iter().enumerate() {
+        s.grid.size = [193, 161];
+        // K below, at and above a batch of 8, and the least.
+        s.dp.controls = [10, 7, 13, 2][n];
+        let model = TippingModel::new(&s);
+        let grid = Grid::new(&s);
+        let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+        let go = Problem::tipping(&s, &model, &field).unwrap();
+        let come = go.time_to_come(s.start.state).unwrap();
+        let (a, b) = (compare(&go), compare(&come));
+        println!("fast form at {a} and {b} states");
+        assert!(a > 10_000 && b > 10_000, "{a} {b}");
+    }
+}
