@@ -8,9 +8,13 @@
 //! `(θ_i, v0)` under `u` either lands on the next column `i + s` (`s` the direction of motion) at
 //! `s √(v0² + 2 s u Δθ)`, or reverses back to `(θ_i, −v0)` after `2|v0| / (−s u)`: the value at
 //! the mirror node is the same for every reversing control, so it is sampled once per node, and
-//! the landing column's values are one contiguous slice. The lanes are plain arrays that the
-//! compiler vectorises; on x86-64 the kernel is compiled a second time for AVX2 and chosen at run
-//! time, so the binary runs on any x86-64 (and on aarch64, where the arrays become NEON).
+//! the landing column's values are one contiguous slice. The lanes are plain arrays: the landing
+//! kinematics (a square root and a division per lane) is left for the compiler to vectorise, the
+//! interpolation along the landing column is still one lane at a time (its rim cases branch). On
+//! x86-64 the kernel is compiled a second time for AVX2 and chosen at run time, so the binary runs
+//! on any x86-64 (and on aarch64). Measured (BENCHMARKS.md): 9% fewer instructions in the backup
+//! than the scalar form, not the 2× the solver issue asks for; a branch-free interpolation is the
+//! next step.
 
 use super::common::control;
 use super::march::{MarchInputs, MarchState, Rim};
@@ -87,12 +91,10 @@ impl MarchInputs<'_> {
                 // The push along the direction of motion: s u.
                 *p = sign * control(lower, upper, k, controls);
             }
-            let (cost, reverses) = landing_costs(&landing, speed, sign, &push);
-            for l in 0..LANES {
+            let used = (controls - start).min(LANES as u32) as usize;
+            let (cost, reverses) = landing_costs(&landing, speed, sign, &push, used);
+            for l in 0..used {
                 let k = start as usize + l;
-                if k >= controls as usize {
-                    break;
-                }
                 costs[k] = if !reverses[l] {
                     cost[l]
                 } else if reversal_leaves {
@@ -114,15 +116,16 @@ fn landing_costs(
     speed: f32,
     sign: f32,
     push: &[f32; LANES],
+    used: usize,
 ) -> ([f32; LANES], [bool; LANES]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked just above).
-            return unsafe { landing_costs_avx2(landing, speed, sign, push) };
+            return unsafe { landing_costs_avx2(landing, speed, sign, push, used) };
         }
     }
-    landing_costs_portable(landing, speed, sign, push)
+    landing_costs_portable(landing, speed, sign, push, used)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -132,8 +135,9 @@ unsafe fn landing_costs_avx2(
     speed: f32,
     sign: f32,
     push: &[f32; LANES],
+    used: usize,
 ) -> ([f32; LANES], [bool; LANES]) {
-    landing_costs_portable(landing, speed, sign, push)
+    landing_costs_portable(landing, speed, sign, push, used)
 }
 
 #[inline(always)]
@@ -142,6 +146,7 @@ fn landing_costs_portable(
     speed: f32,
     sign: f32,
     push: &[f32; LANES],
+    used: usize,
 ) -> ([f32; LANES], [bool; LANES]) {
     let mut cost = [f32::INFINITY; LANES];
     let mut reverses = [false; LANES];
@@ -159,7 +164,8 @@ fn landing_costs_portable(
     let Some(column) = landing.column else {
         return (cost, reverses);
     };
-    for l in 0..LANES {
+    // The landings (reversing lanes too: their cost is replaced by the caller).
+    for l in 0..used {
         cost[l] = time[l] + sample_lane(landing, column, v1[l]);
     }
     (cost, reverses)
