@@ -193,7 +193,7 @@ fn neighbour_rims(i: u32, rim_i: Rim) -> array<Rim, 3> {
 // (L, U) at column c and velocity v by linear interpolation between the column's nodes; NaN
 // where v is off the grid or next to an infeasible node.
 fn bounds_between(c: u32, v: f32) -> vec2<f32> {
-    let x = (v - grid.theta_dot_min) / grid.theta_dot_step;
+    let x = (v - grid.theta_dot_min) * (1.0 / grid.theta_dot_step);
     if (!(x >= 0.0 && x <= f32(grid.nd - 1u))) {
         return vec2<f32>(nan_f32(), nan_f32());
     }
@@ -225,20 +225,26 @@ fn narrow_cone(lower_in: f32, upper_in: f32, end_lower: f32, end_upper: f32) -> 
 // next to an infeasible node.
 fn stage_end_bounds(i: u32, v0: f32, u: f32) -> vec2<f32> {
     let dtheta = grid.theta_step;
-    let land = march_stage(v0, u, dtheta);
-    var dcol = land.dcol;
-    if (land.dcol == 0) {
-        dcol = -1;
-        if (v0 > 0.0) {
-            dcol = 1;
-        }
-    }
-    let c = i32(i) + dcol;
-    if (land.time == inf_f32() || c < 0 || c >= i32(grid.nt)) {
+    // Where march_stage lands (without its stage time).
+    let forward = v0 > 0.0 || (v0 == 0.0 && u > 0.0);
+    if (!forward && !(v0 < 0.0 || u < 0.0)) {
         return vec2<f32>(nan_f32(), nan_f32());
     }
-    if (land.dcol != 0) {
-        return bounds_between(u32(c), land.v1);
+    var disc = v0 * v0 - 2.0 * u * dtheta;
+    var c = i32(i) - 1;
+    if (forward) {
+        disc = v0 * v0 + 2.0 * u * dtheta;
+        c = i32(i) + 1;
+    }
+    if (c < 0 || c >= i32(grid.nt)) {
+        return vec2<f32>(nan_f32(), nan_f32());
+    }
+    if (disc >= 0.0) {
+        var v1 = -sqrt(disc);
+        if (forward) {
+            v1 = sqrt(disc);
+        }
+        return bounds_between(u32(c), v1);
     }
     let turn = min(v0 * v0 / (2.0 * abs(u) * dtheta), 1.0);
     let here = bounds_between(i, 0.0);

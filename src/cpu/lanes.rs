@@ -8,13 +8,12 @@
 //! `(θ_i, v0)` under `u` either lands on the next column `i + s` (`s` the direction of motion) at
 //! `s √(v0² + 2 s u Δθ)`, or reverses back to `(θ_i, −v0)` after `2|v0| / (−s u)`: the value at
 //! the mirror node is the same for every reversing control, so it is sampled once per node, and
-//! the landing column's values are one contiguous slice. The lanes are plain arrays: the landing
-//! kinematics (a square root and a division per lane) is left for the compiler to vectorise, the
-//! interpolation along the landing column is still one lane at a time (its rim cases branch). On
-//! x86-64 the kernel is compiled a second time for AVX2 and chosen at run time, so the binary runs
-//! on any x86-64 (and on aarch64). Measured (BENCHMARKS.md): 9% fewer instructions in the backup
-//! than the scalar form, not the 2× the solver issue asks for; a branch-free interpolation is the
-//! next step.
+//! the landing column's values are one contiguous slice. The lanes are plain arrays, the
+//! interpolation along the landing column written with selects in place of its branches, which
+//! the compiler vectorises (gathering the two node values per lane). On x86-64 the kernel is
+//! compiled a second time for AVX2 and chosen at run time, so the binary runs on any x86-64 (and
+//! on aarch64). Measured (BENCHMARKS.md): the solve phase takes 14% fewer instructions than before
+//! the stage cone was added and about the same wall time, not the 2× the solver issue asks for.
 
 use super::common::control;
 use super::march::{MarchInputs, MarchState, Rim};
@@ -92,7 +91,7 @@ impl MarchInputs<'_> {
                 *p = sign * control(lower, upper, k, controls);
             }
             let used = (controls - start).min(LANES as u32) as usize;
-            let (cost, reverses) = landing_costs(&landing, speed, sign, &push, used);
+            let (cost, reverses) = landing_costs(&landing, speed, sign, &push);
             for l in 0..used {
                 let k = start as usize + l;
                 costs[k] = if !reverses[l] {
@@ -116,16 +115,15 @@ fn landing_costs(
     speed: f32,
     sign: f32,
     push: &[f32; LANES],
-    used: usize,
 ) -> ([f32; LANES], [bool; LANES]) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked just above).
-            return unsafe { landing_costs_avx2(landing, speed, sign, push, used) };
+            return unsafe { landing_costs_avx2(landing, speed, sign, push) };
         }
     }
-    landing_costs_portable(landing, speed, sign, push, used)
+    landing_costs_portable(landing, speed, sign, push)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -135,9 +133,8 @@ unsafe fn landing_costs_avx2(
     speed: f32,
     sign: f32,
     push: &[f32; LANES],
-    used: usize,
 ) -> ([f32; LANES], [bool; LANES]) {
-    landing_costs_portable(landing, speed, sign, push, used)
+    landing_costs_portable(landing, speed, sign, push)
 }
 
 #[inline(always)]
@@ -146,7 +143,6 @@ fn landing_costs_portable(
     speed: f32,
     sign: f32,
     push: &[f32; LANES],
-    used: usize,
 ) -> ([f32; LANES], [bool; LANES]) {
     let mut cost = [f32::INFINITY; LANES];
     let mut reverses = [false; LANES];
@@ -164,70 +160,132 @@ fn landing_costs_portable(
     let Some(column) = landing.column else {
         return (cost, reverses);
     };
-    // The landings (reversing lanes too: their cost is replaced by the caller).
-    for l in 0..used {
-        cost[l] = time[l] + sample_lane(landing, column, v1[l]);
+    // The landings (reversing lanes too: their cost is replaced by the caller), every lane:
+    // branch-free, so a batch costs the same however many controls it holds.
+    let value = sample_lanes(landing, column, &v1);
+    for l in 0..LANES {
+        cost[l] = time[l] + value[l];
     }
     (cost, reverses)
 }
 
-/// [`MarchInputs::sample_column`] on the landing column, for one lane.
+/// [`MarchInputs::sample_column`] on the landing column for every lane, with selects in place of
+/// its branches (each lane's result is the scalar one, bit for bit).
 #[inline(always)]
-fn sample_lane(landing: &Landing, column: &[f32], v_in: f32) -> f32 {
+fn sample_lanes(landing: &Landing, column: &[f32], v_in: &[f32; LANES]) -> [f32; LANES] {
     let rim = &landing.rim;
-    let v = super::march::snap_to_edges(rim, v_in);
-    if v > rim.edge_pos || v < rim.edge_neg {
-        return f32::INFINITY;
-    }
+    let nd = landing.nd;
     let inv_step = 1.0 / landing.theta_dot_step;
-    let x = (v - landing.theta_dot_min) * inv_step;
-    if !(x >= 0.0 && x <= (landing.nd - 1) as f32) {
-        return f32::INFINITY;
-    }
     let coord =
         |j: u32| super::common::grid_coord(landing.theta_dot_min, landing.theta_dot_step, j);
-    let mut j = (x as u32).min(landing.nd - 2);
-    let (mut va, mut vb) = (coord(j), coord(j + 1));
-    if j > 0 && v < va {
-        j -= 1;
-        (va, vb) = (coord(j), va);
-    } else if j + 2 < landing.nd && v > vb {
-        j += 1;
-        (va, vb) = (vb, coord(j + 1));
+    let mut out = [0.0f32; LANES];
+    for l in 0..LANES {
+        // snap_to_edges
+        let raw = v_in[l];
+        let ulps = 8.0 * f32::EPSILON * raw.abs();
+        let v = if raw > rim.edge_pos && raw <= rim.edge_pos + ulps {
+            rim.edge_pos
+        } else if raw < rim.edge_neg && raw >= rim.edge_neg - ulps {
+            rim.edge_neg
+        } else {
+            raw
+        };
+        let beyond = v > rim.edge_pos || v < rim.edge_neg;
+        let x = (v - landing.theta_dot_min) * inv_step;
+        let off = !(x >= 0.0 && x <= (nd - 1) as f32);
+        // The cell that holds v (x as u32 saturates, so j is a row for every lane).
+        let j0 = (x as u32).min(nd - 2);
+        let (a0, b0) = (coord(j0), coord(j0 + 1));
+        let down = j0 > 0 && v < a0;
+        let up = !down && j0 + 2 < nd && v > b0;
+        let j = if down {
+            j0 - 1
+        } else if up {
+            j0 + 1
+        } else {
+            j0
+        };
+        let mut va = if down {
+            coord(j0.saturating_sub(1))
+        } else if up {
+            b0
+        } else {
+            a0
+        };
+        let mut vb = if down {
+            a0
+        } else if up {
+            coord(j0 + 2)
+        } else {
+            b0
+        };
+        // SAFETY: j <= nd − 2 (j0 <= nd − 2, and `up` needs j0 + 2 < nd), so j + 1 < nd =
+        // column.len().
+        let (mut value_a, mut value_b) = unsafe {
+            (
+                *column.get_unchecked(j as usize),
+                *column.get_unchecked(j as usize + 1),
+            )
+        };
+        let (node_a, node_b) = (va, vb);
+        let positive = v >= 0.0;
+        // v >= 0: the value at 0, the upper edge, the crease; v < 0: the value at 0, the lower edge.
+        let zero_a = positive && va < 0.0;
+        (va, value_a) = if zero_a {
+            (0.0, rim.zero_value)
+        } else {
+            (va, value_a)
+        };
+        let edge_b = positive && vb > rim.edge_pos;
+        (vb, value_b) = if edge_b {
+            (rim.edge_pos, rim.edge_pos_value)
+        } else {
+            (vb, value_b)
+        };
+        let crease = positive && rim.crease > va && rim.crease < vb;
+        let crease_b = crease && v < rim.crease;
+        let crease_a = crease && !crease_b;
+        (vb, value_b) = if crease_b {
+            (rim.crease, rim.crease_value)
+        } else {
+            (vb, value_b)
+        };
+        (va, value_a) = if crease_a {
+            (rim.crease, rim.crease_value)
+        } else {
+            (va, value_a)
+        };
+        let zero_b = !positive && vb > 0.0;
+        (vb, value_b) = if zero_b {
+            (0.0, rim.zero_value)
+        } else {
+            (vb, value_b)
+        };
+        let edge_a = !positive && va < rim.edge_neg;
+        (va, value_a) = if edge_a {
+            (rim.edge_neg, rim.edge_neg_value)
+        } else {
+            (va, value_a)
+        };
+        let unreachable = value_a == f32::INFINITY || value_b == f32::INFINITY;
+        let on_nodes = va == node_a && vb == node_b;
+        let width = vb - va;
+        let weight = if on_nodes {
+            (v - va) * inv_step
+        } else {
+            (v - va) / width
+        };
+        let lerp = value_a + (value_b - value_a) * weight;
+        let value = if on_nodes || width > 0.0 {
+            lerp
+        } else {
+            value_a.max(value_b)
+        };
+        out[l] = if beyond || off || unreachable {
+            f32::INFINITY
+        } else {
+            value
+        };
     }
-    let (mut value_a, mut value_b) = (column[j as usize], column[j as usize + 1]);
-    let (node_a, node_b) = (va, vb);
-    if v >= 0.0 {
-        if va < 0.0 {
-            (va, value_a) = (0.0, rim.zero_value);
-        }
-        if vb > rim.edge_pos {
-            (vb, value_b) = (rim.edge_pos, rim.edge_pos_value);
-        }
-        if rim.crease > va && rim.crease < vb {
-            if v < rim.crease {
-                (vb, value_b) = (rim.crease, rim.crease_value);
-            } else {
-                (va, value_a) = (rim.crease, rim.crease_value);
-            }
-        }
-    } else {
-        if vb > 0.0 {
-            (vb, value_b) = (0.0, rim.zero_value);
-        }
-        if va < rim.edge_neg {
-            (va, value_a) = (rim.edge_neg, rim.edge_neg_value);
-        }
-    }
-    if value_a == f32::INFINITY || value_b == f32::INFINITY {
-        return f32::INFINITY;
-    }
-    let weight = if va == node_a && vb == node_b {
-        (v - va) * inv_step
-    } else if vb - va > 0.0 {
-        (v - va) / (vb - va)
-    } else {
-        return value_a.max(value_b);
-    };
-    value_a + (value_b - value_a) * weight
+    out
 }

@@ -332,7 +332,7 @@ impl MarchInputs<'_> {
     /// The bounds at column `c` and velocity `v` by linear interpolation between the column's
     /// nodes: `(L, U)`, NaN where `v` is off the grid or next to an infeasible node.
     pub fn bounds_between(&self, c: u32, v: f32) -> (f32, f32) {
-        let x = (v - self.grid.theta_dot_min) / self.grid.theta_dot_step;
+        let x = (v - self.grid.theta_dot_min) * (1.0 / self.grid.theta_dot_step);
         if !(x >= 0.0 && x <= (self.grid.nd - 1) as f32) {
             return (f32::NAN, f32::NAN);
         }
@@ -366,20 +366,23 @@ impl MarchInputs<'_> {
     /// the grid or next to an infeasible node.
     pub fn stage_end_bounds(&self, i: u32, v0: f32, u: f32) -> (f32, f32) {
         let dtheta = self.grid.theta_step;
-        let land = march_stage(v0, u, dtheta);
-        let dcol = if land.dcol != 0 {
-            land.dcol
-        } else if v0 > 0.0 {
-            1
+        // Where march_stage lands (without its stage time).
+        let forward = v0 > 0.0 || (v0 == 0.0 && u > 0.0);
+        if !(forward || v0 < 0.0 || u < 0.0) {
+            return (f32::NAN, f32::NAN); // at rest with no push: no stage
+        }
+        let disc = if forward {
+            v0 * v0 + 2.0 * u * dtheta
         } else {
-            -1
+            v0 * v0 - 2.0 * u * dtheta
         };
-        let c = i as i32 + dcol;
-        if land.time == f32::INFINITY || c < 0 || c >= self.grid.nt as i32 {
+        let c = if forward { i as i64 + 1 } else { i as i64 - 1 };
+        if c < 0 || c >= self.grid.nt as i64 {
             return (f32::NAN, f32::NAN);
         }
-        if land.dcol != 0 {
-            return self.bounds_between(c as u32, land.v1);
+        if disc >= 0.0 {
+            let v1 = if forward { disc.sqrt() } else { -disc.sqrt() };
+            return self.bounds_between(c as u32, v1);
         }
         let turn = (v0 * v0 / (2.0 * u.abs() * dtheta)).min(1.0);
         let (here, there) = (
