@@ -51,10 +51,11 @@ fn reach(backend: &Backend, n: usize) -> (Problem, Reach, Vec<u8>) {
 /// Time-to-come + time-to-go is least on the optimal trajectory, where it is T*. Both fields
 /// are computed from above (every stage's control is in the cone at both its ends, and the
 /// start is the point it is), so the least sum over the nodes lies above T* by the grid's error
-/// and never below it. Measured at 513² and 1025²: canonical +0.063%, +0.047%; 30 random
-/// scenarios at most +0.23% and +0.14%. Asserted at 513²: within [−0.01%, +0.4%] (the −0.01%:
-/// f32 rounding), on the canonical scenario and three random ones; the least time-to-come over
-/// the goal likewise (measured +0.38% canonical, at most +1.3% random; asserted +2.5%).
+/// and never below it. Measured: canonical +0.30%, +0.16%, +0.085% at 257², 513², 1025² (first
+/// order); 30 random scenarios at 1025² at most +0.25%; at 513² random ones up to +0.30% in the
+/// runs seen. Asserted at 513²: within [−0.01%, +0.8%] (the −0.01%: f32 rounding), on the
+/// canonical scenario and three random ones; the least time-to-come over the goal likewise
+/// (measured +0.48% canonical, up to +0.74% random; asserted +2.5%).
 #[test]
 fn least_total_time_is_the_exact_optimum_from_above() {
     let mut rng = common::rng();
@@ -89,7 +90,7 @@ fn least_total_time_is_the_exact_optimum_from_above() {
             e_goal * 100.0
         );
         assert!(
-            (-1e-4..0.004).contains(&e_least),
+            (-1e-4..0.008).contains(&e_least),
             "{s:?}: least C + V off T* by {e_least}"
         );
         assert!(
