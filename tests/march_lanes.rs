@@ -73,3 +73,34 @@ fn fast_backup_equals_the_scalar_backup_bit_for_bit() {
         assert!(a > 10_000 && b > 10_000, "{a} {b}");
     }
 }
+
+/// The march's rows are claimed by whichever worker is free: the result does not depend on it.
+/// One, two and three workers give the same values and policies, bit for bit (every node's
+/// backup reads only other columns, the other half and rims fixed for the column).
+#[test]
+fn the_march_is_the_same_on_any_number_of_workers() {
+    let mut s = Scenario::default();
+    s.grid.size = [385, 321];
+    let model = TippingModel::new(&s);
+    let grid = Grid::new(&s);
+    let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+    let problem = Problem::tipping(&s, &model, &field).unwrap();
+    let solve = |threads| {
+        let options = SolveOptions {
+            threads: Some(threads),
+            ..Default::default()
+        };
+        Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap()
+    };
+    let one = solve(1);
+    for threads in [2, 3] {
+        let many = solve(threads);
+        assert_eq!(one.passes, many.passes);
+        assert!(one
+            .value
+            .iter()
+            .zip(&many.value)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert_eq!(one.policy, many.policy, "{threads} workers");
+    }
+}
