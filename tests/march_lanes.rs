@@ -74,9 +74,9 @@ fn fast_backup_equals_the_scalar_backup_bit_for_bit() {
     }
 }
 
-/// The march's rows are claimed by whichever worker is free: the result does not depend on it.
-/// One, two and three workers give the same values and policies, bit for bit (every node's
-/// backup reads only other columns, the other half and rims fixed for the column).
+/// The result does not depend on how the rows are dealt to the workers: one, two and three
+/// workers give the same values and policies, bit for bit (every node's backup reads only other
+/// columns, the other half and rims fixed for the column).
 #[test]
 fn the_march_is_the_same_on_any_number_of_workers() {
     let mut s = Scenario::default();

@@ -1,12 +1,10 @@
 //! The CPU march's threading runtime: persistent worker threads that share the value, policy
-//! and rim arrays, rows claimed in blocks, a barrier per column (spinning, then sleeping), and
-//! the bookkeeping that lets later passes skip nodes
+//! and rim arrays, a barrier per column, and the bookkeeping that lets later passes skip nodes
 //! whose sources did not change. The kernel they run, the twin of `shaders/march.wgsl`, is
 //! [`super::march`].
 
 use super::common::{column_index, first_positive, goal_values, value_change, NO_CONTROL};
 use super::march::{half_step, MarchInputs, MarchState, Rim, HALF_NEGATIVE, HALF_POSITIVE};
-use std::sync::atomic::{AtomicU32, Ordering};
 
 /// Rows per block dealt to one march worker.
 const ROW_BLOCK: u32 = 64;
@@ -28,7 +26,7 @@ pub struct MarchOutput {
 
 /// Raw views of the march's arrays shared by the worker threads.
 ///
-/// Between two barriers, worker `w` writes only the rows it claimed of the current column (and worker 0
+/// Between two barriers, worker `w` writes only its own rows of the current column (and worker 0
 /// the column's rim, after every worker has read it); every read is of another column, of the
 /// other half of this column, or of a rim not written in this phase.
 struct Shared {
@@ -80,25 +78,16 @@ pub fn march(
         nd: nd as usize,
     };
     let barrier = SpinBarrier::new(threads);
-    // The first row with θ̇ >= 0. Each half-column's rows are claimed by the workers in blocks
-    // of ROW_BLOCK from a counter: the work per row varies (infeasible rows are cheap), and a
-    // worker that loses its core for a while leaves its share to the others instead of holding
-    // the column up.
+    // The first row with θ̇ >= 0. Each half's rows are dealt to the workers in blocks of
+    // ROW_BLOCK, round robin: the work per row varies (infeasible rows are cheap), blocks balance it.
     let first_positive = first_positive(inputs.grid);
-    let claims: Vec<AtomicU32> = (0..2 * nt as usize).map(|_| AtomicU32::new(0)).collect();
-    let claimed = |half: u32, column: u32| {
+    let split = |half: u32, w: u32| {
         let (start, end) = if half == HALF_POSITIVE {
             (first_positive, nd)
         } else {
             (0, first_positive)
         };
-        let counter = &claims[(half * nt + column) as usize];
-        let blocks = (end - start).div_ceil(ROW_BLOCK);
-        std::iter::from_fn(move || {
-            let b = counter.fetch_add(1, Ordering::Relaxed);
-            (b < blocks).then_some(b)
-        })
-        .flat_map(move |b| start + b * ROW_BLOCK..(start + (b + 1) * ROW_BLOCK).min(end))
+        (start..end).filter(move |j| ((j - start) / ROW_BLOCK) % threads as u32 == w)
     };
     // What each worker changed in each (half, column) at its latest computation, for the shortcut
     // of later passes: a node whose sources did not change keeps its value.
@@ -118,14 +107,10 @@ pub fn march(
     while passes < max_passes && residual > tolerance {
         passes += 1;
         let first_pass = passes == 1;
-        for claim in &claims {
-            claim.store(0, Ordering::Relaxed);
-        }
         let residuals: Vec<f32> = std::thread::scope(|scope| {
             let workers: Vec<_> = (0..threads)
                 .map(|w| {
-                    let (shared, barrier, claimed, changes) =
-                        (&shared, &barrier, &claimed, &changes);
+                    let (shared, barrier, split, changes) = (&shared, &barrier, &split, &changes);
                     let (slot, union) = (&slot, &union);
                     scope.spawn(move || {
                         let _guard = AbandonOnPanic(barrier);
@@ -195,7 +180,7 @@ pub fn march(
                                     shared,
                                     &step,
                                     &rim,
-                                    claimed(half, column),
+                                    split(half, w as u32),
                                     unchanged,
                                     |j, v, p, old| {
                                         let k = column_index(nd, column, j);
@@ -295,25 +280,15 @@ impl SharedChanges {
     }
 }
 
-/// A barrier that spins first and then sleeps: the march meets it twice per column, thousands of
-/// times per solve, and a futex sleep and wake-up costs as much as a column's work, so a waiter
-/// spins while the others are about to arrive; but on a busy machine a spinning waiter takes the
-/// core that the worker it waits for needs, so after a short spin it sleeps on a condition
-/// variable until the last worker arrives.
+/// A barrier that spins (then yields) instead of sleeping: the march meets it twice per column,
+/// thousands of times per solve, and a futex sleep and wake-up costs as much as a column's work.
 struct SpinBarrier {
     threads: usize,
     arrived: std::sync::atomic::AtomicUsize,
     generation: std::sync::atomic::AtomicUsize,
-    /// Waiters asleep on `wake` (the last arriver takes the lock only when there are any).
-    sleepers: std::sync::atomic::AtomicUsize,
-    lock: std::sync::Mutex<()>,
-    wake: std::sync::Condvar,
     /// Set when a worker panics, so the others stop waiting for it instead of spinning forever.
     abandoned: std::sync::atomic::AtomicBool,
 }
-
-/// Spins before a waiter sleeps (a few microseconds).
-const SPINS_BEFORE_SLEEP: u32 = 1 << 12;
 
 /// Marks the barrier abandoned if its worker unwinds.
 struct AbandonOnPanic<'a>(&'a SpinBarrier);
@@ -324,8 +299,6 @@ impl Drop for AbandonOnPanic<'_> {
             self.0
                 .abandoned
                 .store(true, std::sync::atomic::Ordering::Release);
-            let _guard = self.0.lock.lock().unwrap_or_else(|e| e.into_inner());
-            self.0.wake.notify_all();
         }
     }
 }
@@ -336,43 +309,30 @@ impl SpinBarrier {
             threads,
             arrived: 0.into(),
             generation: 0.into(),
-            sleepers: 0.into(),
-            lock: std::sync::Mutex::new(()),
-            wake: std::sync::Condvar::new(),
             abandoned: false.into(),
         }
     }
 
     fn wait(&self) {
-        use std::sync::atomic::Ordering::{AcqRel, Acquire, Release, SeqCst};
+        use std::sync::atomic::Ordering::{AcqRel, Acquire, Release};
         let generation = self.generation.load(Acquire);
         if self.arrived.fetch_add(1, AcqRel) + 1 == self.threads {
             self.arrived.store(0, Release);
-            self.generation.fetch_add(1, SeqCst);
-            if self.sleepers.load(SeqCst) > 0 {
-                let _guard = self.lock.lock().unwrap_or_else(|e| e.into_inner());
-                self.wake.notify_all();
-            }
+            self.generation.fetch_add(1, Release);
             return;
         }
-        for _ in 0..SPINS_BEFORE_SLEEP {
-            if self.generation.load(Acquire) != generation {
-                return;
-            }
-            std::hint::spin_loop();
-        }
-        let mut guard = self.lock.lock().unwrap_or_else(|e| e.into_inner());
-        self.sleepers.fetch_add(1, SeqCst);
-        // The generation is checked under the lock the last arriver notifies under: no lost
-        // wake-up.
-        while self.generation.load(SeqCst) == generation {
+        let mut spins = 0u32;
+        while self.generation.load(Acquire) == generation {
             assert!(
                 !self.abandoned.load(Acquire),
                 "another march worker panicked"
             );
-            guard = self.wake.wait(guard).unwrap_or_else(|e| e.into_inner());
+            if spins < 1 << 12 {
+                std::hint::spin_loop();
+                spins += 1;
+            } else {
+                std::thread::yield_now();
+            }
         }
-        self.sleepers.fetch_sub(1, SeqCst);
-        drop(guard);
     }
 }
