@@ -13,30 +13,13 @@ use rand::Rng;
 
 mod common;
 
-fn reach_of(s: &Scenario) -> (Problem, Reach) {
+/// Both fields of `s` on `backend`, with the feasibility flags.
+fn reach_on(backend: &Backend, s: &Scenario) -> (Problem, Reach, Vec<u8>) {
     let model = TippingModel::new(s);
     let grid = Grid::new(s);
-    let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
-    let problem = Problem::tipping(s, &model, &field).unwrap();
-    let r = Reach::solve(
-        &Backend::Cpu,
-        &problem,
-        s.start.state,
-        &SolveOptions::default(),
-        |_, _| {},
-    )
-    .unwrap();
-    (problem, r)
-}
-
-fn reach(backend: &Backend, n: usize) -> (Problem, Reach, Vec<u8>) {
-    let mut s = Scenario::default();
-    s.grid.size = [n, n];
-    let model = TippingModel::new(&s);
-    let grid = Grid::new(&s);
     let field = backend.cone_field(&model, &grid).unwrap();
     let feasible = field.feasible.clone();
-    let problem = Problem::tipping(&s, &model, &field).unwrap();
+    let problem = Problem::tipping(s, &model, &field).unwrap();
     let r = Reach::solve(
         backend,
         &problem,
@@ -46,6 +29,17 @@ fn reach(backend: &Backend, n: usize) -> (Problem, Reach, Vec<u8>) {
     )
     .unwrap();
     (problem, r, feasible)
+}
+
+fn reach_of(s: &Scenario) -> (Problem, Reach) {
+    let (problem, r, _) = reach_on(&Backend::Cpu, s);
+    (problem, r)
+}
+
+fn reach(backend: &Backend, n: usize) -> (Problem, Reach, Vec<u8>) {
+    let mut s = Scenario::default();
+    s.grid.size = [n, n];
+    reach_on(backend, &s)
 }
 
 /// Time-to-come + time-to-go is least on the optimal trajectory, where it is T*. Both fields

@@ -259,6 +259,20 @@ impl MarchInputs<'_> {
         upper: f32,
     ) -> (f32, u32) {
         let (lower, upper) = self.stage_cone(i, v0, lower, upper);
+        let best = self.spread_backup(state, i, rims, v0, lower, upper);
+        self.edge_backup(state, i, rims, v0, lower, upper, best)
+    }
+
+    /// The best of the K spread controls over `[lower, upper]` by the scalar `stage_cost`.
+    fn spread_backup(
+        &self,
+        state: &impl MarchState,
+        i: u32,
+        rims: &[Rim; 3],
+        v0: f32,
+        lower: f32,
+        upper: f32,
+    ) -> (f32, u32) {
         let mut best = (f32::INFINITY, NO_CONTROL);
         for k in 0..self.dp.controls {
             let u = control(lower, upper, k, self.dp.controls);
@@ -267,7 +281,7 @@ impl MarchInputs<'_> {
                 best = (cost, k);
             }
         }
-        self.edge_backup(state, i, rims, v0, lower, upper, best)
+        best
     }
 
     /// The best of the K controls at `(θ_i, v0)` with cone `[lower, upper]`: (value, control index).
@@ -281,26 +295,21 @@ impl MarchInputs<'_> {
         upper: f32,
     ) -> (f32, u32) {
         let (lower, upper) = self.stage_cone(i, v0, lower, upper);
-        let mut best = (f32::INFINITY, NO_CONTROL);
         let controls = self.dp.controls as usize;
-        if controls <= LANE_CONTROLS && self.lanes_apply(i, v0) {
+        let best = if controls <= LANE_CONTROLS && self.lanes_apply(i, v0) {
             // The fast form: the same costs, several controls at a time.
             let mut costs = [0.0f32; LANE_CONTROLS];
             self.spread_costs(state, i, rims, v0, lower, upper, &mut costs[..controls]);
+            let mut best = (f32::INFINITY, NO_CONTROL);
             for (k, &cost) in costs[..controls].iter().enumerate() {
                 if cost < best.0 {
                     best = (cost, k as u32);
                 }
             }
+            best
         } else {
-            for k in 0..self.dp.controls {
-                let u = control(lower, upper, k, self.dp.controls);
-                let (cost, _) = self.stage_cost(state, i, rims, v0, u);
-                if cost < best.0 {
-                    best = (cost, k);
-                }
-            }
-        }
+            self.spread_backup(state, i, rims, v0, lower, upper)
+        };
         self.edge_backup(state, i, rims, v0, lower, upper, best)
     }
 
