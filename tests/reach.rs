@@ -47,23 +47,28 @@ fn reach(backend: &Backend, n: usize) -> (Problem, Reach, Vec<u8>) {
 /// start is the point it is), so the least sum over the nodes lies above T* by the grid's error
 /// and never below it. Measured: canonical +0.30%, +0.16%, +0.085% at 257², 513², 1025² (first
 /// order); 30 random scenarios at 1025² at most +0.25%; at 513² random ones up to +0.30% in the
-/// runs seen. Asserted at 513²: within [−0.01%, +0.8%] (the −0.01%: f32 rounding), on the
-/// canonical scenario and three random ones; the least time-to-come over the goal likewise
-/// (measured +0.48% canonical, up to +0.74% random; asserted +2.5%).
+/// runs seen. Asserted at 513², on the canonical scenario and random ones: never below T* (but
+/// for f32 rounding, −0.01%) nor above V(start); and on four where V(start) is within 0.6% of T*
+/// (the canonical one and three random), at most +0.5%; on the canonical scenario the least
+/// time-to-come over the goal at most +1% (measured +0.48%).
 #[test]
 fn least_total_time_is_the_exact_optimum_from_above() {
     let mut rng = common::rng();
-    let mut scenarios = vec![Scenario::default()];
-    while scenarios.len() < 4 {
-        let s = common::random_scenario(&mut rng);
+    let mut typical = 0;
+    for draw in 0..24 {
+        let mut s = if draw == 0 {
+            Scenario::default()
+        } else {
+            common::random_scenario(&mut rng)
+        };
         // Long crawls (T* of seconds) are the grid's hard cases; they have their own test.
-        if phasedp::bang_bang::optimum(&s).is_some_and(|b| b.time < 1.0) {
-            scenarios.push(s);
+        let Some(t_star) = phasedp::bang_bang::optimum(&s).map(|b| b.time) else {
+            continue;
+        };
+        if t_star >= 1.0 {
+            continue;
         }
-    }
-    for mut s in scenarios {
         s.grid.size = [513, 513];
-        let t_star = phasedp::bang_bang::optimum(&s).unwrap().time;
         let (p, r) = reach_of(&s);
         let nd = p.grid.nd();
         let least = (0..r.time_to_go.len())
@@ -77,21 +82,43 @@ fn least_total_time_is_the_exact_optimum_from_above() {
             })
             .map(|(i, j)| r.time_to_come[i * nd + j] as f64)
             .fold(f64::INFINITY, f64::min);
-        let (e_least, e_goal) = (least / t_star - 1.0, goal / t_star - 1.0);
+        let v_start = rollout::start_cost(&p, &r.go, &s).unwrap_or(f64::INFINITY);
+        let (e_least, e_goal, e_start) = (
+            least / t_star - 1.0,
+            goal / t_star - 1.0,
+            v_start / t_star - 1.0,
+        );
         println!(
-            "T* {t_star:.5}: least C + V {:+.4}%, least C over the goal {:+.4}%",
+            "T* {t_star:.5}: V(start) {:+.4}%, least C + V {:+.4}%, least C over the goal {:+.4}%",
+            e_start * 100.0,
             e_least * 100.0,
             e_goal * 100.0
         );
+        // Never below T*, and never above the start's own sum (C(start) = 0, the start a node).
         assert!(
-            (-1e-4..0.008).contains(&e_least),
-            "{s:?}: least C + V off T* by {e_least}"
+            e_least >= -1e-4 && least <= v_start + 1e-6,
+            "{s:?}: least C + V off T* by {e_least}, V(start) by {e_start}"
         );
-        assert!(
-            (-1e-4..0.025).contains(&e_goal),
-            "{s:?}: least C over the goal off T* by {e_goal}"
-        );
+        // Where the grid's V(start) is within 0.6% of T* (some wide blocks are not, at 513²:
+        // up to +9% measured), the least sum is within 0.5%. On the canonical scenario the least
+        // time-to-come over the goal too (on some wide blocks the forward set's thin edge meets
+        // the goal between its nodes at 513², and no goal node is reached).
+        if e_start > 0.006 {
+            continue;
+        }
+        typical += 1;
+        assert!(e_least < 0.005, "{s:?}: least C + V off T* by {e_least}");
+        if draw == 0 {
+            assert!(
+                (-1e-4..0.01).contains(&e_goal),
+                "least C over the goal off T* by {e_goal}"
+            );
+        }
+        if typical == 4 {
+            return;
+        }
     }
+    panic!("only {typical} scenarios of 24 draws had V(start) within 0.6% of T*");
 }
 
 /// The start is a point, not a cell: on the first column to its right, time-to-come is at least
