@@ -12,8 +12,9 @@
 //! interpolation along the landing column written with selects in place of its branches, which
 //! the compiler vectorises (gathering the two node values per lane). On x86-64 the kernel is
 //! compiled a second time for AVX2 and chosen at run time, so the binary runs on any x86-64 (and
-//! on aarch64). Measured (BENCHMARKS.md): the solve phase takes 14% fewer instructions than before
-//! the stage cone was added and about the same wall time, not the 2× the solver issue asks for.
+//! on aarch64). Measured (BENCHMARKS.md): the solve phase takes 15% fewer instructions than before
+//! the stage cone was added, but the same wall time as the scalar form of this code (gathers, and
+//! the stage cone's reads of a second column), not the 2× the solver issue asks for.
 
 use super::common::control;
 use super::march::{MarchInputs, MarchState, Rim};
