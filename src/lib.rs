@@ -53,6 +53,7 @@ pub mod family;
 pub mod gpu;
 pub mod grid;
 pub mod jobs;
+pub mod live;
 pub mod model;
 pub mod npy;
 pub mod output;

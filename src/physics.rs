@@ -370,7 +370,21 @@ fn step(
     prev: Option<&ContactForce>,
 ) -> (BodyState, ContactForce) {
     let h = member.knots[k + 1].t - member.knots[k].t;
-    let palm = palm_at(member, k, 0.0);
+    step_with_palm(body, h, |tau| palm_at(member, k, tau), state, prev)
+}
+
+/// One RK4 step of `h` seconds with the palm given `tau` seconds into the step by `palm`: the
+/// contact law decides the mode at the step's start (given the previous step's contact, for a
+/// slide that reverses), and the step's later stages keep it. What [`simulate`] does between two
+/// knots, for a caller that moves the palm itself (the live simulation of `phasedp serve`).
+pub fn step_with_palm(
+    body: &Body,
+    h: f64,
+    palm_at: impl Fn(f64) -> PalmState,
+    state: &BodyState,
+    prev: Option<&ContactForce>,
+) -> (BodyState, ContactForce) {
+    let palm = palm_at(0.0);
     let (mut k1, mut c) = derivative(body, state, &palm, None);
     let stuck = stick_after_reversal(body, state, &palm, &c, prev);
     let state = &stuck.unwrap_or(*state);
@@ -382,12 +396,7 @@ fn step(
     let rk4 = |c: &ContactForce, k1: &[f64; 6]| -> (BodyState, Option<f64>) {
         let mut breach = None;
         let mut stage = |d: &[f64; 6], f: f64| {
-            let (dd, cf) = derivative(
-                body,
-                &advance(state, d, f * h),
-                &palm_at(member, k, f * h),
-                Some(c),
-            );
+            let (dd, cf) = derivative(body, &advance(state, d, f * h), &palm_at(f * h), Some(c));
             let outside = cf.force.y < 0.0
                 || cf.force.x.abs() > body.friction * cf.force.y * (1.0 + STICK_SLACK);
             if c.mode == Mode::Stick && outside {

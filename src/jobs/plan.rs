@@ -432,6 +432,73 @@ fn make_plan(
     })
 }
 
+/// The plan alone, for the live simulation of `phasedp serve` ([`crate::live`]): `duration`
+/// seconds, or `factor` times the optimum T*, or the time-optimal plan (the DP's rollout where
+/// the curves fail). No family, no physics check, no figure: those are `plan`'s.
+pub fn plan_only(
+    scenario: &Scenario,
+    duration: Option<f64>,
+    factor: Option<f64>,
+    backend: &Backend,
+    progress: &dyn Progress,
+) -> Result<Plan> {
+    scenario.validate()?;
+    if let Some(k) = factor {
+        if !(k.is_finite() && (1.0..=MAX_DURATION_FACTOR).contains(&k)) {
+            return Err(Error::option(
+                "duration_factor",
+                k.to_string(),
+                format!("must be a multiple of the optimum T* between 1 and {MAX_DURATION_FACTOR}"),
+            ));
+        }
+        if duration.is_some() {
+            return Err(Error::option(
+                "duration_factor",
+                k.to_string(),
+                "cannot be given with a duration in seconds: give one of them",
+            ));
+        }
+    }
+    let model = TippingModel::new(scenario);
+    check_start(&model, scenario)?;
+    if let Some(reason) = model.start_blocked(scenario) {
+        return Err(Error::Unreachable(reason));
+    }
+    let optimum = plan::time_optimal(&model, scenario);
+    let duration = match (duration, factor) {
+        (Some(d), _) => Some(d),
+        (None, Some(k)) => match &optimum {
+            Ok(p) => Some(k * p.duration()),
+            Err(why) => {
+                return Err(Error::option(
+                    "duration_factor",
+                    k.to_string(),
+                    format!("needs the optimum T*, and the curves give none here ({why}): give a duration in seconds"),
+                ))
+            }
+        },
+        (None, None) => None,
+    };
+    match (duration, optimum) {
+        (Some(d), _) => {
+            if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
+                return Err(Error::option(
+                    "duration",
+                    format!("{d} s"),
+                    format!("must be a positive number of seconds, at most {MAX_DURATION_S} s"),
+                ));
+            }
+            plan::with_duration(&model, scenario, d)
+                .map_err(|e| Error::option("duration", format!("{d} s"), e.to_string()))
+        }
+        (None, Ok(p)) => Ok(p),
+        (None, Err(_)) => dp_plan(scenario, &model, backend, progress).map(|(p, _)| p),
+    }
+}
+
+/// The longest plan [`plan_only`] makes from a multiple of T*.
+pub const MAX_DURATION_FACTOR: f64 = 20.0;
+
 /// The plan of a scenario without one: the start alone.
 fn start_only(scenario: &Scenario) -> Plan {
     let [theta, theta_dot] = scenario.start.state;
