@@ -64,6 +64,8 @@ pub mod progress;
 pub mod reach;
 pub mod rollout;
 pub mod scenario;
+#[cfg(feature = "serve")]
+pub mod serve;
 pub mod stages;
 pub mod sweep;
 

@@ -49,6 +49,26 @@ pub enum Command {
     /// A GIF of the palm and block moving for a plan, a few family members side by side:
     /// plan.gif, summary.json.
     Animate(AnimateArgs),
+    /// The explorer in a browser: a local web page where you steer β while the block tips (or
+    /// take the palm's two joysticks), and re-solve as you change the scenario. Serves until
+    /// Ctrl-C.
+    #[cfg(feature = "serve")]
+    Serve(ServeArgs),
+}
+
+/// Options of `serve`.
+#[cfg(feature = "serve")]
+#[derive(Debug, Args, Clone)]
+pub struct ServeArgs {
+    /// Where to listen (loopback unless you say otherwise).
+    #[arg(long, default_value = "127.0.0.1:8080", value_name = "IP:PORT")]
+    pub addr: std::net::SocketAddr,
+    /// The largest grid a request may ask for, NTxND.
+    #[arg(long, default_value = "1024x1024", value_name = "NTxND")]
+    pub max_grid: String,
+    /// The most simulations (WebSocket connections) at once.
+    #[arg(long, default_value_t = 16, value_name = "N")]
+    pub max_clients: usize,
 }
 
 /// Options of `sweep`.
@@ -197,11 +217,16 @@ impl Common {
 
 /// Parses `NTxND`.
 pub fn parse_grid(text: &str) -> Result<[usize; 2]> {
+    parse_size("--grid", text)
+}
+
+/// Parses `NTxND` given to `option`.
+fn parse_size(option: &str, text: &str) -> Result<[usize; 2]> {
     let bad = || {
         Error::option(
-            "--grid",
+            option,
             format!("`{text}`"),
-            "write NTxND with two whole numbers >= 2, e.g. --grid 1024x1024",
+            format!("write NTxND with two whole numbers >= 2, e.g. {option} 1024x1024"),
         )
     };
     let (a, b) = text.split_once(['x', 'X']).ok_or_else(bad)?;
@@ -216,6 +241,10 @@ pub fn run(cli: Cli) -> Result<()> {
     let flag = cancel.clone();
     // Only the first handler of a process can be installed; tests that call `run` twice keep it.
     let _ = ctrlc::set_handler(move || flag.cancel());
+    #[cfg(feature = "serve")]
+    if let Some(Command::Serve(args)) = &cli.command {
+        return serve(&cli.common, args, &cancel);
+    }
     let progress = Bar::new(cli.common.quiet, cancel);
     let out = match cli.command {
         Some(Command::Cone) => cone(&cli.common, &progress),
@@ -224,10 +253,70 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Sweep(args)) => sweep(&cli.common, &args, &progress),
         Some(Command::Plan(args)) => plan::plan(&cli.common, &args, &progress),
         Some(Command::Animate(args)) => plan::animate(&cli.common, &args, &progress),
+        #[cfg(feature = "serve")]
+        Some(Command::Serve(_)) => unreachable!("served above"),
         None => solve(&cli.common, &SolveArgs::default(), &progress),
     };
     progress.finish();
     out
+}
+
+/// `phasedp serve`: listens, prints the URL, serves until Ctrl-C (or SIGTERM) sets `cancel`.
+#[cfg(feature = "serve")]
+fn serve(common: &Common, args: &ServeArgs, cancel: &CancelFlag) -> Result<()> {
+    let scenario = common.scenario()?;
+    let max_grid = parse_size("--max-grid", &args.max_grid)?;
+    if max_grid.iter().any(|&n| n < 2) {
+        return Err(Error::option(
+            "--max-grid",
+            &args.max_grid,
+            "needs at least 2 nodes per axis",
+        ));
+    }
+    if args.max_clients == 0 || args.max_clients > 4096 {
+        return Err(Error::option(
+            "--max-clients",
+            args.max_clients,
+            "must be from 1 to 4096 simulations",
+        ));
+    }
+    let backend = Backend::open(common.backend)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| Error::Io {
+            action: "start",
+            path: "the server's runtime".into(),
+            source: e,
+        })?;
+    let addr = args.addr;
+    runtime.block_on(async {
+        let listener = tokio::net::TcpListener::bind(addr).await.map_err(|e| {
+            Error::option("--addr", addr, format!("cannot be listened on: {e}"))
+        })?;
+        let local = listener.local_addr().unwrap_or(addr);
+        if !local.ip().is_loopback() {
+            common.say(&format!(
+                "phasedp serve: listening on {local}, reachable from other machines (give --addr 127.0.0.1:PORT to keep it local)"
+            ));
+        }
+        println!("phasedp serve: open http://{local}/ in a browser (Ctrl-C stops the server)");
+        let options = crate::serve::ServeOptions {
+            scenario,
+            max_grid,
+            max_clients: args.max_clients,
+            backend,
+        };
+        let cancel = cancel.clone();
+        crate::serve::serve(listener, options, async move {
+            while !cancel.is_cancelled() {
+                tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+            }
+        })
+        .await
+    })?;
+    common.say("phasedp serve: stopped");
+    Ok(())
 }
 
 /// The terminal's progress: a spinner or bar that appears once a run has taken a second, notices

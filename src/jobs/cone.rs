@@ -89,10 +89,15 @@ impl ConeResult {
         Value::Object(self.summary_with(&with_total(&self.timings, &[])))
     }
 
+    /// cone.png, as bytes.
+    pub fn figure(&self) -> Result<Vec<u8>> {
+        crate::plot::cone::render(&self.field, &self.scenario)
+    }
+
     /// Writes lower.npy, upper.npy, feasible.npy, cone.png and summary.json into `dir`.
     pub fn save(&self, dir: &Path) -> Result<Saved> {
         let t = Instant::now();
-        let png = crate::plot::cone::render(&self.field, &self.scenario)?;
+        let png = self.figure()?;
         let t_render = secs(t);
         let t = Instant::now();
         let grid = *self.grid();

@@ -292,10 +292,9 @@ impl ReachResult {
         }
     }
 
-    /// Writes time_to_go.npy, time_to_come.npy, funnel.npy, reach.png and summary.json.
-    pub fn save(&self, dir: &Path) -> Result<Saved> {
-        let t = Instant::now();
-        let png = crate::plot::reach::render(&crate::plot::reach::ReachFigure {
+    /// reach.png, as bytes.
+    pub fn figure(&self) -> Result<Vec<u8>> {
+        crate::plot::reach::render(&crate::plot::reach::ReachFigure {
             reach: &self.reach,
             feasible: &self.feasible,
             rollout: &self.rollout,
@@ -304,7 +303,13 @@ impl ReachResult {
             funnel_budget: self.funnel_budget(),
             subtitle: self.subtitle(),
             reason: self.unreachable_reason.as_deref(),
-        })?;
+        })
+    }
+
+    /// Writes time_to_go.npy, time_to_come.npy, funnel.npy, reach.png and summary.json.
+    pub fn save(&self, dir: &Path) -> Result<Saved> {
+        let t = Instant::now();
+        let png = self.figure()?;
         let t_render = secs(t);
         let t = Instant::now();
         let grid = *self.grid();

@@ -395,11 +395,9 @@ impl SolveResult {
         )
     }
 
-    /// Writes cost_to_go.npy, policy.npy, policy_palm.npy, trajectory.csv, cost_to_go.png and
-    /// summary.json.
-    pub fn save(&self, dir: &Path) -> Result<Saved> {
-        let t = Instant::now();
-        let png = crate::plot::cost_to_go::render(&crate::plot::cost_to_go::CostToGoFigure {
+    /// cost_to_go.png, as bytes.
+    pub fn figure(&self) -> Result<Vec<u8>> {
+        crate::plot::cost_to_go::render(&crate::plot::cost_to_go::CostToGoFigure {
             grid: self.grid(),
             value: self.value_column_major(),
             feasible: &self.feasible,
@@ -407,7 +405,14 @@ impl SolveResult {
             scenario: &self.scenario,
             subtitle: self.subtitle(),
             reason: self.unreachable_reason.as_deref(),
-        })?;
+        })
+    }
+
+    /// Writes cost_to_go.npy, policy.npy, policy_palm.npy, trajectory.csv, cost_to_go.png and
+    /// summary.json.
+    pub fn save(&self, dir: &Path) -> Result<Saved> {
+        let t = Instant::now();
+        let png = self.figure()?;
         let t_render = secs(t);
         let t = Instant::now();
         let grid = *self.grid();

@@ -1,0 +1,457 @@
+//! `phasedp serve`: the explorer's web page and its HTTP and WebSocket API, on axum and tokio.
+//!
+//! | endpoint | what |
+//! | --- | --- |
+//! | `GET /` (`/app.js`, `/style.css`) | the page, embedded in the binary |
+//! | `GET /api/health` | `{"ok": true, "version", "simulations", "max_clients"}` |
+//! | `POST /api/solve` | `{"command", "set", "grid"}` → the job's summary, `"image"`, `"field"` |
+//! | `GET /api/image/{id}.png` | a figure made by `/api/solve` |
+//! | WebSocket `/api/sim` | one controllable simulation ([`sim`]) |
+//!
+//! Every job runs on tokio's blocking threads (at most [`SOLVE_SLOTS`] at once), so a solve
+//! never stalls the simulations' streams. Requests carry scenario keys and numbers only, never a
+//! path; bodies are bounded by [`MAX_BODY_BYTES`], grids by `--max-grid`, simulations by
+//! `--max-clients`. Errors are `{"error": sentence}`, with status 400 for bad input and 500 for
+//! the server's own failures.
+
+use crate::backend::Backend;
+use crate::dp::SolveOptions;
+use crate::error::{Error, Result};
+use crate::jobs;
+use crate::progress::Silent;
+use crate::scenario::Scenario;
+use axum::body::Bytes;
+use axum::extract::{DefaultBodyLimit, Path, State, WebSocketUpgrade};
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::Router;
+use serde_json::{json, Map, Value};
+use std::collections::VecDeque;
+use std::future::Future;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use tokio::sync::{watch, Semaphore};
+
+pub mod sim;
+
+/// The largest request body, bytes.
+pub const MAX_BODY_BYTES: usize = 64 * 1024;
+/// The largest WebSocket message from a client, bytes.
+pub const MAX_MESSAGE_BYTES: usize = 16 * 1024;
+/// Jobs of `/api/solve` that run at once; later ones wait their turn.
+pub const SOLVE_SLOTS: usize = 2;
+/// Figures kept for `/api/image` (the oldest goes first).
+pub const KEPT_IMAGES: usize = 64;
+/// The most nodes per axis of the `"field"` a solve returns for the page to draw.
+pub const FIELD_NODES: usize = 201;
+
+/// What the server is started with.
+pub struct ServeOptions {
+    /// The scenario every request starts from (the command line's `--config` and `--set`).
+    pub scenario: Scenario,
+    /// The largest grid a request may ask for, `[NT, ND]`.
+    pub max_grid: [usize; 2],
+    /// The most simulations at once.
+    pub max_clients: usize,
+    /// Where the jobs run.
+    pub backend: Backend,
+}
+
+/// Shared by every request.
+pub(crate) struct AppState {
+    pub(crate) scenario: Scenario,
+    max_grid: [usize; 2],
+    pub(crate) max_clients: usize,
+    backend: Backend,
+    pub(crate) sim_slots: Arc<Semaphore>,
+    pub(crate) simulations: AtomicUsize,
+    solve_slots: Semaphore,
+    images: Mutex<VecDeque<(u64, Bytes)>>,
+    next_image: AtomicU64,
+    pub(crate) shutdown: watch::Receiver<bool>,
+}
+
+/// Serves on `listener` until `shutdown` completes; then every simulation is closed and the
+/// server returns once the last connection has.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    options: ServeOptions,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<()> {
+    let (stop, stopped) = watch::channel(false);
+    let state = Arc::new(AppState {
+        scenario: options.scenario,
+        max_grid: options.max_grid,
+        max_clients: options.max_clients,
+        backend: options.backend,
+        sim_slots: Arc::new(Semaphore::new(options.max_clients)),
+        simulations: AtomicUsize::new(0),
+        solve_slots: Semaphore::new(SOLVE_SLOTS),
+        images: Mutex::new(VecDeque::new()),
+        next_image: AtomicU64::new(1),
+        shutdown: stopped,
+    });
+    let app = router(state);
+    let signal = async move {
+        shutdown.await;
+        let _ = stop.send(true);
+    };
+    axum::serve(listener, app)
+        .with_graceful_shutdown(signal)
+        .await
+        .map_err(|e| Error::Io {
+            action: "serve on",
+            path: "the listening socket".into(),
+            source: e,
+        })
+}
+
+fn router(state: Arc<AppState>) -> Router {
+    Router::new()
+        .route("/", get(|| page(PAGE_HTML, "text/html; charset=utf-8")))
+        .route(
+            "/app.js",
+            get(|| page(PAGE_JS, "text/javascript; charset=utf-8")),
+        )
+        .route(
+            "/style.css",
+            get(|| page(PAGE_CSS, "text/css; charset=utf-8")),
+        )
+        .route("/api/health", get(health))
+        .route("/api/solve", post(solve))
+        .route("/api/image/{file}", get(image))
+        .route("/api/sim", get(sim_upgrade))
+        .fallback(|| async { failure(StatusCode::NOT_FOUND, "no such page or endpoint") })
+        .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .with_state(state)
+}
+
+const PAGE_HTML: &str = include_str!("page/index.html");
+const PAGE_JS: &str = include_str!("page/app.js");
+const PAGE_CSS: &str = include_str!("page/style.css");
+
+async fn page(body: &'static str, kind: &'static str) -> Response {
+    ([(header::CONTENT_TYPE, kind)], body).into_response()
+}
+
+/// `{"error": sentence}` with `status`.
+fn failure(status: StatusCode, sentence: impl Into<String>) -> Response {
+    (status, axum::Json(json!({ "error": sentence.into() }))).into_response()
+}
+
+fn error_response(e: &Error) -> Response {
+    let status = if e.is_invalid_input() || matches!(e, Error::Unreachable(_)) {
+        StatusCode::BAD_REQUEST
+    } else {
+        StatusCode::INTERNAL_SERVER_ERROR
+    };
+    failure(status, e.to_string())
+}
+
+async fn health(State(state): State<Arc<AppState>>) -> Response {
+    axum::Json(json!({
+        "ok": true,
+        "version": env!("CARGO_PKG_VERSION"),
+        "simulations": state.simulations.load(Ordering::SeqCst),
+        "max_clients": state.max_clients,
+        "max_grid": state.max_grid,
+    }))
+    .into_response()
+}
+
+/// The scenario of a request: the server's, with `set` (scenario keys to numbers or arrays of
+/// numbers) applied and validated.
+pub(crate) fn scenario_with(base: &Scenario, set: Option<&Value>) -> Result<Scenario> {
+    let mut scenario = base.clone();
+    match set {
+        None | Some(Value::Null) => {}
+        Some(Value::Object(map)) => {
+            for (key, value) in map {
+                scenario.set(key, &toml_value(key, value)?)?;
+            }
+        }
+        Some(other) => {
+            return Err(Error::option(
+                "set",
+                other.to_string(),
+                "must be an object of scenario keys, e.g. {\"contact.friction\": 1.3}",
+            ))
+        }
+    }
+    scenario.validate()?;
+    Ok(scenario)
+}
+
+fn toml_value(key: &str, value: &Value) -> Result<toml::Value> {
+    let wrong = || {
+        Error::invalid(
+            key,
+            value.to_string(),
+            "the value must be a number or an array of numbers, e.g. 1.3 or [2048, 2048]",
+        )
+    };
+    match value {
+        Value::Number(n) => match n.as_i64() {
+            Some(i) => Ok(toml::Value::Integer(i)),
+            None => n.as_f64().map(toml::Value::Float).ok_or_else(wrong),
+        },
+        Value::Array(items) => items
+            .iter()
+            .map(|v| match v {
+                Value::Number(_) => toml_value(key, v),
+                _ => Err(wrong()),
+            })
+            .collect::<Result<Vec<_>>>()
+            .map(toml::Value::Array),
+        _ => Err(wrong()),
+    }
+}
+
+/// Reads a JSON object from a request body, or says in one sentence why not.
+fn json_object(body: &[u8], what: &str) -> Result<Map<String, Value>> {
+    let value: Value = serde_json::from_slice(body)
+        .map_err(|e| Error::option(what, "the body", format!("must be a JSON object ({e})")))?;
+    match value {
+        Value::Object(map) => Ok(map),
+        other => Err(Error::option(
+            what,
+            other.to_string(),
+            "must be a JSON object",
+        )),
+    }
+}
+
+/// What `/api/solve` asked for.
+struct SolveRequest {
+    command: String,
+    scenario: Scenario,
+}
+
+impl SolveRequest {
+    fn parse(state: &AppState, body: &[u8]) -> Result<SolveRequest> {
+        let map = json_object(body, "the request")?;
+        for key in map.keys() {
+            if !matches!(key.as_str(), "command" | "set" | "grid") {
+                return Err(Error::option(
+                    "the request",
+                    format!("`{key}`"),
+                    "the keys allowed are command, set and grid",
+                ));
+            }
+        }
+        let command = match map.get("command") {
+            None => "solve".to_string(),
+            Some(Value::String(c)) if matches!(c.as_str(), "solve" | "cone" | "reach") => c.clone(),
+            Some(other) => {
+                return Err(Error::option(
+                    "command",
+                    other.to_string(),
+                    "must be \"solve\", \"cone\" or \"reach\"",
+                ))
+            }
+        };
+        let mut set = map.get("set").cloned().unwrap_or(Value::Null);
+        if let Some(grid) = map.get("grid") {
+            let ok = grid
+                .as_array()
+                .is_some_and(|g| g.len() == 2 && g.iter().all(|n| n.as_u64().is_some()));
+            if !ok {
+                return Err(Error::option(
+                    "grid",
+                    grid.to_string(),
+                    "must be two whole numbers [NT, ND], e.g. [513, 513]",
+                ));
+            }
+            if set.is_null() {
+                set = Value::Object(Map::new());
+            }
+            if let Value::Object(m) = &mut set {
+                m.insert("grid.size".into(), grid.clone());
+            }
+        }
+        let scenario = scenario_with(&state.scenario, Some(&set))?;
+        let [nt, nd] = scenario.grid.size;
+        let [mt, md] = state.max_grid;
+        if nt > mt || nd > md {
+            return Err(Error::option(
+                "grid",
+                format!("[{nt}, {nd}]"),
+                format!(
+                    "this server takes grids of at most {mt}x{md} nodes (phasedp serve --max-grid)"
+                ),
+            ));
+        }
+        Ok(SolveRequest { command, scenario })
+    }
+}
+
+async fn solve(
+    State(state): State<Arc<AppState>>,
+    body: std::result::Result<Bytes, axum::extract::rejection::BytesRejection>,
+) -> Response {
+    let body = match body {
+        Ok(b) => b,
+        Err(e) => {
+            return failure(
+                StatusCode::BAD_REQUEST,
+                format!("the request body could not be read: {e} (at most {MAX_BODY_BYTES} bytes)"),
+            )
+        }
+    };
+    let request = match SolveRequest::parse(&state, &body) {
+        Ok(r) => r,
+        Err(e) => return error_response(&e),
+    };
+    let Ok(_slot) = state.solve_slots.acquire().await else {
+        return failure(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            "the server is shutting down",
+        );
+    };
+    let worker = state.clone();
+    let done = tokio::task::spawn_blocking(move || run_job(&worker, &request)).await;
+    match done {
+        Ok(Ok((mut summary, png))) => {
+            let id = state.next_image.fetch_add(1, Ordering::SeqCst);
+            {
+                let mut images = state.images.lock().expect("image store");
+                images.push_back((id, Bytes::from(png)));
+                while images.len() > KEPT_IMAGES {
+                    images.pop_front();
+                }
+            }
+            summary.insert("image".into(), json!(format!("/api/image/{id}.png")));
+            axum::Json(Value::Object(summary)).into_response()
+        }
+        Ok(Err(e)) => error_response(&e),
+        Err(e) => failure(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("the job failed: {e}"),
+        ),
+    }
+}
+
+/// Runs the job: its summary with a `"field"` for the page, and its figure.
+fn run_job(state: &AppState, request: &SolveRequest) -> Result<(Map<String, Value>, Vec<u8>)> {
+    let options = SolveOptions::default();
+    let scenario = &request.scenario;
+    let (summary, png, field) = match request.command.as_str() {
+        "cone" => {
+            let r = jobs::cone::cone(scenario, &state.backend, &Silent)?;
+            let f = &r.field;
+            let field = field_json(r.grid(), &[("lower", &f.lower), ("upper", &f.upper)]);
+            (r.summary(), r.figure()?, field)
+        }
+        "reach" => {
+            let r = jobs::reach::reach(
+                scenario,
+                &options,
+                jobs::reach::Budget::default(),
+                &state.backend,
+                &Silent,
+            )?;
+            let funnel: Vec<f32> = (0..r.grid().len())
+                .map(|k| if r.in_funnel(k) { 1.0 } else { 0.0 })
+                .collect();
+            let field = field_json(
+                r.grid(),
+                &[
+                    ("time_to_go", &r.reach.time_to_go),
+                    ("time_to_come", &r.reach.time_to_come),
+                    ("funnel", &funnel),
+                ],
+            );
+            (r.summary(), r.figure()?, field)
+        }
+        _ => {
+            let r = jobs::solve::solve(scenario, &options, &state.backend, &Silent)?;
+            let field = field_json(r.grid(), &[("value", r.value_column_major())]);
+            (r.summary(), r.figure()?, field)
+        }
+    };
+    let mut summary = match summary {
+        Value::Object(map) => map,
+        other => Map::from_iter([("summary".to_string(), other)]),
+    };
+    summary.insert("field".into(), field);
+    Ok((summary, png))
+}
+
+/// Column-major fields (node `(i, j)` at `i · ND + j`) at most [`FIELD_NODES`] per axis, as
+/// `{"theta": [lo, hi], "theta_dot": [lo, hi], "size": [nt, nd], name: row-major values
+/// (θ̇ rows from the lowest, θ along a row; null where not finite)}`.
+fn field_json(grid: &crate::grid::Grid, layers: &[(&str, &[f32])]) -> Value {
+    let pick = |n: usize| -> Vec<usize> {
+        let m = n.min(FIELD_NODES);
+        (0..m)
+            .map(|k| {
+                if m == 1 {
+                    0
+                } else {
+                    (k * (n - 1) + (m - 1) / 2) / (m - 1)
+                }
+            })
+            .collect()
+    };
+    let (is, js) = (pick(grid.nt()), pick(grid.nd()));
+    let nd = grid.nd();
+    let mut out = Map::new();
+    out.insert(
+        "theta".into(),
+        json!([
+            grid.theta.coord(is[0]),
+            grid.theta.coord(*is.last().unwrap_or(&0))
+        ]),
+    );
+    out.insert(
+        "theta_dot".into(),
+        json!([
+            grid.theta_dot.coord(js[0]),
+            grid.theta_dot.coord(*js.last().unwrap_or(&0))
+        ]),
+    );
+    out.insert("size".into(), json!([is.len(), js.len()]));
+    for (name, values) in layers {
+        let row_major: Vec<Value> = js
+            .iter()
+            .flat_map(|&j| is.iter().map(move |&i| (i, j)))
+            .map(|(i, j)| {
+                let v = values[i * nd + j];
+                if v.is_finite() {
+                    json!(v)
+                } else {
+                    Value::Null
+                }
+            })
+            .collect();
+        out.insert((*name).into(), Value::Array(row_major));
+    }
+    Value::Object(out)
+}
+
+async fn image(State(state): State<Arc<AppState>>, Path(file): Path<String>) -> Response {
+    let id = file
+        .strip_suffix(".png")
+        .and_then(|n| n.parse::<u64>().ok());
+    let found = id.and_then(|id| {
+        let images = state.images.lock().expect("image store");
+        images
+            .iter()
+            .find(|(k, _)| *k == id)
+            .map(|(_, b)| b.clone())
+    });
+    match found {
+        Some(png) => ([(header::CONTENT_TYPE, "image/png")], png).into_response(),
+        None => failure(
+            StatusCode::NOT_FOUND,
+            format!("no figure `{file}` here (the server keeps the last {KEPT_IMAGES})"),
+        ),
+    }
+}
+
+async fn sim_upgrade(State(state): State<Arc<AppState>>, ws: WebSocketUpgrade) -> Response {
+    ws.max_message_size(MAX_MESSAGE_BYTES)
+        .max_frame_size(MAX_MESSAGE_BYTES)
+        .on_upgrade(move |socket| sim::session(socket, state))
+}

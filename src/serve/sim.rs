@@ -1,0 +1,290 @@
+//! The WebSocket `/api/sim`: one controllable simulation ([`crate::live::Live`]) per connection,
+//! stepped in (scaled) real time and streamed at [`STREAM_HZ`].
+//!
+//! Client to server, one JSON object a message:
+//! - `{"type": "start", "set": {key: value}, "duration": s | null, "duration_factor": k,
+//!   "speed": x}`: a plan of `duration` seconds, or `k` × T*, or time-optimal (neither), run at
+//!   `x` times real time (default 1, from 0.01 to 4); replaces a run under way;
+//! - `{"type": "beta", "fraction": f}`: β at `f` (0 to 1) of its interval; back from the joysticks;
+//! - `{"type": "palm", "accel": [ax, ay]}`: the two joysticks, m/s², no guarantee;
+//! - `{"type": "pause"}`, `{"type": "resume"}`, `{"type": "speed", "speed": x}`;
+//! - `{"type": "stop"}`.
+//!
+//! Server to client: `{"type": "plan", ...}` once a run starts (its samples, for the phase
+//! plane), `{"type": "state", ...}` ([`crate::live::Snapshot`]) on every tick and at once after
+//! every input, `{"type": "done", "reached_goal", "t", "reason", "max_theta_error"}`, and
+//! `{"type": "error", "message"}` for a message it cannot take (the connection stays open).
+
+use super::AppState;
+use crate::error::{Error, Result};
+use crate::live::Live;
+use axum::extract::ws::{Message, WebSocket};
+use serde_json::{json, Map, Value};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// `state` messages per second while a run plays.
+pub const STREAM_HZ: u64 = 60;
+/// The most plan samples a `plan` message carries.
+pub const PLAN_SAMPLES: usize = 400;
+/// Simulated time per tick is at most this many wall seconds' worth (a stalled connection does
+/// not come back to a burst of physics).
+const MAX_TICK_S: f64 = 0.1;
+
+/// One run on a connection.
+struct Run {
+    live: Live,
+    speed: f64,
+    paused: bool,
+    last: Instant,
+}
+
+/// Counts a connection's simulation while it lasts.
+struct Counted(Arc<AppState>);
+
+impl Drop for Counted {
+    fn drop(&mut self) {
+        self.0.simulations.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+async fn send(socket: &mut WebSocket, value: Value) -> bool {
+    socket
+        .send(Message::Text(value.to_string().into()))
+        .await
+        .is_ok()
+}
+
+fn error_message(sentence: impl std::fmt::Display) -> Value {
+    json!({"type": "error", "message": sentence.to_string()})
+}
+
+/// Serves one connection until the client closes it or the server shuts down.
+pub(crate) async fn session(mut socket: WebSocket, state: Arc<AppState>) {
+    let Ok(_permit) = state.sim_slots.clone().try_acquire_owned() else {
+        let sentence = format!(
+            "this server runs at most {} simulations at once (phasedp serve --max-clients); try again when one ends",
+            state.max_clients
+        );
+        send(&mut socket, error_message(sentence)).await;
+        let _ = socket.send(Message::Close(None)).await;
+        return;
+    };
+    state.simulations.fetch_add(1, Ordering::SeqCst);
+    let _counted = Counted(state.clone());
+    let mut shutdown = state.shutdown.clone();
+    let mut run: Option<Run> = None;
+    let mut tick = tokio::time::interval(Duration::from_micros(1_000_000 / STREAM_HZ));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        let replies = tokio::select! {
+            message = socket.recv() => match message {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                Some(Ok(Message::Text(text))) => match handle(&state, &mut run, text.as_str()).await {
+                    Ok(replies) => replies,
+                    Err(e) => vec![error_message(e)],
+                },
+                Some(Ok(Message::Binary(_))) => {
+                    vec![error_message("messages must be JSON text, not binary")]
+                }
+                Some(Ok(_)) => Vec::new(),
+            },
+            _ = tick.tick() => advance(&mut run),
+            _ = shutdown.changed() => break,
+        };
+        for reply in replies {
+            if !send(&mut socket, reply).await {
+                return;
+            }
+        }
+    }
+    let _ = socket.send(Message::Close(None)).await;
+}
+
+/// Plays a tick of the run: its state, and `done` when it ends.
+fn advance(run: &mut Option<Run>) -> Vec<Value> {
+    let Some(r) = run.as_mut() else {
+        return Vec::new();
+    };
+    let now = Instant::now();
+    let wall = (now - r.last).as_secs_f64().min(MAX_TICK_S);
+    r.last = now;
+    if r.paused {
+        return Vec::new();
+    }
+    r.live.advance(wall * r.speed);
+    let mut out = vec![state_message(&r.live)];
+    if let Some(finish) = r.live.finished() {
+        out.push(done_message(&r.live, finish));
+        *run = None;
+    }
+    out
+}
+
+fn state_message(live: &Live) -> Value {
+    let mut v = serde_json::to_value(live.snapshot()).unwrap_or(Value::Null);
+    if let Value::Object(map) = &mut v {
+        map.insert("type".into(), json!("state"));
+    }
+    v
+}
+
+fn done_message(live: &Live, finish: &crate::live::Finish) -> Value {
+    json!({
+        "type": "done",
+        "reached_goal": finish.reached_goal,
+        "t": finish.t,
+        "reason": finish.reason,
+        "max_theta_error": live.snapshot().max_theta_error,
+    })
+}
+
+/// The plan's samples for the page: `[t, θ, θ̇]`, at most [`PLAN_SAMPLES`] evenly in time.
+fn plan_message(live: &Live) -> Value {
+    let plan = live.plan();
+    let duration = plan.duration();
+    let n = PLAN_SAMPLES.min(plan.points.len()).max(1);
+    let mut points = Vec::with_capacity(n);
+    for k in 0..n {
+        let t = if n == 1 {
+            0.0
+        } else {
+            duration * k as f64 / (n - 1) as f64
+        };
+        let i = plan.points.partition_point(|p| p.t <= t).saturating_sub(1);
+        let p = plan.points[i];
+        points.push(json!([t, p.theta, p.theta_dot]));
+    }
+    json!({
+        "type": "plan",
+        "duration": duration,
+        "kind": plan.kind.describe(),
+        "points": points,
+        "switch": plan.switch,
+    })
+}
+
+fn number(map: &Map<String, Value>, key: &str, what: &str) -> Result<Option<f64>> {
+    match map.get(key) {
+        None | Some(Value::Null) => Ok(None),
+        Some(Value::Number(n)) => Ok(n.as_f64()),
+        Some(other) => Err(Error::option(
+            key,
+            other.to_string(),
+            format!("must be {what}"),
+        )),
+    }
+}
+
+fn speed_of(map: &Map<String, Value>) -> Result<Option<f64>> {
+    let speed = number(map, "speed", "a number from 0.01 to 4 (times real time)")?;
+    if let Some(x) = speed {
+        if !(0.01..=4.0).contains(&x) {
+            return Err(Error::option(
+                "speed",
+                x,
+                "must be from 0.01 to 4 (times real time)",
+            ));
+        }
+    }
+    Ok(speed)
+}
+
+fn no_run() -> Error {
+    Error::option(
+        "type",
+        "a control message",
+        "needs a running simulation: send {\"type\": \"start\"} first",
+    )
+}
+
+/// Takes one message; the replies to send.
+async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<Vec<Value>> {
+    let message: Value = serde_json::from_str(text).map_err(|e| {
+        Error::option(
+            "message",
+            "the text",
+            format!("must be one JSON object ({e})"),
+        )
+    })?;
+    let Value::Object(map) = message else {
+        return Err(Error::option(
+            "message",
+            message.to_string(),
+            "must be a JSON object with a \"type\"",
+        ));
+    };
+    let kind = map.get("type").and_then(Value::as_str).unwrap_or("");
+    match kind {
+        "start" => {
+            let scenario = super::scenario_with(&state.scenario, map.get("set"))?;
+            let duration = number(&map, "duration", "a number of seconds or null")?;
+            let factor = number(&map, "duration_factor", "a multiple of T* (at least 1)")?;
+            let speed = speed_of(&map)?.unwrap_or(1.0);
+            let live =
+                tokio::task::spawn_blocking(move || Live::start(&scenario, duration, factor))
+                    .await
+                    .map_err(|e| {
+                        Error::PhysicsCheck(format!("the simulation could not start: {e}"))
+                    })??;
+            let replies = vec![plan_message(&live), state_message(&live)];
+            *run = Some(Run {
+                live,
+                speed,
+                paused: false,
+                last: Instant::now(),
+            });
+            Ok(replies)
+        }
+        "beta" => {
+            let r = run.as_mut().ok_or_else(no_run)?;
+            let fraction = number(&map, "fraction", "a number from 0 to 1")?.ok_or_else(|| {
+                Error::option("fraction", "missing", "must be a number from 0 to 1")
+            })?;
+            r.live.set_beta(fraction)?;
+            Ok(vec![state_message(&r.live)])
+        }
+        "palm" => {
+            let r = run.as_mut().ok_or_else(no_run)?;
+            let accel = map.get("accel").and_then(Value::as_array).and_then(|a| {
+                let v: Option<Vec<f64>> = a.iter().map(Value::as_f64).collect();
+                v.filter(|v| v.len() == 2)
+            });
+            let Some(a) = accel else {
+                return Err(Error::option(
+                    "accel",
+                    map.get("accel").map_or("missing".into(), |v| v.to_string()),
+                    "must be two numbers [ax, ay], the palm's acceleration in m/s²",
+                ));
+            };
+            r.live.set_palm([a[0], a[1]])?;
+            Ok(vec![state_message(&r.live)])
+        }
+        "pause" | "resume" => {
+            let r = run.as_mut().ok_or_else(no_run)?;
+            r.paused = kind == "pause";
+            r.last = Instant::now();
+            Ok(vec![state_message(&r.live)])
+        }
+        "speed" => {
+            let r = run.as_mut().ok_or_else(no_run)?;
+            r.speed = speed_of(&map)?.ok_or_else(|| {
+                Error::option("speed", "missing", "must be a number from 0.01 to 4")
+            })?;
+            Ok(Vec::new())
+        }
+        "stop" => {
+            let Some(mut r) = run.take() else {
+                return Err(no_run());
+            };
+            let finish = r.live.stop().clone();
+            Ok(vec![state_message(&r.live), done_message(&r.live, &finish)])
+        }
+        other => Err(Error::option(
+            "type",
+            format!("`{other}`"),
+            "must be one of start, beta, palm, pause, resume, speed, stop",
+        )),
+    }
+}
