@@ -8,9 +8,8 @@
 //! separates. Only the palm's acceleration is chosen here:
 //! - **β mode** (the guarantee), the physics check's replay made live: the palm's acceleration at
 //!   any moment is the plan's α with the person's fraction of β's interval at the plan's state
-//!   ([`family::beta_at`]), `q̈ = s + θ̇² r − (0, g)`, linear in time over each step of at most
-//!   [`STEP_S`] (steps end at the plan's jumps of θ̈), exactly as a member of the nullspace family
-//!   is replayed. The block on its vertex is an inverted pendulum (instability about 10 /s), so
+//!   ([`family::beta_at`]), `q̈ = s + θ̇² r − (0, g)`, linear in time between the plan's samples,
+//!   exactly as a member of the nullspace family is replayed ([`family::member_with`]). The block on its vertex is an inverted pendulum (instability about 10 /s), so
 //!   an open-loop replay drifts off the plan like `e^{λt}` from the integration error alone; as in
 //!   the physics check, every [`physics::WINDOW_S`] the block's angle and spin are set back onto
 //!   the plan (at its corner's place on the palm). The drift inside a window stays far below
@@ -36,8 +35,11 @@ use crate::scenario::Scenario;
 use glam::DVec2;
 use serde::Serialize;
 
-/// The simulation's step, s: the palm's acceleration is chosen at its start and held over it.
-pub const STEP_S: f64 = 5e-4;
+/// The simulation's longest step, s. On the plan the steps end at the plan's own samples
+/// (about 1e-5 s apart under full U or L), as the physics check replays a member: with steps of
+/// 5e-4 s or 1e-4 s instead, a plan on the friction cone's edge slid on some random scenarios.
+/// After the joysticks, every step is this long.
+pub const STEP_S: f64 = 1e-4;
 /// Feedback on the error in θ, 1/s².
 pub const GAIN_P: f64 = 400.0;
 /// Feedback on the error in θ̇, 1/s.
@@ -71,7 +73,8 @@ pub enum Control {
 pub enum ContactMode {
     /// The corner moves with the palm.
     Rolling,
-    /// The corner slides along the palm (faster than [`physics::SLIP_DETECT`]).
+    /// The corner slides along the palm (faster than [`physics::SLIP_DETECT`], as the physics
+    /// check counts it).
     Sliding,
     /// No contact force: the block is in the air.
     Separated,
@@ -124,6 +127,10 @@ pub struct Snapshot {
     pub normal_force_n: f64,
     /// `1 − |fx| / (μ fn)`: 1 with no friction needed, 0 on the cone's edge (and while sliding).
     pub friction_margin: f64,
+    /// The corner's speed along the palm, m/s (0 while it rolls exactly).
+    pub slip_speed: f64,
+    /// The largest |slip speed| so far while β steered on the plan, m/s.
+    pub max_slip_speed: f64,
     /// The contact.
     pub mode: ContactMode,
     /// `"beta"` or `"palm"`.
@@ -161,11 +168,12 @@ pub struct Live {
     beta: f64,
     beta_interval: [f64; 2],
     max_theta_error: f64,
+    max_slip_speed: f64,
     left_rolling: bool,
+    /// When and how the contact first stopped rolling: `(t, mode, slip speed m/s)`.
+    first_loss: Option<(f64, ContactMode, f64)>,
     /// Steered by β alone so far (the windows keep the block on the plan).
     pristine: bool,
-    /// The plan's jumps of θ̈ (two samples at one time), s, increasing.
-    jumps: Vec<f64>,
     finished: Option<Finish>,
 }
 
@@ -176,16 +184,15 @@ impl Live {
     pub fn start(scenario: &Scenario, duration: Option<f64>, factor: Option<f64>) -> Result<Live> {
         let plan =
             crate::jobs::plan::plan_only(scenario, duration, factor, &Backend::Cpu, &Silent)?;
+        Ok(Live::on_plan(scenario, plan))
+    }
+
+    /// A simulation along `plan`, a plan of `scenario` ([`crate::jobs::plan::plan_only`]'s).
+    pub fn on_plan(scenario: &Scenario, plan: Plan) -> Live {
         let model = TippingModel::new(scenario);
         let body = Body::new(scenario);
         let first = plan.points[0];
         let state = body_on_pivot(&body, first.theta, first.theta_dot);
-        let jumps = plan
-            .points
-            .windows(2)
-            .filter(|w| w[0].t == w[1].t)
-            .map(|w| w[0].t)
-            .collect();
         let mut live = Live {
             scenario: scenario.clone(),
             model,
@@ -204,13 +211,15 @@ impl Live {
             beta: f64::NAN,
             beta_interval: [f64::NAN; 2],
             max_theta_error: 0.0,
+            max_slip_speed: 0.0,
             left_rolling: false,
+            first_loss: None,
             pristine: true,
-            jumps,
             finished: None,
         };
         live.palm.accel = live.command();
-        Ok(live)
+        live.contact = Some(physics::contact(&live.body, &live.state, &live.palm));
+        live
     }
 
     /// The plan being followed.
@@ -265,34 +274,39 @@ impl Live {
         self.finished.as_ref().expect("just set")
     }
 
-    /// Simulates `seconds` more (whole steps of [`STEP_S`]; nothing once finished).
+    /// Simulates `seconds` more, in whole steps (the last may end up to a step past; nothing
+    /// once finished).
     pub fn advance(&mut self, seconds: f64) {
         let target = self.t + seconds.max(0.0);
-        while self.finished.is_none() && self.t + 0.5 * STEP_S <= target {
+        while self.finished.is_none() && self.t < target {
             self.step();
         }
     }
 
     /// The plan's `(θ, θ̇, θ̈)` at `t`: from the sample before `t`, under its θ̈ (the plan's
-    /// piecewise-constant control), held at the last sample after the end. At a jump of θ̈,
-    /// `left` takes the θ̈ that arrives there, else the one that leaves.
+    /// piecewise-constant control), held at the last sample after the end. On a sample, that
+    /// sample (with the θ̈ of the one before, if it has none); where two samples share a time (a
+    /// jump of θ̈), `left` takes the first (the θ̈ arriving), else the last (the θ̈ leaving) —
+    /// a knot of [`family::member_with`] exactly.
     fn reference_from(&self, t: f64, left: bool) -> (f64, f64, f64) {
         let points = &self.plan.points;
-        let k = if left {
-            points.partition_point(|p| p.t < t)
+        let first_at = points.partition_point(|p| p.t < t);
+        let k = if left && points.get(first_at).is_some_and(|p| p.t == t) {
+            first_at
         } else {
-            points.partition_point(|p| p.t <= t)
-        }
-        .saturating_sub(1);
+            points.partition_point(|p| p.t <= t).saturating_sub(1)
+        };
         let p = points[k];
-        if k + 1 == points.len() {
-            return (p.theta, p.theta_dot, 0.0);
-        }
         let u = if p.theta_ddot.is_finite() {
             p.theta_ddot
+        } else if k > 0 {
+            points[k - 1].theta_ddot
         } else {
             0.0
         };
+        if k + 1 == points.len() {
+            return (p.theta, p.theta_dot, if t == p.t { u } else { 0.0 });
+        }
         let tau = t - p.t;
         (
             p.theta + tau * (p.theta_dot + 0.5 * tau * u),
@@ -373,20 +387,21 @@ impl Live {
     }
 
     fn step(&mut self) {
-        let (h, end_accel) = match self.control {
+        let (end, end_accel) = match self.control {
             Control::Beta(fraction) if self.pristine => {
-                // To the next jump of θ̈ or the plan's end, if sooner: the palm's acceleration is
-                // linear between the plan's accelerations at the step's ends.
-                let next_jump = self.jumps[self.jumps.partition_point(|&j| j <= self.t)..]
-                    .first()
-                    .copied()
-                    .unwrap_or(f64::INFINITY);
-                let end = (self.t + STEP_S).min(next_jump).min(self.plan.duration());
-                let end = if end > self.t { end } else { self.t + STEP_S };
-                (end - self.t, self.plan_accel(end, true, fraction).0)
+                // To the plan's next sample (a jump of θ̈ is two samples at one time), at most
+                // STEP_S: the palm's acceleration is linear between the plan's accelerations at
+                // the step's ends, as a member of the family is replayed by the physics check.
+                let points = &self.plan.points;
+                let next = points
+                    .get(points.partition_point(|p| p.t <= self.t))
+                    .map_or(self.t + STEP_S, |p| p.t);
+                let end = next.min(self.t + STEP_S);
+                (end, self.plan_accel(end, true, fraction).0)
             }
-            _ => (STEP_S, self.palm.accel),
+            _ => (self.t + STEP_S, self.palm.accel),
         };
+        let h = end - self.t;
         if let Control::Palm(_) = self.control {
             self.pristine = false;
         }
@@ -411,17 +426,21 @@ impl Live {
         let window = (self.t / physics::WINDOW_S).floor();
         self.state = next;
         self.palm = at(h);
-        self.t += h;
+        self.t = end;
         self.mode = ContactMode::of(&contact);
         self.contact = Some(contact);
-        if self.mode != ContactMode::Rolling {
+        if self.mode != ContactMode::Rolling && !self.left_rolling {
             self.left_rolling = true;
+            self.first_loss = Some((self.t - h, self.mode, contact.slip_speed));
         }
         if matches!(self.control, Control::Beta(_)) && !self.left_rolling {
             let (plan_theta, _, _) = self.reference(self.t);
             self.max_theta_error = self
                 .max_theta_error
                 .max((self.state.angle - plan_theta).abs());
+        }
+        if self.pristine && matches!(self.control, Control::Beta(_)) {
+            self.max_slip_speed = self.max_slip_speed.max(contact.slip_speed.abs());
         }
         if self.pristine && (self.t / physics::WINDOW_S).floor() > window {
             self.put_on_plan();
@@ -495,6 +514,14 @@ impl Live {
     }
 
     fn finish(&mut self, reason: String) {
+        let reason = match self.first_loss {
+            Some((t, ContactMode::Sliding, v)) => format!(
+                "{reason}; the corner slid from t = {t:.4} s (at {:.3} mm/s)",
+                v.abs() * 1e3
+            ),
+            Some((t, _, _)) => format!("{reason}; the block lost contact at t = {t:.4} s"),
+            None => reason,
+        };
         self.finished = Some(Finish {
             reached_goal: self.in_goal() && !self.left_rolling,
             t: self.t,
@@ -534,6 +561,8 @@ impl Live {
             block_corners: corners,
             normal_force_n: normal,
             friction_margin: margin,
+            slip_speed: self.contact.map_or(0.0, |c| c.slip_speed),
+            max_slip_speed: self.max_slip_speed,
             mode: self.mode,
             control: match self.control {
                 Control::Beta(_) => "beta",

@@ -43,6 +43,8 @@ pub const MAX_MESSAGE_BYTES: usize = 16 * 1024;
 pub const SOLVE_SLOTS: usize = 2;
 /// Figures kept for `/api/image` (the oldest goes first).
 pub const KEPT_IMAGES: usize = 64;
+/// Plans kept for `start`.
+pub const KEPT_PLANS: usize = 16;
 /// The most nodes per axis of the `"field"` a solve returns for the page to draw.
 pub const FIELD_NODES: usize = 201;
 
@@ -69,6 +71,9 @@ pub(crate) struct AppState {
     solve_slots: Semaphore,
     images: Mutex<VecDeque<(u64, Bytes)>>,
     next_image: AtomicU64,
+    /// The last plans made for `start`, by scenario and duration (a restart, or many pages on
+    /// one scenario, plan once); held while one is made, so that the same plan is made once.
+    pub(crate) plans: tokio::sync::Mutex<VecDeque<(String, Arc<crate::plan::Plan>)>>,
     pub(crate) shutdown: watch::Receiver<bool>,
 }
 
@@ -90,6 +95,7 @@ pub async fn serve(
         solve_slots: Semaphore::new(SOLVE_SLOTS),
         images: Mutex::new(VecDeque::new()),
         next_image: AtomicU64::new(1),
+        plans: tokio::sync::Mutex::new(VecDeque::new()),
         shutdown: stopped,
     });
     let app = router(state);

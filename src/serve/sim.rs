@@ -199,6 +199,38 @@ fn no_run() -> Error {
     )
 }
 
+/// The plan of a `start`, from the server's cache or made on a blocking thread.
+async fn plan_for(
+    state: &AppState,
+    scenario: &crate::scenario::Scenario,
+    duration: Option<f64>,
+    factor: Option<f64>,
+) -> Result<Arc<crate::plan::Plan>> {
+    let key = json!([scenario, duration, factor]).to_string();
+    let mut plans = state.plans.lock().await;
+    if let Some((_, plan)) = plans.iter().find(|(k, _)| *k == key) {
+        return Ok(plan.clone());
+    }
+    let s = scenario.clone();
+    let plan = tokio::task::spawn_blocking(move || {
+        crate::jobs::plan::plan_only(
+            &s,
+            duration,
+            factor,
+            &crate::backend::Backend::Cpu,
+            &crate::progress::Silent,
+        )
+    })
+    .await
+    .map_err(|e| Error::PhysicsCheck(format!("the plan could not be made: {e}")))??;
+    let plan = Arc::new(plan);
+    plans.push_back((key, plan.clone()));
+    while plans.len() > super::KEPT_PLANS {
+        plans.pop_front();
+    }
+    Ok(plan)
+}
+
 /// Takes one message; the replies to send.
 async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<Vec<Value>> {
     let message: Value = serde_json::from_str(text).map_err(|e| {
@@ -222,12 +254,8 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             let duration = number(&map, "duration", "a number of seconds or null")?;
             let factor = number(&map, "duration_factor", "a multiple of T* (at least 1)")?;
             let speed = speed_of(&map)?.unwrap_or(1.0);
-            let live =
-                tokio::task::spawn_blocking(move || Live::start(&scenario, duration, factor))
-                    .await
-                    .map_err(|e| {
-                        Error::PhysicsCheck(format!("the simulation could not start: {e}"))
-                    })??;
+            let plan = plan_for(state, &scenario, duration, factor).await?;
+            let live = Live::on_plan(&scenario, (*plan).clone());
             let replies = vec![plan_message(&live), state_message(&live)];
             *run = Some(Run {
                 live,
