@@ -97,6 +97,9 @@ pub enum Error {
     /// The caller cancelled the run (Ctrl-C, or a front end's cancellation flag).
     #[error("cancelled before the run was complete; earlier outputs are as they were")]
     Cancelled,
+    /// A request to `phasedp serve` that cannot be taken, in one sentence.
+    #[error("{0}")]
+    Request(String),
 }
 
 /// The most characters of a user's value that an error message repeats.
@@ -125,6 +128,7 @@ impl Error {
                 | Error::InvalidOption { .. }
                 | Error::ScenarioFile { .. }
                 | Error::GridTooLarge { .. }
+                | Error::Request(_)
         )
     }
 

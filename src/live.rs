@@ -515,10 +515,9 @@ impl Live {
 
     fn finish(&mut self, reason: String) {
         let reason = match self.first_loss {
-            Some((t, ContactMode::Sliding, v)) => format!(
-                "{reason}; the corner slid from t = {t:.4} s (at {:.3} mm/s)",
-                v.abs() * 1e3
-            ),
+            Some((t, ContactMode::Sliding, _)) => {
+                format!("{reason}; the corner began to slide at t = {t:.4} s")
+            }
             Some((t, _, _)) => format!("{reason}; the block lost contact at t = {t:.4} s"),
             None => reason,
         };

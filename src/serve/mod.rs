@@ -216,15 +216,16 @@ fn toml_value(key: &str, value: &Value) -> Result<toml::Value> {
 
 /// Reads a JSON object from a request body, or says in one sentence why not.
 fn json_object(body: &[u8], what: &str) -> Result<Map<String, Value>> {
-    let value: Value = serde_json::from_slice(body)
-        .map_err(|e| Error::option(what, "the body", format!("must be a JSON object ({e})")))?;
+    let value: Value = serde_json::from_slice(body).map_err(|e| {
+        Error::Request(format!(
+            "{what} must be one JSON object, e.g. {{\"command\": \"solve\", \"grid\": [513, 513]}}; this body is not JSON ({e})"
+        ))
+    })?;
     match value {
         Value::Object(map) => Ok(map),
-        other => Err(Error::option(
-            what,
-            other.to_string(),
-            "must be a JSON object",
-        )),
+        other => Err(Error::Request(format!(
+            "{what} must be a JSON object, not {other}"
+        ))),
     }
 }
 
@@ -236,14 +237,12 @@ struct SolveRequest {
 
 impl SolveRequest {
     fn parse(state: &AppState, body: &[u8]) -> Result<SolveRequest> {
-        let map = json_object(body, "the request")?;
+        let map = json_object(body, "a request")?;
         for key in map.keys() {
             if !matches!(key.as_str(), "command" | "set" | "grid") {
-                return Err(Error::option(
-                    "the request",
-                    format!("`{key}`"),
-                    "the keys allowed are command, set and grid",
-                ));
+                return Err(Error::Request(format!(
+                    "unknown key `{key}` in the request: the keys are command, set and grid"
+                )));
             }
         }
         let command = match map.get("command") {

@@ -68,6 +68,7 @@ pub(crate) async fn session(mut socket: WebSocket, state: Arc<AppState>) {
             state.max_clients
         );
         send(&mut socket, error_message(sentence)).await;
+        // (A closing handshake, and the client sees the connection end.)
         let _ = socket.send(Message::Close(None)).await;
         return;
     };
@@ -192,10 +193,9 @@ fn speed_of(map: &Map<String, Value>) -> Result<Option<f64>> {
 }
 
 fn no_run() -> Error {
-    Error::option(
-        "type",
-        "a control message",
-        "needs a running simulation: send {\"type\": \"start\"} first",
+    Error::Request(
+        "no simulation is running: send {\"type\": \"start\"} first (a run ends with `done`)"
+            .into(),
     )
 }
 
@@ -309,10 +309,8 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             let finish = r.live.stop().clone();
             Ok(vec![state_message(&r.live), done_message(&r.live, &finish)])
         }
-        other => Err(Error::option(
-            "type",
-            format!("`{other}`"),
-            "must be one of start, beta, palm, pause, resume, speed, stop",
-        )),
+        other => Err(Error::Request(format!(
+            "unknown message type `{other}`: the types are start, beta, palm, pause, resume, speed and stop"
+        ))),
     }
 }
