@@ -8,8 +8,9 @@
 //! separates. Only the palm's acceleration is chosen here:
 //! - **β mode** (the guarantee), the physics check's replay made live: the palm's acceleration at
 //!   any moment is the plan's α with the person's fraction of β's interval at the plan's state
-//!   ([`family::beta_at`]), `q̈ = s + θ̇² r − (0, g)`, linear in time between the plan's samples,
-//!   exactly as a member of the nullspace family is replayed ([`family::member_with`]). The block on its vertex is an inverted pendulum (instability about 10 /s), so
+//!   ([`family::beta_at`]), `q̈ = s + θ̇² r − (0, g)`, linear in time between samples of the
+//!   plan, as a member of the nullspace family is replayed ([`family::member_with`]; [`STEP_S`]
+//!   says which samples). The block on its vertex is an inverted pendulum (instability about 10 /s), so
 //!   an open-loop replay drifts off the plan like `e^{λt}` from the integration error alone; as in
 //!   the physics check, every [`physics::WINDOW_S`] the block's angle and spin are set back onto
 //!   the plan (at its corner's place on the palm). The drift inside a window stays far below
@@ -34,12 +35,19 @@ use crate::progress::Silent;
 use crate::scenario::Scenario;
 use glam::DVec2;
 use serde::Serialize;
+use std::sync::Arc;
 
-/// The simulation's longest step, s. On the plan the steps end at the plan's own samples
-/// (about 1e-5 s apart under full U or L), as the physics check replays a member: with steps of
-/// 5e-4 s or 1e-4 s instead, a plan on the friction cone's edge slid on some random scenarios.
-/// After the joysticks, every step is this long.
+/// The simulation's longest step, s. On the plan a step ends on one of the plan's samples (a
+/// knot of the family member, so the palm's acceleration there is the member's exactly), never
+/// past a jump of θ̈, and is halved while the palm's acceleration bends away from the straight
+/// line over it by more than [`ACCEL_TOLERANCE`]. Measured under random β on the canonical and
+/// 15 random scenarios (640 runs, time-optimal and 1.6 × T*): at 1e-4 s none slid (largest slip
+/// speed 8e-14 m/s, θ within 4e-7 rad of the plan), at 13 ms of one core per simulated second;
+/// stepping on every sample (about 1e-5 s apart) costs 45 ms; 2e-4 s let the corner creep at
+/// 7e-7 m/s, too near [`physics::SLIP_DETECT`]. After the joysticks every step is this long.
 pub const STEP_S: f64 = 1e-4;
+/// How far the palm's acceleration may leave the straight line over a step, m/s².
+pub const ACCEL_TOLERANCE: f64 = 1e-3;
 /// Feedback on the error in θ, 1/s².
 pub const GAIN_P: f64 = 400.0;
 /// Feedback on the error in θ̇, 1/s.
@@ -158,7 +166,7 @@ pub struct Live {
     scenario: Scenario,
     model: TippingModel,
     body: Body,
-    plan: Plan,
+    plan: Arc<Plan>,
     t: f64,
     state: BodyState,
     palm: PalmState,
@@ -184,11 +192,12 @@ impl Live {
     pub fn start(scenario: &Scenario, duration: Option<f64>, factor: Option<f64>) -> Result<Live> {
         let plan =
             crate::jobs::plan::plan_only(scenario, duration, factor, &Backend::Cpu, &Silent)?;
-        Ok(Live::on_plan(scenario, plan))
+        Ok(Live::on_plan(scenario, Arc::new(plan)))
     }
 
-    /// A simulation along `plan`, a plan of `scenario` ([`crate::jobs::plan::plan_only`]'s).
-    pub fn on_plan(scenario: &Scenario, plan: Plan) -> Live {
+    /// A simulation along `plan`, a plan of `scenario` ([`crate::jobs::plan::plan_only`]'s;
+    /// shared, as many simulations of one plan may run at once).
+    pub fn on_plan(scenario: &Scenario, plan: Arc<Plan>) -> Live {
         let model = TippingModel::new(scenario);
         let body = Body::new(scenario);
         let first = plan.points[0];
@@ -393,10 +402,41 @@ impl Live {
                 // STEP_S: the palm's acceleration is linear between the plan's accelerations at
                 // the step's ends, as a member of the family is replayed by the physics check.
                 let points = &self.plan.points;
-                let next = points
-                    .get(points.partition_point(|p| p.t <= self.t))
-                    .map_or(self.t + STEP_S, |p| p.t);
-                let end = next.min(self.t + STEP_S);
+                let first = points.partition_point(|p| p.t <= self.t);
+                let end = match points.get(first) {
+                    None => self.t + STEP_S,
+                    Some(next) if next.t >= self.t + STEP_S => self.t + STEP_S,
+                    Some(next) => {
+                        // The last sample within STEP_S, not past a jump of θ̈.
+                        let mut k = first;
+                        while k + 1 < points.len()
+                            && points[k + 1].t <= self.t + STEP_S
+                            && points[k + 1].t > points[k].t
+                        {
+                            k += 1;
+                        }
+                        let _ = next;
+                        // Halved while the palm's acceleration at the sample nearest the middle
+                        // is off the chord by more than ACCEL_TOLERANCE (where the polygon's
+                        // vertex that sets θ̈ changes, the acceleration turns a corner).
+                        let a0 = self.palm.accel;
+                        loop {
+                            let mid = first + (k - first) / 2;
+                            if mid == k || mid < first {
+                                break points[k].t;
+                            }
+                            let (tm, tk) = (points[mid].t, points[k].t);
+                            let chord = a0
+                                + (self.plan_accel(tk, true, fraction).0 - a0)
+                                    * ((tm - self.t) / (tk - self.t));
+                            let (am, _) = self.plan_accel(tm, true, fraction);
+                            if (am - chord).length() <= ACCEL_TOLERANCE {
+                                break tk;
+                            }
+                            k = mid;
+                        }
+                    }
+                };
                 (end, self.plan_accel(end, true, fraction).0)
             }
             _ => (self.t + STEP_S, self.palm.accel),

@@ -45,7 +45,20 @@ struct Counted(Arc<AppState>);
 
 impl Drop for Counted {
     fn drop(&mut self) {
-        self.0.simulations.fetch_sub(1, Ordering::SeqCst);
+        if self.0.simulations.fetch_sub(1, Ordering::SeqCst) == 1 {
+            give_memory_back();
+        }
+    }
+}
+
+/// When the last simulation ends, hands the allocator's free pages back to the system (glibc
+/// keeps them in its per-thread arenas otherwise, and the server's memory would stay at its
+/// peak).
+fn give_memory_back() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only releases free memory; it has no preconditions.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }
 
@@ -255,7 +268,7 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             let factor = number(&map, "duration_factor", "a multiple of T* (at least 1)")?;
             let speed = speed_of(&map)?.unwrap_or(1.0);
             let plan = plan_for(state, &scenario, duration, factor).await?;
-            let live = Live::on_plan(&scenario, (*plan).clone());
+            let live = Live::on_plan(&scenario, plan);
             let replies = vec![plan_message(&live), state_message(&live)];
             *run = Some(Run {
                 live,
