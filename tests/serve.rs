@@ -419,3 +419,60 @@ async fn shutdown_closes_the_simulations_and_returns() {
         }
     }
 }
+
+#[test]
+fn the_command_line_refuses_bad_limits_and_serves_until_interrupted() {
+    let dir = tempfile::tempdir().unwrap();
+    common::assert_bad_inputs(
+        dir.path(),
+        &["serve"],
+        &[
+            (&["--max-grid", "1x512"], "--max-grid"),
+            (&["--max-grid", "big"], "--max-grid"),
+            (&["--max-clients", "0"], "--max-clients"),
+            (&["--addr", "localhost"], "--addr"),
+            (&["--set", "contact.friction=-1"], "contact.friction"),
+        ],
+        None,
+    );
+    // A free port; the URL on the first line; Ctrl-C (SIGINT) stops it cleanly.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_phasedp"))
+        .args(["serve", "--addr", "127.0.0.1:0"])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().unwrap()),
+        &mut line,
+    )
+    .unwrap();
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://127.0.0.1:"))
+        .unwrap_or_else(|| panic!("no URL in `{line}`"));
+    let addr: std::net::SocketAddr = url
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .parse()
+        .unwrap();
+    let body = tokio::runtime::Runtime::new().unwrap().block_on(json(
+        addr,
+        "GET",
+        "/api/health",
+        &Value::Null,
+    ));
+    assert_eq!(body.1["ok"], true);
+    // SAFETY: kill only sends a signal to the child we started.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("stopped"));
+    assert!(!dir.path().join("out").exists(), "serve wrote files");
+}

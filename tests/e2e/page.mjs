@@ -42,7 +42,7 @@ const browser = await chromium.launch({
   args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update"],
 });
 try {
-  const page = await browser.newPage({ viewport: { width: 1320, height: 1180 } });
+  const page = await browser.newPage({ viewport: { width: 1320, height: 1000 } });
   const errors = [];
   page.on("pageerror", (e) => errors.push(String(e)));
   await page.goto(url);
@@ -82,6 +82,8 @@ try {
   await page.mouse.up();
   await waitDone();
   await page.screenshot({ path: out + "/2-beta-dragged.png" });
+  const said = await page.textContent("#message");
+  if (said) fail("the page shows a message after two plain runs: " + said);
   const second = await states();
   const done2 = await page.evaluate(() => window.phasedp.done);
   if (!done2.reached_goal) fail("the dragged run did not reach the goal: " + JSON.stringify(done2));

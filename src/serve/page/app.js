@@ -430,7 +430,7 @@ function setupInputs() {
   });
   $("pause").addEventListener("click", () => { if (S.running) { send({ type: "pause" }); S.paused = true; } });
   $("restart").addEventListener("click", startRun);
-  $("speed").addEventListener("change", () => send({ type: "speed", speed: Number($("speed").value) }));
+  $("speed").addEventListener("change", () => { if (S.running) send({ type: "speed", speed: Number($("speed").value) }); });
   $("beta").addEventListener("input", () => setBeta(Number($("beta").value)));
   $("joystick").addEventListener("click", () => setJoystick(!S.joystick));
   for (const id of ["ax", "ay"]) $(id).addEventListener("input", sendPalm);
