@@ -103,6 +103,12 @@ pub async fn serve(
         shutdown.await;
         let _ = stop.send(true);
     };
+    // Small frames at 60 Hz: without TCP_NODELAY, Nagle's algorithm and delayed ACKs hold some
+    // back for 40 ms.
+    use axum::serve::ListenerExt;
+    let listener = listener.tap_io(|tcp| {
+        let _ = tcp.set_nodelay(true);
+    });
     axum::serve(listener, app)
         .with_graceful_shutdown(signal)
         .await
