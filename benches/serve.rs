@@ -30,12 +30,19 @@ async fn post(addr: SocketAddr, body: &Value) -> Value {
     let mut raw = Vec::new();
     s.read_to_end(&mut raw).await.unwrap();
     let split = raw.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
-    assert!(raw.starts_with(b"HTTP/1.1 200"), "{}", String::from_utf8_lossy(&raw[..split]));
+    assert!(
+        raw.starts_with(b"HTTP/1.1 200"),
+        "{}",
+        String::from_utf8_lossy(&raw[..split])
+    );
     serde_json::from_slice(&raw[split + 4..]).unwrap_or(Value::Null)
 }
 
 async fn connect(addr: SocketAddr) -> Ws {
-    tokio_tungstenite::connect_async(format!("ws://{addr}/api/sim")).await.unwrap().0
+    tokio_tungstenite::connect_async(format!("ws://{addr}/api/sim"))
+        .await
+        .unwrap()
+        .0
 }
 
 async fn send(ws: &mut Ws, v: &Value) {
@@ -72,7 +79,10 @@ fn main() {
     std::io::BufReader::new(child.stdout.take().unwrap())
         .read_line(&mut line)
         .unwrap();
-    let url = line.split_whitespace().find(|w| w.starts_with("http://")).unwrap();
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .unwrap();
     let addr: SocketAddr = url
         .trim_start_matches("http://")
         .trim_end_matches('/')
