@@ -83,11 +83,15 @@ fn time_optimal_plan_agrees_with_the_dp_and_passes_the_physics_check_on_random_s
             p.duration(),
             (v / p.duration() - 1.0) * 100.0
         );
-        // Within the grid's error at 513² (at 257² the DP is above by 0.1–2% on slow scenarios, so
-        // a 1.5% bound failed one seed in three; where L > 0 near
-        // the goal its interpolation can sit up to ~0.5% below, e.g. 0.4644 vs 0.4669 s, and
-        // 0.4664 s at 2049²).
-        assert!((v / p.duration() - 1.0).abs() < 0.015);
+        // Within the grid's error at 513²: the march is first order from above (its stage cone
+        // never brakes harder than the block can, so it is never below the exact optimum by more
+        // than rounding), and above by up to 1.6% on short plans (seed 398860900204176525:
+        // 0.14427 s against 0.14204 s).
+        assert!(
+            v >= p.duration() * (1.0 - 1e-3) && v <= p.duration() * 1.03,
+            "DP {v} s against the plan's {} s",
+            p.duration()
+        );
         // Its palm motions replay in the rigid-body simulation.
         check_family(&s, &p);
         checked += 1;
