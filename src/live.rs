@@ -398,45 +398,7 @@ impl Live {
     fn step(&mut self) {
         let (end, end_accel) = match self.control {
             Control::Beta(fraction) if self.pristine => {
-                // To the plan's next sample (a jump of θ̈ is two samples at one time), at most
-                // STEP_S: the palm's acceleration is linear between the plan's accelerations at
-                // the step's ends, as a member of the family is replayed by the physics check.
-                let points = &self.plan.points;
-                let first = points.partition_point(|p| p.t <= self.t);
-                let end = match points.get(first) {
-                    None => self.t + STEP_S,
-                    Some(next) if next.t >= self.t + STEP_S => self.t + STEP_S,
-                    Some(next) => {
-                        // The last sample within STEP_S, not past a jump of θ̈.
-                        let mut k = first;
-                        while k + 1 < points.len()
-                            && points[k + 1].t <= self.t + STEP_S
-                            && points[k + 1].t > points[k].t
-                        {
-                            k += 1;
-                        }
-                        let _ = next;
-                        // Halved while the palm's acceleration at the sample nearest the middle
-                        // is off the chord by more than ACCEL_TOLERANCE (where the polygon's
-                        // vertex that sets θ̈ changes, the acceleration turns a corner).
-                        let a0 = self.palm.accel;
-                        loop {
-                            let mid = first + (k - first) / 2;
-                            if mid == k || mid < first {
-                                break points[k].t;
-                            }
-                            let (tm, tk) = (points[mid].t, points[k].t);
-                            let chord = a0
-                                + (self.plan_accel(tk, true, fraction).0 - a0)
-                                    * ((tm - self.t) / (tk - self.t));
-                            let (am, _) = self.plan_accel(tm, true, fraction);
-                            if (am - chord).length() <= ACCEL_TOLERANCE {
-                                break tk;
-                            }
-                            k = mid;
-                        }
-                    }
-                };
+                let end = self.end_on_plan(fraction);
                 (end, self.plan_accel(end, true, fraction).0)
             }
             _ => (self.t + STEP_S, self.palm.accel),
@@ -488,6 +450,41 @@ impl Live {
         self.check_end();
         if self.finished.is_none() {
             self.palm.accel = self.command();
+        }
+    }
+
+    /// Where a step on the plan ends: on the last plan sample within [`STEP_S`] (so that the
+    /// palm's acceleration there is a family member's knot exactly), not past a jump of θ̈, and
+    /// halved while the acceleration at the sample nearest the step's middle is off the chord by
+    /// more than [`ACCEL_TOLERANCE`] (where the polygon's vertex that sets θ̈ changes, the
+    /// acceleration turns a corner). Where no sample lies within a step, a whole step.
+    fn end_on_plan(&self, fraction: f64) -> f64 {
+        let points = &self.plan.points;
+        let limit = self.t + STEP_S;
+        let first = points.partition_point(|p| p.t <= self.t);
+        if points.get(first).is_none_or(|p| p.t >= limit) {
+            return limit;
+        }
+        let mut last = first;
+        while last + 1 < points.len()
+            && points[last + 1].t <= limit
+            && points[last + 1].t > points[last].t
+        {
+            last += 1;
+        }
+        let a0 = self.palm.accel;
+        loop {
+            let mid = first + (last - first) / 2;
+            let (tm, tk) = (points[mid].t, points[last].t);
+            if mid == last {
+                return tk;
+            }
+            let a1 = self.plan_accel(tk, true, fraction).0;
+            let chord = a0 + (a1 - a0) * ((tm - self.t) / (tk - self.t));
+            if (self.plan_accel(tm, true, fraction).0 - chord).length() <= ACCEL_TOLERANCE {
+                return tk;
+            }
+            last = mid;
         }
     }
 

@@ -258,10 +258,11 @@ function drawPhase() {
       }
     }
   }
-  // The goal set.
-  const goalTheta = Math.PI / 2 - 0.02;
+  // The goal set, as the server's scenario has it.
+  const goal = S.value ? S.value.scenario.goal : { theta_min: Math.PI / 2 - 0.02, theta_dot: [0, 1] };
   ctx.strokeStyle = "#e8a400"; ctx.lineWidth = 2;
-  ctx.strokeRect(F.x(goalTheta), F.y(1), F.x(Math.PI / 2) - F.x(goalTheta) + 4, F.y(0) - F.y(1));
+  ctx.strokeRect(F.x(goal.theta_min), F.y(goal.theta_dot[1]), F.x(F.f.theta[1]) - F.x(goal.theta_min) + 4,
+    Math.max(3, F.y(goal.theta_dot[0]) - F.y(goal.theta_dot[1])));
   // The plan, and the block's own path so far.
   if (S.plan) {
     ctx.strokeStyle = "#fff"; ctx.lineWidth = 4; ctx.beginPath();
@@ -403,7 +404,8 @@ function drawTimePlot() {
 // ---------- gauges ----------
 function drawGauges() {
   const s = S.last; if (!s) return;
-  const weight = overrides()["block.length"] ? 0.2 * 9.81 : 2; // the canonical mass, for scale
+  // The bar is full at three times the block's weight.
+  const sc = S.value && S.value.scenario, weight = sc ? sc.block.mass * sc.world.gravity : 2;
   const n = s.normal_force_n == null ? 0 : s.normal_force_n;
   $("normal-bar").style.width = Math.min(100, n / (3 * weight) * 100) + "%";
   $("normal-text").textContent = n.toFixed(2) + " N";
