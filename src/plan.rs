@@ -411,7 +411,25 @@ pub fn connect_with(
     steps: Steps,
     t_max: f64,
 ) -> Result<Plan, CurveFailure> {
-    let (back, cut_short) = backward_curve(model, s, steps.turn, t_max)?;
+    let back = backward_curve(model, s, steps.turn, t_max)?;
+    connect_to(model, s, rule, cap, steps, t_max, &back)
+}
+
+/// The backward curve of [`backward_curve`] and why it was cut short, if it was.
+type Backward = (Vec<[f64; 4]>, Option<CurveFailure>);
+
+/// [`connect_with`] onto a backward curve already integrated (with `steps.turn` and `t_max`):
+/// the curve does not depend on the forward rule or the cap, so a search over caps makes it once.
+fn connect_to(
+    model: &TippingModel,
+    s: &Scenario,
+    rule: ForwardRule,
+    cap: f64,
+    steps: Steps,
+    t_max: f64,
+    (back, cut_short): &Backward,
+) -> Result<Plan, CurveFailure> {
+    let (back, cut_short) = (back.as_slice(), cut_short.clone());
     let infeasible = |x: [f64; 2]| CurveFailure::Infeasible {
         curve: "forward",
         at: x,
@@ -433,7 +451,7 @@ pub fn connect_with(
     let mut t = 0.0;
     let mut points = vec![point(t, x, forward_u(x)?)];
     // The gap θ̇_forward − θ̇_backward at the previous step, where the backward curve is defined.
-    let mut prev_gap: Option<f64> = backward_at(&back, x[0]).map(|(v, _)| x[1] - v);
+    let mut prev_gap: Option<f64> = backward_at(back, x[0]).map(|(v, _)| x[1] - v);
     let mut switch = None;
     loop {
         let (dt, y) = forward_step(model, x, steps, cap, rule)?;
@@ -441,7 +459,7 @@ pub fn connect_with(
             return Err(CurveFailure::TooSlow);
         }
         // Meeting the backward curve from below.
-        let gap = backward_at(&back, y[0]).map(|(v, _)| y[1] - v);
+        let gap = backward_at(back, y[0]).map(|(v, _)| y[1] - v);
         if let (None, Some(g1), Some(why)) = (prev_gap, gap, &cut_short) {
             if g1 >= 0.0 {
                 // Above the end of a backward curve that lost contact: they cannot meet.
@@ -452,7 +470,7 @@ pub fn connect_with(
             if g0 < 0.0 && g1 >= 0.0 {
                 let f = g0 / (g0 - g1);
                 let at = [x[0] + f * (y[0] - x[0]), x[1] + f * (y[1] - x[1])];
-                let (_, tau) = backward_at(&back, at[0]).expect("inside the backward range");
+                let (_, tau) = backward_at(back, at[0]).expect("inside the backward range");
                 t += f * dt;
                 points.push(point(t, at, forward_u(at)?));
                 switch = Some((at, tau));
@@ -800,7 +818,11 @@ pub fn with_duration(
     .min(MAX_TURN_STEP);
     let steps = Steps { turn, cruise };
     let t_max = 1.5 * duration + 0.01;
-    let attempt = |cap: f64| connect(model, s, cap, steps, t_max);
+    let back = backward_curve(model, s, steps.turn, t_max);
+    let attempt = |cap: f64| match &back {
+        Ok(back) => connect_to(model, s, ForwardRule::Upper, cap, steps, t_max, back),
+        Err(e) => Err(e.clone()),
+    };
     // Bisection on the cap: too slow (or stopping) counts as longer than asked; a failure
     // (contact lost, no cruise) as a cap too high.
     let (mut lo, mut hi) = (0.0, top);
