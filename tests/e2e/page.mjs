@@ -133,6 +133,23 @@ try {
   await page.mouse.move(phase.x + phase.width * 0.3, phase.y + phase.height * 0.4);
   await page.waitForTimeout(200);
   await page.screenshot({ path: out + "/4-reach-and-cone.png" });
+  // A scenario slider's change to the new cost-to-go on the page, at 512² and 1024² (the page
+  // times both of its requests, from the change to the answer it draws).
+  await page.click("#show-reach"); // (the funnel asks for a reach as well; leave it out)
+  for (const [grid, mu] of [["512", 1.6], ["1024", 1.7]]) {
+    await page.selectOption("#grid", grid);
+    await page.waitForFunction((n) => window.phasedp.value && window.phasedp.value.scenario.grid.size[0] === n, Number(grid), { timeout: 120000 });
+    const t0 = Date.now();
+    await page.evaluate((mu) => {
+      const el = document.querySelector("input[data-key='contact.friction']");
+      el.value = mu;
+      el.dispatchEvent(new Event("input", { bubbles: true }));
+    }, mu);
+    await page.waitForFunction((mu) => window.phasedp.value.scenario.contact.friction === mu, mu, { timeout: 120000 });
+    const wall = (Date.now() - t0) / 1000;
+    const own = await page.evaluate(() => window.phasedp.lastSolveMs / 1000);
+    console.log(`e2e: μ slider → new cost-to-go drawn at ${grid}²: ${wall.toFixed(2)} s (the requests ${own.toFixed(2)} s, after the page's 0.25 s pause for more slider movement)`);
+  }
   if (errors.length) fail("errors on the page: " + errors.join("; "));
   console.log("e2e: passed; screenshots in " + out);
 } finally {
