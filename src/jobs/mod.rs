@@ -9,6 +9,8 @@
 //! | a parameter sweep, and the merge of its shards | [`sweep::sweep`], [`sweep::merge`] | [`sweep::SweepResult`] |
 //! | a phase-plane plan, its palm family, the physics check | [`plan::plan`] | [`plan::PlanResult`] |
 //! | the plan as a GIF | [`plan::animate`] | [`plan::AnimateResult`] |
+//! | the plan alone, for a live simulation | [`plan::plan_only`] | [`crate::plan::Plan`] |
+//! | the controllable simulation | [`crate::live::Live::start`] | [`crate::live::Live`] |
 //!
 //! Every result has `summary()`, the object the CLI writes to summary.json (its timings so far),
 //! and `save(dir)`, which renders the figures and writes the files of the command, staged and
