@@ -29,7 +29,7 @@ use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::family;
 use crate::model::TippingModel;
-use crate::physics::{self, Body, BodyState, ContactForce, Mode, PalmState};
+use crate::physics::{self, perp, rotate, Body, BodyState, ContactForce, Mode, PalmState};
 use crate::plan::Plan;
 use crate::progress::Silent;
 use crate::scenario::Scenario;
@@ -501,7 +501,7 @@ impl Live {
         self.state = BodyState {
             centre: pivot - rho,
             angle: theta,
-            velocity: self.palm.velocity - theta_dot * DVec2::new(-rho.y, rho.x),
+            velocity: self.palm.velocity - theta_dot * perp(rho),
             spin: theta_dot,
         };
     }
@@ -616,11 +616,7 @@ fn body_on_pivot(body: &Body, theta: f64, theta_dot: f64) -> BodyState {
     BodyState {
         centre: -rho,
         angle: theta,
-        velocity: -theta_dot * DVec2::new(-rho.y, rho.x),
+        velocity: -theta_dot * perp(rho),
         spin: theta_dot,
     }
-}
-
-fn rotate(angle: f64, v: DVec2) -> DVec2 {
-    DVec2::from_angle(angle).rotate(v)
 }

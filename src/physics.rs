@@ -127,11 +127,13 @@ pub struct ContactForce {
     pub corner: usize,
 }
 
-fn perp(v: DVec2) -> DVec2 {
+/// `v` turned a quarter turn counter-clockwise.
+pub(crate) fn perp(v: DVec2) -> DVec2 {
     DVec2::new(-v.y, v.x)
 }
 
-fn rotate(angle: f64, v: DVec2) -> DVec2 {
+/// `v` turned counter-clockwise by `angle` rad.
+pub(crate) fn rotate(angle: f64, v: DVec2) -> DVec2 {
     let (s, c) = angle.sin_cos();
     DVec2::new(c * v.x - s * v.y, s * v.x + c * v.y)
 }
