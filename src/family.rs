@@ -221,6 +221,20 @@ pub fn member(model: &TippingModel, plan: &Plan, schedule: &Schedule, name: &str
     })
 }
 
+/// The palm acceleration at a plan sample with β = `beta(β_min, β_max)`, and `[β, β_min, β_max]`
+/// (m/s²): a member's knot ([`nullspace_at`], then `q̈ = s + θ̇² r − (0, g)`).
+pub fn knot_accel(
+    model: &TippingModel,
+    p: &PlanPoint,
+    beta: impl FnOnce(f64, f64) -> f64,
+) -> (DVec2, [f64; 3]) {
+    let (alpha, lo, hi) = nullspace_at(model, p);
+    let beta = beta(lo, hi);
+    let frame = model.frame(p.theta);
+    let s = model.nullspace_point(&frame, alpha, beta);
+    (model.palm_accel(&frame, p.theta_dot, s), [beta, lo, hi])
+}
+
 /// The member of `plan` with β = `beta(sample, β_min, β_max)` at each sample.
 pub fn member_with(
     model: &TippingModel,
@@ -239,11 +253,7 @@ pub fn member_with(
         } else {
             *p
         };
-        let (alpha, lo, hi) = nullspace_at(model, &p);
-        let beta = beta(&p, lo, hi);
-        let frame = model.frame(p.theta);
-        let s = model.nullspace_point(&frame, alpha, beta);
-        let acc = model.palm_accel(&frame, p.theta_dot, s);
+        let (acc, [beta, lo, hi]) = knot_accel(model, &p, |lo, hi| beta(&p, lo, hi));
         let (pos, vel) = match knots.last() {
             None => (DVec2::ZERO, DVec2::ZERO),
             Some(prev) => integrate_linear(

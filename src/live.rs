@@ -29,7 +29,7 @@ use crate::backend::Backend;
 use crate::error::{Error, Result};
 use crate::family;
 use crate::model::TippingModel;
-use crate::physics::{self, perp, rotate, Body, BodyState, ContactForce, Mode, PalmState};
+use crate::physics::{self, rotate, Body, BodyState, ContactForce, Mode, PalmState};
 use crate::plan::Plan;
 use crate::progress::Silent;
 use crate::scenario::Scenario;
@@ -201,7 +201,13 @@ impl Live {
         let model = TippingModel::new(scenario);
         let body = Body::new(scenario);
         let first = plan.points[0];
-        let state = body_on_pivot(&body, first.theta, first.theta_dot);
+        let state = physics::on_pivot(
+            &body,
+            DVec2::ZERO,
+            DVec2::ZERO,
+            first.theta,
+            first.theta_dot,
+        );
         let mut live = Live {
             scenario: scenario.clone(),
             model,
@@ -338,11 +344,7 @@ impl Live {
             theta_dot,
             theta_ddot,
         };
-        let (alpha, lo, hi) = family::nullspace_at(&self.model, &p);
-        let beta = family::beta_at(lo, hi, fraction);
-        let frame = self.model.frame(theta);
-        let s = self.model.nullspace_point(&frame, alpha, beta);
-        (self.model.palm_accel(&frame, theta_dot, s), [beta, lo, hi])
+        family::knot_accel(&self.model, &p, |lo, hi| family::beta_at(lo, hi, fraction))
     }
 
     /// The palm acceleration of the current control at the current state; sets β and its
@@ -492,18 +494,9 @@ impl Live {
     /// moving with it (a window of the physics check).
     fn put_on_plan(&mut self) {
         let (theta, theta_dot, _) = self.reference(self.t);
-        let corner = self.body.corners()[0];
-        let pivot = DVec2::new(
-            (self.state.centre + rotate(self.state.angle, corner)).x,
-            self.palm.position.y,
-        );
-        let rho = rotate(theta, corner);
-        self.state = BodyState {
-            centre: pivot - rho,
-            angle: theta,
-            velocity: self.palm.velocity - theta_dot * perp(rho),
-            spin: theta_dot,
-        };
+        let corner = self.state.centre + rotate(self.state.angle, self.body.corners()[0]);
+        let pivot = DVec2::new(corner.x, self.palm.position.y);
+        self.state = physics::on_pivot(&self.body, pivot, self.palm.velocity, theta, theta_dot);
     }
 
     fn in_goal(&self) -> bool {
@@ -607,16 +600,5 @@ impl Live {
             max_theta_error: self.max_theta_error,
             duration: self.plan.duration(),
         }
-    }
-}
-
-/// The block with its tipping corner at the origin, at rest, turned by θ and spinning at θ̇.
-fn body_on_pivot(body: &Body, theta: f64, theta_dot: f64) -> BodyState {
-    let rho = rotate(theta, body.corners()[0]);
-    BodyState {
-        centre: -rho,
-        angle: theta,
-        velocity: -theta_dot * perp(rho),
-        spin: theta_dot,
     }
 }

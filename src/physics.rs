@@ -450,12 +450,24 @@ pub fn simulate(body: &Body, member: &Member, state: BodyState) -> Vec<(BodyStat
 /// The body state of a plan at knot `k`: the tipping corner on the pivot, turned by θ.
 pub fn plan_state(body: &Body, member: &Member, k: usize) -> BodyState {
     let knot = &member.knots[k];
-    let rho = rotate(knot.theta, body.corners()[0]);
+    on_pivot(body, knot.pivot, knot.pivot_vel, knot.theta, knot.theta_dot)
+}
+
+/// The body with its tipping corner at `pivot` moving at `pivot_vel` (m, m/s), turned by θ and
+/// spinning at θ̇ (rad, rad/s).
+pub fn on_pivot(
+    body: &Body,
+    pivot: DVec2,
+    pivot_vel: DVec2,
+    theta: f64,
+    theta_dot: f64,
+) -> BodyState {
+    let rho = rotate(theta, body.corners()[0]);
     BodyState {
-        centre: knot.pivot - rho,
-        angle: knot.theta,
-        velocity: knot.pivot_vel - knot.theta_dot * perp(rho),
-        spin: knot.theta_dot,
+        centre: pivot - rho,
+        angle: theta,
+        velocity: pivot_vel - theta_dot * perp(rho),
+        spin: theta_dot,
     }
 }
 
