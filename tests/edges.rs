@@ -87,7 +87,8 @@ fn reasons_past_the_start_follow_the_curves() {
 
 /// `t_star_s` is the exact grid-free optimum wherever it appears (solve, reach, plan: the same
 /// number), and `start_cost_s` the grid's value, a little above it (the march is first order and
-/// never optimistic by more than the grid's error).
+/// never optimistic by more than the grid's error; scenarios whose plan dips below the goal's
+/// speed, where the grid's error is larger, have their own test in tests/solve.rs).
 #[test]
 fn t_star_is_the_exact_optimum_and_start_cost_the_grid_value() {
     let mut rng = common::rng();
@@ -95,7 +96,7 @@ fn t_star_is_the_exact_optimum_and_start_cost_the_grid_value() {
         let mut s = if k == 0 {
             Scenario::default()
         } else {
-            common::random_scenario(&mut rng)
+            common::random_scenario_without_dip(&mut rng)
         };
         s.grid.size = [513, 513];
         let Some((exact, _, _)) = common::bang_bang_optimum(&s) else {

@@ -72,7 +72,8 @@ fn time_optimal_plan_agrees_with_the_dp_and_passes_the_physics_check_on_random_s
     let mut rng = common::rng();
     let mut checked = 0;
     for _ in 0..12 {
-        let s = common::random_scenario(&mut rng);
+        // A plan that dips below the goal's speed costs the grid more (tests/solve.rs).
+        let s = common::random_scenario_without_dip(&mut rng);
         let model = TippingModel::new(&s);
         let Ok(p) = plan::time_optimal(&model, &s) else {
             continue;

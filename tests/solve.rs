@@ -92,7 +92,8 @@ fn march_converges_to_bang_bang_on_random_scenarios() {
     let mut rng = common::rng();
     let mut checked = 0;
     while checked < 2 {
-        let mut s = common::random_scenario(&mut rng);
+        // Plans that dip below the goal's speed have the next test.
+        let mut s = common::random_scenario_without_dip(&mut rng);
         s.grid.theta_dot = [-30.0, 30.0];
         let Some((t_star, _, switch_speed)) = common::bang_bang_optimum(&s) else {
             continue;
@@ -116,6 +117,57 @@ fn march_converges_to_bang_bang_on_random_scenarios() {
             "{errors:?}"
         );
         checked += 1;
+    }
+}
+
+/// Where the exact plan slows below the goal's speed on its way in (through a minimum of its L
+/// curve, [`common::dip_speed`]), the grid pays about a cell of θ̇ over the slow stretch, far more
+/// than elsewhere (a wide block, seed 5240208583310947279, θ̇min 0.44 rad/s: +11%, +6.2%, +1.4%,
+/// +0.73% at 257², 513², 1025², 2049²). Still never below T*, and falling: at 2049² at most half
+/// the error at 513² (first order would be a quarter), and passable at 2049² where 513² may not
+/// pass at all. That scenario and random dipping ones.
+#[test]
+fn march_converges_through_a_dip_from_above() {
+    let mut wide = Scenario::default();
+    wide.block.length = 0.11140710217132785;
+    wide.block.width = 0.137653568034928;
+    wide.contact.friction = 1.0469032750706389;
+    wide.world.gravity = 6.407164018492509;
+    wide.palm.max_accel = [11.072853203118813, 1.526729504157315];
+    let mut cases = vec![wide];
+    let mut rng = common::rng();
+    for _ in 0..2000 {
+        if cases.len() == 3 {
+            break;
+        }
+        let s = common::random_scenario(&mut rng);
+        // A dip much slower than a few cells the coarse grid may not pass at all.
+        if common::dip_speed(&s).is_some_and(|v| v > 0.25) {
+            cases.push(s);
+        }
+    }
+    assert_eq!(cases.len(), 3, "too few random scenarios dip");
+    for mut s in cases {
+        let least = common::dip_speed(&s).expect("a dip");
+        let (t_star, _, _) = common::bang_bang_optimum(&s).unwrap();
+        let mut errors = Vec::new();
+        for n in [513, 2049] {
+            s.grid.size = [n, n];
+            let (p, sol) = solve(&Backend::Cpu, &s, Method::March);
+            let [a, b] = s.start.state;
+            let v = rollout::choice(&p, &sol, a as f32, b as f32)
+                .map_or(f64::INFINITY, |c| c.cost as f64);
+            errors.push(v / t_star - 1.0);
+        }
+        println!(
+            "l {:.4} w {:.4} μ {:.3} a {:?} g {:.3}: T* {t_star:.5}, θ̇min {least:.3}, errors {errors:?}",
+            s.block.length, s.block.width, s.contact.friction, s.palm.max_accel, s.world.gravity
+        );
+        assert!(errors.iter().all(|&e| e > -1e-3), "{errors:?}");
+        // At 513² the grid may not pass the dip (it says so: "a finer grid may find the path";
+        // seed 13: θ̇min 0.35 rad/s, +1.6% at 2049²); at 2049² it must.
+        assert!(errors[1] < 0.05, "{errors:?}");
+        assert!(errors[1] <= 0.5 * errors[0] + 1e-4, "{errors:?}");
     }
 }
 

@@ -92,6 +92,39 @@ pub fn bang_bang_optimum(s: &Scenario) -> Option<(f64, f64, f64)> {
     phasedp::bang_bang::optimum(s).map(|b| (b.time, b.switch[0], b.switch[1]))
 }
 
+/// The least θ̇ of the exact plan past its switch, where that is below the goal's top speed
+/// (by more than 1%): the plan slows through a minimum of its L curve on the way in (wide blocks,
+/// where L rises above 0 near the goal). A grid resolves that minimum only to a cell: its value
+/// pays about Δθ̇ / θ̇min of the time spent there (6% at 513² on a block with θ̇min = 0.44 rad/s,
+/// falling to 0.7% at 2049²), far more than the few tenths of a percent elsewhere, so the
+/// fixed-tolerance checks leave such scenarios to `march_converges_through_a_dip_from_above`.
+pub fn dip_speed(s: &Scenario) -> Option<f64> {
+    let model = TippingModel::new(s);
+    let plan = phasedp::plan::time_optimal(&model, s).ok()?;
+    let switch_t = plan
+        .switch
+        .and_then(|[theta, _]| plan.points.iter().find(|p| p.theta >= theta))
+        .map_or(0.0, |p| p.t);
+    let least = plan
+        .points
+        .iter()
+        .filter(|p| p.t >= switch_t)
+        .map(|p| p.theta_dot)
+        .fold(f64::INFINITY, f64::min);
+    (least < 0.99 * s.goal.theta_dot[1]).then_some(least)
+}
+
+/// A random scenario whose exact plan has no dip ([`dip_speed`]; scenarios with no one-switch
+/// plan pass too).
+pub fn random_scenario_without_dip(rng: &mut impl Rng) -> Scenario {
+    loop {
+        let s = random_scenario(rng);
+        if dip_speed(&s).is_none() {
+            return s;
+        }
+    }
+}
+
 /// The double integrator's minimum time from `(x, v)` to the goal `{x >= xg, 0 <= v <= g1}`
 /// with `|u| <= 1`, staying inside `[xmin, xmax] × [vmin, vmax]`; +inf when it cannot.
 /// Below the braking curve through the goal corner `(xg, g1)`: full +1 then full −1 into the
