@@ -5,7 +5,10 @@
 // interpolation between the landing column's nodes and rim points.
 // One workgroup: WG_SIZE consecutive nodes; its invocation 0 first computes the column's rim (its
 // exact reachable edge, crease and value at θ̇ = 0) into workgroup memory for all of them, and
-// workgroup 0 also stores it. Values are column-major: node (i, j) is value[i * nd + j].
+// workgroup 0 also stores it. (Computed by all invocations together, the rim is bit-identical but
+// 2.5× slower on llvmpipe, whose barriers cost more than the serial rim; no hardware GPU has
+// measured it yet.) The residual is reduced in workgroup memory, one atomic per workgroup.
+// Values are column-major: node (i, j) is value[i * nd + j].
 // Twin: src/cpu/march.rs (MarchInputs), same names, same bindings in the same order.
 
 // Keep in sync with src/cpu/march.rs: MarchStep.
@@ -44,9 +47,11 @@ override WG_SIZE: u32 = 64u;
 
 const HALF_POSITIVE: u32 = 0u;
 const HALF_NEGATIVE: u32 = 1u;
-const RIM_BISECTIONS: u32 = 26u;
+// Keep in sync with src/cpu/march.rs: RIM_LEVELS.
+const RIM_LEVELS: u32 = 24u;
 
 var<workgroup> rim_local: Rim;
+var<workgroup> residual_local: atomic<u32>;
 
 struct Best {
     cost: f32,
@@ -151,9 +156,27 @@ fn sample_column(c: i32, r: Rim, v_in: f32) -> f32 {
     return value_a + (value_b - value_a) * weight;
 }
 
-// rims: columns i − 1, i, i + 1 (rims[1]: this column's fresh rim).
-fn stage_cost(i: u32, rims: array<Rim, 3>, v0: f32, u: f32) -> f32 {
-    var rs = rims;
+// The rims of columns i − 1, i, i + 1 (`here`: this column's fresh rim): the CPU twin's
+// [Rim; 3], as a struct, because a dynamically indexed private array is kept in memory (llvmpipe
+// gathers and scatters it lane by lane).
+struct Rims {
+    prev: Rim,
+    here: Rim,
+    next: Rim,
+}
+
+// The rim of the column a stage lands on, dcol ∈ {−1, 0, 1} away.
+fn landing_rim(rims: Rims, dcol: i32) -> Rim {
+    if (dcol > 0) {
+        return rims.next;
+    }
+    if (dcol < 0) {
+        return rims.prev;
+    }
+    return rims.here;
+}
+
+fn stage_cost(i: u32, rims: Rims, v0: f32, u: f32) -> f32 {
     let theta = theta_of(i);
     let land = march_stage(v0, u, grid.theta_step);
     if (dp.goal_point == 1u) {
@@ -175,10 +198,10 @@ fn stage_cost(i: u32, rims: array<Rim, 3>, v0: f32, u: f32) -> f32 {
         return inf_f32();
     }
     let c = i32(i) + land.dcol;
-    return land.time + sample_column(c, rs[land.dcol + 1], land.v1);
+    return land.time + sample_column(c, landing_rim(rims, land.dcol), land.v1);
 }
 
-fn neighbour_rims(i: u32, rim_i: Rim) -> array<Rim, 3> {
+fn neighbour_rims(i: u32, rim_i: Rim) -> Rims {
     var prev = unreached();
     var next = unreached();
     if (i > 0u) {
@@ -187,7 +210,7 @@ fn neighbour_rims(i: u32, rim_i: Rim) -> array<Rim, 3> {
     if (i + 1u < grid.nt) {
         next = rim[i + 1u];
     }
-    return array<Rim, 3>(prev, rim_i, next);
+    return Rims(prev, rim_i, next);
 }
 
 // (L, U) at column c and velocity v by linear interpolation between the column's nodes; NaN
@@ -260,7 +283,7 @@ fn stage_cone(i: u32, v0: f32, lower_in: f32, upper_in: f32) -> vec2<f32> {
     return narrow_cone(lower_in, upper_in, end_lower, end_upper);
 }
 
-fn backup(i: u32, rims: array<Rim, 3>, v0: f32, lo_in: f32, up_in: f32) -> Best {
+fn backup(i: u32, rims: Rims, v0: f32, lo_in: f32, up_in: f32) -> Best {
     let narrowed = stage_cone(i, v0, lo_in, up_in);
     let lo = narrowed.x;
     let up = narrowed.y;
@@ -285,20 +308,24 @@ fn backup(i: u32, rims: array<Rim, 3>, v0: f32, lo_in: f32, up_in: f32) -> Best 
 
 // The control within [lo, up] that takes (θ_i, v0) exactly to the next column's reachable edge
 // in the direction of motion; NaN at θ̇ = 0 or when none lies in the cone.
-fn edge_control(rims: array<Rim, 3>, v0: f32, lo: f32, up: f32, dtheta: f32) -> f32 {
-    var rs = rims;
+fn edge_control(rims: Rims, v0: f32, lo: f32, up: f32, dtheta: f32) -> f32 {
     var u = nan_f32();
     if (v0 > 0.0) {
-        let e = rs[2].edge_pos;
+        let e = rims.next.edge_pos;
         u = (e * e - v0 * v0) / (2.0 * dtheta);
     } else if (v0 < 0.0) {
-        let e = rs[0].edge_neg;
+        let e = rims.prev.edge_neg;
         u = (v0 * v0 - e * e) / (2.0 * dtheta);
     }
     if (u >= lo && u <= up) {
         return u;
     }
     return nan_f32();
+}
+
+// The m-th of the 2^RIM_LEVELS steps from 0 to s_max. Twin: src/cpu/march.rs, rim_speed.
+fn rim_speed(s_max: f32, m: u32) -> f32 {
+    return s_max * (f32(m) * (1.0 / f32(1u << RIM_LEVELS)));
 }
 
 fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
@@ -323,17 +350,17 @@ fn largest_speed(i: u32, half: u32, s_max: f32, limit: f32, dtheta: f32) -> f32 
     if (brakes_into(i, half, s_max, limit, dtheta)) {
         return s_max;
     }
-    var lo = 0.0;
-    var hi = s_max;
-    for (var n = 0u; n < RIM_BISECTIONS; n++) {
-        let mid = 0.5 * (lo + hi);
-        if (brakes_into(i, half, mid, limit, dtheta)) {
+    var lo = 0u;
+    var hi = 1u << RIM_LEVELS;
+    for (var n = 0u; n < RIM_LEVELS; n++) {
+        let mid = (lo + hi) / 2u;
+        if (brakes_into(i, half, rim_speed(s_max, mid), limit, dtheta)) {
             lo = mid;
         } else {
             hi = mid;
         }
     }
-    return lo;
+    return rim_speed(s_max, lo);
 }
 
 fn point_value(i: u32, r: Rim, v: f32) -> f32 {
@@ -418,6 +445,7 @@ fn march_column(
 ) {
     let i = step.column;
     if (lid == 0u) {
+        atomicStore(&residual_local, 0u);
         rim_local = column_rim(i, step.half);
     }
     workgroupBarrier();
@@ -434,26 +462,33 @@ fn march_column(
         }
         rim[i].zero_value = rim_i.zero_value;
     }
-    if (gid.x >= step.rows) {
-        return;
+    if (gid.x < step.rows) {
+        let j = step.row_start + gid.x;
+        let theta = theta_of(i);
+        let v0 = theta_dot_of(j);
+        let k = column_index(grid.nd, i, j);
+        let lo = lower[k];
+        var result = Best(inf_f32(), NO_CONTROL);
+        // Beyond the column's own exact edge every control overshoots the reachable set.
+        let beyond_edge = v0 > rim_i.edge_pos || v0 < rim_i.edge_neg;
+        if (in_goal(dp, theta, v0)) {
+            result = Best(0.0, NO_CONTROL);
+        } else if (!is_nan(lo) && !beyond_edge) {
+            result = backup(i, neighbour_rims(i, rim_i), v0, lo, upper[k]);
+        }
+        let old = value[k];
+        if (old != result.cost) {
+            atomicMax(&residual_local, bitcast<u32>(value_change(old, result.cost)));
+        }
+        value[k] = result.cost;
+        policy[k] = result.k;
     }
-    let j = step.row_start + gid.x;
-    let theta = theta_of(i);
-    let v0 = theta_dot_of(j);
-    let k = column_index(grid.nd, i, j);
-    let lo = lower[k];
-    var result = Best(inf_f32(), NO_CONTROL);
-    // Beyond the column's own exact edge every control overshoots the reachable set.
-    let beyond_edge = v0 > rim_i.edge_pos || v0 < rim_i.edge_neg;
-    if (in_goal(dp, theta, v0)) {
-        result = Best(0.0, NO_CONTROL);
-    } else if (!is_nan(lo) && !beyond_edge) {
-        result = backup(i, neighbour_rims(i, rim_i), v0, lo, upper[k]);
+    // The workgroup's largest change, then one atomic on the pass's residual.
+    workgroupBarrier();
+    if (lid == 0u) {
+        let change = atomicLoad(&residual_local);
+        if (change != 0u) {
+            atomicMax(&residual[0], change);
+        }
     }
-    let old = value[k];
-    if (old != result.cost) {
-        atomicMax(&residual[0], bitcast<u32>(value_change(old, result.cost)));
-    }
-    value[k] = result.cost;
-    policy[k] = result.k;
 }

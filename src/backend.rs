@@ -75,6 +75,10 @@ pub struct BackendInfo {
     pub api: Option<String>,
     /// Host threads the CPU path uses.
     pub threads: usize,
+    /// What the GPU did for the job so far (summary.json's `"gpu"`, beside `"backend"`), or
+    /// `None` on the CPU.
+    #[serde(skip)]
+    pub gpu_work: Option<crate::gpu::work::GpuWork>,
 }
 
 impl Backend {
@@ -113,6 +117,7 @@ impl Backend {
                 device_type: None,
                 api: None,
                 threads,
+                gpu_work: None,
             },
             Backend::Gpu(gpu) => BackendInfo {
                 kind: "gpu",
@@ -120,6 +125,7 @@ impl Backend {
                 device_type: Some(format!("{:?}", gpu.info.device_type)),
                 api: Some(format!("{:?}", gpu.info.backend)),
                 threads,
+                gpu_work: Some(crate::gpu::work::current()),
             },
         }
     }

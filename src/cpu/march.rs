@@ -86,8 +86,17 @@ impl Rim {
 /// The most controls the fast form of the backup takes (more: the scalar form).
 const LANE_CONTROLS: usize = 64;
 
-/// Bisection steps for the rim's edges (2⁻²⁶ of the θ̇ range: below f32 resolution of θ̇).
-const RIM_BISECTIONS: u32 = 26;
+/// Bisection levels of the rim's edges: the speeds searched are the lattice
+/// [`rim_speed`]`(s_max, m)`, m in `0..=2²⁴` (2⁻²⁴ of the range: f32's resolution of θ̇ there),
+/// so the shader, which walks the same bisection several levels at a time, probes the same
+/// speeds.
+pub const RIM_LEVELS: u32 = 24;
+
+/// The `m`-th of the `2^RIM_LEVELS` steps from 0 to `s_max`: `s_max · (m / 2²⁴)`, the quotient
+/// exact in f32 (m ≤ 2²⁴), one rounding in all. Twin: shaders/march.wgsl, `rim_speed`.
+pub fn rim_speed(s_max: f32, m: u32) -> f32 {
+    s_max * (m as f32 * (1.0 / (1u32 << RIM_LEVELS) as f32))
+}
 
 /// The read-only inputs of the march, in the shader's binding order.
 #[derive(Clone, Copy, Debug)]
@@ -423,22 +432,21 @@ impl MarchInputs<'_> {
     }
 
     /// The largest speed in `[0, s_max]` for which [`MarchInputs::brakes_into`] holds (it holds
-    /// below a threshold and fails above it), by bisection.
+    /// below a threshold and fails above it), by bisection over the lattice of [`rim_speed`].
     pub fn largest_speed(&self, i: u32, half: u32, s_max: f32, limit: f32, dtheta: f32) -> f32 {
         if self.brakes_into(i, half, s_max, limit, dtheta) {
             return s_max;
         }
-        let mut lo = 0.0f32;
-        let mut hi = s_max;
-        for _ in 0..RIM_BISECTIONS {
-            let mid = 0.5 * (lo + hi);
-            if self.brakes_into(i, half, mid, limit, dtheta) {
+        let (mut lo, mut hi) = (0u32, 1u32 << RIM_LEVELS);
+        for _ in 0..RIM_LEVELS {
+            let mid = (lo + hi) / 2;
+            if self.brakes_into(i, half, rim_speed(s_max, mid), limit, dtheta) {
                 lo = mid;
             } else {
                 hi = mid;
             }
         }
-        lo
+        rim_speed(s_max, lo)
     }
 
     /// Column `i`'s rim for a pass over `half`.

@@ -11,6 +11,7 @@ pub fn init<T: bytemuck::Pod>(
     data: &[T],
     usage: wgpu::BufferUsages,
 ) -> wgpu::Buffer {
+    super::work::uploaded(std::mem::size_of_val(data) as u64);
     gpu.device
         .create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(label),
@@ -113,6 +114,7 @@ pub fn read<T: bytemuck::Pod>(gpu: &GpuContext, buffer: &wgpu::Buffer) -> Result
     encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
     gpu.queue.submit([encoder.finish()]);
     let mut out: Vec<T> = Vec::new();
+    super::work::read_back(size);
     super::cone::read_back(gpu, &staging, size, size, |_, data| {
         out = bytemuck::pod_collect_to_vec(data);
     })?;

@@ -71,6 +71,12 @@ pub fn cone_field_in_bands(
     let nt = grid.nt();
     let band_bytes = (rows_per_band * nt * 4) as u64;
 
+    let radial_table = radial_table(model, grid);
+    super::work::uploaded(
+        (std::mem::size_of::<crate::cpu::common::ConeParams>()
+            + std::mem::size_of_val(radial_table.as_slice())) as u64,
+    );
+    super::work::banded(grid.nd().div_ceil(rows_per_band) as u64);
     let cone = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some("cone"),
         contents: bytemuck::bytes_of(&cone_params(model)),
@@ -84,7 +90,7 @@ pub fn cone_field_in_bands(
     });
     let radial = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some("radial"),
-        contents: bytemuck::cast_slice(&radial_table(model, grid)),
+        contents: bytemuck::cast_slice(&radial_table),
         usage: wgpu::BufferUsages::STORAGE,
     });
     let output = |label| {
@@ -119,11 +125,10 @@ pub fn cone_field_in_bands(
     while row_offset < grid.nd() {
         let rows = rows_per_band.min(grid.nd() - row_offset);
         let bytes = (rows * nt * 4) as u64;
-        gpu.queue.write_buffer(
-            &grid_buf,
-            0,
-            bytemuck::bytes_of(&grid_params(grid, row_offset, rows)),
-        );
+        let params = grid_params(grid, row_offset, rows);
+        gpu.queue
+            .write_buffer(&grid_buf, 0, bytemuck::bytes_of(&params));
+        super::work::uploaded(std::mem::size_of_val(&params) as u64);
         let mut encoder = device.create_command_encoder(&Default::default());
         {
             let mut pass = encoder.begin_compute_pass(&Default::default());
@@ -131,6 +136,8 @@ pub fn cone_field_in_bands(
             pass.set_bind_group(0, &bind_group, &[]);
             pass.dispatch_workgroups(nt.div_ceil(WG_SIZE as usize) as u32, rows as u32, 1);
         }
+        super::work::dispatched(1);
+        super::work::read_back(bytes * 3);
         for (k, buffer) in outputs.iter().enumerate() {
             encoder.copy_buffer_to_buffer(buffer, 0, &readback, k as u64 * band_bytes, bytes);
         }

@@ -5,7 +5,7 @@ use crate::stages::{self, Access, Stage};
 use std::collections::HashMap;
 
 /// Workgroup size of the 1-D-per-row stages (WGSL `override WG_SIZE`).
-pub const WG_SIZE: u32 = 64;
+pub const WG_SIZE: u32 = 256;
 
 /// A stage's compiled pipeline and the bind-group layout derived from its description.
 #[derive(Debug)]

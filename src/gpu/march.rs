@@ -23,6 +23,7 @@ pub fn march(
         problem.grid.len() as u64 * 4,
         "the march",
     )?;
+    super::work::banded(1);
     gpu.scoped("the march", || march_scoped(gpu, problem, options, on_pass))
 }
 
@@ -98,11 +99,13 @@ fn march_scoped(
                 }
                 pass.set_bind_group(0, &bind_group, &[(k * stride) as u32]);
                 pass.dispatch_workgroups(s.rows.div_ceil(WG_SIZE), 1, 1);
+                super::work::dispatched(1);
             }
         }
         gpu.queue.submit([encoder.finish()]);
         res = buffers::residual(gpu, &residual)?;
         passes += 1;
+        super::work::passed(1);
         if !on_pass(passes, res) {
             break;
         }

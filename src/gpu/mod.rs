@@ -6,5 +6,6 @@ pub mod cone;
 pub mod context;
 pub mod march;
 pub mod value_iteration;
+pub mod work;
 
 pub use context::{GpuContext, StagePipeline};

@@ -24,6 +24,7 @@ pub fn value_iteration(
         problem.grid.len() as u64 * 4,
         "value iteration",
     )?;
+    super::work::banded(1);
     gpu.scoped("value iteration", || {
         value_iteration_scoped(gpu, problem, options, on_pass)
     })
@@ -86,12 +87,14 @@ fn value_iteration_scoped(
             pass.set_pipeline(&stage.pipeline);
             pass.set_bind_group(0, &bind_groups[current], &[]);
             pass.dispatch_workgroups(g.nd.div_ceil(WG_SIZE), g.nt, 1);
+            super::work::dispatched(1);
             drop(pass);
             current = 1 - current;
         }
         gpu.queue.submit([encoder.finish()]);
         res = buffers::residual(gpu, &residual)?;
         sweeps += batch;
+        super::work::passed(batch as u64);
         if !on_pass(sweeps, res) {
             break;
         }

@@ -34,6 +34,7 @@ pub struct ConeResult {
 
 /// Evaluates the cone field of `scenario` on `backend`.
 pub fn cone(scenario: &Scenario, backend: &Backend, progress: &dyn Progress) -> Result<ConeResult> {
+    let _work = crate::gpu::work::begin();
     scenario.validate()?;
     let t = Instant::now();
     let model = TippingModel::new(scenario);

@@ -58,6 +58,9 @@ pub(crate) fn base_summary(
     map.insert("scenario".into(), json!(scenario));
     map.insert("grid".into(), grid.summary());
     map.insert("backend".into(), json!(backend));
+    if let Some(work) = &backend.gpu_work {
+        map.insert("gpu".into(), json!(work));
+    }
     let timings: Map<String, Value> = timings.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
     map.insert("timings_s".into(), Value::Object(timings));
     map

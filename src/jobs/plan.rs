@@ -157,6 +157,7 @@ pub fn plan(
     backend: &Backend,
     progress: &dyn Progress,
 ) -> Result<PlanResult> {
+    let _work = crate::gpu::work::begin();
     make_plan(scenario, options, backend, progress, "plan", None)
 }
 

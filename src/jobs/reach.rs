@@ -95,6 +95,7 @@ pub fn reach(
     backend: &Backend,
     progress: &dyn Progress,
 ) -> Result<ReachResult> {
+    let _work = crate::gpu::work::begin();
     budget.validate()?;
     let Prepared {
         options,

@@ -192,6 +192,7 @@ pub fn solve(
     backend: &Backend,
     progress: &dyn Progress,
 ) -> Result<SolveResult> {
+    let _work = crate::gpu::work::begin();
     let Prepared {
         options,
         problem,

@@ -62,6 +62,7 @@ pub fn sweep(
     backend: &Backend,
     progress: &dyn Progress,
 ) -> Result<SweepResult> {
+    let _work = crate::gpu::work::begin();
     let t = Instant::now();
     scenario.validate()?;
     let total = check_varies(&options.vary)?;
