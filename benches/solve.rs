@@ -1,7 +1,7 @@
 //! The cost-to-go solve phase (cone field excluded), canonical scenario, converged.
 //!
-//! `cargo bench --bench solve` (PHASEDP_BENCH_GPU=1 adds the GPU march and value iteration at
-//! 257², which on a software driver spend their time in per-dispatch overhead).
+//! `cargo bench --bench solve` (PHASEDP_BENCH_GPU=1 adds the GPU march at 256² and 1024² and
+//! value iteration at 256², through whatever adapter is found: llvmpipe here).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use phasedp::backend::Backend;
@@ -71,7 +71,7 @@ fn solve(c: &mut Criterion) {
         if let Ok(Some(gpu)) = GpuContext::new(AdapterChoice::Any) {
             let name = format!("gpu ({})", gpu.info.name);
             let gpu = Backend::Gpu(Box::new(gpu));
-            run(c, "march", &gpu, &name, Method::March, &[256]);
+            run(c, "march", &gpu, &name, Method::March, &[256, 1024]);
             run(
                 c,
                 "value_iteration",
