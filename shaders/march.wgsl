@@ -9,7 +9,10 @@
 // 2.5× slower on llvmpipe, whose barriers cost more than the serial rim; no hardware GPU has
 // measured it yet.) The residual is reduced in workgroup memory, one atomic per workgroup.
 // Values are column-major: node (i, j) is value[i * nd + j].
-// Twin: src/cpu/march.rs (MarchInputs), same names, same bindings in the same order.
+// Batched: a dispatch backs up the same half-column of every instance in `instances` (one per
+// workgroup_id.z: the points of a sweep, time-to-go and time-to-come), each with its own cone,
+// goal and fields, concatenated in the buffers. Twin: src/cpu/march.rs (MarchInputs, one
+// instance), same names; its bindings are this stage's for one instance.
 
 // Keep in sync with src/cpu/march.rs: MarchStep.
 struct MarchStep {
@@ -31,17 +34,25 @@ struct Rim {
     _pad: f32,
 }
 
-@group(0) @binding(0) var<uniform> cone: ConeParams;
-@group(0) @binding(1) var<uniform> grid: GridParams;
-@group(0) @binding(2) var<uniform> dp: DpParams;
-@group(0) @binding(3) var<uniform> step: MarchStep;
-@group(0) @binding(4) var<storage, read> radial: array<vec2<f32>>;
-@group(0) @binding(5) var<storage, read> lower: array<f32>;
-@group(0) @binding(6) var<storage, read> upper: array<f32>;
-@group(0) @binding(7) var<storage, read_write> value: array<f32>;
-@group(0) @binding(8) var<storage, read_write> policy: array<u32>;
-@group(0) @binding(9) var<storage, read_write> rim: array<Rim>;
-@group(0) @binding(10) var<storage, read_write> residual: array<atomic<u32>>;
+@group(0) @binding(0) var<uniform> grid: GridParams;
+@group(0) @binding(1) var<storage, read> step: MarchStep;
+@group(0) @binding(2) var<storage, read> cones: array<ConeParams>;
+@group(0) @binding(3) var<storage, read> dps: array<DpParams>;
+@group(0) @binding(4) var<storage, read> instances: array<u32>;
+@group(0) @binding(5) var<storage, read> radial: array<vec2<f32>>;
+@group(0) @binding(6) var<storage, read> lower: array<f32>;
+@group(0) @binding(7) var<storage, read> upper: array<f32>;
+@group(0) @binding(8) var<storage, read_write> value: array<f32>;
+@group(0) @binding(9) var<storage, read_write> policy: array<u32>;
+@group(0) @binding(10) var<storage, read_write> rim: array<Rim>;
+@group(0) @binding(11) var<storage, read_write> residual: array<atomic<u32>>;
+
+// The instance this workgroup marches (instances[workgroup_id.z]): its cone and goal, and where
+// its fields start in the concatenated buffers (field_base: nodes, rim_base: columns).
+var<private> cone: ConeParams;
+var<private> dp: DpParams;
+var<private> field_base: u32;
+var<private> rim_base: u32;
 
 override WG_SIZE: u32 = 64u;
 
@@ -70,8 +81,13 @@ fn theta_dot_of(j: u32) -> f32 {
     return grid_coord(grid.theta_dot_min, grid.theta_dot_step, j);
 }
 
+// Node (i, j) of this instance's fields.
+fn field_index(i: u32, j: u32) -> u32 {
+    return field_base + column_index(grid.nd, i, j);
+}
+
 fn node_value(i: u32, j: u32) -> f32 {
-    return value[column_index(grid.nd, i, j)];
+    return value[field_index(i, j)];
 }
 
 // v, or the rim's edge it lies within 8 ulp of (outside the edge).
@@ -205,10 +221,10 @@ fn neighbour_rims(i: u32, rim_i: Rim) -> Rims {
     var prev = unreached();
     var next = unreached();
     if (i > 0u) {
-        prev = rim[i - 1u];
+        prev = rim[rim_base + i - 1u];
     }
     if (i + 1u < grid.nt) {
-        next = rim[i + 1u];
+        next = rim[rim_base + i + 1u];
     }
     return Rims(prev, rim_i, next);
 }
@@ -222,7 +238,7 @@ fn bounds_between(c: u32, v: f32) -> vec2<f32> {
     }
     let j = min(u32(x), grid.nd - 2u);
     let w = x - f32(j);
-    let k = column_index(grid.nd, c, j);
+    let k = field_index(c, j);
     return vec2<f32>(lower[k] + (lower[k + 1u] - lower[k]) * w, upper[k] + (upper[k + 1u] - upper[k]) * w);
 }
 
@@ -333,7 +349,7 @@ fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
     if (half == HALF_NEGATIVE) {
         v = -speed;
     }
-    let b = cone_clip(cone, radial[i], v);
+    let b = cone_clip(cone, radial[rim_base + i], v);
     if (b.feasible == 0u) {
         return false;
     }
@@ -368,7 +384,7 @@ fn point_value(i: u32, r: Rim, v: f32) -> f32 {
     if (in_goal(dp, theta, v)) {
         return 0.0;
     }
-    let b = cone_clip(cone, radial[i], v);
+    let b = cone_clip(cone, radial[rim_base + i], v);
     if (b.feasible == 0u) {
         return inf_f32();
     }
@@ -379,13 +395,13 @@ fn point_value(i: u32, r: Rim, v: f32) -> f32 {
 fn column_rim(i: u32, half: u32) -> Rim {
     var r = unreached();
     if (half == HALF_POSITIVE) {
-        r.edge_neg = rim[i].edge_neg;
-        r.edge_neg_value = rim[i].edge_neg_value;
+        r.edge_neg = rim[rim_base + i].edge_neg;
+        r.edge_neg_value = rim[rim_base + i].edge_neg_value;
     } else {
-        r.edge_pos = rim[i].edge_pos;
-        r.edge_pos_value = rim[i].edge_pos_value;
-        r.crease = rim[i].crease;
-        r.crease_value = rim[i].crease_value;
+        r.edge_pos = rim[rim_base + i].edge_pos;
+        r.edge_pos_value = rim[rim_base + i].edge_pos_value;
+        r.crease = rim[rim_base + i].crease;
+        r.crease_value = rim[rim_base + i].crease_value;
     }
     let theta = theta_of(i);
     let last = grid.nt - 1u;
@@ -398,7 +414,7 @@ fn column_rim(i: u32, half: u32) -> Rim {
         let top = max(theta_dot_of(grid.nd - 1u), 0.0);
         var edge = 0.0;
         if (i < last) {
-            edge = largest_speed(i, half, top, rim[i + 1u].edge_pos, dtheta);
+            edge = largest_speed(i, half, top, rim[rim_base + i + 1u].edge_pos, dtheta);
         }
         if (goal_column && dp.goal_theta_dot_hi >= 0.0) {
             edge = max(edge, min(dp.goal_theta_dot_hi, top));
@@ -407,7 +423,7 @@ fn column_rim(i: u32, half: u32) -> Rim {
         r.edge_pos_value = point_value(i, r, edge);
 
         if (!goal_column && dp.goal_theta_dot_hi > 0.0 && i < last) {
-            var limit = rim[i + 1u].crease;
+            var limit = rim[rim_base + i + 1u].crease;
             var reach = dtheta;
             if (theta_of(i + 1u) >= dp.goal_theta) {
                 limit = dp.goal_theta_dot_hi;
@@ -415,7 +431,7 @@ fn column_rim(i: u32, half: u32) -> Rim {
             }
             if (!is_nan(limit)) {
                 let crease = largest_speed(i, half, top, limit, reach);
-                let b = cone_clip(cone, radial[i], crease);
+                let b = cone_clip(cone, radial[rim_base + i], crease);
                 let land = march_stage(crease, stage_cone(i, crease, b.lower, b.upper).x, reach);
                 if (crease < top && crease < edge && land.dcol == 1 && abs(land.v1 - limit) <= 1e-3 * (1.0 + limit)) {
                     r.crease = crease;
@@ -427,7 +443,7 @@ fn column_rim(i: u32, half: u32) -> Rim {
         let bottom = max(-grid.theta_dot_min, 0.0);
         var edge = 0.0;
         if (i > 0u) {
-            edge = -largest_speed(i, half, bottom, rim[i - 1u].edge_neg, dtheta);
+            edge = -largest_speed(i, half, bottom, rim[rim_base + i - 1u].edge_neg, dtheta);
         }
         if (goal_column && dp.goal_theta_dot_lo <= 0.0) {
             edge = min(edge, max(dp.goal_theta_dot_lo, -bottom));
@@ -442,7 +458,13 @@ fn column_rim(i: u32, half: u32) -> Rim {
 fn march_column(
     @builtin(global_invocation_id) gid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
+    @builtin(workgroup_id) wid: vec3<u32>,
 ) {
+    let instance = instances[wid.z];
+    cone = cones[instance];
+    dp = dps[instance];
+    field_base = instance * grid.nt * grid.nd;
+    rim_base = instance * grid.nt;
     let i = step.column;
     if (lid == 0u) {
         atomicStore(&residual_local, 0u);
@@ -452,21 +474,21 @@ fn march_column(
     let rim_i = rim_local;
     if (gid.x == 0u) {
         if (step.half == HALF_POSITIVE) {
-            rim[i].edge_pos = rim_i.edge_pos;
-            rim[i].edge_pos_value = rim_i.edge_pos_value;
-            rim[i].crease = rim_i.crease;
-            rim[i].crease_value = rim_i.crease_value;
+            rim[rim_base + i].edge_pos = rim_i.edge_pos;
+            rim[rim_base + i].edge_pos_value = rim_i.edge_pos_value;
+            rim[rim_base + i].crease = rim_i.crease;
+            rim[rim_base + i].crease_value = rim_i.crease_value;
         } else {
-            rim[i].edge_neg = rim_i.edge_neg;
-            rim[i].edge_neg_value = rim_i.edge_neg_value;
+            rim[rim_base + i].edge_neg = rim_i.edge_neg;
+            rim[rim_base + i].edge_neg_value = rim_i.edge_neg_value;
         }
-        rim[i].zero_value = rim_i.zero_value;
+        rim[rim_base + i].zero_value = rim_i.zero_value;
     }
     if (gid.x < step.rows) {
         let j = step.row_start + gid.x;
         let theta = theta_of(i);
         let v0 = theta_dot_of(j);
-        let k = column_index(grid.nd, i, j);
+        let k = field_index(i, j);
         let lo = lower[k];
         var result = Best(inf_f32(), NO_CONTROL);
         // Beyond the column's own exact edge every control overshoots the reachable set.
@@ -488,7 +510,7 @@ fn march_column(
     if (lid == 0u) {
         let change = atomicLoad(&residual_local);
         if (change != 0u) {
-            atomicMax(&residual[0], change);
+            atomicMax(&residual[instance], change);
         }
     }
 }

@@ -3,7 +3,8 @@
 // each held for dp.dt with the exact constant-acceleration update, valued by conservative bilinear
 // interpolation of value_in at the landing point (+inf outside the grid or next to an unreachable
 // node); a step that enters the goal costs only the time to enter it. One workgroup: WG_SIZE
-// consecutive nodes of one column. Values are column-major: node (i, j) is value[i * nd + j].
+// consecutive nodes of one column, its residual reduced in workgroup memory (one atomic per
+// workgroup). Values are column-major: node (i, j) is value[i * nd + j].
 // Twin: src/cpu/value_iteration.rs (vi_sweep), same bindings in the same order.
 
 @group(0) @binding(0) var<uniform> cone: ConeParams;
@@ -52,35 +53,51 @@ fn vi_stage_cost(theta: f32, theta_dot: f32, u: f32) -> f32 {
     return dt + bilinear_sample(next_theta, next_theta_dot);
 }
 
+var<workgroup> residual_local: atomic<u32>;
+
 @compute @workgroup_size(WG_SIZE)
-fn vi_sweep(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn vi_sweep(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    if (lid == 0u) {
+        atomicStore(&residual_local, 0u);
+    }
+    workgroupBarrier();
     let j = gid.x;
     let i = gid.y;
-    if (j >= grid.nd || i >= grid.nt) {
-        return;
-    }
-    let theta = grid_coord(grid.theta_min, grid.theta_step, i);
-    let theta_dot = grid_coord(grid.theta_dot_min, grid.theta_dot_step, j);
-    let k = column_index(grid.nd, i, j);
-    var best = inf_f32();
-    var best_k = NO_CONTROL;
-    let lo = lower[k];
-    if (in_goal(dp, theta, theta_dot)) {
-        best = 0.0;
-    } else if (!is_nan(lo)) {
-        for (var c = 0u; c < dp.controls; c++) {
-            let u = control(lo, upper[k], c, dp.controls);
-            let cost = vi_stage_cost(theta, theta_dot, u);
-            if (cost < best) {
-                best = cost;
-                best_k = c;
+    if (j < grid.nd && i < grid.nt) {
+        let theta = grid_coord(grid.theta_min, grid.theta_step, i);
+        let theta_dot = grid_coord(grid.theta_dot_min, grid.theta_dot_step, j);
+        let k = column_index(grid.nd, i, j);
+        var best = inf_f32();
+        var best_k = NO_CONTROL;
+        let lo = lower[k];
+        if (in_goal(dp, theta, theta_dot)) {
+            best = 0.0;
+        } else if (!is_nan(lo)) {
+            for (var c = 0u; c < dp.controls; c++) {
+                let u = control(lo, upper[k], c, dp.controls);
+                let cost = vi_stage_cost(theta, theta_dot, u);
+                if (cost < best) {
+                    best = cost;
+                    best_k = c;
+                }
             }
         }
+        let old = value_in[k];
+        if (old != best) {
+            atomicMax(&residual_local, bitcast<u32>(value_change(old, best)));
+        }
+        value_out[k] = best;
+        policy[k] = best_k;
     }
-    let old = value_in[k];
-    if (old != best) {
-        atomicMax(&residual[0], bitcast<u32>(value_change(old, best)));
+    // The workgroup's largest change, then one atomic on the sweep's residual.
+    workgroupBarrier();
+    if (lid == 0u) {
+        let change = atomicLoad(&residual_local);
+        if (change != 0u) {
+            atomicMax(&residual[0], change);
+        }
     }
-    value_out[k] = best;
-    policy[k] = best_k;
 }

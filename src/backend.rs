@@ -203,6 +203,55 @@ impl Backend {
         Ok(solution)
     }
 
+    /// [`Backend::solve_with`] for several independent problems, in order. On a GPU the march
+    /// runs the problems of one grid as batches: every dispatch backs up the same half-column of
+    /// each, so a batch costs about the dispatches of its slowest problem (the points of a
+    /// sweep, time-to-go and time-to-come). Elsewhere they run one after another.
+    pub fn solve_many(
+        &self,
+        problems: &[&crate::dp::Problem],
+        options: &crate::dp::SolveOptions,
+        progress: &dyn crate::progress::Progress,
+    ) -> Result<Vec<crate::dp::Solution>> {
+        let Backend::Gpu(gpu) = self else {
+            return problems
+                .iter()
+                .map(|p| self.solve_with(p, options, progress))
+                .collect();
+        };
+        if options.method != crate::dp::Method::March || problems.len() < 2 {
+            return problems
+                .iter()
+                .map(|p| self.solve_with(p, options, progress))
+                .collect();
+        }
+        for p in problems {
+            options.validate(&p.grid, None)?;
+            check_host_memory(&p.grid, crate::dp::SOLVE_BYTES_PER_NODE, "the solve")?;
+        }
+        if progress.cancelled() {
+            return Err(Error::Cancelled);
+        }
+        let mut cancelled = false;
+        let solutions = gpu::march::march_many(gpu, problems, options, |passes, residual| {
+            progress.update(
+                "pass",
+                passes as u64,
+                options.max_passes as u64,
+                &format!(
+                    "pass {passes} of {} marches, residual {residual:.3e} s",
+                    problems.len()
+                ),
+            );
+            cancelled = progress.cancelled();
+            !cancelled
+        })?;
+        if cancelled {
+            return Err(Error::Cancelled);
+        }
+        Ok(solutions)
+    }
+
     /// The solvers, with `on_pass` returning whether to go on.
     fn solve_until(
         &self,

@@ -68,7 +68,8 @@ impl Reach {
         Ok(Self::from_solutions(problem, go, come))
     }
 
-    /// [`Reach::solve`] reporting to `progress` and stopping when it is cancelled.
+    /// [`Reach::solve`] reporting to `progress` and stopping when it is cancelled; on a GPU the
+    /// two marches run as one batch ([`Backend::solve_many`]).
     pub fn solve_with(
         backend: &Backend,
         problem: &Problem,
@@ -76,9 +77,10 @@ impl Reach {
         options: &SolveOptions,
         progress: &dyn crate::progress::Progress,
     ) -> Result<Reach> {
-        let go = backend.solve_with(problem, options, progress)?;
         let mirrored = problem.time_to_come(start)?;
-        let come = backend.solve_with(&mirrored, options, progress)?;
+        let mut both = backend.solve_many(&[problem, &mirrored], options, progress)?;
+        let come = both.pop().expect("two solutions");
+        let go = both.pop().expect("two solutions");
         Ok(Self::from_solutions(problem, go, come))
     }
 

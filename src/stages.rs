@@ -9,8 +9,10 @@
 pub enum Access {
     /// A uniform buffer (small parameters).
     Uniform,
-    /// A uniform buffer bound at a different offset for each dispatch (a per-dispatch step).
-    UniformPerDispatch,
+    /// A read-only storage buffer bound at a different offset for each dispatch (a per-dispatch
+    /// step). Not a uniform: llvmpipe specialises a shader on the uniform values its branches
+    /// read and compiles a variant for each, a new one per column.
+    ReadOnlyPerDispatch,
     /// A read-only storage buffer.
     ReadOnly,
     /// A read-write storage buffer (an output).
@@ -68,16 +70,18 @@ pub const CONE_FIELD: Stage = Stage {
     ],
 };
 
-/// The march: the backup of one half-column (`step` changes per dispatch).
+/// The march: the backup of one half-column of each instance of a batch (`step` changes per
+/// dispatch, `instances` per pass).
 pub const MARCH_COLUMN: Stage = Stage {
     name: "march",
     entry_point: "march_column",
     source: include_str!("../shaders/march.wgsl"),
     bindings: &[
-        binding("cone", Access::Uniform),
         binding("grid", Access::Uniform),
-        binding("dp", Access::Uniform),
-        binding("step", Access::UniformPerDispatch),
+        binding("step", Access::ReadOnlyPerDispatch),
+        binding("cones", Access::ReadOnly),
+        binding("dps", Access::ReadOnly),
+        binding("instances", Access::ReadOnly),
         binding("radial", Access::ReadOnly),
         binding("lower", Access::ReadOnly),
         binding("upper", Access::ReadOnly),
@@ -151,7 +155,7 @@ mod tests {
                 .enumerate()
                 .map(|(k, b)| {
                     let access = match b.access {
-                        Access::UniformPerDispatch => Access::Uniform,
+                        Access::ReadOnlyPerDispatch => Access::ReadOnly,
                         a => a,
                     };
                     (k, access, b.name.to_string())

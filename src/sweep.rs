@@ -1,7 +1,7 @@
 //! Parameter sweeps: one or two scenario keys over ranges, a solve per point, a table.
 
 use crate::backend::Backend;
-use crate::dp::{Problem, SolveOptions};
+use crate::dp::{Problem, Solution, SolveOptions};
 use crate::error::{Error, Result};
 use crate::grid::Grid;
 use crate::model::TippingModel;
@@ -248,58 +248,101 @@ pub fn run_point(
     progress: &dyn crate::progress::Progress,
 ) -> Result<SweepPoint> {
     let t = Instant::now();
-    let mut s = base.clone();
-    for (v, &x) in varies.iter().zip(values) {
-        s.set_number(&v.key, x)?;
+    let point = PointProblems::new(backend, base, varies, index, values, options)?;
+    let go = backend.solve_with(&point.problem, options, progress)?;
+    let come = match &point.come {
+        Some(come) => Some(backend.solve_with(come, options, progress)?),
+        None => None,
+    };
+    Ok(point.finish(&go, come.as_ref(), t.elapsed().as_secs_f64()))
+}
+
+/// A sweep point's problems, before they are solved: its time-to-go problem and, wherever the
+/// start is feasible, its time-to-come problem (whether or not the goal can be reached).
+pub struct PointProblems {
+    index: usize,
+    values: Vec<f64>,
+    scenario: Scenario,
+    /// The time-to-go problem.
+    pub problem: Problem,
+    /// The time-to-come problem, where the start is feasible.
+    pub come: Option<Problem>,
+    feasible_nodes: usize,
+}
+
+impl PointProblems {
+    /// The point's scenario (the values set, validated), its cone field and problems.
+    pub fn new(
+        backend: &Backend,
+        base: &Scenario,
+        varies: &[Vary],
+        index: usize,
+        values: &[f64],
+        options: &SolveOptions,
+    ) -> Result<PointProblems> {
+        let mut s = base.clone();
+        for (v, &x) in varies.iter().zip(values) {
+            s.set_number(&v.key, x)?;
+        }
+        s.validate()?;
+        let model = TippingModel::new(&s);
+        let grid = Grid::new(&s);
+        let field = backend.cone_field(&model, &grid)?;
+        let (mut problem, feasible) = Problem::tipping_owned(&s, &model, field)?;
+        problem.dp.dt = options.dt.unwrap_or_else(|| crate::dp::default_dt(&grid));
+        let [a, b] = s.start.state;
+        let come = match model.bounds(a, b) {
+            Some(_) => Some(problem.time_to_come(s.start.state)?),
+            None => None,
+        };
+        Ok(PointProblems {
+            index,
+            values: values.to_vec(),
+            feasible_nodes: feasible.iter().filter(|&&f| f == 1).count().max(1),
+            scenario: s,
+            problem,
+            come,
+        })
     }
-    s.validate()?;
-    let model = TippingModel::new(&s);
-    let grid = Grid::new(&s);
-    let field = backend.cone_field(&model, &grid)?;
-    let (mut problem, feasible) = Problem::tipping_owned(&s, &model, field)?;
-    problem.dp.dt = options.dt.unwrap_or_else(|| crate::dp::default_dt(&grid));
-    let [a, b] = s.start.state;
-    let cell = grid.theta.step() * grid.theta_dot.step();
-    let feasible_nodes = feasible.iter().filter(|&&f| f == 1).count().max(1);
-    let area = |values: &[f32]| {
-        let nodes = values.iter().filter(|v| v.is_finite()).count();
-        SetArea {
-            nodes,
-            area: nodes as f64 * cell,
-            fraction_of_feasible: nodes as f64 / feasible_nodes as f64,
+
+    /// The point's row from its solutions (`come` where there is a time-to-come problem).
+    pub fn finish(&self, go: &Solution, come: Option<&Solution>, wall_s: f64) -> SweepPoint {
+        let grid = &self.problem.grid;
+        let cell = grid.theta.step() * grid.theta_dot.step();
+        let area = |values: &[f32]| {
+            let nodes = values.iter().filter(|v| v.is_finite()).count();
+            SetArea {
+                nodes,
+                area: nodes as f64 * cell,
+                fraction_of_feasible: nodes as f64 / self.feasible_nodes as f64,
+            }
+        };
+        let start_cost = match self.come {
+            Some(_) => crate::rollout::start_cost(&self.problem, go, &self.scenario),
+            None => None,
+        };
+        let backward = area(&go.value);
+        let forward = come.map_or(
+            SetArea {
+                nodes: 0,
+                area: 0.0,
+                fraction_of_feasible: 0.0,
+            },
+            |c| area(&c.value),
+        );
+        SweepPoint {
+            index: self.index,
+            values: self.values.clone(),
+            feasible_from_rest: start_cost.is_some(),
+            start_cost_s: start_cost,
+            bang_bang_s: crate::bang_bang::optimum(&self.scenario).map(|b| b.time),
+            backward_area: backward.area,
+            forward_area: forward.area,
+            backward_fraction: backward.fraction_of_feasible,
+            forward_fraction: forward.fraction_of_feasible,
+            wall_s,
         }
-    };
-    let go = backend.solve_with(&problem, options, progress)?;
-    let start_feasible = model.bounds(a, b).is_some();
-    let start_cost = if start_feasible {
-        crate::rollout::start_cost(&problem, &go, &s)
-    } else {
-        None
-    };
-    let backward = area(&go.value);
-    // Time-to-come wherever the start is feasible, whether or not the goal can be reached.
-    let forward = if start_feasible {
-        let come = backend.solve_with(&problem.time_to_come(s.start.state)?, options, progress)?;
-        area(&come.value)
-    } else {
-        SetArea {
-            nodes: 0,
-            area: 0.0,
-            fraction_of_feasible: 0.0,
-        }
-    };
-    Ok(SweepPoint {
-        index,
-        values: values.to_vec(),
-        feasible_from_rest: start_cost.is_some(),
-        start_cost_s: start_cost,
-        bang_bang_s: crate::bang_bang::optimum(&s).map(|b| b.time),
-        backward_area: backward.area,
-        forward_area: forward.area,
-        backward_fraction: backward.fraction_of_feasible,
-        forward_fraction: forward.fraction_of_feasible,
-        wall_s: t.elapsed().as_secs_f64(),
-    })
+    }
 }
 
 /// The fixed columns of sweep.csv after the point index and the keys.

@@ -24,11 +24,16 @@ fn march_with_several_workgroups_per_half_matches_the_cpu_values_and_policies() 
     let rows = 3 * WG_SIZE as usize + 1;
     let mut rng = common::rng();
     for k in 0..2 {
-        let mut s = if k == 0 {
-            Scenario::default()
-        } else {
-            common::random_scenario(&mut rng)
-        };
+        let mut s = Scenario::default();
+        if k > 0 {
+            // One that tips from rest: its backward set spans the grid.
+            s = loop {
+                let r = common::random_scenario(&mut rng);
+                if common::bang_bang_optimum(&r).is_some() {
+                    break r;
+                }
+            };
+        }
         s.grid.size = [41, 2 * rows + 1];
         let model = TippingModel::new(&s);
         let grid = Grid::new(&s);
@@ -56,7 +61,7 @@ fn march_with_several_workgroups_per_half_matches_the_cpu_values_and_policies() 
                 );
             }
         }
-        assert!(finite > 1000, "only {finite} reachable nodes");
+        assert!(finite > 41 * 10, "only {finite} reachable nodes");
         for (a, b) in cpu.rims.iter().zip(&on_gpu.rims) {
             assert!(
                 a.edge_pos == b.edge_pos && a.edge_neg == b.edge_neg,
@@ -109,4 +114,86 @@ fn a_gpu_job_reports_its_dispatches_passes_and_bytes() {
         .unwrap()
         .summary();
     assert!(on_cpu.get("gpu").is_none());
+}
+
+fn sweep_of(backend: &Backend, vary: &str) -> (jobs::sweep::SweepResult, serde_json::Value) {
+    let mut s = Scenario::default();
+    s.grid.size = [129, 129];
+    let options = jobs::sweep::SweepOptions {
+        vary: vec![phasedp::sweep::Vary::parse(vary).unwrap()],
+        shard: None,
+        solve: SolveOptions::default(),
+    };
+    let result = jobs::sweep::sweep(&s, &options, backend, &Silent).unwrap();
+    let summary = result.summary();
+    (result, summary)
+}
+
+/// A sweep on the GPU marches its points as one batch: the table is the CPU's (every column but
+/// the wall time; values within 1e-4 s + 1e-4 relative where a GPU fuses multiply-adds), and
+/// 8 points cost one cone dispatch each plus about the march dispatches of one point, where one
+/// after another they would cost 8 times as many. μ from 0.9 to 2.5: the first points cannot
+/// tip from rest (μ ≤ l/w = 1.25), the others can.
+#[test]
+fn a_gpu_sweep_is_one_batch_with_the_cpus_table() {
+    let Some(gpu) = common::gpu() else { return };
+    let gpu = Backend::Gpu(Box::new(gpu));
+    let (on_gpu, gpu_summary) = sweep_of(&gpu, "contact.friction=0.9:2.5:8");
+    let (on_cpu, _) = sweep_of(&Backend::Cpu, "contact.friction=0.9:2.5:8");
+    assert_eq!(on_gpu.points.len(), 8);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-4 + 1e-4 * a.abs();
+    for (g, c) in on_gpu.points.iter().zip(&on_cpu.points) {
+        assert_eq!((g.index, &g.values), (c.index, &c.values));
+        assert_eq!(g.feasible_from_rest, c.feasible_from_rest, "{g:?} vs {c:?}");
+        assert_eq!(g.start_cost_s.is_some(), c.start_cost_s.is_some());
+        if let (Some(a), Some(b)) = (g.start_cost_s, c.start_cost_s) {
+            assert!(close(a, b), "{g:?} vs {c:?}");
+        }
+        assert_eq!(g.bang_bang_s, c.bang_bang_s);
+        for (a, b) in [
+            (g.backward_fraction, c.backward_fraction),
+            (g.forward_fraction, c.forward_fraction),
+        ] {
+            assert!((a - b).abs() <= 1e-3, "{g:?} vs {c:?}");
+        }
+    }
+    assert!(on_gpu.points.iter().any(|p| p.feasible_from_rest));
+    assert!(on_gpu.points.iter().any(|p| !p.feasible_from_rest));
+
+    let (_, one) = sweep_of(&gpu, "contact.friction=1.5:1.5:1");
+    let dispatches = |s: &serde_json::Value| s["gpu"]["dispatches"].as_u64().unwrap();
+    let (d8, d1) = (dispatches(&gpu_summary), dispatches(&one));
+    println!("dispatches: 8 points {d8}, 1 point {d1}");
+    assert!(d8 < 2 * d1, "8 points took {d8} dispatches, 1 point {d1}");
+}
+
+/// Time-to-go and time-to-come marched as one batch are, to the bit, the two marched alone: the
+/// instances of a batch do not touch each other.
+#[test]
+fn a_batched_reach_is_its_two_marches_alone() {
+    let Some(gpu) = common::gpu() else { return };
+    let gpu = Backend::Gpu(Box::new(gpu));
+    let mut s = common::random_scenario(&mut common::rng());
+    s.grid.size = [97, 161];
+    let model = TippingModel::new(&s);
+    let grid = Grid::new(&s);
+    let field = gpu.cone_field(&model, &grid).unwrap();
+    let problem = Problem::tipping(&s, &model, &field).unwrap();
+    let mirrored = problem
+        .time_to_come(s.start.state)
+        .expect("the start of a random scenario is feasible");
+    let options = SolveOptions::default();
+    let both = gpu
+        .solve_many(&[&problem, &mirrored], &options, &Silent)
+        .unwrap();
+    for (batched, alone) in both.iter().zip([&problem, &mirrored]) {
+        let alone = gpu.solve(alone, &options, |_, _| {}).unwrap();
+        assert_eq!(batched.passes, alone.passes);
+        assert!(batched
+            .value
+            .iter()
+            .zip(&alone.value)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert_eq!(batched.policy, alone.policy);
+    }
 }

@@ -218,13 +218,13 @@ fn build_pipeline(device: &wgpu::Device, stage: &Stage) -> Result<StagePipeline>
             visibility: wgpu::ShaderStages::COMPUTE,
             ty: wgpu::BindingType::Buffer {
                 ty: match b.access {
-                    Access::Uniform | Access::UniformPerDispatch => {
-                        wgpu::BufferBindingType::Uniform
+                    Access::Uniform => wgpu::BufferBindingType::Uniform,
+                    Access::ReadOnly | Access::ReadOnlyPerDispatch => {
+                        wgpu::BufferBindingType::Storage { read_only: true }
                     }
-                    Access::ReadOnly => wgpu::BufferBindingType::Storage { read_only: true },
                     Access::ReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
                 },
-                has_dynamic_offset: b.access == Access::UniformPerDispatch,
+                has_dynamic_offset: b.access == Access::ReadOnlyPerDispatch,
                 min_binding_size: None,
             },
             count: None,

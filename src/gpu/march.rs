@@ -1,14 +1,23 @@
-//! Dispatch of stage `march_column` (shaders/march.wgsl): one dispatch per column and half, a
-//! whole pass encoded in one command buffer, the column and half picked by a dynamic offset into
-//! a table of steps.
+//! Dispatch of stage `march_column` (shaders/march.wgsl): one dispatch per column and half,
+//! a whole pass encoded in one command buffer, the column and half picked by a dynamic offset
+//! into a table of steps. Batched: the problems of one grid march together, every dispatch
+//! backing up the same half-column of each of them (`z` = instance), so a batch costs the
+//! dispatches of its slowest problem; an instance leaves the batch once it has converged (or
+//! used its passes), and its passes and residual are its own, as if it had run alone.
 
 use super::buffers::{self, check_fits};
 use super::context::{GpuContext, WG_SIZE};
 use crate::cpu::common::{first_positive, goal_values};
 use crate::cpu::march::{half_step, Rim, HALF_NEGATIVE, HALF_POSITIVE, NO_CONTROL};
 use crate::dp::{Method, Problem, Solution, SolveOptions};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::stages::MARCH_COLUMN;
+
+/// The most device memory one batch's fields take (the batch is split beyond it).
+const MAX_BATCH_BYTES: u64 = 1 << 30;
+
+/// Device bytes per node of one instance: lower, upper, value, policy.
+const BYTES_PER_NODE: u64 = 16;
 
 /// Runs the march to convergence on the GPU, calling `on_pass(passes, residual)` after each pass.
 pub fn march(
@@ -17,32 +26,76 @@ pub fn march(
     options: &SolveOptions,
     on_pass: impl FnMut(u32, f32) -> bool,
 ) -> Result<Solution> {
-    check_fits(
-        gpu,
-        &problem.grid,
-        problem.grid.len() as u64 * 4,
-        "the march",
-    )?;
-    super::work::banded(1);
-    gpu.scoped("the march", || march_scoped(gpu, problem, options, on_pass))
+    let mut solutions = march_many(gpu, &[problem], options, on_pass)?;
+    Ok(solutions.remove(0))
 }
 
-fn march_scoped(
+/// Marches every problem to convergence, in batches of problems on the same grid that fit one
+/// storage binding and [`MAX_BATCH_BYTES`]; `on_pass(pass, residual)` after each pass of a batch
+/// (the largest residual of the instances still marching), returning whether to go on.
+pub fn march_many(
     gpu: &GpuContext,
-    problem: &Problem,
+    problems: &[&Problem],
     options: &SolveOptions,
     mut on_pass: impl FnMut(u32, f32) -> bool,
-) -> Result<Solution> {
-    let g = &problem.grid_params;
-    let (nt, nd) = (g.nt, g.nd);
-    let n = problem.grid.len();
-    let stage = gpu.pipeline(&MARCH_COLUMN);
+) -> Result<Vec<Solution>> {
+    let mut solutions: Vec<Option<Solution>> = vec![None; problems.len()];
+    let mut todo: Vec<usize> = (0..problems.len()).collect();
+    while let Some(&first) = todo.first() {
+        let grid = &problems[first].grid_params;
+        let (same, rest): (Vec<usize>, Vec<usize>) = todo.iter().partition(|&&k| {
+            bytemuck::bytes_of(&problems[k].grid_params) == bytemuck::bytes_of(grid)
+        });
+        todo = rest;
+        let nodes = problems[first].grid.len() as u64;
+        check_fits(gpu, &problems[first].grid, nodes * 4, "the march")?;
+        let per_batch = (gpu.max_binding_bytes() / (nodes * 4))
+            .min(MAX_BATCH_BYTES / (nodes * BYTES_PER_NODE))
+            .min(gpu.limits.max_compute_workgroups_per_dimension as u64)
+            .max(1) as usize;
+        for batch in same.chunks(per_batch) {
+            let members: Vec<&Problem> = batch.iter().map(|&k| problems[k]).collect();
+            let out = gpu.scoped("the march", || {
+                march_batch(gpu, &members, options, &mut on_pass)
+            })?;
+            for (&k, solution) in batch.iter().zip(out) {
+                solutions[k] = Some(solution);
+            }
+        }
+    }
+    solutions
+        .into_iter()
+        .map(|s| s.ok_or_else(|| Error::Gpu("a march of the batch was lost".into())))
+        .collect()
+}
 
-    let value = goal_values(g, &problem.dp);
+/// One batch: problems on one grid, their fields concatenated instance by instance.
+fn march_batch(
+    gpu: &GpuContext,
+    problems: &[&Problem],
+    options: &SolveOptions,
+    on_pass: &mut impl FnMut(u32, f32) -> bool,
+) -> Result<Vec<Solution>> {
+    let g = &problems[0].grid_params;
+    let (nt, nd) = (g.nt, g.nd);
+    let n = problems[0].grid.len();
+    let count = problems.len();
+    let stage = gpu.pipeline(&MARCH_COLUMN);
+    super::work::banded(1);
+
+    let concat = |field: &dyn Fn(&Problem) -> Vec<f32>| -> Vec<f32> {
+        problems.iter().flat_map(|p| field(p)).collect()
+    };
+    let value = concat(&|p| goal_values(g, &p.dp));
+    let lower = concat(&|p| p.lower.clone());
+    let upper = concat(&|p| p.upper.clone());
+    let radial: Vec<[f32; 2]> = problems.iter().flat_map(|p| p.radial.clone()).collect();
+    let cones: Vec<_> = problems.iter().map(|p| p.cone).collect();
+    let dps: Vec<_> = problems.iter().map(|p| p.dp).collect();
     let first_positive = first_positive(g);
 
     // The steps of one pass, in order: the positive half right to left, the negative left to right.
-    let stride = gpu.limits.min_uniform_buffer_offset_alignment.max(16) as usize;
+    let stride = gpu.limits.min_storage_buffer_offset_alignment.max(16) as usize;
     let steps: Vec<_> = (0..nt)
         .rev()
         .map(|c| half_step(c, HALF_POSITIVE, first_positive, nd))
@@ -52,17 +105,28 @@ fn march_scoped(
     for (k, s) in steps.iter().enumerate() {
         table[k * stride..k * stride + 16].copy_from_slice(bytemuck::bytes_of(s));
     }
-    let step_buf = buffers::init(gpu, "steps", &table, wgpu::BufferUsages::UNIFORM);
-    let cone = buffers::uniform(gpu, "cone", &problem.cone);
+    let step_buf = buffers::init(gpu, "steps", &table, wgpu::BufferUsages::STORAGE);
     let grid = buffers::uniform(gpu, "grid", g);
-    let dp = buffers::uniform(gpu, "dp", &problem.dp);
-    let radial = buffers::storage(gpu, "radial", &problem.radial);
-    let lower = buffers::storage(gpu, "lower", &problem.lower);
-    let upper = buffers::storage(gpu, "upper", &problem.upper);
+    let cones_buf = buffers::storage(gpu, "cones", &cones);
+    let dps_buf = buffers::storage(gpu, "dps", &dps);
+    let all: Vec<u32> = (0..count as u32).collect();
+    let instances = buffers::storage(gpu, "instances", &all);
+    let radial_buf = buffers::storage(gpu, "radial", &radial);
+    let lower_buf = buffers::storage(gpu, "lower", &lower);
+    let upper_buf = buffers::storage(gpu, "upper", &upper);
+    drop((lower, upper));
     let value_buf = buffers::storage(gpu, "value", &value);
-    let policy_buf = buffers::storage(gpu, "policy", &vec![NO_CONTROL; n]);
-    let rim_buf = buffers::storage(gpu, "rim", &vec![Rim::UNREACHED; nt as usize]);
-    let residual = buffers::storage(gpu, "residual", &[0u32]);
+    drop(value);
+    let policy_buf = buffers::storage(gpu, "policy", &vec![NO_CONTROL; n * count]);
+    let rim_buf = buffers::storage(gpu, "rim", &vec![Rim::UNREACHED; nt as usize * count]);
+    let residual = buffers::storage(gpu, "residual", &vec![0u32; count]);
+    let residual_bytes = 4 * count as u64;
+    let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("residual readback"),
+        size: residual_bytes,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
     let step = wgpu::BindingResource::Buffer(wgpu::BufferBinding {
         buffer: &step_buf,
         offset: 0,
@@ -72,13 +136,14 @@ fn march_scoped(
         gpu,
         stage,
         &[
-            ("cone", cone.as_entire_binding()),
             ("grid", grid.as_entire_binding()),
-            ("dp", dp.as_entire_binding()),
             ("step", step),
-            ("radial", radial.as_entire_binding()),
-            ("lower", lower.as_entire_binding()),
-            ("upper", upper.as_entire_binding()),
+            ("cones", cones_buf.as_entire_binding()),
+            ("dps", dps_buf.as_entire_binding()),
+            ("instances", instances.as_entire_binding()),
+            ("radial", radial_buf.as_entire_binding()),
+            ("lower", lower_buf.as_entire_binding()),
+            ("upper", upper_buf.as_entire_binding()),
             ("value", value_buf.as_entire_binding()),
             ("policy", policy_buf.as_entire_binding()),
             ("rim", rim_buf.as_entire_binding()),
@@ -86,37 +151,67 @@ fn march_scoped(
         ],
     )?;
 
-    let (mut passes, mut res) = (0, f32::INFINITY);
-    while passes < options.max_passes && res > options.tolerance {
+    let mut passes = vec![0u32; count];
+    let mut residuals = vec![f32::INFINITY; count];
+    let mut active = all;
+    let mut pass = 0u32;
+    while !active.is_empty() {
+        if pass > 0 {
+            gpu.queue
+                .write_buffer(&instances, 0, bytemuck::cast_slice(&active));
+            super::work::uploaded(4 * active.len() as u64);
+        }
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encoder.clear_buffer(&residual, 0, None);
         {
-            let mut pass = encoder.begin_compute_pass(&Default::default());
-            pass.set_pipeline(&stage.pipeline);
+            let mut compute = encoder.begin_compute_pass(&Default::default());
+            compute.set_pipeline(&stage.pipeline);
             for (k, s) in steps.iter().enumerate() {
                 if s.rows == 0 {
                     continue;
                 }
-                pass.set_bind_group(0, &bind_group, &[(k * stride) as u32]);
-                pass.dispatch_workgroups(s.rows.div_ceil(WG_SIZE), 1, 1);
+                compute.set_bind_group(0, &bind_group, &[(k * stride) as u32]);
+                compute.dispatch_workgroups(s.rows.div_ceil(WG_SIZE), 1, active.len() as u32);
                 super::work::dispatched(1);
             }
         }
+        encoder.copy_buffer_to_buffer(&residual, 0, &staging, 0, residual_bytes);
         gpu.queue.submit([encoder.finish()]);
-        res = buffers::residual(gpu, &residual)?;
-        passes += 1;
-        super::work::passed(1);
-        if !on_pass(passes, res) {
+        let mut bits = vec![0u32; count];
+        super::cone::read_back(gpu, &staging, residual_bytes, residual_bytes, |_, data| {
+            bits.copy_from_slice(bytemuck::cast_slice(data));
+        })?;
+        super::work::read_back(residual_bytes);
+        super::work::passed(active.len() as u64);
+        pass += 1;
+        for &k in &active {
+            passes[k as usize] += 1;
+            residuals[k as usize] = f32::from_bits(bits[k as usize]);
+        }
+        let worst = active
+            .iter()
+            .map(|&k| residuals[k as usize])
+            .fold(0.0f32, f32::max);
+        active.retain(|&k| {
+            passes[k as usize] < options.max_passes && residuals[k as usize] > options.tolerance
+        });
+        if !on_pass(pass, worst) {
             break;
         }
     }
-    Ok(Solution {
-        method: Method::March,
-        value: buffers::read(gpu, &value_buf)?,
-        policy: buffers::read(gpu, &policy_buf)?,
-        rims: buffers::read(gpu, &rim_buf)?,
-        passes,
-        residual: res,
-        converged: res <= options.tolerance,
-    })
+    let value: Vec<f32> = buffers::read(gpu, &value_buf)?;
+    let policy: Vec<u32> = buffers::read(gpu, &policy_buf)?;
+    let rims: Vec<Rim> = buffers::read(gpu, &rim_buf)?;
+    let columns = nt as usize;
+    Ok((0..count)
+        .map(|k| Solution {
+            method: Method::March,
+            value: value[k * n..(k + 1) * n].to_vec(),
+            policy: policy[k * n..(k + 1) * n].to_vec(),
+            rims: rims[k * columns..(k + 1) * columns].to_vec(),
+            passes: passes[k],
+            residual: residuals[k],
+            converged: residuals[k] <= options.tolerance,
+        })
+        .collect())
 }

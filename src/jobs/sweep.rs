@@ -9,7 +9,7 @@ use crate::grid::Grid;
 use crate::output::Staged;
 use crate::progress::Progress;
 use crate::scenario::Scenario;
-use crate::sweep::{check_varies, point, run_point, Shard, SweepPoint, Vary};
+use crate::sweep::{check_varies, point, run_point, PointProblems, Shard, SweepPoint, Vary};
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -54,6 +54,19 @@ impl Progress for PointsOnly<'_> {
         self.0.cancelled()
     }
 }
+
+/// A point's line in the progress display.
+fn point_detail(p: &SweepPoint) -> String {
+    p.start_cost_s
+        .map_or("unreachable".into(), |t| format!("V = {:.2} ms", t * 1e3))
+}
+
+/// The most host memory one GPU batch of sweep points holds (the batch is split beyond it).
+const GPU_BATCH_HOST_BYTES: u64 = 1 << 30;
+
+/// Host bytes per node of one sweep point in a GPU batch: its two problems' bounds and their
+/// two solutions' values and policies.
+const GPU_BATCH_BYTES_PER_NODE: u64 = 32;
 
 /// Runs the sweep's points (or its shard's), every point's scenario checked before any is solved.
 pub fn sweep(
@@ -118,14 +131,50 @@ pub fn sweep(
             &quiet,
         )?;
         let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        let detail = p
-            .start_cost_s
-            .map_or("unreachable".into(), |t| format!("V = {:.2} ms", t * 1e3));
-        progress.update("point", n, mine.len() as u64, &detail);
+        progress.update("point", n, mine.len() as u64, &point_detail(&p));
         Ok(p)
     };
     // On the CPU the points run side by side, one march thread each: the march scales to two
-    // threads only ~1.5x, whole points scale fully. On a GPU they run one after another.
+    // threads only ~1.5x, whole points scale fully. On a GPU the marches of a batch of points
+    // (time-to-go and time-to-come of each) run together, every dispatch serving all of them;
+    // each point's wall_s is then the batch's time shared equally.
+    let batched = |b: &Backend| -> Result<Vec<SweepPoint>> {
+        let per_batch =
+            (GPU_BATCH_HOST_BYTES / (grid.len() as u64 * GPU_BATCH_BYTES_PER_NODE)).max(1) as usize;
+        let mut points = Vec::with_capacity(mine.len());
+        for batch in mine.chunks(per_batch) {
+            if progress.cancelled() {
+                return Err(Error::Cancelled);
+            }
+            let t = Instant::now();
+            let prepared = batch
+                .iter()
+                .map(|&i| {
+                    let values = point(&options.vary, i);
+                    PointProblems::new(b, scenario, &options.vary, i, &values, &options.solve)
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let problems: Vec<&crate::dp::Problem> = prepared
+                .iter()
+                .flat_map(|p| std::iter::once(&p.problem).chain(p.come.as_ref()))
+                .collect();
+            let solutions = b.solve_many(&problems, &options.solve, &quiet)?;
+            let wall = secs(t) / batch.len() as f64;
+            let mut solved = solutions.iter();
+            for p in &prepared {
+                let go = solved.next().expect("a time-to-go solution");
+                let come = p
+                    .come
+                    .as_ref()
+                    .map(|_| solved.next().expect("a time-to-come solution"));
+                let row = p.finish(go, come, wall);
+                let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                progress.update("point", n, mine.len() as u64, &point_detail(&row));
+                points.push(row);
+            }
+        }
+        Ok(points)
+    };
     let run_all = |b: &Backend| -> Result<Vec<SweepPoint>> {
         match b {
             Backend::Cpu => {
@@ -136,6 +185,7 @@ pub fn sweep(
                 };
                 mine.par_iter().map(|&i| run(i, b, &one)).collect()
             }
+            Backend::Gpu(_) if options.solve.method == crate::dp::Method::March => batched(b),
             Backend::Gpu(_) => mine.iter().map(|&i| run(i, b, &options.solve)).collect(),
         }
     };
