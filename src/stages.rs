@@ -10,8 +10,9 @@ pub enum Access {
     /// A uniform buffer (small parameters).
     Uniform,
     /// A read-only storage buffer bound at a different offset for each dispatch (a per-dispatch
-    /// step). Not a uniform: llvmpipe specialises a shader on the uniform values its branches
-    /// read and compiles a variant for each, a new one per column.
+    /// step). Not a uniform: bound as one, the batched march never finished a pass at NT = 1024
+    /// on llvmpipe (Mesa inlines uniform values into shader variants; the likely cause, not
+    /// proven).
     ReadOnlyPerDispatch,
     /// A read-only storage buffer.
     ReadOnly,
