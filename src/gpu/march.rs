@@ -31,7 +31,7 @@ pub fn march(
 }
 
 /// Marches every problem to convergence, in batches of problems on the same grid that fit one
-/// storage binding and [`MAX_BATCH_BYTES`]; `on_pass(pass, residual)` after each pass of a batch
+/// storage binding and 1 GiB of device fields; `on_pass(pass, residual)` after each pass of a batch
 /// (the largest residual of the instances still marching), returning whether to go on.
 pub fn march_many(
     gpu: &GpuContext,
