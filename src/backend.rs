@@ -159,6 +159,23 @@ impl Backend {
     }
 }
 
+/// Reports a solver pass (`pass N{what}, residual R s`) to `progress`; whether to go on.
+fn report_pass(
+    progress: &dyn crate::progress::Progress,
+    options: &crate::dp::SolveOptions,
+    passes: u32,
+    residual: f32,
+    what: &str,
+) -> bool {
+    progress.update(
+        "pass",
+        passes as u64,
+        options.max_passes as u64,
+        &format!("pass {passes}{what}, residual {residual:.3e} s"),
+    );
+    !progress.cancelled()
+}
+
 impl Backend {
     /// Solves the cost-to-go of `problem`, calling `on_pass(passes, residual_s)` after each pass.
     /// Value iteration's step is `options.dt`, else `problem.dp.dt` where positive, else
@@ -188,13 +205,7 @@ impl Backend {
         }
         let mut cancelled = false;
         let solution = self.solve_until(problem, options, &mut |passes, residual| {
-            progress.update(
-                "pass",
-                passes as u64,
-                options.max_passes as u64,
-                &format!("pass {passes}, residual {residual:.3e} s"),
-            );
-            cancelled = progress.cancelled();
+            cancelled = !report_pass(progress, options, passes, residual, "");
             !cancelled
         })?;
         if cancelled {
@@ -213,18 +224,19 @@ impl Backend {
         options: &crate::dp::SolveOptions,
         progress: &dyn crate::progress::Progress,
     ) -> Result<Vec<crate::dp::Solution>> {
-        let Backend::Gpu(gpu) = self else {
-            return problems
-                .iter()
-                .map(|p| self.solve_with(p, options, progress))
-                .collect();
+        let gpu = match self {
+            Backend::Gpu(gpu)
+                if options.method == crate::dp::Method::March && problems.len() > 1 =>
+            {
+                gpu
+            }
+            _ => {
+                return problems
+                    .iter()
+                    .map(|p| self.solve_with(p, options, progress))
+                    .collect()
+            }
         };
-        if options.method != crate::dp::Method::March || problems.len() < 2 {
-            return problems
-                .iter()
-                .map(|p| self.solve_with(p, options, progress))
-                .collect();
-        }
         for p in problems {
             options.validate(&p.grid, None)?;
             check_host_memory(&p.grid, crate::dp::SOLVE_BYTES_PER_NODE, "the solve")?;
@@ -233,17 +245,9 @@ impl Backend {
             return Err(Error::Cancelled);
         }
         let mut cancelled = false;
+        let what = format!(" of {} marches", problems.len());
         let solutions = gpu::march::march_many(gpu, problems, options, |passes, residual| {
-            progress.update(
-                "pass",
-                passes as u64,
-                options.max_passes as u64,
-                &format!(
-                    "pass {passes} of {} marches, residual {residual:.3e} s",
-                    problems.len()
-                ),
-            );
-            cancelled = progress.cancelled();
+            cancelled = !report_pass(progress, options, passes, residual, &what);
             !cancelled
         })?;
         if cancelled {
