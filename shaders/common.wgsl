@@ -35,9 +35,10 @@ struct ConeBounds {
     feasible: u32,      // 1 where rolling contact can be kept
 }
 
-struct Polygon {
-    v: array<vec2<f32>, 8>,
-    n: u32,
+// Keep in sync with src/cpu/common.rs: ClipRange.
+struct ClipRange {
+    lower: f32,
+    upper: f32,
 }
 
 fn grid_coord(min: f32, step: f32, index: u32) -> f32 {
@@ -75,23 +76,33 @@ fn contact_map(normal: vec2<f32>, v: vec2<f32>) -> vec2<f32> {
     return v - (0.75 * dot(normal, v)) * normal;
 }
 
-// Sutherland–Hodgman: the part of poly where h · s >= 0.
-fn clip_half_plane(poly_in: Polygon, h: vec2<f32>) -> Polygon {
-    var poly = poly_in;
-    var out: Polygon;
-    out.n = 0u;
-    for (var k = 0u; k < poly.n; k++) {
-        let a = poly.v[k];
-        let b = poly.v[(k + 1u) % poly.n];
-        let da = dot(h, a);
-        let db = dot(h, b);
-        if (da >= 0.0) {
-            out.v[out.n] = a;
-            out.n += 1u;
+// range widened to θ̈ = −k ν·s at point s.
+fn include_vertex(range: ClipRange, accel_gain: f32, normal: vec2<f32>, s: vec2<f32>) -> ClipRange {
+    let theta_ddot = -accel_gain * dot(normal, s);
+    return ClipRange(min(range.lower, theta_ddot), max(range.upper, theta_ddot));
+}
+
+// range widened by the feasible vertices on the box edge from corner a to corner b (a itself,
+// and where either half-plane's line h · s = 0 crosses the edge, if inside the other).
+fn clip_edge(range: ClipRange, accel_gain: f32, normal: vec2<f32>, h1: vec2<f32>, h2: vec2<f32>, a: vec2<f32>, b: vec2<f32>) -> ClipRange {
+    var out = range;
+    let d1a = dot(h1, a);
+    let d1b = dot(h1, b);
+    let d2a = dot(h2, a);
+    let d2b = dot(h2, b);
+    if (d1a >= 0.0 && d2a >= 0.0) {
+        out = include_vertex(out, accel_gain, normal, a);
+    }
+    if ((d1a >= 0.0) != (d1b >= 0.0)) {
+        let s = a + (b - a) * (d1a / (d1a - d1b));
+        if (dot(h2, s) >= 0.0) {
+            out = include_vertex(out, accel_gain, normal, s);
         }
-        if ((da >= 0.0) != (db >= 0.0)) {
-            out.v[out.n] = a + (b - a) * (da / (da - db));
-            out.n += 1u;
+    }
+    if ((d2a >= 0.0) != (d2b >= 0.0)) {
+        let s = a + (b - a) * (d2a / (d2a - d2b));
+        if (dot(h1, s) >= 0.0) {
+            out = include_vertex(out, accel_gain, normal, s);
         }
     }
     return out;
@@ -108,6 +119,8 @@ fn nan_f32() -> f32 {
 
 // [L, U] at a state: the shifted palm box clipped by the pulled-back friction cone.
 // radial is (cos(θ+β), sin(θ+β)) of the node's column (computed once per column in f64).
+// The extremes of θ̈ over the box cut by two half-planes through the origin, at its vertices,
+// visited edge by edge with no polygon built (see the twin, src/cpu/common.rs: cone_clip).
 fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds {
     if (cone.model == MODEL_DOUBLE_INTEGRATOR) {
         return ConeBounds(-cone.accel_x, cone.accel_x, 1u);
@@ -115,23 +128,25 @@ fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds 
     let normal = vec2<f32>(-radial.y, radial.x);
     let centre = vec2<f32>(0.0, cone.gravity) - (theta_dot * theta_dot * cone.half_diag) * radial;
     let accel = vec2<f32>(cone.accel_x, cone.accel_y);
-    var poly: Polygon;
-    poly.n = 4u;
-    poly.v[0] = centre + vec2<f32>(-accel.x, -accel.y);
-    poly.v[1] = centre + vec2<f32>(accel.x, -accel.y);
-    poly.v[2] = centre + vec2<f32>(accel.x, accel.y);
-    poly.v[3] = centre + vec2<f32>(-accel.x, accel.y);
-    poly = clip_half_plane(poly, contact_map(normal, vec2<f32>(-1.0, cone.friction)));
-    poly = clip_half_plane(poly, contact_map(normal, vec2<f32>(1.0, cone.friction)));
-    if (poly.n == 0u) {
-        return ConeBounds(nan_f32(), nan_f32(), 0u);
+    let h1 = contact_map(normal, vec2<f32>(-1.0, cone.friction));
+    let h2 = contact_map(normal, vec2<f32>(1.0, cone.friction));
+    let c0 = centre + vec2<f32>(-accel.x, -accel.y);
+    let c1 = centre + vec2<f32>(accel.x, -accel.y);
+    let c2 = centre + vec2<f32>(accel.x, accel.y);
+    let c3 = centre + vec2<f32>(-accel.x, accel.y);
+    let k = cone.accel_gain;
+    var range = ClipRange(inf_f32(), -inf_f32());
+    range = clip_edge(range, k, normal, h1, h2, c0, c1);
+    range = clip_edge(range, k, normal, h1, h2, c1, c2);
+    range = clip_edge(range, k, normal, h1, h2, c2, c3);
+    range = clip_edge(range, k, normal, h1, h2, c3, c0);
+    if (c0.x <= 0.0 && c2.x >= 0.0 && c0.y <= 0.0 && c2.y >= 0.0) {
+        range = include_vertex(range, k, normal, vec2<f32>(0.0, 0.0));
     }
-    var lower = -cone.accel_gain * dot(normal, poly.v[0]);
-    var upper = lower;
-    for (var k = 1u; k < poly.n; k++) {
-        let theta_ddot = -cone.accel_gain * dot(normal, poly.v[k]);
-        lower = min(lower, theta_ddot);
-        upper = max(upper, theta_ddot);
+    let lower = range.lower;
+    let upper = range.upper;
+    if (!(lower <= upper)) {
+        return ConeBounds(nan_f32(), nan_f32(), 0u);
     }
     if (cone.mirror == 1u) {
         return ConeBounds(-upper, -lower, 1u);

@@ -1,13 +1,16 @@
 // Stage `march_column`: the fast solver's Bellman backup of one half-column (θ as the stage
-// variable; see src/cpu/march.rs for the method). One dispatch per column and half.
-// One invocation: one node of the half-column (row step.row_start + global x): the best of the K
-// controls, each a stage to the next column (or a reversal back to the mirror node), valued by
-// interpolation between the landing column's nodes and rim points.
-// One workgroup: WG_SIZE consecutive nodes; its invocation 0 first computes the column's rim (its
-// exact reachable edge, crease and value at θ̇ = 0) into workgroup memory for all of them, and
-// workgroup 0 also stores it. (Computed by all invocations together, the rim is bit-identical but
-// 2.5× slower on llvmpipe, whose barriers cost more than the serial rim; no hardware GPU has
-// measured it yet.) The residual is reduced in workgroup memory, one atomic per workgroup.
+// variable; see src/cpu/march.rs for the method), for `step.columns` consecutive columns.
+// One invocation: one node of the half-column at a time (row step.row_start + r), the best of
+// the K controls, each a stage to the next column (or a reversal back to the mirror node), valued
+// by interpolation between the landing column's nodes and rim points.
+// One workgroup: WG_SIZE consecutive nodes, or (a run of several columns, one workgroup per
+// instance) all the half's rows WG_SIZE at a time, with a barrier after every column: the next
+// column's stages land on this one's nodes, so columns go one after another, and the rows of a
+// column in parallel. Invocation 0 first computes the column's rim (its exact reachable edge,
+// crease and value at θ̇ = 0) into workgroup memory for all of them, and workgroup 0 also
+// stores it. (Computed by all invocations together, the rim is bit-identical but 2.5× slower on
+// llvmpipe, whose barriers cost more than the serial rim; no hardware GPU has measured it yet.)
+// The residual is reduced in workgroup memory, one atomic per workgroup.
 // Values are column-major: node (i, j) is value[i * nd + j].
 // Batched: a dispatch backs up the same half-column of every instance in `instances` (one per
 // workgroup_id.z: the points of a sweep, time-to-go and time-to-come), each with its own cone,
@@ -16,10 +19,14 @@
 
 // Keep in sync with src/cpu/march.rs: MarchStep.
 struct MarchStep {
-    column: u32,
+    column: u32,    // the first column
     half: u32,      // HALF_POSITIVE (θ̇ >= 0, marched right to left) or HALF_NEGATIVE
     row_start: u32, // the half's first row
     rows: u32,      // the half's number of rows
+    columns: u32,   // how many columns, `column` first, in the half's direction
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 // Keep in sync with src/cpu/march.rs: Rim. θ̇ in rad/s, values in s; +inf unreachable, NaN absent.
@@ -60,6 +67,9 @@ const HALF_POSITIVE: u32 = 0u;
 const HALF_NEGATIVE: u32 = 1u;
 // Keep in sync with src/cpu/march.rs: RIM_LEVELS.
 const RIM_LEVELS: u32 = 24u;
+// Added to the residual when the loops ended before the last column (a driver's limit on loop
+// iterations per invocation). Keep in sync with src/gpu/march.rs: CUT_SHORT.
+const CUT_SHORT: u32 = 0xffffffffu;
 
 var<workgroup> rim_local: Rim;
 var<workgroup> residual_local: atomic<u32>;
@@ -454,61 +464,92 @@ fn column_rim(i: u32, half: u32) -> Rim {
     return r;
 }
 
+// Backs up node j of column i (in the half `step.half`), returns how much its value changed
+// (value_change's bits, 0 when unchanged).
+fn march_node(i: u32, j: u32, rim_i: Rim) -> u32 {
+    let theta = theta_of(i);
+    let v0 = theta_dot_of(j);
+    let k = field_index(i, j);
+    let lo = lower[k];
+    var result = Best(inf_f32(), NO_CONTROL);
+    // Beyond the column's own exact edge every control overshoots the reachable set.
+    let beyond_edge = v0 > rim_i.edge_pos || v0 < rim_i.edge_neg;
+    if (in_goal(dp, theta, v0)) {
+        result = Best(0.0, NO_CONTROL);
+    } else if (!is_nan(lo) && !beyond_edge) {
+        result = backup(i, neighbour_rims(i, rim_i), v0, lo, upper[k]);
+    }
+    let old = value[k];
+    value[k] = result.cost;
+    policy[k] = result.k;
+    if (old != result.cost) {
+        return bitcast<u32>(value_change(old, result.cost));
+    }
+    return 0u;
+}
+
+// One dispatch: step.columns consecutive columns of one half, in the half's direction of march.
+// With one column, the half's rows are spread over the dispatch's workgroups, one row an
+// invocation; with several, the host dispatches one workgroup per instance, whose invocations
+// walk the rows WG_SIZE at a time and meet at a barrier after every column (the next column's
+// stages land on this one's nodes).
 @compute @workgroup_size(WG_SIZE)
 fn march_column(
     @builtin(global_invocation_id) gid: vec3<u32>,
     @builtin(local_invocation_index) lid: u32,
     @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) groups: vec3<u32>,
 ) {
     let instance = instances[wid.z];
     cone = cones[instance];
     dp = dps[instance];
     field_base = instance * grid.nt * grid.nd;
     rim_base = instance * grid.nt;
-    let i = step.column;
     if (lid == 0u) {
         atomicStore(&residual_local, 0u);
-        rim_local = column_rim(i, step.half);
     }
-    workgroupBarrier();
-    let rim_i = rim_local;
-    if (gid.x == 0u) {
+    let stride = WG_SIZE * groups.x;
+    var marched = 0u;
+    for (var c = 0u; c < step.columns; c++) {
+        var i = step.column + c;
         if (step.half == HALF_POSITIVE) {
-            rim[rim_base + i].edge_pos = rim_i.edge_pos;
-            rim[rim_base + i].edge_pos_value = rim_i.edge_pos_value;
-            rim[rim_base + i].crease = rim_i.crease;
-            rim[rim_base + i].crease_value = rim_i.crease_value;
-        } else {
-            rim[rim_base + i].edge_neg = rim_i.edge_neg;
-            rim[rim_base + i].edge_neg_value = rim_i.edge_neg_value;
+            i = step.column - c;
         }
-        rim[rim_base + i].zero_value = rim_i.zero_value;
-    }
-    if (gid.x < step.rows) {
-        let j = step.row_start + gid.x;
-        let theta = theta_of(i);
-        let v0 = theta_dot_of(j);
-        let k = field_index(i, j);
-        let lo = lower[k];
-        var result = Best(inf_f32(), NO_CONTROL);
-        // Beyond the column's own exact edge every control overshoots the reachable set.
-        let beyond_edge = v0 > rim_i.edge_pos || v0 < rim_i.edge_neg;
-        if (in_goal(dp, theta, v0)) {
-            result = Best(0.0, NO_CONTROL);
-        } else if (!is_nan(lo) && !beyond_edge) {
-            result = backup(i, neighbour_rims(i, rim_i), v0, lo, upper[k]);
+        if (lid == 0u) {
+            rim_local = column_rim(i, step.half);
         }
-        let old = value[k];
-        if (old != result.cost) {
-            atomicMax(&residual_local, bitcast<u32>(value_change(old, result.cost)));
+        workgroupBarrier();
+        let rim_i = rim_local;
+        if (gid.x == 0u) {
+            if (step.half == HALF_POSITIVE) {
+                rim[rim_base + i].edge_pos = rim_i.edge_pos;
+                rim[rim_base + i].edge_pos_value = rim_i.edge_pos_value;
+                rim[rim_base + i].crease = rim_i.crease;
+                rim[rim_base + i].crease_value = rim_i.crease_value;
+            } else {
+                rim[rim_base + i].edge_neg = rim_i.edge_neg;
+                rim[rim_base + i].edge_neg_value = rim_i.edge_neg_value;
+            }
+            rim[rim_base + i].zero_value = rim_i.zero_value;
         }
-        value[k] = result.cost;
-        policy[k] = result.k;
+        for (var r = gid.x; r < step.rows; r += stride) {
+            let change = march_node(i, step.row_start + r, rim_i);
+            if (change != 0u) {
+                atomicMax(&residual_local, change);
+            }
+        }
+        // This column's nodes and rim, written, before the next column reads them (and before
+        // invocation 0 overwrites rim_local).
+        storageBarrier();
+        workgroupBarrier();
+        marched += 1u;
     }
     // The workgroup's largest change, then one atomic on the pass's residual.
-    workgroupBarrier();
     if (lid == 0u) {
-        let change = atomicLoad(&residual_local);
+        var change = atomicLoad(&residual_local);
+        if (marched != step.columns) {
+            change = CUT_SHORT;
+        }
         if (change != 0u) {
             atomicMax(&residual[instance], change);
         }

@@ -4,7 +4,7 @@
 
 use phasedp::backend::Backend;
 use phasedp::dp::{Method, Problem, SolveOptions};
-use phasedp::gpu::context::WG_SIZE;
+use phasedp::gpu::context::{MarchShape, WG_SIZE};
 use phasedp::grid::Grid;
 use phasedp::jobs;
 use phasedp::model::TippingModel;
@@ -13,14 +13,23 @@ use phasedp::scenario::Scenario;
 
 mod common;
 
-/// Halves of at least 3 workgroups of rows: the rim each workgroup computes for itself, and the
-/// residual each reduces, must not depend on which workgroup a node is in. Where the values agree
-/// to the bit, so must the controls (the same f32 operations pick the same control); elsewhere
-/// (a GPU that fuses a multiply-add) within 1e-4 s + 1e-4 relative.
+/// Halves of at least 3 workgroups of rows, marched a column a dispatch (the rim each
+/// workgroup computes for itself, and the residual each reduces, must not depend on which
+/// workgroup a node is in) and several columns a dispatch (one workgroup walking the rows
+/// `WG_SIZE` at a time, a barrier between columns). Where the values agree to the bit, so must
+/// the controls (the same f32 operations pick the same control); elsewhere (a GPU that fuses a
+/// multiply-add) within 1e-4 s + 1e-4 relative.
 #[test]
 fn march_with_several_workgroups_per_half_matches_the_cpu_values_and_policies() {
-    let Some(gpu) = common::gpu() else { return };
-    let gpu = Backend::Gpu(Box::new(gpu));
+    for shape in [MarchShape::OneColumn, MarchShape::SeveralColumns] {
+        let Some(mut gpu) = common::gpu() else { return };
+        gpu.march_shape = shape;
+        println!("{shape:?}");
+        march_matches_the_cpu(&Backend::Gpu(Box::new(gpu)));
+    }
+}
+
+fn march_matches_the_cpu(gpu: &Backend) {
     let rows = 3 * WG_SIZE as usize + 1;
     let mut rng = common::rng();
     for k in 0..2 {
@@ -76,27 +85,43 @@ fn march_with_several_workgroups_per_half_matches_the_cpu_values_and_policies() 
     }
 }
 
-/// summary.json's `"gpu"` of a GPU solve: one cone dispatch (the field fits one band) and one
-/// dispatch per column and half per pass; read back: the cone's three fields, then value,
-/// policy, the rims (32 bytes a column) and the 4-byte residual of every pass. A CPU run has no
-/// `"gpu"`.
+/// summary.json's `"gpu"` of a GPU solve: one cone dispatch (the field fits one band) and, per
+/// pass, one dispatch per column and half, or one per run of columns and half; read back: the
+/// cone's three fields, then value, policy, the rims (32 bytes a column) and the 4-byte residual
+/// of every pass. A CPU run has no `"gpu"`.
 #[test]
 fn a_gpu_job_reports_its_dispatches_passes_and_bytes() {
-    let Some(gpu) = common::gpu() else { return };
-    let gpu = Backend::Gpu(Box::new(gpu));
     let mut s = Scenario::default();
     s.grid.size = [97, 81];
     let (nt, n) = (97u64, 97u64 * 81);
-    let summary = jobs::solve::solve(&s, &SolveOptions::default(), &gpu, &Silent)
+    let run = phasedp::gpu::march::columns_per_dispatch(s.dp.controls as u32, 41) as u64;
+    assert!(run > 1 && run < nt, "{run} columns a dispatch");
+    for (shape, per_pass) in [
+        (MarchShape::OneColumn, 2 * nt),
+        (MarchShape::SeveralColumns, 2 * nt.div_ceil(run)),
+    ] {
+        let Some(mut gpu) = common::gpu() else { return };
+        gpu.march_shape = shape;
+        let gpu = Backend::Gpu(Box::new(gpu));
+        let summary = jobs::solve::solve(&s, &SolveOptions::default(), &gpu, &Silent)
+            .unwrap()
+            .summary();
+        reports_its_work(&summary, nt, n, per_pass);
+    }
+    let on_cpu = jobs::solve::solve(&s, &SolveOptions::default(), &Backend::Cpu, &Silent)
         .unwrap()
         .summary();
+    assert!(on_cpu.get("gpu").is_none());
+}
+
+fn reports_its_work(summary: &serde_json::Value, nt: u64, n: u64, per_pass: u64) {
     let work = &summary["gpu"];
     let passes = summary["solve"]["passes"].as_u64().unwrap();
     assert_eq!(work["passes"].as_u64(), Some(passes), "{work}");
     assert_eq!(work["bands"].as_u64(), Some(1), "{work}");
     assert_eq!(
         work["dispatches"].as_u64(),
-        Some(1 + passes * 2 * nt),
+        Some(1 + passes * per_pass),
         "{work}"
     );
     assert_eq!(
@@ -109,11 +134,6 @@ fn a_gpu_job_reports_its_dispatches_passes_and_bytes() {
         work["bytes_uploaded"].as_u64().unwrap() >= 4 * 4 * n,
         "{work}"
     );
-
-    let on_cpu = jobs::solve::solve(&s, &SolveOptions::default(), &Backend::Cpu, &Silent)
-        .unwrap()
-        .summary();
-    assert!(on_cpu.get("gpu").is_none());
 }
 
 fn sweep_of(backend: &Backend, vary: &str) -> (jobs::sweep::SweepResult, serde_json::Value) {

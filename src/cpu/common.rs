@@ -70,13 +70,13 @@ pub struct ConeBounds {
     pub feasible: u32,
 }
 
-/// A convex polygon of at most 8 vertices (a box clipped twice has at most 6).
-#[derive(Clone, Copy, Debug)]
-pub struct Polygon {
-    /// Vertices `v[0..n]`, counter-clockwise.
-    pub v: [Vec2; 8],
-    /// Number of vertices.
-    pub n: u32,
+/// The range of θ̈ over the feasible vertices visited so far (`lower > upper`: none yet).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClipRange {
+    /// The least θ̈.
+    pub lower: f32,
+    /// The greatest θ̈.
+    pub upper: f32,
 }
 
 /// `min + index · step`: the coordinate of a node.
@@ -94,24 +94,45 @@ pub fn contact_map(normal: Vec2, v: Vec2) -> Vec2 {
     v - (0.75 * normal.dot(v)) * normal
 }
 
-/// Sutherland–Hodgman: the part of `poly` where `h · s >= 0`.
-pub fn clip_half_plane(poly: &Polygon, h: Vec2) -> Polygon {
-    let mut out = Polygon {
-        v: [Vec2::ZERO; 8],
-        n: 0,
-    };
-    for k in 0..poly.n {
-        let a = poly.v[k as usize];
-        let b = poly.v[((k + 1) % poly.n) as usize];
-        let da = h.dot(a);
-        let db = h.dot(b);
-        if da >= 0.0 {
-            out.v[out.n as usize] = a;
-            out.n += 1;
+/// `range` widened to θ̈ = −k ν·s at point `s`.
+fn include_vertex(range: ClipRange, accel_gain: f32, normal: Vec2, s: Vec2) -> ClipRange {
+    let theta_ddot = -accel_gain * normal.dot(s);
+    ClipRange {
+        lower: range.lower.min(theta_ddot),
+        upper: range.upper.max(theta_ddot),
+    }
+}
+
+/// `range` widened by the feasible vertices on the box edge from corner `a` to corner `b`
+/// (corner `a` itself, and where either half-plane's line `h · s = 0` crosses the edge): a
+/// point counts where it lies in both half-planes `h1 · s >= 0` and `h2 · s >= 0` (a point on
+/// one line is tested against the other only).
+#[allow(clippy::too_many_arguments)]
+pub fn clip_edge(
+    range: ClipRange,
+    accel_gain: f32,
+    normal: Vec2,
+    h1: Vec2,
+    h2: Vec2,
+    a: Vec2,
+    b: Vec2,
+) -> ClipRange {
+    let mut out = range;
+    let (d1a, d1b) = (h1.dot(a), h1.dot(b));
+    let (d2a, d2b) = (h2.dot(a), h2.dot(b));
+    if d1a >= 0.0 && d2a >= 0.0 {
+        out = include_vertex(out, accel_gain, normal, a);
+    }
+    if (d1a >= 0.0) != (d1b >= 0.0) {
+        let s = a + (b - a) * (d1a / (d1a - d1b));
+        if h2.dot(s) >= 0.0 {
+            out = include_vertex(out, accel_gain, normal, s);
         }
-        if (da >= 0.0) != (db >= 0.0) {
-            out.v[out.n as usize] = a + (b - a) * (da / (da - db));
-            out.n += 1;
+    }
+    if (d2a >= 0.0) != (d2b >= 0.0) {
+        let s = a + (b - a) * (d2a / (d2a - d2b));
+        if h1.dot(s) >= 0.0 {
+            out = include_vertex(out, accel_gain, normal, s);
         }
     }
     out
@@ -120,6 +141,12 @@ pub fn clip_half_plane(poly: &Polygon, h: Vec2) -> Polygon {
 /// `[L, U]` at a state: the shifted palm box clipped by the pulled-back friction cone.
 ///
 /// `radial` is `(cos(θ+β), sin(θ+β))` of the node's column (computed once per column in f64).
+/// The feasible set is the box cut by two half-planes through the origin; θ̈ is linear in the
+/// point, so its extremes lie at the set's vertices: the corners inside both half-planes, the
+/// crossings of each half-plane's line with the box's edges inside the other, and the origin
+/// (where the lines meet) when the box holds it. They are visited edge by edge
+/// ([`clip_edge`]), with no polygon built: no array indexed at run time, which a GPU (and
+/// llvmpipe most of all) keeps in memory.
 pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds {
     if cone.model == MODEL_DOUBLE_INTEGRATOR {
         return ConeBounds {
@@ -131,29 +158,32 @@ pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds 
     let normal = Vec2::new(-radial.y, radial.x);
     let centre = Vec2::new(0.0, cone.gravity) - (theta_dot * theta_dot * cone.half_diag) * radial;
     let accel = Vec2::new(cone.accel_x, cone.accel_y);
-    let mut poly = Polygon {
-        v: [Vec2::ZERO; 8],
-        n: 4,
+    let h1 = contact_map(normal, Vec2::new(-1.0, cone.friction));
+    let h2 = contact_map(normal, Vec2::new(1.0, cone.friction));
+    let c0 = centre + Vec2::new(-accel.x, -accel.y);
+    let c1 = centre + Vec2::new(accel.x, -accel.y);
+    let c2 = centre + Vec2::new(accel.x, accel.y);
+    let c3 = centre + Vec2::new(-accel.x, accel.y);
+    let k = cone.accel_gain;
+    let mut range = ClipRange {
+        lower: f32::INFINITY,
+        upper: f32::NEG_INFINITY,
     };
-    poly.v[0] = centre + Vec2::new(-accel.x, -accel.y);
-    poly.v[1] = centre + Vec2::new(accel.x, -accel.y);
-    poly.v[2] = centre + Vec2::new(accel.x, accel.y);
-    poly.v[3] = centre + Vec2::new(-accel.x, accel.y);
-    poly = clip_half_plane(&poly, contact_map(normal, Vec2::new(-1.0, cone.friction)));
-    poly = clip_half_plane(&poly, contact_map(normal, Vec2::new(1.0, cone.friction)));
-    if poly.n == 0 {
+    range = clip_edge(range, k, normal, h1, h2, c0, c1);
+    range = clip_edge(range, k, normal, h1, h2, c1, c2);
+    range = clip_edge(range, k, normal, h1, h2, c2, c3);
+    range = clip_edge(range, k, normal, h1, h2, c3, c0);
+    if c0.x <= 0.0 && c2.x >= 0.0 && c0.y <= 0.0 && c2.y >= 0.0 {
+        range = include_vertex(range, k, normal, Vec2::ZERO);
+    }
+    let (lower, upper) = (range.lower, range.upper);
+    // No vertex met (or a NaN bound), as the shader's `!(lower <= upper)`.
+    if lower > upper || lower.is_nan() || upper.is_nan() {
         return ConeBounds {
             lower: f32::NAN,
             upper: f32::NAN,
             feasible: 0,
         };
-    }
-    let mut lower = -cone.accel_gain * normal.dot(poly.v[0]);
-    let mut upper = lower;
-    for k in 1..poly.n {
-        let theta_ddot = -cone.accel_gain * normal.dot(poly.v[k as usize]);
-        lower = lower.min(theta_ddot);
-        upper = upper.max(theta_ddot);
     }
     if cone.mirror == 1 {
         return ConeBounds {

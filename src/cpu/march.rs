@@ -23,7 +23,8 @@ use super::common::{
 use bytemuck::{Pod, Zeroable};
 use glam::Vec2;
 
-/// Which half-column a pass updates.
+/// Which half-columns one call (one dispatch on the GPU) updates: `columns` consecutive columns
+/// from `column` on, in the half's direction of march (the CPU driver always asks for one).
 /// Keep in sync with shaders/march.wgsl: MarchStep.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -36,8 +37,13 @@ pub struct MarchStep {
     pub row_start: u32,
     /// The half's number of rows.
     pub rows: u32,
+    /// How many columns, `column` first (descending in [`HALF_POSITIVE`], ascending in
+    /// [`HALF_NEGATIVE`]).
+    pub columns: u32,
+    /// Padding to 32 bytes.
+    pub _pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<MarchStep>() == 16);
+const _: () = assert!(std::mem::size_of::<MarchStep>() == 32);
 
 /// The θ̇ >= 0 nodes (marched right to left).
 pub const HALF_POSITIVE: u32 = 0;
@@ -601,6 +607,8 @@ pub fn half_step(column: u32, half: u32, first_positive: u32, nd: u32) -> MarchS
         half,
         row_start,
         rows: end - row_start,
+        columns: 1,
+        _pad: [0; 3],
     }
 }
 

@@ -32,10 +32,45 @@ pub struct GpuContext {
     /// Whether a job may run on the CPU instead when this device cannot take a grid (set for
     /// `--backend auto`).
     pub fallback_to_cpu: bool,
+    /// How the march spreads a pass over dispatches (from `PHASEDP_GPU_MARCH` when set).
+    pub march_shape: MarchShape,
     /// The first error the driver reported outside an error scope (instead of wgpu's default
     /// handler, which panics).
     uncaptured: std::sync::Arc<std::sync::Mutex<Option<String>>>,
     pipelines: HashMap<&'static str, StagePipeline>,
+}
+
+/// How the march spreads one pass over dispatches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MarchShape {
+    /// [`MarchShape::SeveralColumns`] on a software rasteriser (device type `Cpu`, whose few
+    /// threads run the workgroups one after another anyway, and where a dispatch has a fixed
+    /// cost of about a millisecond) and wherever a half-column fits one workgroup; else
+    /// [`MarchShape::OneColumn`].
+    Auto,
+    /// One dispatch per column and half, the half's rows spread over its workgroups: the
+    /// parallelism a single solve has on a GPU with many cores.
+    OneColumn,
+    /// Several consecutive columns of a half per dispatch: one workgroup per instance walks
+    /// them, its invocations meeting at a barrier after every column.
+    SeveralColumns,
+}
+
+impl MarchShape {
+    /// `PHASEDP_GPU_MARCH` (`auto`, `one-column` or `several-columns`), [`MarchShape::Auto`]
+    /// when unset.
+    pub fn from_env() -> Result<MarchShape> {
+        match std::env::var("PHASEDP_GPU_MARCH").as_deref().map(str::trim) {
+            Err(_) | Ok("") | Ok("auto") => Ok(MarchShape::Auto),
+            Ok("one-column") => Ok(MarchShape::OneColumn),
+            Ok("several-columns") => Ok(MarchShape::SeveralColumns),
+            Ok(other) => Err(Error::InvalidOption {
+                option: "PHASEDP_GPU_MARCH".into(),
+                value: other.into(),
+                allowed: "auto, one-column or several-columns".into(),
+            }),
+        }
+    }
 }
 
 /// Which adapters [`GpuContext::new`] accepts.
@@ -115,6 +150,7 @@ impl GpuContext {
             info,
             limits,
             fallback_to_cpu: false,
+            march_shape: MarchShape::from_env()?,
             uncaptured,
             pipelines,
         })
@@ -123,6 +159,16 @@ impl GpuContext {
     /// The pipeline of a stage.
     pub fn pipeline(&self, stage: &Stage) -> &StagePipeline {
         &self.pipelines[stage.name]
+    }
+
+    /// Whether this device's march dispatches several columns at a time (see [`MarchShape`]),
+    /// for a half-column of `rows` rows.
+    pub fn march_several_columns(&self, rows: u32) -> bool {
+        match self.march_shape {
+            MarchShape::OneColumn => false,
+            MarchShape::SeveralColumns => true,
+            MarchShape::Auto => self.info.device_type == wgpu::DeviceType::Cpu || rows <= WG_SIZE,
+        }
     }
 
     /// The most bytes one storage binding (and one buffer) may hold on this device, or fewer

@@ -8,13 +8,76 @@
 use super::buffers::{self, check_fits};
 use super::context::{GpuContext, WG_SIZE};
 use crate::cpu::common::{first_positive, goal_values};
-use crate::cpu::march::{half_step, Rim, HALF_NEGATIVE, HALF_POSITIVE, NO_CONTROL};
+use crate::cpu::march::{
+    half_step, MarchStep, Rim, HALF_NEGATIVE, HALF_POSITIVE, NO_CONTROL, RIM_LEVELS,
+};
 use crate::dp::{Method, Problem, Solution, SolveOptions};
 use crate::error::{Error, Result};
 use crate::stages::MARCH_COLUMN;
 
 /// The most device memory one batch's fields take (the batch is split beyond it).
 const MAX_BATCH_BYTES: u64 = 1 << 30;
+
+/// What a dispatch of several columns adds to the residual when its loops ended before its
+/// last column (`residual` holds value changes' bits otherwise, never this NaN's).
+/// Keep in sync with shaders/march.wgsl: CUT_SHORT.
+const CUT_SHORT: u32 = u32::MAX;
+
+/// The loop iterations one invocation may make in a dispatch of several columns. llvmpipe ends
+/// every loop of an invocation once it has iterated 65,535 times in all (measured: a run of 129
+/// columns at 129 × 41 stopped after 108 of them, and after 40 with the rim computed twice),
+/// which this keeps at half.
+const LOOP_BUDGET: u32 = 1 << 15;
+
+/// An upper bound on invocation 0's loop iterations per column: the rim (two bisections of
+/// `RIM_LEVELS` levels, each level a `cone_clip` of up to 16 iterations; up to four point values,
+/// each K + 1 stages with a 5-candidate entry test) and its share of the rows (`chunks` rows, each
+/// K + 1 stages). About twice what llvmpipe counted at K = 10 (600 a column).
+fn loop_iterations_per_column(controls: u32, chunks: u32) -> u32 {
+    let (clip, stage) = (16 + 1, 5 + 1 + 1);
+    let rim = 2 * (RIM_LEVELS + 1) * clip + 4 * (controls + 1) * stage + clip;
+    rim + chunks * ((controls + 1) * stage + 1) + 1
+}
+
+/// How many columns a dispatch of several columns walks, for K = `controls` and half-columns
+/// of up to `rows` rows: as many as keep invocation 0 within `LOOP_BUDGET` loop iterations
+/// (llvmpipe ends every loop of an invocation after 65,535 in all).
+pub fn columns_per_dispatch(controls: u32, rows: u32) -> u32 {
+    let per_column = loop_iterations_per_column(controls, rows.div_ceil(WG_SIZE).max(1));
+    (LOOP_BUDGET / per_column).max(1)
+}
+
+/// One pass's steps in order: the positive half right to left, then the negative left to
+/// right, `run` columns a step.
+pub(crate) fn pass_steps(nt: u32, nd: u32, first_positive: u32, run: u32) -> Vec<MarchStep> {
+    let starts = |half: u32| -> Vec<(u32, u32)> {
+        (0..nt.div_ceil(run))
+            .map(|k| {
+                let columns = run.min(nt - k * run);
+                let column = if half == HALF_POSITIVE {
+                    nt - 1 - k * run
+                } else {
+                    k * run
+                };
+                (column, columns)
+            })
+            .collect()
+    };
+    [HALF_POSITIVE, HALF_NEGATIVE]
+        .into_iter()
+        .flat_map(|half| {
+            starts(half)
+                .into_iter()
+                .map(move |(column, columns)| MarchStep {
+                    columns,
+                    ..half_step(column, half, first_positive, nd)
+                })
+        })
+        .collect()
+}
+
+/// Bytes of one [`MarchStep`].
+const STEP_BYTES: usize = std::mem::size_of::<MarchStep>();
 
 /// Device bytes per node of one instance: lower, upper, value, policy.
 const BYTES_PER_NODE: u64 = 16;
@@ -94,16 +157,20 @@ fn march_batch(
     let dps: Vec<_> = problems.iter().map(|p| p.dp).collect();
     let first_positive = first_positive(g);
 
-    // The steps of one pass, in order: the positive half right to left, the negative left to right.
-    let stride = gpu.limits.min_storage_buffer_offset_alignment.max(16) as usize;
-    let steps: Vec<_> = (0..nt)
-        .rev()
-        .map(|c| half_step(c, HALF_POSITIVE, first_positive, nd))
-        .chain((0..nt).map(|c| half_step(c, HALF_NEGATIVE, first_positive, nd)))
-        .collect();
+    // The steps of one pass, in order: the positive half right to left, the negative left to
+    // right; a column each, or runs of columns (see MarchShape).
+    let stride = gpu.limits.min_storage_buffer_offset_alignment.max(32) as usize;
+    let rows = (nd - first_positive).max(first_positive);
+    let run = if gpu.march_several_columns(rows) {
+        let controls = problems.iter().map(|p| p.dp.controls).max().unwrap_or(2);
+        columns_per_dispatch(controls, rows).min(nt)
+    } else {
+        1
+    };
+    let steps = pass_steps(nt, nd, first_positive, run);
     let mut table = vec![0u8; steps.len() * stride];
     for (k, s) in steps.iter().enumerate() {
-        table[k * stride..k * stride + 16].copy_from_slice(bytemuck::bytes_of(s));
+        table[k * stride..k * stride + STEP_BYTES].copy_from_slice(bytemuck::bytes_of(s));
     }
     let step_buf = buffers::init(gpu, "steps", &table, wgpu::BufferUsages::STORAGE);
     let grid = buffers::uniform(gpu, "grid", g);
@@ -130,7 +197,7 @@ fn march_batch(
     let step = wgpu::BindingResource::Buffer(wgpu::BufferBinding {
         buffer: &step_buf,
         offset: 0,
-        size: wgpu::BufferSize::new(16),
+        size: wgpu::BufferSize::new(STEP_BYTES as u64),
     });
     let bind_group = buffers::bind_group(
         gpu,
@@ -171,7 +238,13 @@ fn march_batch(
                     continue;
                 }
                 compute.set_bind_group(0, &bind_group, &[(k * stride) as u32]);
-                compute.dispatch_workgroups(s.rows.div_ceil(WG_SIZE), 1, active.len() as u32);
+                // A run of columns: one workgroup per instance walks all their rows.
+                let groups = if s.columns > 1 {
+                    1
+                } else {
+                    s.rows.div_ceil(WG_SIZE)
+                };
+                compute.dispatch_workgroups(groups, 1, active.len() as u32);
                 super::work::dispatched(1);
             }
         }
@@ -181,6 +254,13 @@ fn march_batch(
         super::cone::read_back(gpu, &staging, residual_bytes, residual_bytes, |_, data| {
             bits.copy_from_slice(bytemuck::cast_slice(data));
         })?;
+        if bits.contains(&CUT_SHORT) {
+            return Err(gpu.error(&format!(
+                "the driver ended the march's loops early ({run} columns a dispatch; a limit on \
+                 loop iterations per invocation, as llvmpipe's 65,535); set \
+                 PHASEDP_GPU_MARCH=one-column"
+            )));
+        }
         super::work::read_back(residual_bytes);
         super::work::passed(active.len() as u64);
         pass += 1;

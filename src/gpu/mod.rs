@@ -8,4 +8,4 @@ pub mod march;
 pub mod value_iteration;
 pub mod work;
 
-pub use context::{GpuContext, StagePipeline};
+pub use context::{GpuContext, MarchShape, StagePipeline};
