@@ -4,7 +4,8 @@
 
 use phasedp::backend::Backend;
 use phasedp::dp::{Method, Problem, SolveOptions};
-use phasedp::gpu::context::{MarchShape, WG_SIZE};
+use phasedp::gpu::context::MarchShape;
+use phasedp::gpu::march;
 use phasedp::grid::Grid;
 use phasedp::jobs;
 use phasedp::model::TippingModel;
@@ -24,13 +25,13 @@ fn march_with_several_workgroups_per_half_matches_the_cpu_values_and_policies() 
     for shape in [MarchShape::OneColumn, MarchShape::SeveralColumns] {
         let Some(mut gpu) = common::gpu() else { return };
         gpu.march_shape = shape;
-        println!("{shape:?}");
-        march_matches_the_cpu(&Backend::Gpu(Box::new(gpu)));
+        println!("{shape:?}, workgroups of {}", gpu.wg_size);
+        let rows = 3 * gpu.wg_size as usize + 1;
+        march_matches_the_cpu(&Backend::Gpu(Box::new(gpu)), rows);
     }
 }
 
-fn march_matches_the_cpu(gpu: &Backend) {
-    let rows = 3 * WG_SIZE as usize + 1;
+fn march_matches_the_cpu(gpu: &Backend, rows: usize) {
     let mut rng = common::rng();
     for k in 0..2 {
         let mut s = Scenario::default();
@@ -94,14 +95,15 @@ fn a_gpu_job_reports_its_dispatches_passes_and_bytes() {
     let mut s = Scenario::default();
     s.grid.size = [97, 81];
     let (nt, n) = (97u64, 97u64 * 81);
-    let run = phasedp::gpu::march::columns_per_dispatch(s.dp.controls as u32, 41) as u64;
-    assert!(run > 1 && run < nt, "{run} columns a dispatch");
-    for (shape, per_pass) in [
-        (MarchShape::OneColumn, 2 * nt),
-        (MarchShape::SeveralColumns, 2 * nt.div_ceil(run)),
-    ] {
+    for shape in [MarchShape::OneColumn, MarchShape::SeveralColumns] {
         let Some(mut gpu) = common::gpu() else { return };
         gpu.march_shape = shape;
+        let run = march::columns_per_dispatch(s.dp.controls as u32, 41, gpu.wg_size) as u64;
+        assert!(run > 1 && run < nt, "{run} columns a dispatch");
+        let per_pass = match shape {
+            MarchShape::OneColumn => 2 * nt,
+            _ => 2 * nt.div_ceil(run),
+        };
         let gpu = Backend::Gpu(Box::new(gpu));
         let summary = jobs::solve::solve(&s, &SolveOptions::default(), &gpu, &Silent)
             .unwrap()

@@ -1,6 +1,6 @@
 //! Dispatch of stage `cone_field` (shaders/cone.wgsl), in bands of rows that fit the device.
 
-use super::context::{GpuContext, WG_SIZE};
+use super::context::GpuContext;
 use crate::cone::{cone_params, grid_params, radial_table, too_large};
 use crate::error::{Error, Result};
 use crate::grid::Grid;
@@ -26,7 +26,7 @@ pub fn band_rows(gpu: &GpuContext, grid: &Grid) -> Result<usize> {
             ),
         ));
     }
-    let groups_x = grid.nt().div_ceil(WG_SIZE as usize);
+    let groups_x = grid.nt().div_ceil(gpu.wg_size as usize);
     let max_groups = gpu.limits.max_compute_workgroups_per_dimension as usize;
     if groups_x > max_groups {
         return Err(too_large(
@@ -134,7 +134,7 @@ pub fn cone_field_in_bands(
             let mut pass = encoder.begin_compute_pass(&Default::default());
             pass.set_pipeline(&stage.pipeline);
             pass.set_bind_group(0, &bind_group, &[]);
-            pass.dispatch_workgroups(nt.div_ceil(WG_SIZE as usize) as u32, rows as u32, 1);
+            pass.dispatch_workgroups(nt.div_ceil(gpu.wg_size as usize) as u32, rows as u32, 1);
         }
         super::work::dispatched(1);
         super::work::read_back(bytes * 3);

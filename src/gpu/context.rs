@@ -4,8 +4,14 @@ use crate::error::{Error, Result};
 use crate::stages::{self, Access, Stage};
 use std::collections::HashMap;
 
-/// Workgroup size of the 1-D-per-row stages (WGSL `override WG_SIZE`).
+/// Workgroup size of the 1-D-per-row stages (WGSL `override WG_SIZE`) on a hardware GPU.
 pub const WG_SIZE: u32 = 256;
+
+/// The same on a software rasteriser (device type `Cpu`): llvmpipe runs a workgroup as
+/// coroutines of 8 lanes, all of which pass every barrier, so a march walking a run of columns
+/// (a barrier after each, invocation 0 alone computing the rim) took 1.0–1.16 s at 1024² with
+/// workgroups of 32 against 1.51–1.59 s with 256 (BENCHMARKS.md).
+pub const SOFTWARE_WG_SIZE: u32 = 32;
 
 /// A stage's compiled pipeline and the bind-group layout derived from its description.
 #[derive(Debug)]
@@ -29,6 +35,9 @@ pub struct GpuContext {
     pub info: wgpu::AdapterInfo,
     /// The limits the device was created with (the adapter's real limits).
     pub limits: wgpu::Limits,
+    /// Invocations per workgroup of the 1-D stages: [`WG_SIZE`], or [`SOFTWARE_WG_SIZE`] on a
+    /// software rasteriser.
+    pub wg_size: u32,
     /// Whether a job may run on the CPU instead when this device cannot take a grid (set for
     /// `--backend auto`).
     pub fallback_to_cpu: bool,
@@ -140,15 +149,21 @@ impl GpuContext {
                 first.get_or_insert_with(|| one_line(&e.to_string()));
             }
         }));
+        let wg_size = if info.device_type == wgpu::DeviceType::Cpu {
+            SOFTWARE_WG_SIZE
+        } else {
+            WG_SIZE
+        };
         let mut pipelines = HashMap::new();
         for stage in stages::ALL {
-            pipelines.insert(stage.name, build_pipeline(&device, stage)?);
+            pipelines.insert(stage.name, build_pipeline(&device, stage, wg_size)?);
         }
         Ok(GpuContext {
             device,
             queue,
             info,
             limits,
+            wg_size,
             fallback_to_cpu: false,
             march_shape: MarchShape::from_env()?,
             uncaptured,
@@ -167,7 +182,9 @@ impl GpuContext {
         match self.march_shape {
             MarchShape::OneColumn => false,
             MarchShape::SeveralColumns => true,
-            MarchShape::Auto => self.info.device_type == wgpu::DeviceType::Cpu || rows <= WG_SIZE,
+            MarchShape::Auto => {
+                self.info.device_type == wgpu::DeviceType::Cpu || rows <= self.wg_size
+            }
         }
     }
 
@@ -254,7 +271,7 @@ fn rank(t: wgpu::DeviceType) -> u8 {
     }
 }
 
-fn build_pipeline(device: &wgpu::Device, stage: &Stage) -> Result<StagePipeline> {
+fn build_pipeline(device: &wgpu::Device, stage: &Stage, wg_size: u32) -> Result<StagePipeline> {
     let entries: Vec<wgpu::BindGroupLayoutEntry> = stage
         .bindings
         .iter()
@@ -296,7 +313,7 @@ fn build_pipeline(device: &wgpu::Device, stage: &Stage) -> Result<StagePipeline>
         module: &module,
         entry_point: Some(stage.entry_point),
         compilation_options: wgpu::PipelineCompilationOptions {
-            constants: &[("WG_SIZE", WG_SIZE as f64)],
+            constants: &[("WG_SIZE", wg_size as f64)],
             zero_initialize_workgroup_memory: false,
         },
         cache: None,

@@ -6,7 +6,7 @@
 //! used its passes), and its passes and residual are its own, as if it had run alone.
 
 use super::buffers::{self, check_fits};
-use super::context::{GpuContext, WG_SIZE};
+use super::context::GpuContext;
 use crate::cpu::common::{first_positive, goal_values};
 use crate::cpu::march::{
     half_step, MarchStep, Rim, HALF_NEGATIVE, HALF_POSITIVE, NO_CONTROL, RIM_LEVELS,
@@ -40,10 +40,10 @@ fn loop_iterations_per_column(controls: u32, chunks: u32) -> u32 {
 }
 
 /// How many columns a dispatch of several columns walks, for K = `controls` and half-columns
-/// of up to `rows` rows: as many as keep invocation 0 within `LOOP_BUDGET` loop iterations
-/// (llvmpipe ends every loop of an invocation after 65,535 in all).
-pub fn columns_per_dispatch(controls: u32, rows: u32) -> u32 {
-    let per_column = loop_iterations_per_column(controls, rows.div_ceil(WG_SIZE).max(1));
+/// of up to `rows` rows in workgroups of `wg_size`: as many as keep invocation 0 within
+/// `LOOP_BUDGET` loop iterations (llvmpipe ends every loop of an invocation after 65,535 in all).
+pub fn columns_per_dispatch(controls: u32, rows: u32, wg_size: u32) -> u32 {
+    let per_column = loop_iterations_per_column(controls, rows.div_ceil(wg_size).max(1));
     (LOOP_BUDGET / per_column).max(1)
 }
 
@@ -163,7 +163,7 @@ fn march_batch(
     let rows = (nd - first_positive).max(first_positive);
     let run = if gpu.march_several_columns(rows) {
         let controls = problems.iter().map(|p| p.dp.controls).max().unwrap_or(2);
-        columns_per_dispatch(controls, rows).min(nt)
+        columns_per_dispatch(controls, rows, gpu.wg_size).min(nt)
     } else {
         1
     };
@@ -242,7 +242,7 @@ fn march_batch(
                 let groups = if s.columns > 1 {
                     1
                 } else {
-                    s.rows.div_ceil(WG_SIZE)
+                    s.rows.div_ceil(gpu.wg_size)
                 };
                 compute.dispatch_workgroups(groups, 1, active.len() as u32);
                 super::work::dispatched(1);

@@ -2,7 +2,7 @@
 //! value buffers, several sweeps per submission, the residual read after each submission.
 
 use super::buffers::{self, check_fits};
-use super::context::{GpuContext, WG_SIZE};
+use super::context::GpuContext;
 use crate::cpu::march::NO_CONTROL;
 use crate::dp::{Method, Problem, Solution, SolveOptions};
 use crate::error::Result;
@@ -39,7 +39,7 @@ fn value_iteration_scoped(
     let g = &problem.grid_params;
     let n = problem.grid.len();
     let max_groups = gpu.limits.max_compute_workgroups_per_dimension;
-    if g.nt > max_groups || g.nd.div_ceil(WG_SIZE) > max_groups {
+    if g.nt > max_groups || g.nd.div_ceil(gpu.wg_size) > max_groups {
         return Err(crate::cone::too_large(
             &problem.grid,
             format!("value iteration dispatches one workgroup row per column and the GPU allows at most {max_groups}"),
@@ -86,7 +86,7 @@ fn value_iteration_scoped(
             let mut pass = encoder.begin_compute_pass(&Default::default());
             pass.set_pipeline(&stage.pipeline);
             pass.set_bind_group(0, &bind_groups[current], &[]);
-            pass.dispatch_workgroups(g.nd.div_ceil(WG_SIZE), g.nt, 1);
+            pass.dispatch_workgroups(g.nd.div_ceil(gpu.wg_size), g.nt, 1);
             super::work::dispatched(1);
             drop(pass);
             current = 1 - current;
