@@ -465,7 +465,7 @@ fn column_rim(i: u32, half: u32) -> Rim {
 }
 
 // Backs up node j of column i (in the half `step.half`), returns how much its value changed
-// (value_change's bits, 0 when unchanged).
+// (value_change's bits, 0 when unchanged). Twin: the loop body of src/cpu/march.rs, march_column.
 fn march_node(i: u32, j: u32, rim_i: Rim) -> u32 {
     let theta = theta_of(i);
     let v0 = theta_dot_of(j);
