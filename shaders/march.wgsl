@@ -24,9 +24,9 @@ struct MarchStep {
     row_start: u32, // the half's first row
     rows: u32,      // the half's number of rows
     columns: u32,   // how many columns, `column` first, in the half's direction
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
+    band_column: u32,  // the first column the field buffers bound hold (a band of the field)
+    band_columns: u32, // how many columns they hold per instance
+    _pad: u32,
 }
 
 // Keep in sync with src/cpu/march.rs: Rim. θ̇ in rad/s, values in s; +inf unreachable, NaN absent.
@@ -55,7 +55,10 @@ struct Rim {
 @group(0) @binding(11) var<storage, read_write> residual: array<atomic<u32>>;
 
 // The instance this workgroup marches (instances[workgroup_id.z]): its cone and goal, and where
-// its fields start in the concatenated buffers (field_base: nodes, rim_base: columns).
+// its fields start in the concatenated buffers (field_base: nodes, rim_base: columns). A field
+// too large for one binding is split into bands of columns, each with the column beside it on
+// either side (kept current by the host); the buffers bound hold columns step.band_column to
+// step.band_column + step.band_columns − 1 of every instance.
 var<private> cone: ConeParams;
 var<private> dp: DpParams;
 var<private> field_base: u32;
@@ -93,7 +96,7 @@ fn theta_dot_of(j: u32) -> f32 {
 
 // Node (i, j) of this instance's fields.
 fn field_index(i: u32, j: u32) -> u32 {
-    return field_base + column_index(grid.nd, i, j);
+    return field_base + column_index(grid.nd, i - step.band_column, j);
 }
 
 fn node_value(i: u32, j: u32) -> f32 {
@@ -503,7 +506,7 @@ fn march_column(
     let instance = instances[wid.z];
     cone = cones[instance];
     dp = dps[instance];
-    field_base = instance * grid.nt * grid.nd;
+    field_base = instance * step.band_columns * grid.nd;
     rim_base = instance * grid.nt;
     if (lid == 0u) {
         atomicStore(&residual_local, 0u);

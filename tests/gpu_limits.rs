@@ -1,11 +1,17 @@
-//! A GPU forced small through `PHASEDP_GPU_MAX_BINDING`: `--backend gpu` refuses the grid with
-//! exit 2 naming the limit, and a GPU chosen by `auto` hands the job to the CPU with a notice,
-//! with the CPU's numbers. One test in this file: it sets the process's environment.
+//! A GPU forced small through `PHASEDP_GPU_MAX_BINDING`. Where a field does not fit one binding
+//! the march runs in bands of columns and gives the CPU's values and controls to the bit (a
+//! solve in both march shapes, and reach's two marches); where not even three columns fit,
+//! `--backend gpu` refuses the grid with exit 2 naming the limit, and a GPU chosen by `auto`
+//! hands the job to the CPU with a notice, with the CPU's numbers. One test in this file: it
+//! sets the process's environment.
 
 use phasedp::backend::Backend;
-use phasedp::dp::SolveOptions;
+use phasedp::dp::{Method, Problem, SolveOptions};
+use phasedp::gpu::context::MarchShape;
+use phasedp::grid::Grid;
 use phasedp::jobs;
-use phasedp::progress::Progress;
+use phasedp::model::TippingModel;
+use phasedp::progress::{Progress, Silent};
 use phasedp::scenario::Scenario;
 use std::sync::Mutex;
 
@@ -20,15 +26,81 @@ impl Progress for Notices {
     }
 }
 
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
 #[test]
-fn a_grid_over_the_binding_limit_is_refused_or_falls_back_to_the_cpu() {
-    let Some(mut gpu) = common::gpu() else {
+fn a_field_over_the_binding_limit_is_marched_in_bands_or_refused() {
+    let Some(probe) = common::gpu() else {
         return;
     };
+    drop(probe);
+    marched_in_bands();
+    refused_or_handed_to_the_cpu();
+}
+
+/// 65 × 65 × 4 bytes = 16,900 bytes a field against a binding of 8,192: bands of 31 columns
+/// held (29 owned, one beside them on either side), three bands.
+fn marched_in_bands() {
+    // One that tips from rest, so that its backward set spans the bands.
+    let mut rng = common::rng();
+    let mut s = loop {
+        let r = common::random_scenario(&mut rng);
+        if common::bang_bang_optimum(&r).is_some() {
+            break r;
+        }
+    };
+    s.grid.size = [65, 65];
+    let model = TippingModel::new(&s);
+    let grid = Grid::new(&s);
+    let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+    let problem = Problem::tipping(&s, &model, &field).unwrap();
+    let mirrored = problem
+        .time_to_come(s.start.state)
+        .expect("a scenario that tips from rest starts feasible");
+    let options = SolveOptions {
+        method: Method::March,
+        ..Default::default()
+    };
+    let cpu = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
+    let cpu_come = Backend::Cpu.solve(&mirrored, &options, |_, _| {}).unwrap();
+
+    std::env::set_var("PHASEDP_GPU_MAX_BINDING", "8192");
+    for shape in [MarchShape::OneColumn, MarchShape::SeveralColumns] {
+        let mut gpu = common::gpu().unwrap();
+        gpu.march_shape = shape;
+        let gpu = Backend::Gpu(Box::new(gpu));
+        let banded = gpu.solve(&problem, &options, |_, _| {}).unwrap();
+        assert_eq!(banded.passes, cpu.passes, "{shape:?}");
+        assert_eq!(bits(&banded.value), bits(&cpu.value), "{shape:?}");
+        assert_eq!(banded.policy, cpu.policy, "{shape:?}");
+        assert!(banded.value.iter().filter(|v| v.is_finite()).count() > 65 * 4);
+        let both = gpu
+            .solve_many(&[&problem, &mirrored], &options, &Silent)
+            .unwrap();
+        assert_eq!(bits(&both[0].value), bits(&cpu.value), "{shape:?}");
+        assert_eq!(bits(&both[1].value), bits(&cpu_come.value), "{shape:?}");
+        assert_eq!(both[1].policy, cpu_come.policy, "{shape:?}");
+        let summary = jobs::solve::solve(&s, &options, &gpu, &Silent)
+            .unwrap()
+            .summary();
+        assert_eq!(
+            summary["gpu"]["bands"].as_u64(),
+            Some(3),
+            "{}",
+            summary["gpu"]
+        );
+    }
+    std::env::remove_var("PHASEDP_GPU_MAX_BINDING");
+}
+
+/// A binding of 512 bytes holds one 65-node row of the cone (260 bytes) but not three columns
+/// of the march (780 bytes).
+fn refused_or_handed_to_the_cpu() {
     let mut s = Scenario::default();
     s.grid.size = [65, 65];
-    // 65 × 65 × 4 bytes = 16900 bytes per field; one row (260 bytes) fits, a field does not.
-    let limit = "8192";
+    let limit = "512";
 
     // The binary: refused with exit 2, the limit named, nothing written.
     let dir = tempfile::tempdir().unwrap();
@@ -41,14 +113,15 @@ fn a_grid_over_the_binding_limit_is_refused_or_falls_back_to_the_cpu() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains("8192") && stderr.contains("65x65"),
+        stderr.contains(limit) && stderr.contains("65x65"),
         "{stderr}"
     );
     assert!(!dir.path().join("out").exists());
 
     // In the library, with the variable set: the cone splits into bands (rows fit), the march
-    // refuses, and an `auto` GPU falls back.
+    // cannot, and an `auto` GPU falls back.
     std::env::set_var("PHASEDP_GPU_MAX_BINDING", limit);
+    let mut gpu = common::gpu().unwrap();
     gpu.fallback_to_cpu = true;
     let backend = Backend::Gpu(Box::new(gpu));
     let notices = Notices::default();
@@ -65,6 +138,5 @@ fn a_grid_over_the_binding_limit_is_refused_or_falls_back_to_the_cpu() {
     let said = notices.0.lock().unwrap().clone();
     assert_eq!(said.len(), 1, "{said:?}");
     assert!(said[0].contains("running on the CPU instead"), "{said:?}");
-    let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
-    assert_eq!(bits(on_gpu.value()), bits(on_cpu.value()));
+    assert_eq!(bits(&on_gpu.value()), bits(&on_cpu.value()));
 }

@@ -40,8 +40,13 @@ pub struct MarchStep {
     /// How many columns, `column` first (descending in [`HALF_POSITIVE`], ascending in
     /// [`HALF_NEGATIVE`]).
     pub columns: u32,
+    /// The first column the GPU's field buffers hold (a band of a field too large for one
+    /// binding); 0 here, where the field is held whole.
+    pub band_column: u32,
+    /// How many columns per instance the GPU's field buffers hold; 0 here (unused on the CPU).
+    pub band_columns: u32,
     /// Padding to 32 bytes.
-    pub _pad: [u32; 3],
+    pub _pad: u32,
 }
 const _: () = assert!(std::mem::size_of::<MarchStep>() == 32);
 
@@ -608,7 +613,9 @@ pub fn half_step(column: u32, half: u32, first_positive: u32, nd: u32) -> MarchS
         row_start,
         rows: end - row_start,
         columns: 1,
-        _pad: [0; 3],
+        band_column: 0,
+        band_columns: 0,
+        _pad: 0,
     }
 }
 

@@ -47,33 +47,44 @@ pub fn columns_per_dispatch(controls: u32, rows: u32, wg_size: u32) -> u32 {
     (LOOP_BUDGET / per_column).max(1)
 }
 
-/// One pass's steps in order: the positive half right to left, then the negative left to
-/// right, `run` columns a step.
-pub(crate) fn pass_steps(nt: u32, nd: u32, first_positive: u32, run: u32) -> Vec<MarchStep> {
-    let starts = |half: u32| -> Vec<(u32, u32)> {
-        (0..nt.div_ceil(run))
-            .map(|k| {
-                let columns = run.min(nt - k * run);
+/// One pass's steps in order, each with the band whose buffers it binds: the positive half
+/// right to left, then the negative left to right, at most `run` columns a step and never
+/// across a band's edge.
+pub(crate) fn pass_steps(
+    bands: &Bands,
+    nd: u32,
+    first_positive: u32,
+    run: u32,
+) -> Vec<(usize, MarchStep)> {
+    let mut steps = Vec::new();
+    for half in [HALF_POSITIVE, HALF_NEGATIVE] {
+        let order: Vec<usize> = if half == HALF_POSITIVE {
+            (0..bands.count()).rev().collect()
+        } else {
+            (0..bands.count()).collect()
+        };
+        for b in order {
+            let own = bands.interior(b);
+            let held = bands.held(b);
+            let width = own.len() as u32;
+            for k in 0..width.div_ceil(run) {
+                let columns = run.min(width - k * run);
                 let column = if half == HALF_POSITIVE {
-                    nt - 1 - k * run
+                    own.end - 1 - k * run
                 } else {
-                    k * run
+                    own.start + k * run
                 };
-                (column, columns)
-            })
-            .collect()
-    };
-    [HALF_POSITIVE, HALF_NEGATIVE]
-        .into_iter()
-        .flat_map(|half| {
-            starts(half)
-                .into_iter()
-                .map(move |(column, columns)| MarchStep {
+                let step = MarchStep {
                     columns,
+                    band_column: held.start,
+                    band_columns: held.len() as u32,
                     ..half_step(column, half, first_positive, nd)
-                })
-        })
-        .collect()
+                };
+                steps.push((b, step));
+            }
+        }
+    }
+    steps
 }
 
 /// Bytes of one [`MarchStep`].
@@ -111,7 +122,15 @@ pub fn march_many(
         });
         todo = rest;
         let nodes = problems[first].grid.len() as u64;
-        check_fits(gpu, &problems[first].grid, nodes * 4, "the march")?;
+        // A field that does not fit one binding is marched alone, in bands of columns, each
+        // with its neighbours' edge columns: at least three columns must fit.
+        let column_bytes = grid.nd as u64 * 4;
+        check_fits(
+            gpu,
+            &problems[first].grid,
+            3 * column_bytes,
+            "the march (three columns)",
+        )?;
         let per_batch = (gpu.max_binding_bytes() / (nodes * 4))
             .min(MAX_BATCH_BYTES / (nodes * BYTES_PER_NODE))
             .min(gpu.limits.max_compute_workgroups_per_dimension as u64)
@@ -141,24 +160,18 @@ fn march_batch(
 ) -> Result<Vec<Solution>> {
     let g = &problems[0].grid_params;
     let (nt, nd) = (g.nt, g.nd);
-    let n = problems[0].grid.len();
     let count = problems.len();
     let stage = gpu.pipeline(&MARCH_COLUMN);
-    super::work::banded(1);
+    let bands = Bands::new(nt, nd, count, gpu.max_binding_bytes());
+    super::work::banded(bands.count() as u64);
 
-    let concat = |field: &dyn Fn(&Problem) -> Vec<f32>| -> Vec<f32> {
-        problems.iter().flat_map(|p| field(p)).collect()
-    };
-    let value = concat(&|p| goal_values(g, &p.dp));
-    let lower = concat(&|p| p.lower.clone());
-    let upper = concat(&|p| p.upper.clone());
     let radial: Vec<[f32; 2]> = problems.iter().flat_map(|p| p.radial.clone()).collect();
     let cones: Vec<_> = problems.iter().map(|p| p.cone).collect();
     let dps: Vec<_> = problems.iter().map(|p| p.dp).collect();
     let first_positive = first_positive(g);
 
     // The steps of one pass, in order: the positive half right to left, the negative left to
-    // right; a column each, or runs of columns (see MarchShape).
+    // right; a column each, or runs of columns (see MarchShape), a run never leaving its band.
     let stride = gpu.limits.min_storage_buffer_offset_alignment.max(32) as usize;
     let rows = (nd - first_positive).max(first_positive);
     let run = if gpu.march_several_columns(rows) {
@@ -167,9 +180,9 @@ fn march_batch(
     } else {
         1
     };
-    let steps = pass_steps(nt, nd, first_positive, run);
+    let steps = pass_steps(&bands, nd, first_positive, run);
     let mut table = vec![0u8; steps.len() * stride];
-    for (k, s) in steps.iter().enumerate() {
+    for (k, (_, s)) in steps.iter().enumerate() {
         table[k * stride..k * stride + STEP_BYTES].copy_from_slice(bytemuck::bytes_of(s));
     }
     let step_buf = buffers::init(gpu, "steps", &table, wgpu::BufferUsages::STORAGE);
@@ -179,12 +192,6 @@ fn march_batch(
     let all: Vec<u32> = (0..count as u32).collect();
     let instances = buffers::storage(gpu, "instances", &all);
     let radial_buf = buffers::storage(gpu, "radial", &radial);
-    let lower_buf = buffers::storage(gpu, "lower", &lower);
-    let upper_buf = buffers::storage(gpu, "upper", &upper);
-    drop((lower, upper));
-    let value_buf = buffers::storage(gpu, "value", &value);
-    drop(value);
-    let policy_buf = buffers::storage(gpu, "policy", &vec![NO_CONTROL; n * count]);
     let rim_buf = buffers::storage(gpu, "rim", &vec![Rim::UNREACHED; nt as usize * count]);
     let residual = buffers::storage(gpu, "residual", &vec![0u32; count]);
     let residual_bytes = 4 * count as u64;
@@ -194,29 +201,58 @@ fn march_batch(
         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });
+    // Each band's four fields, every instance's columns of the band one after another.
+    let goals: Vec<Vec<f32>> = problems.iter().map(|p| goal_values(g, &p.dp)).collect();
+    let lowers: Vec<&[f32]> = problems.iter().map(|p| p.lower.as_slice()).collect();
+    let uppers: Vec<&[f32]> = problems.iter().map(|p| p.upper.as_slice()).collect();
+    let goal_slices: Vec<&[f32]> = goals.iter().map(Vec::as_slice).collect();
+    let fields: Vec<BandFields> = (0..bands.count())
+        .map(|b| {
+            let cut = |per_instance: &[&[f32]]| -> Vec<f32> {
+                per_instance
+                    .iter()
+                    .flat_map(|f| bands.columns_of(b, f).iter().copied())
+                    .collect()
+            };
+            let nodes = bands.held(b).len() * nd as usize * count;
+            BandFields {
+                lower: buffers::storage(gpu, "lower", &cut(&lowers)),
+                upper: buffers::storage(gpu, "upper", &cut(&uppers)),
+                value: buffers::storage(gpu, "value", &cut(&goal_slices)),
+                policy: buffers::storage(gpu, "policy", &vec![NO_CONTROL; nodes]),
+            }
+        })
+        .collect();
+    drop(goal_slices);
+    drop(goals);
     let step = wgpu::BindingResource::Buffer(wgpu::BufferBinding {
         buffer: &step_buf,
         offset: 0,
         size: wgpu::BufferSize::new(STEP_BYTES as u64),
     });
-    let bind_group = buffers::bind_group(
-        gpu,
-        stage,
-        &[
-            ("grid", grid.as_entire_binding()),
-            ("step", step),
-            ("cones", cones_buf.as_entire_binding()),
-            ("dps", dps_buf.as_entire_binding()),
-            ("instances", instances.as_entire_binding()),
-            ("radial", radial_buf.as_entire_binding()),
-            ("lower", lower_buf.as_entire_binding()),
-            ("upper", upper_buf.as_entire_binding()),
-            ("value", value_buf.as_entire_binding()),
-            ("policy", policy_buf.as_entire_binding()),
-            ("rim", rim_buf.as_entire_binding()),
-            ("residual", residual.as_entire_binding()),
-        ],
-    )?;
+    let bind_groups = fields
+        .iter()
+        .map(|f| {
+            buffers::bind_group(
+                gpu,
+                stage,
+                &[
+                    ("grid", grid.as_entire_binding()),
+                    ("step", step.clone()),
+                    ("cones", cones_buf.as_entire_binding()),
+                    ("dps", dps_buf.as_entire_binding()),
+                    ("instances", instances.as_entire_binding()),
+                    ("radial", radial_buf.as_entire_binding()),
+                    ("lower", f.lower.as_entire_binding()),
+                    ("upper", f.upper.as_entire_binding()),
+                    ("value", f.value.as_entire_binding()),
+                    ("policy", f.policy.as_entire_binding()),
+                    ("rim", rim_buf.as_entire_binding()),
+                    ("residual", residual.as_entire_binding()),
+                ],
+            )
+        })
+        .collect::<Result<Vec<_>>>()?;
 
     let mut passes = vec![0u32; count];
     let mut residuals = vec![f32::INFINITY; count];
@@ -230,23 +266,44 @@ fn march_batch(
         }
         let mut encoder = gpu.device.create_command_encoder(&Default::default());
         encoder.clear_buffer(&residual, 0, None);
-        {
-            let mut compute = encoder.begin_compute_pass(&Default::default());
-            compute.set_pipeline(&stage.pipeline);
-            for (k, s) in steps.iter().enumerate() {
-                if s.rows == 0 {
-                    continue;
+        // One compute pass per stretch of steps in one band; after it, the band's edge columns
+        // are copied into its neighbours' copies (the next band's stages land on them).
+        let mut k = 0;
+        while k < steps.len() {
+            let band = steps[k].0;
+            let end = (k..steps.len())
+                .find(|&e| steps[e].0 != band)
+                .unwrap_or(steps.len());
+            {
+                let mut compute = encoder.begin_compute_pass(&Default::default());
+                compute.set_pipeline(&stage.pipeline);
+                for (e, (_, s)) in steps.iter().enumerate().take(end).skip(k) {
+                    if s.rows == 0 {
+                        continue;
+                    }
+                    compute.set_bind_group(0, &bind_groups[band], &[(e * stride) as u32]);
+                    // A run of columns: one workgroup per instance walks all their rows.
+                    let groups = if s.columns > 1 {
+                        1
+                    } else {
+                        s.rows.div_ceil(gpu.wg_size)
+                    };
+                    compute.dispatch_workgroups(groups, 1, active.len() as u32);
+                    super::work::dispatched(1);
                 }
-                compute.set_bind_group(0, &bind_group, &[(k * stride) as u32]);
-                // A run of columns: one workgroup per instance walks all their rows.
-                let groups = if s.columns > 1 {
-                    1
-                } else {
-                    s.rows.div_ceil(gpu.wg_size)
-                };
-                compute.dispatch_workgroups(groups, 1, active.len() as u32);
-                super::work::dispatched(1);
             }
+            for (column, to) in bands.edges_to_share(band) {
+                for instance in 0..count {
+                    encoder.copy_buffer_to_buffer(
+                        &fields[band].value,
+                        bands.offset(band, instance, column),
+                        &fields[to].value,
+                        bands.offset(to, instance, column),
+                        column_bytes(nd),
+                    );
+                }
+            }
+            k = end;
         }
         encoder.copy_buffer_to_buffer(&residual, 0, &staging, 0, residual_bytes);
         gpu.queue.submit([encoder.finish()]);
@@ -279,19 +336,123 @@ fn march_batch(
             break;
         }
     }
-    let value: Vec<f32> = buffers::read(gpu, &value_buf)?;
-    let policy: Vec<u32> = buffers::read(gpu, &policy_buf)?;
+    let n = nt as usize * nd as usize;
+    let mut value = vec![vec![0.0f32; n]; count];
+    let mut policy = vec![vec![NO_CONTROL; n]; count];
+    for (b, f) in fields.iter().enumerate() {
+        let band_value: Vec<f32> = buffers::read(gpu, &f.value)?;
+        let band_policy: Vec<u32> = buffers::read(gpu, &f.policy)?;
+        for k in 0..count {
+            bands.keep_interior(b, k, &band_value, &mut value[k]);
+            bands.keep_interior(b, k, &band_policy, &mut policy[k]);
+        }
+    }
     let rims: Vec<Rim> = buffers::read(gpu, &rim_buf)?;
     let columns = nt as usize;
-    Ok((0..count)
-        .map(|k| Solution {
+    Ok(value
+        .into_iter()
+        .zip(policy)
+        .enumerate()
+        .map(|(k, (value, policy))| Solution {
             method: Method::March,
-            value: value[k * n..(k + 1) * n].to_vec(),
-            policy: policy[k * n..(k + 1) * n].to_vec(),
+            value,
+            policy,
             rims: rims[k * columns..(k + 1) * columns].to_vec(),
             passes: passes[k],
             residual: residuals[k],
             converged: residuals[k] <= options.tolerance,
         })
         .collect())
+}
+
+/// One band's field buffers.
+struct BandFields {
+    lower: wgpu::Buffer,
+    upper: wgpu::Buffer,
+    value: wgpu::Buffer,
+    policy: wgpu::Buffer,
+}
+
+/// Bytes of one column of `nd` nodes.
+fn column_bytes(nd: u32) -> u64 {
+    nd as u64 * 4
+}
+
+/// The field's columns split into bands that fit one storage binding (one band when the whole
+/// field fits): band `b` owns the columns `interior(b)` and holds `held(b)`, its own and the
+/// column beside them on either side, whose values the host copies in from the band that owns
+/// them after every stretch of dispatches in that band (`edges_to_share`).
+pub(crate) struct Bands {
+    nt: u32,
+    nd: u32,
+    /// Columns each band owns (the last may own fewer).
+    width: u32,
+}
+
+impl Bands {
+    /// Bands for `count` instances of an `nt` × `nd` field, binding at most `max_binding` bytes.
+    pub(crate) fn new(nt: u32, nd: u32, count: usize, max_binding: u64) -> Bands {
+        let whole = nt as u64 * column_bytes(nd) * count as u64;
+        let width = if whole <= max_binding {
+            nt
+        } else {
+            let held = max_binding / (column_bytes(nd) * count as u64);
+            (held.saturating_sub(2) as u32).clamp(1, nt)
+        };
+        Bands { nt, nd, width }
+    }
+
+    /// How many bands.
+    pub(crate) fn count(&self) -> usize {
+        self.nt.div_ceil(self.width) as usize
+    }
+
+    /// The columns band `b` owns.
+    pub(crate) fn interior(&self, b: usize) -> std::ops::Range<u32> {
+        let start = b as u32 * self.width;
+        start..(start + self.width).min(self.nt)
+    }
+
+    /// The columns band `b`'s buffers hold: its own and one beside them on either side.
+    pub(crate) fn held(&self, b: usize) -> std::ops::Range<u32> {
+        let own = self.interior(b);
+        own.start.saturating_sub(1)..(own.end + 1).min(self.nt)
+    }
+
+    /// Band `b`'s columns of one instance's column-major field.
+    fn columns_of<'a>(&self, b: usize, field: &'a [f32]) -> &'a [f32] {
+        let held = self.held(b);
+        let nd = self.nd as usize;
+        &field[held.start as usize * nd..held.end as usize * nd]
+    }
+
+    /// The byte offset of column `c` of `instance` in band `b`'s buffers.
+    fn offset(&self, b: usize, instance: usize, c: u32) -> u64 {
+        let held = self.held(b);
+        (instance as u64 * held.len() as u64 + (c - held.start) as u64) * column_bytes(self.nd)
+    }
+
+    /// (column, band) pairs: band `b`'s edge columns that a neighbour band also holds.
+    fn edges_to_share(&self, b: usize) -> Vec<(u32, usize)> {
+        let own = self.interior(b);
+        let mut out = Vec::new();
+        if b > 0 {
+            out.push((own.start, b - 1));
+        }
+        if b + 1 < self.count() {
+            out.push((own.end - 1, b + 1));
+        }
+        out
+    }
+
+    /// Copies band `b`'s own columns of `instance` from `band` (its buffer's contents) into
+    /// `field` (the instance's whole column-major field).
+    fn keep_interior<T: Copy>(&self, b: usize, instance: usize, band: &[T], field: &mut [T]) {
+        let (own, held, nd) = (self.interior(b), self.held(b), self.nd as usize);
+        let base = instance * held.len() * nd;
+        let from = base + (own.start - held.start) as usize * nd;
+        let len = own.len() * nd;
+        field[own.start as usize * nd..own.start as usize * nd + len]
+            .copy_from_slice(&band[from..from + len]);
+    }
 }
