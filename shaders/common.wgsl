@@ -162,8 +162,8 @@ struct DpParams {
     dt: f32,                // value iteration's time step, s
     controls: u32,          // K >= 2
     goal_point: u32,        // 1: the goal is the state (goal_theta, goal_theta_dot_lo), entered by point_entry
-    _pad1: u32,
-    _pad2: u32,
+    band_column: u32,       // value iteration in bands: the first column the buffers hold (0 whole)
+    band_first: u32,        // value iteration in bands: the first column the dispatch sweeps
 }
 
 struct Landing {

@@ -5,7 +5,11 @@
 // node); a step that enters the goal costs only the time to enter it. One workgroup: WG_SIZE
 // consecutive nodes of one column, its residual reduced in workgroup memory (one atomic per
 // workgroup). Values are column-major: node (i, j) is value[i * nd + j].
-// Twin: src/cpu/value_iteration.rs (vi_sweep), same bindings in the same order.
+// A field too large for one binding is swept in bands of columns: the buffers then hold
+// columns dp.band_column on (the band's own, from dp.band_first, and as many beside them as one
+// step can reach, kept current by the host), and a dispatch sweeps its band's own columns.
+// Twin: src/cpu/value_iteration.rs (vi_sweep), same bindings in the same order (it holds the
+// field whole: band_column and band_first are 0).
 
 @group(0) @binding(0) var<uniform> cone: ConeParams;
 @group(0) @binding(1) var<uniform> grid: GridParams;
@@ -20,6 +24,11 @@
 override WG_SIZE: u32 = 64u;
 
 
+// Node (i, j) in the bound buffers.
+fn field_index(i: u32, j: u32) -> u32 {
+    return column_index(grid.nd, i - dp.band_column, j);
+}
+
 fn bilinear_sample(theta: f32, theta_dot: f32) -> f32 {
     let x = (theta - grid.theta_min) / grid.theta_step;
     let y = (theta_dot - grid.theta_dot_min) / grid.theta_dot_step;
@@ -30,10 +39,10 @@ fn bilinear_sample(theta: f32, theta_dot: f32) -> f32 {
     let j = min(u32(y), grid.nd - 2u);
     let fx = x - f32(i);
     let fy = y - f32(j);
-    let v00 = value_in[column_index(grid.nd, i, j)];
-    let v01 = value_in[column_index(grid.nd, i, j + 1u)];
-    let v10 = value_in[column_index(grid.nd, i + 1u, j)];
-    let v11 = value_in[column_index(grid.nd, i + 1u, j + 1u)];
+    let v00 = value_in[field_index(i, j)];
+    let v01 = value_in[field_index(i, j + 1u)];
+    let v10 = value_in[field_index(i + 1u, j)];
+    let v11 = value_in[field_index(i + 1u, j + 1u)];
     if (v00 == inf_f32() || v01 == inf_f32() || v10 == inf_f32() || v11 == inf_f32()) {
         return inf_f32();
     }
@@ -65,11 +74,11 @@ fn vi_sweep(
     }
     workgroupBarrier();
     let j = gid.x;
-    let i = gid.y;
+    let i = dp.band_first + gid.y;
     if (j < grid.nd && i < grid.nt) {
         let theta = grid_coord(grid.theta_min, grid.theta_step, i);
         let theta_dot = grid_coord(grid.theta_dot_min, grid.theta_dot_step, j);
-        let k = column_index(grid.nd, i, j);
+        let k = field_index(i, j);
         var best = inf_f32();
         var best_k = NO_CONTROL;
         let lo = lower[k];

@@ -1,6 +1,6 @@
 //! A GPU forced small through `PHASEDP_GPU_MAX_BINDING`. Where a field does not fit one binding
-//! the march runs in bands of columns and gives the CPU's values and controls to the bit (a
-//! solve in both march shapes, and reach's two marches); where not even three columns fit,
+//! the solvers run in bands of columns and give the CPU's values and controls to the bit (a
+//! march in both shapes, reach's two marches, value iteration); where not even three columns fit,
 //! `--backend gpu` refuses the grid with exit 2 naming the limit, and a GPU chosen by `auto`
 //! hands the job to the CPU with a notice, with the CPU's numbers. One test in this file: it
 //! sets the process's environment.
@@ -65,6 +65,16 @@ fn marched_in_bands() {
     };
     let cpu = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
     let cpu_come = Backend::Cpu.solve(&mirrored, &options, |_, _| {}).unwrap();
+    let vi = SolveOptions {
+        method: Method::ValueIteration,
+        max_passes: 400,
+        ..Default::default()
+    };
+    let cpu_vi = Backend::Cpu.solve(&problem, &vi, |_, _| {}).unwrap();
+    // The GPU's sweeps go 8 to a submission: its count is compared with the GPU's whole field.
+    let whole_vi = Backend::Gpu(Box::new(common::gpu().unwrap()))
+        .solve(&problem, &vi, |_, _| {})
+        .unwrap();
 
     std::env::set_var("PHASEDP_GPU_MAX_BINDING", "8192");
     for shape in [MarchShape::OneColumn, MarchShape::SeveralColumns] {
@@ -92,6 +102,23 @@ fn marched_in_bands() {
             summary["gpu"]
         );
     }
+    // Value iteration's step of dt reaches about 21 columns either way, so its bands hold 42
+    // columns beside the ones they own: 46 columns (11,960 bytes) a band, 4 of them owned.
+    std::env::set_var("PHASEDP_GPU_MAX_BINDING", "12000");
+    let gpu = Backend::Gpu(Box::new(common::gpu().unwrap()));
+    let banded = gpu.solve(&problem, &vi, |_, _| {}).unwrap();
+    assert_eq!(banded.passes, whole_vi.passes);
+    assert_eq!(bits(&banded.value), bits(&whole_vi.value));
+    assert_eq!(bits(&banded.value), bits(&cpu_vi.value));
+    assert_eq!(banded.policy, cpu_vi.policy);
+    assert!(banded.value.iter().filter(|v| v.is_finite()).count() > 65 * 4);
+    // Below 43 columns it is refused with the reason.
+    std::env::set_var("PHASEDP_GPU_MAX_BINDING", "8192");
+    let refused = gpu.solve(&problem, &vi, |_, _| {}).unwrap_err().to_string();
+    assert!(
+        refused.contains("8192") && refused.contains("columns"),
+        "{refused}"
+    );
     std::env::remove_var("PHASEDP_GPU_MAX_BINDING");
 }
 

@@ -218,10 +218,12 @@ pub struct DpParams {
     /// equal to it), entered exactly by [`point_entry`]: the start of time-to-come's mirrored
     /// problem. 0: the set `θ >= goal_theta`, `θ̇` within `[lo, hi]`, entered by [`goal_entry`].
     pub goal_point: u32,
-    /// Padding to 16 bytes.
-    pub _pad1: u32,
-    /// Padding to 16 bytes.
-    pub _pad2: u32,
+    /// Value iteration on the GPU, a field split into bands of columns: the first column the
+    /// bound buffers hold. 0 on the CPU, which holds the field whole (and the march keeps its
+    /// bands in its step).
+    pub band_column: u32,
+    /// The same: the first column the dispatch sweeps (0 on the CPU).
+    pub band_first: u32,
 }
 const _: () = assert!(std::mem::size_of::<DpParams>() == 32);
 
