@@ -86,6 +86,44 @@ fn march_matches_the_cpu(gpu: &Backend, rows: usize) {
     }
 }
 
+/// A run longer than llvmpipe's loop limit allows (all 129 columns of 129 × 41 in one dispatch,
+/// which stopped after 108 columns, silently, when the limit was found) must not give wrong
+/// values: where the driver ends the loops early the march fails with a sentence naming the way
+/// out; where it does not (a hardware GPU) the values are the CPU's.
+#[test]
+fn a_run_cut_short_by_the_driver_is_an_error_not_wrong_values() {
+    let Some(mut gpu) = common::gpu() else { return };
+    gpu.march_shape = MarchShape::SeveralColumns;
+    gpu.march_run_columns = Some(129);
+    let software = format!("{:?}", gpu.info.device_type) == "Cpu";
+    let gpu = Backend::Gpu(Box::new(gpu));
+    let mut s = Scenario::default();
+    s.grid.size = [129, 41];
+    let model = TippingModel::new(&s);
+    let grid = Grid::new(&s);
+    let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+    let problem = Problem::tipping(&s, &model, &field).unwrap();
+    let options = SolveOptions::default();
+    let cpu = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
+    match gpu.solve(&problem, &options, |_, _| {}) {
+        Err(e) => {
+            let said = e.to_string();
+            println!("refused: {said}");
+            assert!(software, "{said}");
+            assert!(
+                said.contains("ended the march's loops early")
+                    && said.contains("PHASEDP_GPU_MARCH=one-column"),
+                "{said}"
+            );
+        }
+        Ok(on_gpu) => {
+            println!("no limit met: the CPU's values");
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&on_gpu.value), bits(&cpu.value));
+        }
+    }
+}
+
 /// summary.json's `"gpu"` of a GPU solve: one cone dispatch (the field fits one band) and, per
 /// pass, one dispatch per column and half, or one per run of columns and half; read back: the
 /// cone's three fields, then value, policy, the rims (32 bytes a column) and the 4-byte residual

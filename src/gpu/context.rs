@@ -43,6 +43,9 @@ pub struct GpuContext {
     pub fallback_to_cpu: bool,
     /// How the march spreads a pass over dispatches (from `PHASEDP_GPU_MARCH` when set).
     pub march_shape: MarchShape,
+    /// Columns per dispatch of a run where set; else as many as keep within llvmpipe's loop
+    /// limit ([`crate::gpu::march::columns_per_dispatch`]). For tests, and for tuning on hardware.
+    pub march_run_columns: Option<u32>,
     /// The first error the driver reported outside an error scope (instead of wgpu's default
     /// handler, which panics).
     uncaptured: std::sync::Arc<std::sync::Mutex<Option<String>>>,
@@ -166,6 +169,7 @@ impl GpuContext {
             wg_size,
             fallback_to_cpu: false,
             march_shape: MarchShape::from_env()?,
+            march_run_columns: None,
             uncaptured,
             pipelines,
         })

@@ -176,7 +176,9 @@ fn march_batch(
     let rows = (nd - first_positive).max(first_positive);
     let run = if gpu.march_several_columns(rows) {
         let controls = problems.iter().map(|p| p.dp.controls).max().unwrap_or(2);
-        columns_per_dispatch(controls, rows, gpu.wg_size).min(nt)
+        gpu.march_run_columns
+            .unwrap_or_else(|| columns_per_dispatch(controls, rows, gpu.wg_size))
+            .clamp(1, nt)
     } else {
         1
     };
