@@ -86,19 +86,19 @@ fn march_matches_the_cpu(gpu: &Backend, rows: usize) {
     }
 }
 
-/// A run longer than llvmpipe's loop limit allows (all 129 columns of 129 × 41 in one dispatch,
-/// which stopped after 108 columns, silently, when the limit was found) must not give wrong
-/// values: where the driver ends the loops early the march fails with a sentence naming the way
-/// out; where it does not (a hardware GPU) the values are the CPU's.
+/// A run longer than llvmpipe's loop limit allows (all 1025 columns of 1025 × 41 in one
+/// dispatch; 600 pass, 800 are cut short) must not give wrong values: where the driver ends the
+/// loops early the march fails with a sentence naming the way out; where it does not (a
+/// hardware GPU) the values are the CPU's.
 #[test]
 fn a_run_cut_short_by_the_driver_is_an_error_not_wrong_values() {
     let Some(mut gpu) = common::gpu() else { return };
     gpu.march_shape = MarchShape::SeveralColumns;
-    gpu.march_run_columns = Some(129);
+    gpu.march_run_columns = Some(1025);
     let software = format!("{:?}", gpu.info.device_type) == "Cpu";
     let gpu = Backend::Gpu(Box::new(gpu));
     let mut s = Scenario::default();
-    s.grid.size = [129, 41];
+    s.grid.size = [1025, 41];
     let model = TippingModel::new(&s);
     let grid = Grid::new(&s);
     let field = Backend::Cpu.cone_field(&model, &grid).unwrap();

@@ -24,18 +24,20 @@ const MAX_BATCH_BYTES: u64 = 1 << 30;
 const CUT_SHORT: u32 = u32::MAX;
 
 /// The loop iterations one invocation may make in a dispatch of several columns. llvmpipe ends
-/// every loop of an invocation once it has iterated 65,535 times in all (measured: a run of 129
-/// columns at 129 × 41 stopped after 108 of them, and after 40 with the rim computed twice),
-/// which this keeps at half.
+/// every loop of an invocation once it has iterated 65,535 times in all, silently (found with
+/// the polygon clip of the time: a run of 129 columns at 129 × 41 stopped after 108 of them, and
+/// after 40 with the rim computed twice); this keeps within half of that.
 const LOOP_BUDGET: u32 = 1 << 15;
 
 /// An upper bound on invocation 0's loop iterations per column: the rim (two bisections of
-/// `RIM_LEVELS` levels, each level a `cone_clip` of up to 16 iterations; up to four point values,
-/// each K + 1 stages with a 5-candidate entry test) and its share of the rows (`chunks` rows, each
-/// K + 1 stages). About twice what llvmpipe counted at K = 10 (600 a column).
+/// `RIM_LEVELS` levels, and up to four point values, each K + 1 stages whose goal test walks 5
+/// candidates; `cone_clip` has no loop) and its share of the rows (`chunks` rows, each K + 1
+/// stages). At K = 10: 382 a column with one slice of rows, 1,454 with 17; measured on llvmpipe
+/// (runs over 1025 columns that were or were not cut short): between 82 and 109, and between
+/// 218 and 328.
 fn loop_iterations_per_column(controls: u32, chunks: u32) -> u32 {
-    let (clip, stage) = (16 + 1, 5 + 1 + 1);
-    let rim = 2 * (RIM_LEVELS + 1) * clip + 4 * (controls + 1) * stage + clip;
+    let stage = 1 + 5;
+    let rim = 2 * (RIM_LEVELS + 1) + 4 * (controls + 1) * stage;
     rim + chunks * ((controls + 1) * stage + 1) + 1
 }
 
