@@ -278,3 +278,15 @@ fn goal_entry(dp: DpParams, theta0: f32, v0: f32, u: f32, t_end: f32) -> f32 {
     }
     return best;
 }
+
+// Keep in sync with src/cpu/march.rs: MarchStep.
+struct MarchStep {
+    column: u32,    // the first column
+    half: u32,      // HALF_POSITIVE (θ̇ >= 0, marched right to left) or HALF_NEGATIVE
+    row_start: u32, // the half's first row
+    rows: u32,      // the half's number of rows
+    columns: u32,   // how many columns, `column` first, in the half's direction
+    band_column: u32,  // the first column the field buffers bound hold (a band of the field)
+    band_columns: u32, // how many columns they hold per instance
+    _pad: u32,
+}

@@ -17,17 +17,7 @@
 // goal and fields, concatenated in the buffers. Twin: src/cpu/march.rs (MarchInputs, one
 // instance), same names; its bindings are this stage's for one instance.
 
-// Keep in sync with src/cpu/march.rs: MarchStep.
-struct MarchStep {
-    column: u32,    // the first column
-    half: u32,      // HALF_POSITIVE (θ̇ >= 0, marched right to left) or HALF_NEGATIVE
-    row_start: u32, // the half's first row
-    rows: u32,      // the half's number of rows
-    columns: u32,   // how many columns, `column` first, in the half's direction
-    band_column: u32,  // the first column the field buffers bound hold (a band of the field)
-    band_columns: u32, // how many columns they hold per instance
-    _pad: u32,
-}
+// MarchStep (the dispatch's columns, half and band): in common.wgsl, shared with march_init.
 
 // Keep in sync with src/cpu/march.rs: Rim. θ̇ in rad/s, values in s; +inf unreachable, NaN absent.
 struct Rim {

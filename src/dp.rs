@@ -74,6 +74,11 @@ pub struct Problem {
     /// For time-to-come's mirrored problem, `θmin + θmax`: its state θ is the original's
     /// `θmin + θmax − θ`.
     pub reflect: Option<f64>,
+    /// Whether `lower` and `upper` are exactly `cone_clip(cone, radial[i], θ̇_j)` at every node
+    /// (as [`Problem::tipping`], [`Problem::double_integrator`] and [`Problem::time_to_come`]
+    /// make them): then the GPU march builds them on the device (stage `march_init`) instead of
+    /// uploading them. Set it false after changing them.
+    pub bounds_from_cone: bool,
 }
 
 /// Transposes a row-major `(ND, NT)` field to column-major.
@@ -155,6 +160,7 @@ impl Problem {
             upper: upper_cm,
             corner_angle: model.corner_angle,
             reflect: None,
+            bounds_from_cone: true,
         };
         problem.check_goal_covers_a_node()?;
         Ok((problem, feasible))
@@ -190,6 +196,7 @@ impl Problem {
             upper: vec![accel; n],
             corner_angle: 0.0,
             reflect: None,
+            bounds_from_cone: true,
         }
     }
 
@@ -267,6 +274,7 @@ impl Problem {
             upper,
             corner_angle: self.corner_angle,
             reflect: Some(g.theta.min + g.theta.max),
+            bounds_from_cone: self.bounds_from_cone,
         };
         Ok(problem)
     }

@@ -93,6 +93,25 @@ pub const MARCH_COLUMN: Stage = Stage {
     ],
 };
 
+/// The march's inputs at every node of a band of columns of every instance, built on the
+/// device (bounds, start value, no control).
+pub const MARCH_INIT: Stage = Stage {
+    name: "march_init",
+    entry_point: "march_init",
+    source: include_str!("../shaders/march_init.wgsl"),
+    bindings: &[
+        binding("grid", Access::Uniform),
+        binding("step", Access::ReadOnlyPerDispatch),
+        binding("cones", Access::ReadOnly),
+        binding("dps", Access::ReadOnly),
+        binding("radial", Access::ReadOnly),
+        binding("lower", Access::ReadWrite),
+        binding("upper", Access::ReadWrite),
+        binding("value", Access::ReadWrite),
+        binding("policy", Access::ReadWrite),
+    ],
+};
+
 /// Value iteration: one Jacobi sweep.
 pub const VI_SWEEP: Stage = Stage {
     name: "value_iteration",
@@ -112,7 +131,7 @@ pub const VI_SWEEP: Stage = Stage {
 };
 
 /// Every stage, for tests and pipeline creation.
-pub const ALL: &[Stage] = &[CONE_FIELD, MARCH_COLUMN, VI_SWEEP];
+pub const ALL: &[Stage] = &[CONE_FIELD, MARCH_INIT, MARCH_COLUMN, VI_SWEEP];
 
 #[cfg(test)]
 mod tests {

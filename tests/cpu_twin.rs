@@ -11,6 +11,7 @@
 //! except at nodes within one grid cell of the feasibility boundary, where the polygon has
 //! nearly collapsed and the flag itself may flip.
 
+use phasedp::backend::Backend;
 use phasedp::cone::{cone_params, grid_params, radial_table};
 use phasedp::cpu;
 use phasedp::grid::Grid;
@@ -132,4 +133,71 @@ fn twin_cone_clip_exact_on_a_tiny_case() {
         (b.lower + 1.6).abs() < 1e-6 && (b.upper - 1.6).abs() < 1e-6,
         "{b:?}"
     );
+}
+
+/// Stage `march_init`'s twin builds, from a problem's cone, goal and radial table alone, the
+/// fields the march reads: exactly the problem's bounds (NaN where infeasible) and the goal's
+/// start values, wherever the problem says its bounds are its cone's (`bounds_from_cone`): the
+/// canonical scenario, a random one, their time-to-come mirrors, and the double integrator.
+#[test]
+fn march_init_rebuilds_every_problems_fields_from_its_cone() {
+    use phasedp::cpu::common::goal_values;
+    use phasedp::cpu::march::{march_init, MarchStep};
+    use phasedp::dp::Problem;
+    let mut problems = Vec::new();
+    for s in [
+        Scenario::default(),
+        common::random_scenario(&mut common::rng()),
+    ] {
+        let mut s = s;
+        s.grid.size = [97, 81];
+        let model = TippingModel::new(&s);
+        let grid = Grid::new(&s);
+        let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+        let problem = Problem::tipping(&s, &model, &field).unwrap();
+        if let Ok(mirrored) = problem.time_to_come(s.start.state) {
+            problems.push(mirrored);
+        }
+        problems.push(problem);
+    }
+    let s = Scenario::default();
+    problems.push(Problem::double_integrator(
+        Grid::new(&s),
+        3.0,
+        1.0,
+        [0.0, 0.5],
+        10,
+    ));
+    assert!(problems.len() >= 4);
+    let same = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .all(|(x, y)| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()))
+    };
+    for p in &problems {
+        assert!(p.bounds_from_cone);
+        let g = p.grid_params;
+        let n = p.grid.len();
+        let step = MarchStep {
+            band_column: 0,
+            band_columns: g.nt,
+            ..MarchStep::default()
+        };
+        let (mut lower, mut upper, mut value) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let mut policy = vec![0; n];
+        march_init(
+            &g,
+            &step,
+            &[p.cone],
+            &[p.dp],
+            &p.radial,
+            &mut lower,
+            &mut upper,
+            &mut value,
+            &mut policy,
+        );
+        assert!(same(&lower, &p.lower) && same(&upper, &p.upper));
+        assert!(same(&value, &goal_values(&g, &p.dp)));
+        assert!(lower.iter().any(|l| l.is_finite()) && value.contains(&0.0));
+    }
 }

@@ -124,10 +124,10 @@ fn a_run_cut_short_by_the_driver_is_an_error_not_wrong_values() {
     }
 }
 
-/// summary.json's `"gpu"` of a GPU solve: one cone dispatch (the field fits one band) and, per
-/// pass, one dispatch per column and half, or one per run of columns and half; read back: the
-/// cone's three fields, then value, policy, the rims (32 bytes a column) and the 4-byte residual
-/// of every pass. A CPU run has no `"gpu"`.
+/// summary.json's `"gpu"` of a GPU solve: one cone dispatch (the field fits one band), one
+/// `march_init` dispatch (the march's fields built on the device: nothing per node uploaded)
+/// and, per pass, one dispatch per column and half, or one per run of columns and half; read back: the cone's three fields, then value, policy, the rims (32
+/// bytes a column) and the 4-byte residual of every pass. A CPU run has no `"gpu"`.
 #[test]
 fn a_gpu_job_reports_its_dispatches_passes_and_bytes() {
     let mut s = Scenario::default();
@@ -161,7 +161,7 @@ fn reports_its_work(summary: &serde_json::Value, nt: u64, n: u64, per_pass: u64)
     assert_eq!(work["bands"].as_u64(), Some(1), "{work}");
     assert_eq!(
         work["dispatches"].as_u64(),
-        Some(1 + passes * per_pass),
+        Some(2 + passes * per_pass),
         "{work}"
     );
     assert_eq!(
@@ -169,11 +169,9 @@ fn reports_its_work(summary: &serde_json::Value, nt: u64, n: u64, per_pass: u64)
         Some(3 * 4 * n + 4 * n + 4 * n + 32 * nt + 4 * passes),
         "{work}"
     );
-    // At least the two cone bounds the march reads, and the value and policy it starts from.
-    assert!(
-        work["bytes_uploaded"].as_u64().unwrap() >= 4 * 4 * n,
-        "{work}"
-    );
+    // Parameters, the radial tables and the step table (a few per column) only: less than one
+    // field's 4 bytes a node, where uploading the march's fields took 16.
+    assert!(work["bytes_uploaded"].as_u64().unwrap() < 4 * n, "{work}");
 }
 
 fn sweep_of(backend: &Backend, vary: &str) -> (jobs::sweep::SweepResult, serde_json::Value) {

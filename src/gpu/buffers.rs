@@ -30,6 +30,18 @@ pub fn storage<T: bytemuck::Pod>(gpu: &GpuContext, label: &str, data: &[T]) -> w
     )
 }
 
+/// A storage buffer of `bytes` bytes that a stage fills, readable back (nothing uploaded).
+pub fn empty(gpu: &GpuContext, label: &str, bytes: u64) -> wgpu::Buffer {
+    gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: bytes,
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
 /// A uniform buffer holding `value`.
 pub fn uniform<T: bytemuck::Pod>(gpu: &GpuContext, label: &str, value: &T) -> wgpu::Buffer {
     init(

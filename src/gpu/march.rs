@@ -13,7 +13,7 @@ use crate::cpu::march::{
 };
 use crate::dp::{Method, Problem, Solution, SolveOptions};
 use crate::error::{Error, Result};
-use crate::stages::MARCH_COLUMN;
+use crate::stages::{MARCH_COLUMN, MARCH_INIT};
 
 /// The most device memory one batch's fields take (the batch is split beyond it).
 const MAX_BATCH_BYTES: u64 = 1 << 30;
@@ -185,9 +185,25 @@ fn march_batch(
         1
     };
     let steps = pass_steps(&bands, nd, first_positive, run);
-    let mut table = vec![0u8; steps.len() * stride];
-    for (k, (_, s)) in steps.iter().enumerate() {
-        table[k * stride..k * stride + STEP_BYTES].copy_from_slice(bytemuck::bytes_of(s));
+    // Where every problem's bounds are its cone's, stage march_init builds the fields on the
+    // device (one dispatch per band, its step after the pass's in the table); else they are
+    // uploaded.
+    let max_groups = gpu.limits.max_compute_workgroups_per_dimension;
+    let on_device = problems.iter().all(|p| p.bounds_from_cone)
+        && nd.div_ceil(gpu.wg_size) <= max_groups
+        && (0..bands.count()).all(|b| bands.held(b).len() as u32 <= max_groups)
+        && count as u32 <= max_groups;
+    let init_steps: Vec<MarchStep> = (0..bands.count())
+        .map(|b| MarchStep {
+            band_column: bands.held(b).start,
+            band_columns: bands.held(b).len() as u32,
+            ..MarchStep::default()
+        })
+        .collect();
+    let table_steps: Vec<&MarchStep> = steps.iter().map(|(_, s)| s).chain(&init_steps).collect();
+    let mut table = vec![0u8; table_steps.len() * stride];
+    for (k, s) in table_steps.iter().enumerate() {
+        table[k * stride..k * stride + STEP_BYTES].copy_from_slice(bytemuck::bytes_of(*s));
     }
     let step_buf = buffers::init(gpu, "steps", &table, wgpu::BufferUsages::STORAGE);
     let grid = buffers::uniform(gpu, "grid", g);
@@ -206,29 +222,21 @@ fn march_batch(
         mapped_at_creation: false,
     });
     // Each band's four fields, every instance's columns of the band one after another.
-    let goals: Vec<Vec<f32>> = problems.iter().map(|p| goal_values(g, &p.dp)).collect();
-    let lowers: Vec<&[f32]> = problems.iter().map(|p| p.lower.as_slice()).collect();
-    let uppers: Vec<&[f32]> = problems.iter().map(|p| p.upper.as_slice()).collect();
-    let goal_slices: Vec<&[f32]> = goals.iter().map(Vec::as_slice).collect();
-    let fields: Vec<BandFields> = (0..bands.count())
-        .map(|b| {
-            let cut = |per_instance: &[&[f32]]| -> Vec<f32> {
-                per_instance
-                    .iter()
-                    .flat_map(|f| bands.columns_of(b, f).iter().copied())
-                    .collect()
-            };
-            let nodes = bands.held(b).len() * nd as usize * count;
-            BandFields {
-                lower: buffers::storage(gpu, "lower", &cut(&lowers)),
-                upper: buffers::storage(gpu, "upper", &cut(&uppers)),
-                value: buffers::storage(gpu, "value", &cut(&goal_slices)),
-                policy: buffers::storage(gpu, "policy", &vec![NO_CONTROL; nodes]),
-            }
-        })
-        .collect();
-    drop(goal_slices);
-    drop(goals);
+    let fields: Vec<BandFields> = if on_device {
+        (0..bands.count())
+            .map(|b| {
+                let bytes = (bands.held(b).len() * nd as usize * count * 4) as u64;
+                BandFields {
+                    lower: buffers::empty(gpu, "lower", bytes),
+                    upper: buffers::empty(gpu, "upper", bytes),
+                    value: buffers::empty(gpu, "value", bytes),
+                    policy: buffers::empty(gpu, "policy", bytes),
+                }
+            })
+            .collect()
+    } else {
+        uploaded_fields(gpu, problems, &bands)
+    };
     let step = wgpu::BindingResource::Buffer(wgpu::BufferBinding {
         buffer: &step_buf,
         offset: 0,
@@ -257,6 +265,39 @@ fn march_batch(
             )
         })
         .collect::<Result<Vec<_>>>()?;
+    if on_device {
+        let init = gpu.pipeline(&MARCH_INIT);
+        let mut encoder = gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut compute = encoder.begin_compute_pass(&Default::default());
+            compute.set_pipeline(&init.pipeline);
+            for (b, f) in fields.iter().enumerate() {
+                let group = buffers::bind_group(
+                    gpu,
+                    init,
+                    &[
+                        ("grid", grid.as_entire_binding()),
+                        ("step", step.clone()),
+                        ("cones", cones_buf.as_entire_binding()),
+                        ("dps", dps_buf.as_entire_binding()),
+                        ("radial", radial_buf.as_entire_binding()),
+                        ("lower", f.lower.as_entire_binding()),
+                        ("upper", f.upper.as_entire_binding()),
+                        ("value", f.value.as_entire_binding()),
+                        ("policy", f.policy.as_entire_binding()),
+                    ],
+                )?;
+                compute.set_bind_group(0, &group, &[((steps.len() + b) * stride) as u32]);
+                compute.dispatch_workgroups(
+                    nd.div_ceil(gpu.wg_size),
+                    bands.held(b).len() as u32,
+                    count as u32,
+                );
+                super::work::dispatched(1);
+            }
+        }
+        gpu.queue.submit([encoder.finish()]);
+    }
 
     let mut passes = vec![0u32; count];
     let mut residuals = vec![f32::INFINITY; count];
@@ -367,6 +408,33 @@ fn march_batch(
             converged: residuals[k] <= options.tolerance,
         })
         .collect())
+}
+
+/// Each band's four fields uploaded from the problems: every instance's columns of the band one
+/// after another.
+fn uploaded_fields(gpu: &GpuContext, problems: &[&Problem], bands: &Bands) -> Vec<BandFields> {
+    let g = &problems[0].grid_params;
+    let goals: Vec<Vec<f32>> = problems.iter().map(|p| goal_values(g, &p.dp)).collect();
+    let lowers: Vec<&[f32]> = problems.iter().map(|p| p.lower.as_slice()).collect();
+    let uppers: Vec<&[f32]> = problems.iter().map(|p| p.upper.as_slice()).collect();
+    let goal_slices: Vec<&[f32]> = goals.iter().map(Vec::as_slice).collect();
+    (0..bands.count())
+        .map(|b| {
+            let cut = |per_instance: &[&[f32]]| -> Vec<f32> {
+                per_instance
+                    .iter()
+                    .flat_map(|f| bands.columns_of(b, f).iter().copied())
+                    .collect()
+            };
+            let nodes = bands.held(b).len() * g.nd as usize * problems.len();
+            BandFields {
+                lower: buffers::storage(gpu, "lower", &cut(&lowers)),
+                upper: buffers::storage(gpu, "upper", &cut(&uppers)),
+                value: buffers::storage(gpu, "value", &cut(&goal_slices)),
+                policy: buffers::storage(gpu, "policy", &vec![NO_CONTROL; nodes]),
+            }
+        })
+        .collect()
 }
 
 /// One band's field buffers.
