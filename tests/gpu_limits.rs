@@ -70,10 +70,18 @@ fn marched_in_bands() {
         max_passes: 400,
         ..Default::default()
     };
-    let cpu_vi = Backend::Cpu.solve(&problem, &vi, |_, _| {}).unwrap();
+    // Value iteration on the canonical scenario (a random one's conservative set can be small).
+    let canonical = {
+        let mut s = Scenario::default();
+        s.grid.size = [65, 65];
+        let model = TippingModel::new(&s);
+        let field = Backend::Cpu.cone_field(&model, &Grid::new(&s)).unwrap();
+        Problem::tipping(&s, &model, &field).unwrap()
+    };
+    let cpu_vi = Backend::Cpu.solve(&canonical, &vi, |_, _| {}).unwrap();
     // The GPU's sweeps go 8 to a submission: its count is compared with the GPU's whole field.
     let whole_vi = Backend::Gpu(Box::new(common::gpu().unwrap()))
-        .solve(&problem, &vi, |_, _| {})
+        .solve(&canonical, &vi, |_, _| {})
         .unwrap();
 
     std::env::set_var("PHASEDP_GPU_MAX_BINDING", "8192");
@@ -106,7 +114,11 @@ fn marched_in_bands() {
     // columns beside the ones they own: 46 columns (11,960 bytes) a band, 4 of them owned.
     std::env::set_var("PHASEDP_GPU_MAX_BINDING", "12000");
     let gpu = Backend::Gpu(Box::new(common::gpu().unwrap()));
-    let banded = gpu.solve(&problem, &vi, |_, _| {}).unwrap();
+    let banded = gpu.solve(&canonical, &vi, |_, _| {}).unwrap();
+    println!(
+        "value iteration: {} finite values",
+        banded.value.iter().filter(|v| v.is_finite()).count()
+    );
     assert_eq!(banded.passes, whole_vi.passes);
     assert_eq!(bits(&banded.value), bits(&whole_vi.value));
     assert_eq!(bits(&banded.value), bits(&cpu_vi.value));
@@ -114,7 +126,10 @@ fn marched_in_bands() {
     assert!(banded.value.iter().filter(|v| v.is_finite()).count() > 65 * 4);
     // Below 43 columns it is refused with the reason.
     std::env::set_var("PHASEDP_GPU_MAX_BINDING", "8192");
-    let refused = gpu.solve(&problem, &vi, |_, _| {}).unwrap_err().to_string();
+    let refused = gpu
+        .solve(&canonical, &vi, |_, _| {})
+        .unwrap_err()
+        .to_string();
     assert!(
         refused.contains("8192") && refused.contains("columns"),
         "{refused}"
