@@ -28,7 +28,7 @@ struct Rim {
     edge_neg: f32,
     edge_neg_value: f32,
     zero_value: f32,
-    _pad: f32,
+    geometry: u32, // bit 1 << half: that half's edge and crease known (they depend on the cone alone)
 }
 
 @group(0) @binding(0) var<uniform> grid: GridParams;
@@ -73,7 +73,7 @@ struct Best {
 }
 
 fn unreached() -> Rim {
-    return Rim(0.0, inf_f32(), nan_f32(), inf_f32(), 0.0, inf_f32(), inf_f32(), 0.0);
+    return Rim(0.0, inf_f32(), nan_f32(), inf_f32(), 0.0, inf_f32(), inf_f32(), 0u);
 }
 
 fn theta_of(i: u32) -> f32 {
@@ -394,18 +394,49 @@ fn point_value(i: u32, r: Rim, v: f32) -> f32 {
     return backup(i, neighbour_rims(i, r), v, b.lower, b.upper).cost;
 }
 
+// Column i's crease (the full-L arc that enters the goal exactly at its corner) below the
+// column's edge, or NaN where there is none.
+fn crease_speed(i: u32, top: f32, edge: f32) -> f32 {
+    let theta = theta_of(i);
+    let dtheta = grid.theta_step;
+    if (theta >= dp.goal_theta || dp.goal_theta_dot_hi <= 0.0 || i >= grid.nt - 1u) {
+        return nan_f32();
+    }
+    var limit = rim[rim_base + i + 1u].crease;
+    var reach = dtheta;
+    if (theta_of(i + 1u) >= dp.goal_theta) {
+        limit = dp.goal_theta_dot_hi;
+        reach = dp.goal_theta - theta;
+    }
+    if (is_nan(limit)) {
+        return nan_f32();
+    }
+    let crease = largest_speed(i, HALF_POSITIVE, top, limit, reach);
+    let b = cone_clip(cone, radial[rim_base + i], crease);
+    let land = march_stage(crease, stage_cone(i, crease, b.lower, b.upper).x, reach);
+    if (crease < top && crease < edge && land.dcol == 1 && abs(land.v1 - limit) <= 1e-3 * (1.0 + limit)) {
+        return crease;
+    }
+    return nan_f32();
+}
+
 // Only the other half's points are read from rim[i]: they are not written during this pass.
+// A half whose edge and crease are known (rim[i].geometry) takes them as they are.
 fn column_rim(i: u32, half: u32) -> Rim {
+    let old = rim[rim_base + i];
     var r = unreached();
     if (half == HALF_POSITIVE) {
-        r.edge_neg = rim[rim_base + i].edge_neg;
-        r.edge_neg_value = rim[rim_base + i].edge_neg_value;
+        r.edge_neg = old.edge_neg;
+        r.edge_neg_value = old.edge_neg_value;
     } else {
-        r.edge_pos = rim[rim_base + i].edge_pos;
-        r.edge_pos_value = rim[rim_base + i].edge_pos_value;
-        r.crease = rim[rim_base + i].crease;
-        r.crease_value = rim[rim_base + i].crease_value;
+        r.edge_pos = old.edge_pos;
+        r.edge_pos_value = old.edge_pos_value;
+        r.crease = old.crease;
+        r.crease_value = old.crease_value;
     }
+    let bit = 1u << half;
+    let known = (old.geometry & bit) != 0u;
+    r.geometry = old.geometry | bit;
     let theta = theta_of(i);
     let last = grid.nt - 1u;
     let dtheta = grid.theta_step;
@@ -416,40 +447,39 @@ fn column_rim(i: u32, half: u32) -> Rim {
     if (half == HALF_POSITIVE) {
         let top = max(theta_dot_of(grid.nd - 1u), 0.0);
         var edge = 0.0;
-        if (i < last) {
-            edge = largest_speed(i, half, top, rim[rim_base + i + 1u].edge_pos, dtheta);
-        }
-        if (goal_column && dp.goal_theta_dot_hi >= 0.0) {
-            edge = max(edge, min(dp.goal_theta_dot_hi, top));
+        if (known) {
+            edge = old.edge_pos;
+        } else {
+            if (i < last) {
+                edge = largest_speed(i, half, top, rim[rim_base + i + 1u].edge_pos, dtheta);
+            }
+            if (goal_column && dp.goal_theta_dot_hi >= 0.0) {
+                edge = max(edge, min(dp.goal_theta_dot_hi, top));
+            }
         }
         r.edge_pos = edge;
         r.edge_pos_value = point_value(i, r, edge);
 
-        if (!goal_column && dp.goal_theta_dot_hi > 0.0 && i < last) {
-            var limit = rim[rim_base + i + 1u].crease;
-            var reach = dtheta;
-            if (theta_of(i + 1u) >= dp.goal_theta) {
-                limit = dp.goal_theta_dot_hi;
-                reach = dp.goal_theta - theta;
-            }
-            if (!is_nan(limit)) {
-                let crease = largest_speed(i, half, top, limit, reach);
-                let b = cone_clip(cone, radial[rim_base + i], crease);
-                let land = march_stage(crease, stage_cone(i, crease, b.lower, b.upper).x, reach);
-                if (crease < top && crease < edge && land.dcol == 1 && abs(land.v1 - limit) <= 1e-3 * (1.0 + limit)) {
-                    r.crease = crease;
-                    r.crease_value = point_value(i, r, crease);
-                }
-            }
+        var crease = old.crease;
+        if (!known) {
+            crease = crease_speed(i, top, edge);
+        }
+        if (!is_nan(crease)) {
+            r.crease = crease;
+            r.crease_value = point_value(i, r, crease);
         }
     } else {
         let bottom = max(-grid.theta_dot_min, 0.0);
         var edge = 0.0;
-        if (i > 0u) {
-            edge = -largest_speed(i, half, bottom, rim[rim_base + i - 1u].edge_neg, dtheta);
-        }
-        if (goal_column && dp.goal_theta_dot_lo <= 0.0) {
-            edge = min(edge, max(dp.goal_theta_dot_lo, -bottom));
+        if (known) {
+            edge = old.edge_neg;
+        } else {
+            if (i > 0u) {
+                edge = -largest_speed(i, half, bottom, rim[rim_base + i - 1u].edge_neg, dtheta);
+            }
+            if (goal_column && dp.goal_theta_dot_lo <= 0.0) {
+                edge = min(edge, max(dp.goal_theta_dot_lo, -bottom));
+            }
         }
         r.edge_neg = edge;
         r.edge_neg_value = point_value(i, r, edge);
@@ -524,6 +554,7 @@ fn march_column(
                 rim[rim_base + i].edge_neg_value = rim_i.edge_neg_value;
             }
             rim[rim_base + i].zero_value = rim_i.zero_value;
+            rim[rim_base + i].geometry = rim_i.geometry;
         }
         for (var r = gid.x; r < step.rows; r += stride) {
             let change = march_node(i, step.row_start + r, rim_i);

@@ -75,8 +75,10 @@ pub struct Rim {
     pub edge_neg_value: f32,
     /// The value at θ̇ = 0.
     pub zero_value: f32,
-    /// Padding.
-    pub _pad: f32,
+    /// Bit `1 << half` set once that half's edge (and crease) are known: they depend on the
+    /// cone alone, not on the values, so a later pass takes them as they are instead of
+    /// bisecting again (only the rim's values are computed anew).
+    pub geometry: u32,
 }
 const _: () = assert!(std::mem::size_of::<Rim>() == 32);
 
@@ -90,7 +92,7 @@ impl Rim {
         edge_neg: 0.0,
         edge_neg_value: f32::INFINITY,
         zero_value: f32::INFINITY,
-        _pad: 0.0,
+        geometry: 0,
     };
 }
 
@@ -475,6 +477,9 @@ impl MarchInputs<'_> {
             rim.crease = old.crease;
             rim.crease_value = old.crease_value;
         }
+        let bit = 1u32 << half;
+        let known = old.geometry & bit != 0;
+        rim.geometry = old.geometry | bit;
         let theta = self.theta(i);
         let dp = self.dp;
         let last = self.grid.nt - 1;
@@ -488,53 +493,80 @@ impl MarchInputs<'_> {
             let top = self.theta_dot_max().max(0.0);
             // The fastest state that can brake into the reachable part of the next column.
             let mut edge = 0.0f32;
-            if i < last {
-                edge = self.largest_speed(i, half, top, state.rim(i + 1).edge_pos, dtheta);
-            }
-            if goal_column && dp.goal_theta_dot_hi >= 0.0 {
-                edge = edge.max(dp.goal_theta_dot_hi.min(top));
+            if known {
+                edge = old.edge_pos;
+            } else {
+                if i < last {
+                    edge = self.largest_speed(i, half, top, state.rim(i + 1).edge_pos, dtheta);
+                }
+                if goal_column && dp.goal_theta_dot_hi >= 0.0 {
+                    edge = edge.max(dp.goal_theta_dot_hi.min(top));
+                }
             }
             rim.edge_pos = edge;
             rim.edge_pos_value = self.point_value(state, i, &rim, edge);
 
             // The crease: the full-L arc that enters the goal exactly at its corner.
-            if !goal_column && dp.goal_theta_dot_hi > 0.0 && i < last {
-                let mut limit = state.rim(i + 1).crease;
-                let mut reach = dtheta;
-                if self.theta(i + 1) >= dp.goal_theta {
-                    limit = dp.goal_theta_dot_hi;
-                    reach = dp.goal_theta - theta;
-                }
-                if !limit.is_nan() {
-                    let crease = self.largest_speed(i, half, top, limit, reach);
-                    let b = cone_clip(self.cone, Vec2::from(self.radial[i as usize]), crease);
-                    let (brake, _) = self.stage_cone(i, crease, b.lower, b.upper);
-                    let land = march_stage(crease, brake, reach);
-                    // A crease that ends at the feasibility boundary or above the edge is no crease.
-                    if crease < top
-                        && crease < edge
-                        && land.dcol == 1
-                        && (land.v1 - limit).abs() <= 1e-3 * (1.0 + limit)
-                    {
-                        rim.crease = crease;
-                        rim.crease_value = self.point_value(state, i, &rim, crease);
-                    }
-                }
+            let crease = if known {
+                old.crease
+            } else {
+                self.crease_speed(state, i, top, edge)
+            };
+            if !crease.is_nan() {
+                rim.crease = crease;
+                rim.crease_value = self.point_value(state, i, &rim, crease);
             }
         } else {
             let bottom = (-self.grid.theta_dot_min).max(0.0);
             // The fastest leftward state that can brake into the reachable part of column i − 1.
             let mut edge = 0.0f32;
-            if i > 0 {
-                edge = -self.largest_speed(i, half, bottom, state.rim(i - 1).edge_neg, dtheta);
-            }
-            if goal_column && dp.goal_theta_dot_lo <= 0.0 {
-                edge = edge.min(dp.goal_theta_dot_lo.max(-bottom));
+            if known {
+                edge = old.edge_neg;
+            } else {
+                if i > 0 {
+                    edge = -self.largest_speed(i, half, bottom, state.rim(i - 1).edge_neg, dtheta);
+                }
+                if goal_column && dp.goal_theta_dot_lo <= 0.0 {
+                    edge = edge.min(dp.goal_theta_dot_lo.max(-bottom));
+                }
             }
             rim.edge_neg = edge;
             rim.edge_neg_value = self.point_value(state, i, &rim, edge);
         }
         rim
+    }
+
+    /// Column `i`'s crease (the full-L arc that enters the goal exactly at its corner) below the
+    /// column's edge `edge`, or NaN where there is none.
+    fn crease_speed(&self, state: &impl MarchState, i: u32, top: f32, edge: f32) -> f32 {
+        let (dp, theta) = (self.dp, self.theta(i));
+        let dtheta = self.grid.theta_step;
+        if theta >= dp.goal_theta || dp.goal_theta_dot_hi <= 0.0 || i >= self.grid.nt - 1 {
+            return f32::NAN;
+        }
+        let mut limit = state.rim(i + 1).crease;
+        let mut reach = dtheta;
+        if self.theta(i + 1) >= dp.goal_theta {
+            limit = dp.goal_theta_dot_hi;
+            reach = dp.goal_theta - theta;
+        }
+        if limit.is_nan() {
+            return f32::NAN;
+        }
+        let crease = self.largest_speed(i, HALF_POSITIVE, top, limit, reach);
+        let b = cone_clip(self.cone, Vec2::from(self.radial[i as usize]), crease);
+        let (brake, _) = self.stage_cone(i, crease, b.lower, b.upper);
+        let land = march_stage(crease, brake, reach);
+        // A crease that ends at the feasibility boundary or above the edge is no crease.
+        if crease < top
+            && crease < edge
+            && land.dcol == 1
+            && (land.v1 - limit).abs() <= 1e-3 * (1.0 + limit)
+        {
+            crease
+        } else {
+            f32::NAN
+        }
     }
 
     /// The value of the state `(θ_i, v)` on the rim: in the goal, or the best control there.
