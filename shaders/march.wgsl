@@ -7,7 +7,8 @@
 // instance) all the half's rows WG_SIZE at a time, with a barrier after every column: the next
 // column's stages land on this one's nodes, so columns go one after another, and the rows of a
 // column in parallel. Invocation 0 first computes the column's rim (its exact reachable edge,
-// crease and value at θ̇ = 0) into workgroup memory for all of them, and workgroup 0 also
+// crease and value at θ̇ = 0; the edge and crease by bisection in the first pass only, as they
+// depend on the cone alone) into workgroup memory for all of them, and workgroup 0 also
 // stores it. (Computed by all invocations together, the rim is bit-identical but 2.5× slower on
 // llvmpipe, whose barriers cost more than the serial rim; no hardware GPU has measured it yet.)
 // The residual is reduced in workgroup memory, one atomic per workgroup.
