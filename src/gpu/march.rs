@@ -242,28 +242,31 @@ fn march_batch(
         offset: 0,
         size: wgpu::BufferSize::new(STEP_BYTES as u64),
     });
+    // A band's buffers by name; each stage (march_column, march_init) binds those it declares.
+    let bind = |stage: &super::context::StagePipeline, f: &BandFields| {
+        let all = [
+            ("grid", grid.as_entire_binding()),
+            ("step", step.clone()),
+            ("cones", cones_buf.as_entire_binding()),
+            ("dps", dps_buf.as_entire_binding()),
+            ("instances", instances.as_entire_binding()),
+            ("radial", radial_buf.as_entire_binding()),
+            ("lower", f.lower.as_entire_binding()),
+            ("upper", f.upper.as_entire_binding()),
+            ("value", f.value.as_entire_binding()),
+            ("policy", f.policy.as_entire_binding()),
+            ("rim", rim_buf.as_entire_binding()),
+            ("residual", residual.as_entire_binding()),
+        ];
+        let named: Vec<_> = all
+            .into_iter()
+            .filter(|(name, _)| stage.stage.bindings.iter().any(|b| b.name == *name))
+            .collect();
+        buffers::bind_group(gpu, stage, &named)
+    };
     let bind_groups = fields
         .iter()
-        .map(|f| {
-            buffers::bind_group(
-                gpu,
-                stage,
-                &[
-                    ("grid", grid.as_entire_binding()),
-                    ("step", step.clone()),
-                    ("cones", cones_buf.as_entire_binding()),
-                    ("dps", dps_buf.as_entire_binding()),
-                    ("instances", instances.as_entire_binding()),
-                    ("radial", radial_buf.as_entire_binding()),
-                    ("lower", f.lower.as_entire_binding()),
-                    ("upper", f.upper.as_entire_binding()),
-                    ("value", f.value.as_entire_binding()),
-                    ("policy", f.policy.as_entire_binding()),
-                    ("rim", rim_buf.as_entire_binding()),
-                    ("residual", residual.as_entire_binding()),
-                ],
-            )
-        })
+        .map(|f| bind(stage, f))
         .collect::<Result<Vec<_>>>()?;
     if on_device {
         let init = gpu.pipeline(&MARCH_INIT);
@@ -272,21 +275,7 @@ fn march_batch(
             let mut compute = encoder.begin_compute_pass(&Default::default());
             compute.set_pipeline(&init.pipeline);
             for (b, f) in fields.iter().enumerate() {
-                let group = buffers::bind_group(
-                    gpu,
-                    init,
-                    &[
-                        ("grid", grid.as_entire_binding()),
-                        ("step", step.clone()),
-                        ("cones", cones_buf.as_entire_binding()),
-                        ("dps", dps_buf.as_entire_binding()),
-                        ("radial", radial_buf.as_entire_binding()),
-                        ("lower", f.lower.as_entire_binding()),
-                        ("upper", f.upper.as_entire_binding()),
-                        ("value", f.value.as_entire_binding()),
-                        ("policy", f.policy.as_entire_binding()),
-                    ],
-                )?;
+                let group = bind(init, f)?;
                 compute.set_bind_group(0, &group, &[((steps.len() + b) * stride) as u32]);
                 compute.dispatch_workgroups(
                     nd.div_ceil(gpu.wg_size),
