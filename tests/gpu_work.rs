@@ -255,3 +255,39 @@ fn a_batched_reach_is_its_two_marches_alone() {
         assert_eq!(batched.policy, alone.policy);
     }
 }
+
+/// A scenario (found by tests/gpu_limits.rs's random draw, seed 3516566160385055392) in which
+/// time-to-come's leftward stages near the start brake to nearly rest: they are valued with the
+/// node at θ̇ = 0 of the landing column, which belongs to the other half. The CPU march's
+/// later-pass shortcut missed that half's changes and kept 4 stale values (up to 6% high); the
+/// GPU recomputes every node. Now they agree to the bit, time-to-go and time-to-come.
+#[test]
+fn time_to_come_near_rest_is_the_same_on_both_backends() {
+    let Some(gpu) = common::gpu() else { return };
+    let gpu = Backend::Gpu(Box::new(gpu));
+    let mut s = Scenario::default();
+    s.block.length = 0.12136238495476523;
+    s.block.width = 0.10192759231922174;
+    s.contact.friction = 1.519675838630725;
+    s.palm.max_accel = [3.0965135569632696, 9.597281076680268];
+    s.world.gravity = 11.031505507838546;
+    s.grid.size = [65, 65];
+    let model = TippingModel::new(&s);
+    let grid = Grid::new(&s);
+    let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+    let problem = Problem::tipping(&s, &model, &field).unwrap();
+    let mirrored = problem.time_to_come(s.start.state).unwrap();
+    let options = SolveOptions::default();
+    for p in [&problem, &mirrored] {
+        let cpu = Backend::Cpu.solve(p, &options, |_, _| {}).unwrap();
+        let on_gpu = gpu.solve(p, &options, |_, _| {}).unwrap();
+        let differ = cpu
+            .value
+            .iter()
+            .zip(&on_gpu.value)
+            .filter(|(a, b)| a.to_bits() != b.to_bits())
+            .count();
+        assert_eq!(differ, 0, "{differ} nodes differ");
+        assert_eq!(cpu.policy, on_gpu.policy);
+    }
+}

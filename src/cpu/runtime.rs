@@ -131,8 +131,12 @@ pub fn march(
                                 } else {
                                     column.wrapping_sub(1)
                                 };
+                                // Both halves of the landing column: a stage that lands within a cell of
+                                // θ̇ = 0 is valued with the node at θ̇ = 0, which belongs to the
+                                // positive half (missing it left a leftward stage braking to
+                                // nearly rest with a stale value).
                                 let landing = if source < nt {
-                                    union(half, source)
+                                    union(half, source).union(&union(other, source))
                                 } else {
                                     Change::NONE
                                 };
