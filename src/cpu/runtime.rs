@@ -132,11 +132,21 @@ pub fn march(
                                     column.wrapping_sub(1)
                                 };
                                 // Both halves of the landing column: a stage that lands within a cell of
-                                // θ̇ = 0 is valued with the node at θ̇ = 0, which belongs to the
-                                // positive half (missing it left a leftward stage braking to
-                                // nearly rest with a stale value).
+                                // θ̇ = 0 is valued with the node at θ̇ = 0 (the positive half's) or
+                                // the rim's value at rest (which both halves write), so the other
+                                // half's changes count there (missing them left a leftward stage
+                                // braking to nearly rest with a stale value); its rim, as a change
+                                // at rest.
                                 let landing = if source < nt {
-                                    union(half, source).union(&union(other, source))
+                                    let beside = union(other, source);
+                                    let mut at_rest = Change {
+                                        rim: false,
+                                        ..beside
+                                    };
+                                    if beside.rim {
+                                        at_rest.add(0.0);
+                                    }
+                                    union(half, source).union(&at_rest)
                                 } else {
                                     Change::NONE
                                 };
