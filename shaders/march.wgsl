@@ -153,7 +153,9 @@ fn sample_column(c: i32, r: Rim, v_in: f32) -> f32 {
             }
         }
     } else {
-        if (vb > 0.0) {
+        // At or above θ̇ = 0 the rim's value, never the node there: a reversal lands here from
+        // the positive half of the column being written (another invocation's node).
+        if (vb >= 0.0) {
             vb = 0.0;
             value_b = r.zero_value;
         }

@@ -27,63 +27,83 @@ fn march_with_several_workgroups_per_half_matches_the_cpu_values_and_policies() 
         gpu.march_shape = shape;
         println!("{shape:?}, workgroups of {}", gpu.wg_size);
         let rows = 3 * gpu.wg_size as usize + 1;
-        march_matches_the_cpu(&Backend::Gpu(Box::new(gpu)), rows);
+        let gpu = Backend::Gpu(Box::new(gpu));
+        let mut rng = common::rng();
+        // One that tips from rest: its backward set spans the grid.
+        let random = loop {
+            let r = common::random_scenario(&mut rng);
+            if common::bang_bang_optimum(&r).is_some() {
+                break r;
+            }
+        };
+        for mut s in [Scenario::default(), random] {
+            s.grid.size = [41, 2 * rows + 1];
+            march_matches_the_cpu(&gpu, &s);
+        }
     }
 }
 
-fn march_matches_the_cpu(gpu: &Backend, rows: usize) {
-    let mut rng = common::rng();
-    for k in 0..2 {
+/// A grid with a node at θ̇ = 0 where a slow node's brake reverses within its column and lands
+/// in the cell just below θ̇ = 0, in the pass in which the node at rest first becomes reachable.
+/// The landing once read that node itself, which the same dispatch (or CPU worker) is writing:
+/// the CPU, rows in order, saw the new value, the GPU the old +inf, so the GPU took a pass more
+/// (4 against 3). The rim's value at rest is the one read now. (A random scenario's seed found it.)
+#[test]
+fn a_reversal_into_the_cell_below_rest_reads_the_rim_not_the_node_being_written() {
+    for shape in [MarchShape::OneColumn, MarchShape::SeveralColumns] {
+        let Some(mut gpu) = common::gpu() else { return };
+        gpu.march_shape = shape;
         let mut s = Scenario::default();
-        if k > 0 {
-            // One that tips from rest: its backward set spans the grid.
-            s = loop {
-                let r = common::random_scenario(&mut rng);
-                if common::bang_bang_optimum(&r).is_some() {
-                    break r;
-                }
-            };
-        }
-        s.grid.size = [41, 2 * rows + 1];
-        let model = TippingModel::new(&s);
-        let grid = Grid::new(&s);
-        let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
-        let problem = Problem::tipping(&s, &model, &field).unwrap();
-        let options = SolveOptions {
-            method: Method::March,
-            ..Default::default()
-        };
-        let cpu = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
-        let on_gpu = gpu.solve(&problem, &options, |_, _| {}).unwrap();
-        assert!(cpu.converged && on_gpu.converged);
-        assert_eq!(cpu.passes, on_gpu.passes);
-        let (mut same, mut finite) = (0, 0);
-        for (n, (a, b)) in cpu.value.iter().zip(&on_gpu.value).enumerate() {
-            assert_eq!(a.is_finite(), b.is_finite(), "node {n}: {a} vs {b}");
-            finite += a.is_finite() as usize;
-            if a.to_bits() == b.to_bits() {
-                same += 1;
-                assert_eq!(cpu.policy[n], on_gpu.policy[n], "node {n}: control");
-            } else {
-                assert!(
-                    (a - b).abs() <= 1e-4 + 1e-4 * a.abs(),
-                    "node {n}: {a} vs {b}"
-                );
-            }
-        }
-        assert!(finite > 41 * 10, "only {finite} reachable nodes");
-        for (a, b) in cpu.rims.iter().zip(&on_gpu.rims) {
+        s.block.length = 0.0745705256354346;
+        s.block.width = 0.09293770013584558;
+        s.contact.friction = 1.0996903268691214;
+        s.palm.max_accel = [7.256781491845128, 7.369658612441813];
+        s.world.gravity = 10.910962317752444;
+        s.grid.size = [41, 195];
+        march_matches_the_cpu(&Backend::Gpu(Box::new(gpu)), &s);
+    }
+}
+
+fn march_matches_the_cpu(gpu: &Backend, s: &Scenario) {
+    let model = TippingModel::new(s);
+    let grid = Grid::new(s);
+    let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
+    let problem = Problem::tipping(s, &model, &field).unwrap();
+    let options = SolveOptions {
+        method: Method::March,
+        ..Default::default()
+    };
+    let cpu = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
+    let on_gpu = gpu.solve(&problem, &options, |_, _| {}).unwrap();
+    assert!(cpu.converged && on_gpu.converged);
+    assert_eq!(cpu.passes, on_gpu.passes, "passes, CPU against GPU");
+    let (mut same, mut finite) = (0, 0);
+    for (n, (a, b)) in cpu.value.iter().zip(&on_gpu.value).enumerate() {
+        assert_eq!(a.is_finite(), b.is_finite(), "node {n}: {a} vs {b}");
+        finite += a.is_finite() as usize;
+        if a.to_bits() == b.to_bits() {
+            same += 1;
+            assert_eq!(cpu.policy[n], on_gpu.policy[n], "node {n}: control");
+        } else {
             assert!(
-                a.edge_pos == b.edge_pos && a.edge_neg == b.edge_neg,
-                "{a:?} vs {b:?}"
+                (a - b).abs() <= 1e-4 + 1e-4 * a.abs(),
+                "node {n}: {a} vs {b}"
             );
         }
-        println!(
-            "{} of {} values identical to the bit",
-            same,
-            cpu.value.len()
+    }
+    assert!(finite > 41 * 10, "only {finite} reachable nodes");
+    for (a, b) in cpu.rims.iter().zip(&on_gpu.rims) {
+        assert!(
+            a.edge_pos == b.edge_pos && a.edge_neg == b.edge_neg,
+            "{a:?} vs {b:?}"
         );
     }
+    println!(
+        "{} of {} values identical to the bit, {} passes",
+        same,
+        cpu.value.len(),
+        cpu.passes
+    );
 }
 
 /// A run longer than llvmpipe's loop limit allows (all 1025 columns of 1025 × 41 in one

@@ -7,6 +7,7 @@ mod common;
 use phasedp::family::{self, Schedule};
 use phasedp::live::{ContactMode, Live, TRACKING_TOLERANCE_RAD};
 use phasedp::model::TippingModel;
+use phasedp::plan::{self, DurationError};
 use phasedp::scenario::Scenario;
 use rand::Rng;
 
@@ -56,7 +57,7 @@ fn random_beta_keeps_random_blocks_rolling_on_the_plan() {
         }
     }
     for s in &scenarios {
-        for factor in [None, Some(1.6)] {
+        for factor in [None, Some(slowed_factor(s, 1.6))] {
             let start = Live::start(s, None, factor).unwrap();
             for _ in 0..3 {
                 let mut live = start.clone();
@@ -72,5 +73,20 @@ fn random_beta_keeps_random_blocks_rolling_on_the_plan() {
                 assert!(snap.max_slip_speed < phasedp::physics::SLIP_DETECT);
             }
         }
+    }
+}
+
+/// `wanted` × T*, or, where rolling contact allows no plan that slow (a block that cannot cruise
+/// slowly near standing), halfway between T* and the longest plan there is.
+fn slowed_factor(s: &Scenario, wanted: f64) -> f64 {
+    let model = TippingModel::new(s);
+    let optimum = plan::time_optimal(&model, s).unwrap().duration();
+    match plan::with_duration(&model, s, wanted * optimum) {
+        Ok(_) => wanted,
+        Err(DurationError::BeyondReach { longest, .. }) => {
+            println!("{wanted} T* is beyond reach; {longest} s is the longest plan");
+            0.5 * (1.0 + longest / optimum)
+        }
+        Err(e) => panic!("{e} on {s:?}"),
     }
 }

@@ -256,7 +256,7 @@ fn sample_lanes(landing: &Landing, column: &[f32], v_in: &[f32; LANES]) -> [f32;
         } else {
             (va, value_a)
         };
-        let zero_b = !positive && vb > 0.0;
+        let zero_b = !positive && vb >= 0.0;
         (vb, value_b) = if zero_b {
             (0.0, rim.zero_value)
         } else {

@@ -198,7 +198,10 @@ impl MarchInputs<'_> {
                 }
             }
         } else {
-            if vb > 0.0 {
+            // At or above θ̇ = 0 the rim's value, never the node there: a reversal lands here
+            // from the positive half of the column being written (a node another worker, or
+            // another GPU invocation, may be writing at the same time).
+            if vb >= 0.0 {
                 (vb, value_b) = (0.0, rim.zero_value);
             }
             if va < rim.edge_neg {
