@@ -45,12 +45,7 @@ fn a_field_over_the_binding_limit_is_marched_in_bands_or_refused() {
 fn marched_in_bands() {
     // One that tips from rest, so that its backward set spans the bands.
     let mut rng = common::rng();
-    let mut s = loop {
-        let r = common::random_scenario(&mut rng);
-        if common::bang_bang_optimum(&r).is_some() {
-            break r;
-        }
-    };
+    let mut s = common::random_tippable_fitted(&mut rng);
     s.grid.size = [65, 65];
     let model = TippingModel::new(&s);
     let grid = Grid::new(&s);

@@ -30,12 +30,7 @@ fn march_with_several_workgroups_per_half_matches_the_cpu_values_and_policies() 
         let gpu = Backend::Gpu(Box::new(gpu));
         let mut rng = common::rng();
         // One that tips from rest: its backward set spans the grid.
-        let random = loop {
-            let r = common::random_scenario(&mut rng);
-            if common::bang_bang_optimum(&r).is_some() {
-                break r;
-            }
-        };
+        let random = common::random_tippable_fitted(&mut rng);
         for mut s in [Scenario::default(), random] {
             s.grid.size = [41, 2 * rows + 1];
             march_matches_the_cpu(&gpu, &s);

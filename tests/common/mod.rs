@@ -92,6 +92,23 @@ pub fn bang_bang_optimum(s: &Scenario) -> Option<(f64, f64, f64)> {
     phasedp::bang_bang::optimum(s).map(|b| (b.time, b.switch[0], b.switch[1]))
 }
 
+/// A random scenario that tips from rest whose backward set a coarse grid (tens of nodes an
+/// axis) resolves: its θ̇ range fitted to its exact plan (±2× the speed at the switch; on the
+/// default ±20 rad/s a slow block's whole set can lie within a cell or two), and no dip on the
+/// way in ([`dip_speed`]: the funnel through the dip is thinner than such a grid's cell, so only
+/// a few nodes near the goal are reachable).
+pub fn random_tippable_fitted(rng: &mut impl Rng) -> Scenario {
+    loop {
+        let mut s = random_scenario(rng);
+        if let Some((_, _, speed)) = bang_bang_optimum(&s) {
+            if dip_speed(&s).is_none() {
+                s.grid.theta_dot = [-2.0 * speed, 2.0 * speed];
+                return s;
+            }
+        }
+    }
+}
+
 /// The least θ̇ of the exact plan past its switch, where that is below the goal's top speed
 /// (by more than 1%): the plan slows through a minimum of its L curve on the way in (wide blocks,
 /// where L rises above 0 near the goal). A grid resolves that minimum only to a cell: its value
