@@ -1,10 +1,12 @@
-//! The CPU march's fast backup (several controls at a time, `cpu::lanes`) against its scalar
-//! form, the shader's: at every node of converged solutions, time-to-go and time-to-come, on the
-//! canonical and random scenarios, the value and the chosen control are identical, bit for bit
-//! (the fast form does the same f32 operations in the same order).
+//! The CPU march's fast backup (eight nodes of a half-column at a time, `cpu::lanes`) against
+//! its scalar form, the shader's: at every node of converged solutions, time-to-go and
+//! time-to-come, on the canonical and random scenarios, the value and the chosen control are
+//! identical, bit for bit (the fast form does the same f32 operations in the same order), for a
+//! node alone (in every lane) and in batches of eight different nodes.
 
 use phasedp::backend::Backend;
 use phasedp::cpu::common::cone_clip;
+use phasedp::cpu::lanes::LANES;
 use phasedp::dp::{Problem, SolutionState, SolveOptions};
 use phasedp::grid::Grid;
 use phasedp::model::TippingModel;
@@ -32,6 +34,8 @@ fn compare(problem: &Problem) -> usize {
             (0..g.nd)
                 .map(|j| inputs.theta_dot(j))
                 .chain([rim.edge_pos, rim.edge_neg, rim.crease]);
+        // The states the fast form takes, by direction of motion, for the batches.
+        let mut moving: [Vec<(f32, f32, f32)>; 2] = [vec![], vec![]];
         for v0 in speeds.filter(|v| v.is_finite()) {
             let b = cone_clip(
                 problem.march_inputs().cone,
@@ -48,7 +52,27 @@ fn compare(problem: &Problem) -> usize {
                 (s.0.to_bits(), s.1),
                 "column {i}, θ̇ {v0}: fast {a:?}, scalar {s:?}"
             );
-            fast += inputs.lanes_apply(i, v0) as usize;
+            if inputs.lanes_apply(i, v0) {
+                fast += 1;
+                moving[(v0 < 0.0) as usize].push((v0, b.lower, b.upper));
+            }
+        }
+        // Eight different nodes a batch (the last one's unused lanes repeat its first node).
+        for nodes in moving.iter().flat_map(|m| m.chunks(LANES)) {
+            let lane = |l: usize| nodes[if l < nodes.len() { l } else { 0 }];
+            let v0: [f32; LANES] = std::array::from_fn(|l| lane(l).0);
+            let lower: [f32; LANES] = std::array::from_fn(|l| lane(l).1);
+            let upper: [f32; LANES] = std::array::from_fn(|l| lane(l).2);
+            let (value, control) = inputs.backup_lanes(&state, i, &rims, &v0, &lower, &upper);
+            for (l, &(v, lo, up)) in nodes.iter().enumerate() {
+                let s = inputs.backup_scalar(&state, i, &rims, v, lo, up);
+                assert_eq!(
+                    (value[l].to_bits(), control[l]),
+                    (s.0.to_bits(), s.1),
+                    "column {i}, θ̇ {v} in lane {l}: fast {:?}, scalar {s:?}",
+                    (value[l], control[l])
+                );
+            }
         }
     }
     fast

@@ -1,43 +1,35 @@
-//! The march's backup of the K spread controls, [`LANES`] controls at a time: the CPU's fast
-//! form of [`MarchInputs::backup`] (the shader keeps the scalar form of `shaders/march.wgsl`).
+//! The march's backup of [`LANES`] nodes of a half-column at a time: the CPU's fast form of
+//! [`MarchInputs::backup`] (the shader keeps the scalar form of `shaders/march.wgsl`, one node an
+//! invocation).
 //!
-//! It computes exactly what the scalar [`MarchInputs::stage_cost`] computes, with the same
-//! operations in the same order (no fused multiply-adds), so every cost is bit-for-bit the
-//! scalar one (`tests/cpu_twin.rs` compares them at every node): only where it applies, a node
-//! moving (`θ̇ ≠ 0`) in a column from which no stage can enter the goal. There a stage from
-//! `(θ_i, v0)` under `u` either lands on the next column `i + s` (`s` the direction of motion) at
-//! `s √(v0² + 2 s u Δθ)`, or reverses back to `(θ_i, −v0)` after `2|v0| / (−s u)`: the value at
-//! the mirror node is the same for every reversing control, so it is sampled once per node, and
-//! the landing column's values are one contiguous slice. The lanes are plain arrays, the
-//! interpolation along the landing column written with selects in place of its branches, which
-//! the compiler vectorises (gathering the two node values per lane). On x86-64 the kernel is
-//! compiled a second time for AVX2 and chosen at run time, so the binary runs on any x86-64 (and
-//! on aarch64). Measured (BENCHMARKS.md): the solve phase takes 15% fewer instructions than before
-//! the stage cone was added, but the same wall time as the scalar form of this code (gathers, and
-//! the stage cone's reads of a second column), not the 2× the solver issue asks for.
+//! The nodes of a half-column are independent (each reads other columns, the other half and
+//! rims fixed for the column), so a batch holds eight of them, one a lane, and runs the whole
+//! backup lane by lane: the stage cone, the K spread controls, the edge-landing control and the
+//! choice of the best. Every lane does exactly what the scalar [`MarchInputs::backup_scalar`]
+//! does for its node, with the same f32 operations in the same order (no fused multiply-adds),
+//! the branches written as selects, so each value and chosen control is bit for bit the scalar
+//! one (`tests/march_lanes.rs`). It applies to a moving node (`θ̇ ≠ 0`) in a column from which
+//! no stage can enter the goal ([`MarchInputs::lanes_apply`]). There a stage from `(θ_i, v0)`
+//! under `u` either lands on the next column `i + s` (`s` the direction of motion, the same for
+//! every node of a half) at `s √(v0² + 2 s u Δθ)`, or reverses back to `(θ_i, −v0)` after
+//! `2|v0| / (−s u)`, valued at the mirror node (sampled once per lane). The lanes are plain
+//! arrays, which the compiler vectorises (gathering the node values per lane); on x86-64 the
+//! kernel is compiled a second time for AVX2 and chosen at run time, so the binary runs on any
+//! x86-64 (and on aarch64).
 
-use super::common::control;
+use super::common::{column_index, grid_coord, NO_CONTROL};
 use super::march::{MarchInputs, MarchState, Rim};
 
-/// Controls per batch.
+/// Nodes per batch.
 pub const LANES: usize = 8;
 
-/// What one node's batch of stages reads: the landing column and its rim, and the grid.
-#[derive(Clone, Copy)]
-struct Landing<'a> {
-    /// The landing column's values (`None`: it lies off the grid).
-    column: Option<&'a [f32]>,
-    rim: Rim,
-    theta_dot_min: f32,
-    theta_dot_step: f32,
-    nd: u32,
-    dtheta: f32,
-}
+/// One lane per node: `[f32; LANES]`.
+pub type Lanes = [f32; LANES];
 
 impl MarchInputs<'_> {
-    /// Whether [`MarchInputs::spread_costs`] applies at `(θ_i, v0)`: a moving state in a column
-    /// from which no stage enters the goal (the goal entries are left to the scalar form).
-    pub fn lanes_apply(&self, i: u32, v0: f32) -> bool {
+    /// Whether the fast form may back up column `i`'s moving nodes: no stage from it can enter
+    /// the goal (the goal entries are left to the scalar form).
+    pub fn lanes_column(&self, i: u32) -> bool {
         let theta = self.theta(i);
         let dtheta = self.grid.theta_step;
         let near_goal = if self.dp.goal_point == 1 {
@@ -46,139 +38,328 @@ impl MarchInputs<'_> {
         } else {
             theta + dtheta >= self.dp.goal_theta
         };
-        v0 != 0.0 && !near_goal
+        !near_goal
     }
 
-    /// The costs of the K spread controls over `[lower, upper]` from `(θ_i, v0)` into `costs`
-    /// (length K), each equal to `stage_cost(state, i, rims, v0, control(lower, upper, k, K)).0`
-    /// where [`MarchInputs::lanes_apply`] holds.
-    #[allow(clippy::too_many_arguments)]
-    pub fn spread_costs(
+    /// Whether [`MarchInputs::backup_lanes`] applies at `(θ_i, v0)`: a moving state in a column
+    /// of [`MarchInputs::lanes_column`].
+    pub fn lanes_apply(&self, i: u32, v0: f32) -> bool {
+        v0 != 0.0 && self.lanes_column(i)
+    }
+
+    /// [`MarchInputs::backup`] of [`LANES`] nodes of column `i` at once: lane `l` backs up
+    /// `(θ_i, v0[l])` with cone `[lower[l], upper[l]]` and gets `(value, control)` bit for bit
+    /// as [`MarchInputs::backup_scalar`] would. Every lane must move the same way (all `v0 > 0`
+    /// or all `v0 < 0`), have a feasible cone and satisfy [`MarchInputs::lanes_apply`]; a batch
+    /// with fewer nodes repeats one of them.
+    pub fn backup_lanes(
         &self,
         state: &impl MarchState,
         i: u32,
         rims: &[Rim; 3],
-        v0: f32,
-        lower: f32,
-        upper: f32,
-        costs: &mut [f32],
-    ) {
-        let controls = self.dp.controls;
-        let forward = v0 > 0.0;
-        let (speed, sign) = if forward {
-            (v0, 1.0f32)
-        } else {
-            (-v0, -1.0f32)
-        };
-        let c = if forward { i as i64 + 1 } else { i as i64 - 1 };
-        let landing = Landing {
-            column: (0..self.grid.nt as i64)
-                .contains(&c)
-                .then(|| state.column(c as u32)),
-            rim: rims[if forward { 2 } else { 0 }],
-            theta_dot_min: self.grid.theta_dot_min,
-            theta_dot_step: self.grid.theta_dot_step,
-            nd: self.grid.nd,
-            dtheta: self.grid.theta_step,
-        };
-        // A reversal at the first or last column leaves the grid before it returns.
-        let reversal_leaves = (forward && i == self.grid.nt - 1) || (!forward && i == 0);
-        let mut mirror: Option<f32> = None;
-        for start in (0..controls).step_by(LANES) {
-            let mut push = [0.0f32; LANES];
-            for (l, p) in push.iter_mut().enumerate() {
-                let k = (start + l as u32).min(controls - 1);
-                // The push along the direction of motion: s u.
-                *p = sign * control(lower, upper, k, controls);
-            }
-            let used = (controls - start).min(LANES as u32) as usize;
-            let (cost, reverses) = landing_costs(&landing, speed, sign, &push);
-            for l in 0..used {
-                let k = start as usize + l;
-                costs[k] = if !reverses[l] {
-                    cost[l]
-                } else if reversal_leaves {
-                    f32::INFINITY
-                } else {
-                    let back = *mirror
-                        .get_or_insert_with(|| self.sample_column(state, i as i32, &rims[1], -v0));
-                    2.0 * speed / -push[l] + back
-                };
+        v0: &Lanes,
+        lower: &Lanes,
+        upper: &Lanes,
+    ) -> (Lanes, [u32; LANES]) {
+        debug_assert!(v0.iter().all(|&v| v > 0.0) || v0.iter().all(|&v| v < 0.0));
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                return unsafe { backup_lanes_avx2(self, state, i, rims, v0, lower, upper) };
             }
         }
+        backup_lanes_portable(self, state, i, rims, v0, lower, upper)
     }
-}
-
-/// The costs of the landing stages of one batch (+inf where the column is off the grid) and
-/// which of them reverse (their costs are left to the caller).
-fn landing_costs(
-    landing: &Landing,
-    speed: f32,
-    sign: f32,
-    push: &[f32; LANES],
-) -> ([f32; LANES], [bool; LANES]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2 (checked just above).
-            return unsafe { landing_costs_avx2(landing, speed, sign, push) };
-        }
-    }
-    landing_costs_portable(landing, speed, sign, push)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn landing_costs_avx2(
-    landing: &Landing,
-    speed: f32,
-    sign: f32,
-    push: &[f32; LANES],
-) -> ([f32; LANES], [bool; LANES]) {
-    landing_costs_portable(landing, speed, sign, push)
+unsafe fn backup_lanes_avx2(
+    inputs: &MarchInputs,
+    state: &impl MarchState,
+    i: u32,
+    rims: &[Rim; 3],
+    v0: &Lanes,
+    lower: &Lanes,
+    upper: &Lanes,
+) -> (Lanes, [u32; LANES]) {
+    backup_lanes_portable(inputs, state, i, rims, v0, lower, upper)
 }
 
+/// The grid's θ̇ axis, as the samples and the bound lookups read it.
+#[derive(Clone, Copy)]
+struct Axis {
+    theta_dot_min: f32,
+    theta_dot_step: f32,
+    nd: u32,
+}
+
+impl Axis {
+    #[inline(always)]
+    fn coord(&self, j: u32) -> f32 {
+        grid_coord(self.theta_dot_min, self.theta_dot_step, j)
+    }
+
+    /// `(v − θ̇min) / Δθ̇` as [`MarchInputs::bounds_between`] and the samples compute it.
+    #[inline(always)]
+    fn position(&self, v: f32) -> f32 {
+        (v - self.theta_dot_min) * (1.0 / self.theta_dot_step)
+    }
+
+    /// Whether a position lies on the axis.
+    #[inline(always)]
+    fn holds(&self, x: f32) -> bool {
+        x >= 0.0 && x <= (self.nd - 1) as f32
+    }
+}
+
+/// The whole backup, lane by lane (see [`MarchInputs::backup_lanes`]); the scalar functions each
+/// step twins are named beside it.
 #[inline(always)]
-fn landing_costs_portable(
-    landing: &Landing,
-    speed: f32,
+fn backup_lanes_portable(
+    inputs: &MarchInputs,
+    state: &impl MarchState,
+    i: u32,
+    rims: &[Rim; 3],
+    v0: &Lanes,
+    lower_in: &Lanes,
+    upper_in: &Lanes,
+) -> (Lanes, [u32; LANES]) {
+    let grid = inputs.grid;
+    let dtheta = grid.theta_step;
+    let axis = Axis {
+        theta_dot_min: grid.theta_dot_min,
+        theta_dot_step: grid.theta_dot_step,
+        nd: grid.nd,
+    };
+    let forward = v0[0] > 0.0;
+    let c = if forward { i as i64 + 1 } else { i as i64 - 1 };
+    let landing_column = (0..grid.nt as i64)
+        .contains(&c)
+        .then(|| state.column(c as u32));
+    let (lower, upper) = match landing_column {
+        Some(_) => stage_cone_lanes(inputs, &axis, i, c as u32, forward, v0, lower_in, upper_in),
+        // No end bounds off the grid: narrow_cone keeps the start's.
+        None => (*lower_in, *upper_in),
+    };
+
+    // The direction of motion's speed and sign; the mirror's value for reversing stages.
+    let sign = if forward { 1.0f32 } else { -1.0 };
+    let mut speed = [0.0f32; LANES];
+    let mut mirror_v = [0.0f32; LANES];
+    for l in 0..LANES {
+        speed[l] = if forward { v0[l] } else { -v0[l] };
+        mirror_v[l] = -v0[l];
+    }
+    // A reversal at the first or last column leaves the grid before it returns.
+    let reversal_leaves = (forward && i == grid.nt - 1) || (!forward && i == 0);
+    let mirror = if reversal_leaves {
+        [f32::INFINITY; LANES]
+    } else {
+        sample_lanes(&rims[1], &axis, |j| state.value(i, j), &mirror_v)
+    };
+    let landing = Landing {
+        column: landing_column,
+        rim: rims[if forward { 2 } else { 0 }],
+        axis,
+        dtheta,
+        sign,
+    };
+
+    // spread_backup: the best of the K spread controls (the first of equal costs).
+    let controls = inputs.dp.controls;
+    let spacing = 1.0 / (controls - 1) as f32;
+    let mut best = [f32::INFINITY; LANES];
+    let mut best_k = [NO_CONTROL; LANES];
+    for k in 0..controls {
+        // control(lower, upper, k, K)
+        let t = if k + 1 == controls {
+            1.0
+        } else {
+            k as f32 * spacing
+        };
+        let mut push = [0.0f32; LANES];
+        for l in 0..LANES {
+            push[l] = sign * (lower[l] * (1.0 - t) + upper[l] * t);
+        }
+        let cost = stage_costs(&landing, &speed, &mirror, &push);
+        for l in 0..LANES {
+            let better = cost[l] < best[l];
+            best[l] = if better { cost[l] } else { best[l] };
+            best_k[l] = if better { k } else { best_k[l] };
+        }
+    }
+
+    // edge_backup: the control that lands exactly on the next column's reachable edge.
+    let mut push = [0.0f32; LANES];
+    let mut exists = [false; LANES];
+    for l in 0..LANES {
+        // edge_control
+        let u = if forward {
+            let e = rims[2].edge_pos;
+            (e * e - v0[l] * v0[l]) / (2.0 * dtheta)
+        } else {
+            let e = rims[0].edge_neg;
+            (v0[l] * v0[l] - e * e) / (2.0 * dtheta)
+        };
+        exists[l] = u >= lower[l] && u <= upper[l];
+        push[l] = sign * if exists[l] { u } else { lower[l] };
+    }
+    let cost = stage_costs(&landing, &speed, &mirror, &push);
+    for l in 0..LANES {
+        let better = exists[l] && cost[l] < best[l];
+        best[l] = if better { cost[l] } else { best[l] };
+        best_k[l] = if better { controls } else { best_k[l] };
+    }
+    (best, best_k)
+}
+
+/// Where a batch's stages land: the next column in the direction of motion (`None`: off the
+/// grid) and its rim.
+struct Landing<'a> {
+    column: Option<&'a [f32]>,
+    rim: Rim,
+    axis: Axis,
+    dtheta: f32,
+    /// The direction of motion, ±1.
     sign: f32,
-    push: &[f32; LANES],
-) -> ([f32; LANES], [bool; LANES]) {
-    let mut cost = [f32::INFINITY; LANES];
-    let mut reverses = [false; LANES];
+}
+
+/// [`MarchInputs::stage_cost`] of every lane's push `push` (s u, along the direction of motion)
+/// from `speed` (|v0|): the landing's time and value, or for a motion that reverses, the time
+/// back to the mirror node and `mirror`, its value.
+#[inline(always)]
+fn stage_costs(landing: &Landing, speed: &Lanes, mirror: &Lanes, push: &Lanes) -> Lanes {
     let dtheta = landing.dtheta;
+    let mut reverses = [false; LANES];
     let mut v1 = [0.0f32; LANES];
     let mut time = [0.0f32; LANES];
     for l in 0..LANES {
         // march_stage, in the direction of motion.
-        let disc = speed * speed + 2.0 * push[l] * dtheta;
+        let disc = speed[l] * speed[l] + 2.0 * push[l] * dtheta;
         reverses[l] = disc < 0.0;
         let root = if disc >= 0.0 { disc.sqrt() } else { 0.0 };
-        v1[l] = sign * root;
-        time[l] = 2.0 * dtheta / (speed + root);
+        v1[l] = landing.sign * root;
+        time[l] = 2.0 * dtheta / (speed[l] + root);
     }
-    let Some(column) = landing.column else {
-        return (cost, reverses);
+    let landed = match landing.column {
+        // SAFETY (the loader): sample_lanes loads rows below nd = column.len().
+        Some(column) => sample_lanes(
+            &landing.rim,
+            &landing.axis,
+            |j| unsafe { *column.get_unchecked(j as usize) },
+            &v1,
+        ),
+        None => [f32::INFINITY; LANES],
     };
-    // The landings (reversing lanes too: their cost is replaced by the caller), every lane:
-    // branch-free, so a batch costs the same however many controls it holds.
-    let value = sample_lanes(landing, column, &v1);
+    let mut cost = [0.0f32; LANES];
     for l in 0..LANES {
-        cost[l] = time[l] + value[l];
+        let back = 2.0 * speed[l] / -push[l] + mirror[l];
+        cost[l] = if reverses[l] {
+            back
+        } else {
+            time[l] + landed[l]
+        };
     }
-    (cost, reverses)
+    cost
 }
 
-/// [`MarchInputs::sample_column`] on the landing column for every lane, with selects in place of
-/// its branches (each lane's result is the scalar one, bit for bit).
+/// [`MarchInputs::stage_cone`] of every lane: the start's cone narrowed to the bounds where its
+/// ends land on column `c` (the next column in the direction of motion, on the grid).
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn sample_lanes(landing: &Landing, column: &[f32], v_in: &[f32; LANES]) -> [f32; LANES] {
-    let rim = &landing.rim;
-    let nd = landing.nd;
-    let inv_step = 1.0 / landing.theta_dot_step;
-    let coord =
-        |j: u32| super::common::grid_coord(landing.theta_dot_min, landing.theta_dot_step, j);
+fn stage_cone_lanes(
+    inputs: &MarchInputs,
+    axis: &Axis,
+    i: u32,
+    c: u32,
+    forward: bool,
+    v0: &Lanes,
+    lower: &Lanes,
+    upper: &Lanes,
+) -> (Lanes, Lanes) {
+    let dtheta = inputs.grid.theta_step;
+    // stage_end_bounds of a motion that reverses: the bounds at rest, between the two columns.
+    let (here, there) = (inputs.bounds_between(i, 0.0), inputs.bounds_between(c, 0.0));
+    let ends = Ends {
+        axis,
+        c,
+        forward,
+        dtheta,
+    };
+    let end_lower = ends.bound(inputs.lower, (here.0, there.0), v0, lower);
+    let end_upper = ends.bound(inputs.upper, (here.1, there.1), v0, upper);
+    let (mut lo, mut hi) = ([0.0f32; LANES], [0.0f32; LANES]);
+    for l in 0..LANES {
+        // narrow_cone
+        let a = if end_lower[l] > lower[l] {
+            end_lower[l]
+        } else {
+            lower[l]
+        };
+        let b = if end_upper[l] < upper[l] {
+            end_upper[l]
+        } else {
+            upper[l]
+        };
+        let keep = a <= b;
+        lo[l] = if keep { a } else { lower[l] };
+        hi[l] = if keep { b } else { upper[l] };
+    }
+    (lo, hi)
+}
+
+/// What [`MarchInputs::stage_end_bounds`] reads for a batch: the landing column `c`.
+struct Ends<'a> {
+    axis: &'a Axis,
+    c: u32,
+    forward: bool,
+    dtheta: f32,
+}
+
+impl Ends<'_> {
+    /// One component of `stage_end_bounds(i, v0, u)` for every lane: `field` (the L or the U
+    /// field) where the stage lands on column `c`, or between `at_rest` (that bound at θ̇ = 0 on
+    /// columns i and c) where it reverses.
+    #[inline(always)]
+    fn bound(&self, field: &[f32], at_rest: (f32, f32), v0: &Lanes, u: &Lanes) -> Lanes {
+        let (axis, c, dtheta) = (self.axis, self.c, self.dtheta);
+        let (at_here, at_there) = at_rest;
+        let mut out = [0.0f32; LANES];
+        for l in 0..LANES {
+            let disc = if self.forward {
+                v0[l] * v0[l] + 2.0 * u[l] * dtheta
+            } else {
+                v0[l] * v0[l] - 2.0 * u[l] * dtheta
+            };
+            let root = disc.sqrt();
+            let v1 = if self.forward { root } else { -root };
+            // bounds_between(c, v1)
+            let x = axis.position(v1);
+            let on_axis = axis.holds(x);
+            // x as u32 saturates (NaN and below 0 to 0): j is a row for every lane.
+            let j = (x as u32).min(axis.nd - 2);
+            let w = x - j as f32;
+            let k = column_index(axis.nd, c, j);
+            // SAFETY: c < nt and j <= nd − 2, so k + 1 < nt · nd = field.len().
+            let (a, b) = unsafe { (*field.get_unchecked(k), *field.get_unchecked(k + 1)) };
+            let between = if on_axis { a + (b - a) * w } else { f32::NAN };
+            let turn = (v0[l] * v0[l] / (2.0 * u[l].abs() * dtheta)).min(1.0);
+            let at_rest = at_here + (at_there - at_here) * turn;
+            out[l] = if disc >= 0.0 { between } else { at_rest };
+        }
+        out
+    }
+}
+
+/// [`MarchInputs::sample_column`] on one column for every lane (`load(j)`: the column's value
+/// at row j), with selects in place of its branches (each lane's result is the scalar one, bit
+/// for bit).
+#[inline(always)]
+fn sample_lanes(rim: &Rim, axis: &Axis, load: impl Fn(u32) -> f32, v_in: &Lanes) -> Lanes {
+    let nd = axis.nd;
+    let inv_step = 1.0 / axis.theta_dot_step;
     let mut out = [0.0f32; LANES];
     for l in 0..LANES {
         // snap_to_edges
@@ -192,11 +373,11 @@ fn sample_lanes(landing: &Landing, column: &[f32], v_in: &[f32; LANES]) -> [f32;
             raw
         };
         let beyond = v > rim.edge_pos || v < rim.edge_neg;
-        let x = (v - landing.theta_dot_min) * inv_step;
+        let x = (v - axis.theta_dot_min) * inv_step;
         let off = !(x >= 0.0 && x <= (nd - 1) as f32);
         // The cell that holds v (x as u32 saturates, so j is a row for every lane).
         let j0 = (x as u32).min(nd - 2);
-        let (a0, b0) = (coord(j0), coord(j0 + 1));
+        let (a0, b0) = (axis.coord(j0), axis.coord(j0 + 1));
         let down = j0 > 0 && v < a0;
         let up = !down && j0 + 2 < nd && v > b0;
         let j = if down {
@@ -207,7 +388,7 @@ fn sample_lanes(landing: &Landing, column: &[f32], v_in: &[f32; LANES]) -> [f32;
             j0
         };
         let mut va = if down {
-            coord(j0.saturating_sub(1))
+            axis.coord(j0.saturating_sub(1))
         } else if up {
             b0
         } else {
@@ -216,18 +397,12 @@ fn sample_lanes(landing: &Landing, column: &[f32], v_in: &[f32; LANES]) -> [f32;
         let mut vb = if down {
             a0
         } else if up {
-            coord(j0 + 2)
+            axis.coord(j0 + 2)
         } else {
             b0
         };
-        // SAFETY: j <= nd − 2 (j0 <= nd − 2, and `up` needs j0 + 2 < nd), so j + 1 < nd =
-        // column.len().
-        let (mut value_a, mut value_b) = unsafe {
-            (
-                *column.get_unchecked(j as usize),
-                *column.get_unchecked(j as usize + 1),
-            )
-        };
+        // j <= nd − 2 (j0 <= nd − 2, and `up` needs j0 + 2 < nd): rows j and j + 1 exist.
+        let (mut value_a, mut value_b) = (load(j), load(j + 1));
         let (node_a, node_b) = (va, vb);
         let positive = v >= 0.0;
         // v >= 0: the value at 0, the upper edge, the crease; v < 0: the value at 0, the lower edge.

@@ -20,6 +20,7 @@ use super::common::{
     column_index, cone_clip, control, goal_entry, grid_coord, in_goal, march_stage, point_entry,
     ConeParams, DpParams, GridParams, Landing,
 };
+use super::lanes::LANES;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec2;
 
@@ -95,9 +96,6 @@ impl Rim {
         geometry: 0,
     };
 }
-
-/// The most controls the fast form of the backup takes (more: the scalar form).
-const LANE_CONTROLS: usize = 64;
 
 /// Bisection levels of the rim's edges: the speeds searched are the lattice
 /// [`rim_speed`]`(s_max, m)`, m in `0..=2²⁴` (2⁻²⁴ of the range: f32's resolution of θ̇ there),
@@ -310,6 +308,8 @@ impl MarchInputs<'_> {
     }
 
     /// The best of the K controls at `(θ_i, v0)` with cone `[lower, upper]`: (value, control index).
+    /// Where [`MarchInputs::lanes_apply`] holds, the fast form ([`MarchInputs::backup_lanes`],
+    /// the node in every lane); else [`MarchInputs::backup_scalar`].
     pub fn backup(
         &self,
         state: &impl MarchState,
@@ -319,23 +319,14 @@ impl MarchInputs<'_> {
         lower: f32,
         upper: f32,
     ) -> (f32, u32) {
-        let (lower, upper) = self.stage_cone(i, v0, lower, upper);
-        let controls = self.dp.controls as usize;
-        let best = if controls <= LANE_CONTROLS && self.lanes_apply(i, v0) {
-            // The fast form: the same costs, several controls at a time.
-            let mut costs = [0.0f32; LANE_CONTROLS];
-            self.spread_costs(state, i, rims, v0, lower, upper, &mut costs[..controls]);
-            let mut best = (f32::INFINITY, NO_CONTROL);
-            for (k, &cost) in costs[..controls].iter().enumerate() {
-                if cost < best.0 {
-                    best = (cost, k as u32);
-                }
-            }
-            best
+        if self.lanes_apply(i, v0) {
+            let lanes = |x: f32| [x; LANES];
+            let (value, control) =
+                self.backup_lanes(state, i, rims, &lanes(v0), &lanes(lower), &lanes(upper));
+            (value[0], control[0])
         } else {
-            self.spread_backup(state, i, rims, v0, lower, upper)
-        };
-        self.edge_backup(state, i, rims, v0, lower, upper, best)
+            self.backup_scalar(state, i, rims, v0, lower, upper)
+        }
     }
 
     /// `best` of the spread controls, or the edge-landing control where it does better.
@@ -610,6 +601,10 @@ impl MarchInputs<'_> {
         let theta = self.theta(i);
         let nd = self.grid.nd as usize;
         let rims = self.neighbour_rims(state, i, rim_i);
+        let lanes_column = self.lanes_column(i);
+        // Nodes waiting for the fast form, LANES at a time (the nodes of a half-column do not
+        // read one another, so the order of the writes does not matter).
+        let mut batch = Batch::default();
         for j in rows {
             let v0 = self.theta_dot(j);
             if (v0 >= 0.0) != (step.half == HALF_POSITIVE) {
@@ -626,12 +621,58 @@ impl MarchInputs<'_> {
                 (0.0, NO_CONTROL)
             } else if lower.is_nan() || beyond_edge {
                 (f32::INFINITY, NO_CONTROL)
+            } else if lanes_column && v0 != 0.0 {
+                let l = batch.len;
+                (batch.row[l], batch.v0[l], batch.lower[l], batch.upper[l]) = (j, v0, lower, upper);
+                batch.len += 1;
+                if batch.len == LANES {
+                    self.flush(state, i, &rims, &mut batch, &mut write);
+                }
+                continue;
             } else {
-                self.backup(state, i, &rims, v0, lower, upper)
+                self.backup_scalar(state, i, &rims, v0, lower, upper)
             };
             write(j, value, policy, state.value(i, j));
         }
+        if batch.len > 0 {
+            self.flush(state, i, &rims, &mut batch, &mut write);
+        }
     }
+}
+
+impl MarchInputs<'_> {
+    /// Backs up the nodes waiting in `batch` (the unused lanes repeat the first) and writes them.
+    fn flush(
+        &self,
+        state: &impl MarchState,
+        i: u32,
+        rims: &[Rim; 3],
+        batch: &mut Batch,
+        write: &mut impl FnMut(u32, f32, u32, f32),
+    ) {
+        let n = batch.len;
+        for l in n..LANES {
+            (batch.v0[l], batch.lower[l], batch.upper[l]) =
+                (batch.v0[0], batch.lower[0], batch.upper[0]);
+        }
+        let (value, policy) =
+            self.backup_lanes(state, i, rims, &batch.v0, &batch.lower, &batch.upper);
+        for l in 0..n {
+            let j = batch.row[l];
+            write(j, value[l], policy[l], state.value(i, j));
+        }
+        batch.len = 0;
+    }
+}
+
+/// Nodes of one half-column waiting for [`MarchInputs::backup_lanes`].
+#[derive(Default)]
+struct Batch {
+    len: usize,
+    row: [u32; LANES],
+    v0: [f32; LANES],
+    lower: [f32; LANES],
+    upper: [f32; LANES],
 }
 
 /// Twin of stage `march_init` (shaders/march_init.wgsl), the same bindings in the same order:
