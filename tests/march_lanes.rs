@@ -45,14 +45,24 @@ fn compare(problem: &Problem) -> usize {
             if b.feasible == 0 {
                 continue;
             }
-            let a = inputs.backup(&state, i, &rims, v0, b.lower, b.upper);
-            let s = inputs.backup_scalar(&state, i, &rims, v0, b.lower, b.upper);
-            assert_eq!(
-                (a.0.to_bits(), a.1),
-                (s.0.to_bits(), s.1),
-                "column {i}, θ̇ {v0}: fast {a:?}, scalar {s:?}"
-            );
             if inputs.lanes_apply(i, v0) {
+                // The node alone, in every lane.
+                let lanes = |x: f32| [x; LANES];
+                let (a, k) = inputs.backup_lanes(
+                    &state,
+                    i,
+                    &rims,
+                    &lanes(v0),
+                    &lanes(b.lower),
+                    &lanes(b.upper),
+                );
+                let s = inputs.backup(&state, i, &rims, v0, b.lower, b.upper);
+                assert_eq!(
+                    (a[0].to_bits(), k[0]),
+                    (s.0.to_bits(), s.1),
+                    "column {i}, θ̇ {v0}: fast {:?}, scalar {s:?}",
+                    (a[0], k[0])
+                );
                 fast += 1;
                 moving[(v0 < 0.0) as usize].push((v0, b.lower, b.upper));
             }
@@ -65,7 +75,7 @@ fn compare(problem: &Problem) -> usize {
             let upper: [f32; LANES] = std::array::from_fn(|l| lane(l).2);
             let (value, control) = inputs.backup_lanes(&state, i, &rims, &v0, &lower, &upper);
             for (l, &(v, lo, up)) in nodes.iter().enumerate() {
-                let s = inputs.backup_scalar(&state, i, &rims, v, lo, up);
+                let s = inputs.backup(&state, i, &rims, v, lo, up);
                 assert_eq!(
                     (value[l].to_bits(), control[l]),
                     (s.0.to_bits(), s.1),

@@ -5,7 +5,7 @@
 //! The nodes of a half-column are independent (each reads other columns, the other half and
 //! rims fixed for the column), so a batch holds eight of them, one a lane, and runs the whole
 //! backup lane by lane: the stage cone, the K spread controls, the edge-landing control and the
-//! choice of the best. Every lane does exactly what the scalar [`MarchInputs::backup_scalar`]
+//! choice of the best. Every lane does exactly what the scalar [`MarchInputs::backup`]
 //! does for its node, with the same f32 operations in the same order (no fused multiply-adds),
 //! the branches written as selects, so each value and chosen control is bit for bit the scalar
 //! one (`tests/march_lanes.rs`). It applies to a moving node (`θ̇ ≠ 0`) in a column from which
@@ -17,7 +17,7 @@
 //! kernel is compiled a second time for AVX2 and chosen at run time, so the binary runs on any
 //! x86-64 (and on aarch64).
 
-use super::common::{column_index, grid_coord, NO_CONTROL};
+use super::common::{column_index, NO_CONTROL};
 use super::march::{MarchInputs, MarchState, Rim};
 
 /// Nodes per batch.
@@ -49,7 +49,7 @@ impl MarchInputs<'_> {
 
     /// [`MarchInputs::backup`] of [`LANES`] nodes of column `i` at once: lane `l` backs up
     /// `(θ_i, v0[l])` with cone `[lower[l], upper[l]]` and gets `(value, control)` bit for bit
-    /// as [`MarchInputs::backup_scalar`] would. Every lane must move the same way (all `v0 > 0`
+    /// as [`MarchInputs::backup`] would. Every lane must move the same way (all `v0 > 0`
     /// or all `v0 < 0`), have a feasible cone and satisfy [`MarchInputs::lanes_apply`]; a batch
     /// with fewer nodes repeats one of them.
     pub fn backup_lanes(
@@ -96,9 +96,22 @@ struct Axis {
 }
 
 impl Axis {
+    /// [`super::common::grid_coord`] of row `j`, the row converted through i32 (the same float for every row
+    /// below 2³¹; AVX2 converts signed integers only).
     #[inline(always)]
     fn coord(&self, j: u32) -> f32 {
-        grid_coord(self.theta_dot_min, self.theta_dot_step, j)
+        self.theta_dot_min + (j as i32) as f32 * self.theta_dot_step
+    }
+
+    /// `(x as u32).min(nd − 2)`: the same row for every x (NaN and below 0 give 0, beyond the
+    /// last cell the last), clamped as a float first so that the conversion needs no
+    /// saturation (which keeps the lanes from vectorising).
+    #[inline(always)]
+    fn cell(&self, x: f32) -> u32 {
+        // f32::max gives 0 for NaN.
+        let clamped = x.max(0.0).min((self.nd - 2) as f32);
+        // SAFETY: 0 <= clamped <= nd − 2 (rounded) < 2³¹, so it converts to an i32.
+        (unsafe { clamped.to_int_unchecked::<i32>() } as u32).min(self.nd - 2)
     }
 
     /// `(v − θ̇min) / Δθ̇` as [`MarchInputs::bounds_between`] and the samples compute it.
@@ -338,9 +351,9 @@ impl Ends<'_> {
             // bounds_between(c, v1)
             let x = axis.position(v1);
             let on_axis = axis.holds(x);
-            // x as u32 saturates (NaN and below 0 to 0): j is a row for every lane.
-            let j = (x as u32).min(axis.nd - 2);
-            let w = x - j as f32;
+            // A row for every lane (NaN and below 0 give 0).
+            let j = axis.cell(x);
+            let w = x - (j as i32) as f32;
             let k = column_index(axis.nd, c, j);
             // SAFETY: c < nt and j <= nd − 2, so k + 1 < nt · nd = field.len().
             let (a, b) = unsafe { (*field.get_unchecked(k), *field.get_unchecked(k + 1)) };
@@ -375,8 +388,8 @@ fn sample_lanes(rim: &Rim, axis: &Axis, load: impl Fn(u32) -> f32, v_in: &Lanes)
         let beyond = v > rim.edge_pos || v < rim.edge_neg;
         let x = (v - axis.theta_dot_min) * inv_step;
         let off = !(x >= 0.0 && x <= (nd - 1) as f32);
-        // The cell that holds v (x as u32 saturates, so j is a row for every lane).
-        let j0 = (x as u32).min(nd - 2);
+        // The cell that holds v (a row for every lane).
+        let j0 = axis.cell(x);
         let (a0, b0) = (axis.coord(j0), axis.coord(j0 + 1));
         let down = j0 > 0 && v < a0;
         let up = !down && j0 + 2 < nd && v > b0;

@@ -270,9 +270,12 @@ impl MarchInputs<'_> {
         [prev, *rim_i, next]
     }
 
-    /// [`MarchInputs::backup`] with every control by the scalar [`MarchInputs::stage_cost`], the
-    /// shader's form (the reference the fast form is tested against).
-    pub fn backup_scalar(
+    /// The best of the K controls at `(θ_i, v0)` with cone `[lower, upper]`: (value, control
+    /// index), every control by the scalar [`MarchInputs::stage_cost`]: the shader's form, and
+    /// the reference the fast form ([`MarchInputs::backup_lanes`], eight nodes at a time) is
+    /// tested against. The march uses it for single states (the rim's points) and where the
+    /// fast form does not apply.
+    pub fn backup(
         &self,
         state: &impl MarchState,
         i: u32,
@@ -305,28 +308,6 @@ impl MarchInputs<'_> {
             }
         }
         best
-    }
-
-    /// The best of the K controls at `(θ_i, v0)` with cone `[lower, upper]`: (value, control index).
-    /// Where [`MarchInputs::lanes_apply`] holds, the fast form ([`MarchInputs::backup_lanes`],
-    /// the node in every lane); else [`MarchInputs::backup_scalar`].
-    pub fn backup(
-        &self,
-        state: &impl MarchState,
-        i: u32,
-        rims: &[Rim; 3],
-        v0: f32,
-        lower: f32,
-        upper: f32,
-    ) -> (f32, u32) {
-        if self.lanes_apply(i, v0) {
-            let lanes = |x: f32| [x; LANES];
-            let (value, control) =
-                self.backup_lanes(state, i, rims, &lanes(v0), &lanes(lower), &lanes(upper));
-            (value[0], control[0])
-        } else {
-            self.backup_scalar(state, i, rims, v0, lower, upper)
-        }
     }
 
     /// `best` of the spread controls, or the edge-landing control where it does better.
@@ -630,7 +611,7 @@ impl MarchInputs<'_> {
                 }
                 continue;
             } else {
-                self.backup_scalar(state, i, &rims, v0, lower, upper)
+                self.backup(state, i, &rims, v0, lower, upper)
             };
             write(j, value, policy, state.value(i, j));
         }
