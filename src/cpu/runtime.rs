@@ -87,7 +87,10 @@ pub fn march(
         } else {
             (0, first_positive)
         };
-        (start..end).filter(move |j| ((j - start) / ROW_BLOCK) % threads as u32 == w)
+        let stride = (ROW_BLOCK * threads as u32) as usize;
+        (start + w * ROW_BLOCK..end)
+            .step_by(stride)
+            .flat_map(move |block| block..(block + ROW_BLOCK).min(end))
     };
     // What each worker changed in each (half, column) at its latest computation, for the shortcut
     // of later passes: a node whose sources did not change keeps its value.
@@ -157,6 +160,11 @@ pub fn march(
                                 // the mirror half reach only nodes whose motion can reverse.
                                 let everything = first_pass || landing.rim;
                                 let mirror_all = rim_changed || mirror.rim;
+                                // Nothing this column reads changed: not a node to visit.
+                                let idle = !everything
+                                    && !mirror_all
+                                    && landing.is_empty()
+                                    && mirror.is_empty();
                                 barrier.wait();
                                 let unchanged = |_j: u32, v0: f32, lower: f32, upper: f32| {
                                     if everything {
@@ -194,7 +202,7 @@ pub fn march(
                                     shared,
                                     &step,
                                     &rim,
-                                    split(half, w as u32),
+                                    split(half, w as u32).take(if idle { 0 } else { usize::MAX }),
                                     unchanged,
                                     |j, v, p, old| {
                                         let k = column_index(nd, column, j);
@@ -267,6 +275,11 @@ impl Change {
             hi: self.hi.max(other.hi),
             rim: self.rim || other.rim,
         }
+    }
+
+    /// Whether no node changed.
+    fn is_empty(&self) -> bool {
+        self.lo > self.hi
     }
 
     /// Whether a changed node lies in `[a, b]`.
