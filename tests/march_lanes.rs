@@ -2,7 +2,8 @@
 //! its scalar form, the shader's: at every node of converged solutions, time-to-go and
 //! time-to-come, on the canonical and random scenarios, the value and the chosen control are
 //! identical, bit for bit (the fast form does the same f32 operations in the same order), for a
-//! node alone (in every lane) and in batches of eight different nodes.
+//! node alone (in every lane) and in batches of eight different nodes, in the form this CPU
+//! takes (AVX2 on x86-64 where it has it) and in the portable form.
 
 use phasedp::backend::Backend;
 use phasedp::cpu::common::cone_clip;
@@ -73,15 +74,21 @@ fn compare(problem: &Problem) -> usize {
             let v0: [f32; LANES] = std::array::from_fn(|l| lane(l).0);
             let lower: [f32; LANES] = std::array::from_fn(|l| lane(l).1);
             let upper: [f32; LANES] = std::array::from_fn(|l| lane(l).2);
-            let (value, control) = inputs.backup_lanes(&state, i, &rims, &v0, &lower, &upper);
-            for (l, &(v, lo, up)) in nodes.iter().enumerate() {
-                let s = inputs.backup(&state, i, &rims, v, lo, up);
-                assert_eq!(
-                    (value[l].to_bits(), control[l]),
-                    (s.0.to_bits(), s.1),
-                    "column {i}, θ̇ {v} in lane {l}: fast {:?}, scalar {s:?}",
-                    (value[l], control[l])
-                );
+            // The form this CPU takes (AVX2 where it has it), and the portable form.
+            let forms = [
+                inputs.backup_lanes(&state, i, &rims, &v0, &lower, &upper),
+                inputs.backup_lanes_portable(&state, i, &rims, &v0, &lower, &upper),
+            ];
+            for (form, (value, control)) in forms.iter().enumerate() {
+                for (l, &(v, lo, up)) in nodes.iter().enumerate() {
+                    let s = inputs.backup(&state, i, &rims, v, lo, up);
+                    assert_eq!(
+                        (value[l].to_bits(), control[l]),
+                        (s.0.to_bits(), s.1),
+                        "column {i}, θ̇ {v} in lane {l} (form {form}): fast {:?}, scalar {s:?}",
+                        (value[l], control[l])
+                    );
+                }
             }
         }
     }
