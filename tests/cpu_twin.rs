@@ -201,3 +201,53 @@ fn march_init_rebuilds_every_problems_fields_from_its_cone() {
         assert!(lower.iter().any(|l| l.is_finite()) && value.contains(&0.0));
     }
 }
+
+/// The CPU cone field (eight columns at a time, without branches) is the scalar `cone_clip` at
+/// every node, bit for bit: canonical and random scenarios (a low μ for infeasible regions), a
+/// row length that is not a multiple of eight, and the mirrored cone of time-to-come.
+#[test]
+fn the_cone_field_is_cone_clip_at_every_node() {
+    let mut rng = common::rng();
+    let mut scenarios = vec![Scenario::default()];
+    scenarios.extend((0..3).map(|_| common::random_scenario(&mut rng)));
+    let mut slippery = common::random_scenario(&mut rng);
+    slippery.contact.friction *= 0.4;
+    scenarios.push(slippery);
+    let mut infeasible = 0;
+    for mut s in scenarios {
+        s.grid.size = [203, 157];
+        let model = TippingModel::new(&s);
+        let grid = Grid::new(&s);
+        let radial = radial_table(&model, &grid);
+        let g = grid_params(&grid, 0, grid.nd());
+        for mirror in [0, 1] {
+            let params = cpu::common::ConeParams {
+                mirror,
+                ..cone_params(&model)
+            };
+            let n = grid.len();
+            let (mut lower, mut upper, mut feasible) = (vec![0.0; n], vec![0.0; n], vec![0; n]);
+            cpu::cone::cone_field(&params, &g, &radial, &mut lower, &mut upper, &mut feasible);
+            for j in 0..g.nd {
+                let theta_dot = cpu::common::grid_coord(g.theta_dot_min, g.theta_dot_step, j);
+                for i in 0..g.nt {
+                    let b = cpu::common::cone_clip(
+                        &params,
+                        glam::Vec2::from(radial[i as usize]),
+                        theta_dot,
+                    );
+                    let k = cpu::common::node_index(g.nt, i, j);
+                    assert_eq!(
+                        (lower[k].to_bits(), upper[k].to_bits(), feasible[k]),
+                        (b.lower.to_bits(), b.upper.to_bits(), b.feasible),
+                        "node ({i}, {j}), mirror {mirror}: {} {} against {b:?}",
+                        lower[k],
+                        upper[k]
+                    );
+                    infeasible += (b.feasible == 0) as usize;
+                }
+            }
+        }
+    }
+    assert!(infeasible > 1000, "only {infeasible} infeasible nodes");
+}

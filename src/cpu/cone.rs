@@ -1,6 +1,6 @@
 //! Twin of `shaders/cone.wgsl`: stage `cone_field`, the same bindings in the same order.
 
-use super::common::{cone_clip, grid_coord, ConeParams, GridParams};
+use super::common::{cone_clip, grid_coord, ConeParams, GridParams, MODEL_TIPPING};
 use glam::Vec2;
 use rayon::prelude::*;
 
@@ -28,11 +28,159 @@ pub fn cone_field(
                 grid.theta_dot_step,
                 grid.row_offset + band_row as u32,
             );
-            for i in 0..nt {
-                let bounds = cone_clip(cone, Vec2::from(radial[i]), theta_dot);
-                lower[i] = bounds.lower;
-                upper[i] = bounds.upper;
-                feasible[i] = bounds.feasible;
-            }
+            cone_row(cone, radial, theta_dot, lower, upper, feasible);
         });
+}
+
+/// Columns per batch of [`cone_row`].
+const LANES: usize = 8;
+
+/// One row of the field at velocity `theta_dot`: [`cone_clip`] at every column, [`LANES`]
+/// columns at a time ([`cone_clip_lane`], which the compiler vectorises; compiled a second
+/// time for AVX2 and chosen at run time on x86-64), the rest one by one.
+fn cone_row(
+    cone: &ConeParams,
+    radial: &[[f32; 2]],
+    theta_dot: f32,
+    lower: &mut [f32],
+    upper: &mut [f32],
+    feasible: &mut [u32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above).
+            return unsafe { cone_row_avx2(cone, radial, theta_dot, lower, upper, feasible) };
+        }
+    }
+    cone_row_portable(cone, radial, theta_dot, lower, upper, feasible)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn cone_row_avx2(
+    cone: &ConeParams,
+    radial: &[[f32; 2]],
+    theta_dot: f32,
+    lower: &mut [f32],
+    upper: &mut [f32],
+    feasible: &mut [u32],
+) {
+    cone_row_portable(cone, radial, theta_dot, lower, upper, feasible)
+}
+
+#[inline(always)]
+fn cone_row_portable(
+    cone: &ConeParams,
+    radial: &[[f32; 2]],
+    theta_dot: f32,
+    lower: &mut [f32],
+    upper: &mut [f32],
+    feasible: &mut [u32],
+) {
+    let nt = radial.len();
+    let batched = if cone.model == MODEL_TIPPING {
+        nt - nt % LANES
+    } else {
+        0
+    };
+    for i0 in (0..batched).step_by(LANES) {
+        let mut out = [(0.0f32, 0.0f32, 0u32); LANES];
+        for (l, bounds) in out.iter_mut().enumerate() {
+            *bounds = cone_clip_lane(cone, radial[i0 + l], theta_dot);
+        }
+        for (l, &(lo, up, ok)) in out.iter().enumerate() {
+            (lower[i0 + l], upper[i0 + l], feasible[i0 + l]) = (lo, up, ok);
+        }
+    }
+    for i in batched..nt {
+        let bounds = cone_clip(cone, Vec2::from(radial[i]), theta_dot);
+        lower[i] = bounds.lower;
+        upper[i] = bounds.upper;
+        feasible[i] = bounds.feasible;
+    }
+}
+
+/// [`cone_clip`] of the tipping model, written without branches (every `if` a select, the
+/// same f32 operations in the same order), so that a loop over lanes vectorises: `(L, U,
+/// feasible)`, bit for bit `cone_clip`'s.
+#[inline(always)]
+fn cone_clip_lane(cone: &ConeParams, radial: [f32; 2], theta_dot: f32) -> (f32, f32, u32) {
+    type V = (f32, f32);
+    let dot = |a: V, b: V| a.0 * b.0 + a.1 * b.1;
+    let [rx, ry] = radial;
+    let normal = (-ry, rx);
+    let speed = theta_dot * theta_dot * cone.half_diag;
+    let centre = (0.0 - speed * rx, cone.gravity - speed * ry);
+    // contact_map(normal, v) = v − ¾ (ν·v) ν
+    let contact_map = |v: V| {
+        let c = 0.75 * dot(normal, v);
+        (v.0 - c * normal.0, v.1 - c * normal.1)
+    };
+    let h1 = contact_map((-1.0, cone.friction));
+    let h2 = contact_map((1.0, cone.friction));
+    let (ax, ay) = (cone.accel_x, cone.accel_y);
+    let corner = |dx: f32, dy: f32| (centre.0 + dx, centre.1 + dy);
+    let (c0, c1, c2, c3) = (
+        corner(-ax, -ay),
+        corner(ax, -ay),
+        corner(ax, ay),
+        corner(-ax, ay),
+    );
+    let k = cone.accel_gain;
+    // include_vertex where `take`.
+    let include = |range: V, take: bool, s: V| {
+        let theta_ddot = -k * dot(normal, s);
+        (
+            if take {
+                range.0.min(theta_ddot)
+            } else {
+                range.0
+            },
+            if take {
+                range.1.max(theta_ddot)
+            } else {
+                range.1
+            },
+        )
+    };
+    // clip_edge
+    let edge = |range: V, a: V, b: V| {
+        let (d1a, d1b) = (dot(h1, a), dot(h1, b));
+        let (d2a, d2b) = (dot(h2, a), dot(h2, b));
+        let range = include(range, d1a >= 0.0 && d2a >= 0.0, a);
+        let towards = (b.0 - a.0, b.1 - a.1);
+        let along = |t: f32| (a.0 + towards.0 * t, a.1 + towards.1 * t);
+        let s1 = along(d1a / (d1a - d1b));
+        let range = include(
+            range,
+            (d1a >= 0.0) != (d1b >= 0.0) && dot(h2, s1) >= 0.0,
+            s1,
+        );
+        let s2 = along(d2a / (d2a - d2b));
+        include(
+            range,
+            (d2a >= 0.0) != (d2b >= 0.0) && dot(h1, s2) >= 0.0,
+            s2,
+        )
+    };
+    let mut range = (f32::INFINITY, f32::NEG_INFINITY);
+    range = edge(range, c0, c1);
+    range = edge(range, c1, c2);
+    range = edge(range, c2, c3);
+    range = edge(range, c3, c0);
+    let origin = c0.0 <= 0.0 && c2.0 >= 0.0 && c0.1 <= 0.0 && c2.1 >= 0.0;
+    let (lower, upper) = include(range, origin, (0.0, 0.0));
+    let empty = lower > upper || lower.is_nan() || upper.is_nan();
+    let mirror = cone.mirror == 1;
+    let (lower, upper) = if mirror {
+        (-upper, -lower)
+    } else {
+        (lower, upper)
+    };
+    if empty {
+        (f32::NAN, f32::NAN, 0)
+    } else {
+        (lower, upper, 1)
+    }
 }
