@@ -98,6 +98,32 @@ impl Staged {
             .map_err(|e| Error::io("write", &path, e))
     }
 
+    /// Writes two files side by side (`write` gets both), staged as [`Staged::write`] stages one.
+    pub fn write_two(
+        &mut self,
+        names: [&str; 2],
+        write: impl FnOnce(
+            &mut std::io::BufWriter<std::fs::File>,
+            &mut std::io::BufWriter<std::fs::File>,
+        ) -> std::io::Result<()>,
+    ) -> Result<()> {
+        let paths = names.map(|n| self.stage.join(n));
+        let open = |path: &PathBuf| {
+            std::fs::File::create(path)
+                .map(std::io::BufWriter::new)
+                .map_err(|e| Error::io("write", path, e))
+        };
+        let (mut a, mut b) = (open(&paths[0])?, open(&paths[1])?);
+        self.names.extend(names.map(String::from));
+        write(&mut a, &mut b)
+            .and_then(|_| {
+                use std::io::Write;
+                a.flush()?;
+                b.flush()
+            })
+            .map_err(|e| Error::io("write", &paths[0], e))
+    }
+
     /// Writes bytes already in memory.
     pub fn write_bytes(&mut self, name: &str, bytes: &[u8]) -> Result<()> {
         self.write(name, |out| std::io::Write::write_all(out, bytes))
@@ -264,63 +290,87 @@ pub fn write_field<T: npy::NpyElement>(
     out.write(name, |w| npy::write(w, &[grid.nd(), grid.nt()], data))
 }
 
-/// Writes an `(ND, NT)` field given node by node, `at(i, j)`, in bands of 64 rows (no full copy
-/// in memory). Within a band `at` is called column by column, so a column-major source is read
-/// contiguously.
-pub fn write_field_with<T: npy::NpyElement + Default>(
+/// Writes an `(ND, NT)` field given node by node, `at(i, j)`, in bands of rows (no full copy
+/// in memory; see [`for_each_band`]).
+pub fn write_field_with<T: npy::NpyElement + Default + Send + Sync>(
     out: &mut Staged,
     name: &str,
     grid: &Grid,
-    at: impl Fn(usize, usize) -> T,
+    at: impl Fn(usize, usize) -> T + Sync,
 ) -> Result<()> {
-    const BAND: usize = 64;
     let (nt, nd) = (grid.nt(), grid.nd());
     out.write(name, |w| {
         use std::io::Write;
         w.write_all(&npy::header::<T>(&[nd, nt]))?;
-        let mut band = vec![T::default(); BAND * nt];
-        for j0 in (0..nd).step_by(BAND) {
-            let rows = BAND.min(nd - j0);
-            for i in 0..nt {
-                for r in 0..rows {
-                    band[r * nt + i] = at(i, j0 + r);
-                }
-            }
-            w.write_all(bytemuck::cast_slice(&band[..rows * nt]))?;
-        }
-        Ok(())
+        for_each_band(nt, nd, at, |band| w.write_all(bytemuck::cast_slice(band)))
     })
 }
 
-/// Writes a field of pairs as an `(ND, NT, 2)` float32 `.npy`: `at(i, j)` for node `(θ_i, θ̇_j)`,
-/// computed a band of rows at a time, the rows of a band in parallel.
-pub fn write_pairs_with(
+/// Writes two fields computed together node by node, `at(i, j) = (x, [p, q])`: `names[0]` an
+/// `(ND, NT)` float32 `.npy` of the x, `names[1]` an `(ND, NT, 2)` one of the pairs (the policy's
+/// θ̈ and the palm command made from it: each θ̈ computed once).
+pub fn write_field_and_pairs_with(
     out: &mut Staged,
-    name: &str,
+    names: [&str; 2],
     grid: &Grid,
-    at: impl Fn(usize, usize) -> [f32; 2] + Sync,
+    at: impl Fn(usize, usize) -> (f32, [f32; 2]) + Sync,
 ) -> Result<()> {
+    let (nt, nd) = (grid.nt(), grid.nd());
+    out.write_two(names, |field, pairs| {
+        use std::io::Write;
+        field.write_all(&npy::header::<f32>(&[nd, nt]))?;
+        pairs.write_all(&npy::header::<f32>(&[nd, nt, 2]))?;
+        let (mut xs, mut twos) = (Vec::new(), Vec::new());
+        for_each_band(nt, nd, at, |band| {
+            xs.clear();
+            twos.clear();
+            for &(x, two) in band {
+                xs.push(x);
+                twos.extend(two);
+            }
+            field.write_all(bytemuck::cast_slice(&xs))?;
+            pairs.write_all(bytemuck::cast_slice(&twos))
+        })
+    })
+}
+
+/// Hands `emit` the field `at(i, j)` a band of 64 rows at a time, row-major (`(rows, NT)`). A
+/// band's columns are split among the worker threads (a node's `at` may cost a backup's worth
+/// of work: the policy's θ̈), and within a part `at` is called column by column, so a
+/// column-major source is read contiguously (row by row it would stride a column's length
+/// between nodes).
+fn for_each_band<T: Copy + Default + Send + Sync>(
+    nt: usize,
+    nd: usize,
+    at: impl Fn(usize, usize) -> T + Sync,
+    mut emit: impl FnMut(&[T]) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     use rayon::prelude::*;
     const BAND: usize = 64;
-    let (nt, nd) = (grid.nt(), grid.nd());
-    out.write(name, |w| {
-        use std::io::Write;
-        w.write_all(&npy::header::<f32>(&[nd, nt, 2]))?;
-        let mut band = vec![0f32; BAND * nt * 2];
-        for j0 in (0..nd).step_by(BAND) {
-            let rows = BAND.min(nd - j0);
-            band[..rows * nt * 2]
-                .par_chunks_mut(nt * 2)
-                .enumerate()
-                .for_each(|(r, row)| {
-                    for (i, pair) in row.chunks_exact_mut(2).enumerate() {
-                        pair.copy_from_slice(&at(i, j0 + r));
-                    }
-                });
-            w.write_all(bytemuck::cast_slice(&band[..rows * nt * 2]))?;
+    // Columns per task: enough work per task, and several tasks per thread.
+    let part = nt.div_ceil(4 * rayon::current_num_threads()).max(16);
+    let mut band = vec![T::default(); BAND * nt];
+    // Each part: its columns' values, column by column, then placed row by row.
+    let mut parts: Vec<Vec<T>> = vec![Vec::new(); nt.div_ceil(part)];
+    for j0 in (0..nd).step_by(BAND) {
+        let rows = BAND.min(nd - j0);
+        parts.par_iter_mut().enumerate().for_each(|(p, values)| {
+            values.clear();
+            for i in p * part..((p + 1) * part).min(nt) {
+                values.extend((0..rows).map(|r| at(i, j0 + r)));
+            }
+        });
+        for (p, values) in parts.iter().enumerate() {
+            for (c, column) in values.chunks_exact(rows).enumerate() {
+                let i = p * part + c;
+                for (r, &v) in column.iter().enumerate() {
+                    band[r * nt + i] = v;
+                }
+            }
         }
-        Ok(())
-    })
+        emit(&band[..rows * nt])?;
+    }
+    Ok(())
 }
 
 /// Writes a CSV table: a header row, then one row per record.

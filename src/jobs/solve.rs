@@ -298,9 +298,14 @@ impl SolveResult {
     }
 
     fn palm_command_with(&self, model: &TippingModel, k: usize) -> [f32; 2] {
+        self.palm_command_for(model, k, self.solution.theta_ddot(&self.problem, k))
+    }
+
+    /// The palm command at column-major node `k` for the policy's θ̈ there, `theta_ddot`.
+    fn palm_command_for(&self, model: &TippingModel, k: usize, theta_ddot: f32) -> [f32; 2] {
         let grid = self.grid();
         let (i, j) = (k / grid.nd(), k % grid.nd());
-        let theta_ddot = self.solution.theta_ddot(&self.problem, k) as f64;
+        let theta_ddot = theta_ddot as f64;
         crate::family::palm_command(
             model,
             grid.theta.coord(i),
@@ -421,13 +426,19 @@ impl SolveResult {
         let mut out = Staged::new(dir)?;
         let value = self.value_column_major();
         write_field_with(&mut out, "cost_to_go.npy", &grid, |i, j| value[i * nd + j])?;
-        write_field_with(&mut out, "policy.npy", &grid, |i, j| {
-            self.solution.theta_ddot(&self.problem, i * nd + j)
-        })?;
         let model = TippingModel::new(&self.scenario);
-        crate::output::write_pairs_with(&mut out, "policy_palm.npy", &grid, |i, j| {
-            self.palm_command_with(&model, i * nd + j)
-        })?;
+        crate::output::write_field_and_pairs_with(
+            &mut out,
+            ["policy.npy", "policy_palm.npy"],
+            &grid,
+            |i, j| {
+                let theta_ddot = self.solution.theta_ddot(&self.problem, i * nd + j);
+                (
+                    theta_ddot,
+                    self.palm_command_for(&model, i * nd + j, theta_ddot),
+                )
+            },
+        )?;
         write_trajectory(&mut out, "trajectory.csv", &self.rollout)?;
         out.write_bytes("cost_to_go.png", &png)?;
         let t_write = secs(t);

@@ -195,18 +195,16 @@ impl TippingModel {
         let base = self.nullspace_point(&frame, alpha, 0.0);
         let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
         // Each constraint is h·s >= k, i.e. h·base + β h·r̂ >= k.
-        let mut constraints: Vec<(DVec2, f64)> = self
-            .friction_normals(&frame)
-            .iter()
-            .map(|&h| (h, 0.0))
-            .collect();
+        let [h1, h2] = self.friction_normals(&frame);
         let a = self.max_accel;
-        constraints.extend([
+        let constraints = [
+            (h1, 0.0),
+            (h2, 0.0),
             (DVec2::X, centre.x - a.x),
             (-DVec2::X, -centre.x - a.x),
             (DVec2::Y, centre.y - a.y),
             (-DVec2::Y, -centre.y - a.y),
-        ]);
+        ];
         // The same interval with every constraint relaxed by rounding's scale (1e-12 of its
         // terms, m/s²), for when the exact one comes out empty by a hair: at α = L or U the point
         // sits on a constraint exactly, and one nearly along r̂ (a small slope, as the palm box's x
