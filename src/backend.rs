@@ -214,21 +214,31 @@ impl Backend {
         Ok(solution)
     }
 
-    /// [`Backend::solve_with`] for several independent problems, in order. On a GPU the march
-    /// runs the problems of one grid as batches: every dispatch backs up the same half-column of
-    /// each, so a batch costs about the dispatches of its slowest problem (the points of a
-    /// sweep, time-to-go and time-to-come). Elsewhere they run one after another.
+    /// [`Backend::solve_with`] for several independent problems. On a GPU the march runs the
+    /// problems of one grid as batches: every dispatch backs up the same half-column of each, so
+    /// a batch costs about the dispatches of its slowest problem (the points of a sweep,
+    /// time-to-go and time-to-come). On the CPU, where the options leave the threads to it, the
+    /// marches run side by side, the cores shared among them (a march's columns follow one
+    /// another, so two marches on a core each scale better than one on two; the values are the
+    /// same on any number of threads). Elsewhere they run one after another.
     pub fn solve_many(
         &self,
         problems: &[&crate::dp::Problem],
         options: &crate::dp::SolveOptions,
         progress: &dyn crate::progress::Progress,
     ) -> Result<Vec<crate::dp::Solution>> {
+        let march = options.method == crate::dp::Method::March;
         let gpu = match self {
-            Backend::Gpu(gpu)
-                if options.method == crate::dp::Method::March && problems.len() > 1 =>
-            {
-                gpu
+            Backend::Gpu(gpu) if march && problems.len() > 1 => gpu,
+            Backend::Cpu if march && problems.len() > 1 && options.threads.is_none() => {
+                let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+                if cores >= problems.len() {
+                    return self.solve_side_by_side(problems, options, cores, progress);
+                }
+                return problems
+                    .iter()
+                    .map(|p| self.solve_with(p, options, progress))
+                    .collect();
             }
             _ => {
                 return problems
@@ -254,6 +264,29 @@ impl Backend {
             return Err(Error::Cancelled);
         }
         Ok(solutions)
+    }
+
+    /// The CPU marches of `problems` at once, each on its share of `cores` threads.
+    fn solve_side_by_side(
+        &self,
+        problems: &[&crate::dp::Problem],
+        options: &crate::dp::SolveOptions,
+        cores: usize,
+        progress: &dyn crate::progress::Progress,
+    ) -> Result<Vec<crate::dp::Solution>> {
+        let share = crate::dp::SolveOptions {
+            threads: Some(cores / problems.len()),
+            ..*options
+        };
+        std::thread::scope(|scope| {
+            let runs: Vec<_> = problems
+                .iter()
+                .map(|p| scope.spawn(move || self.solve_with(p, &share, progress)))
+                .collect();
+            runs.into_iter()
+                .map(|run| run.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                .collect()
+        })
     }
 
     /// The solvers, with `on_pass` returning whether to go on.
