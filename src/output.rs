@@ -291,7 +291,7 @@ pub fn write_field<T: npy::NpyElement>(
 }
 
 /// Writes an `(ND, NT)` field given node by node, `at(i, j)`, in bands of rows (no full copy
-/// in memory; see [`for_each_band`]).
+/// in memory), a band's columns computed in parallel.
 pub fn write_field_with<T: npy::NpyElement + Default + Send + Sync>(
     out: &mut Staged,
     name: &str,

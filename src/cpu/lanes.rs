@@ -13,9 +13,13 @@
 //! under `u` either lands on the next column `i + s` (`s` the direction of motion, the same for
 //! every node of a half) at `s √(v0² + 2 s u Δθ)`, or reverses back to `(θ_i, −v0)` after
 //! `2|v0| / (−s u)`, valued at the mirror node (sampled once per lane). The lanes are plain
-//! arrays, which the compiler vectorises (gathering the node values per lane); on x86-64 the
-//! kernel is compiled a second time for AVX2 and chosen at run time, so the binary runs on any
-//! x86-64 (and on aarch64).
+//! arrays, which the compiler vectorises (the portable form, [`MarchInputs::backup_lanes_portable`]).
+//! On x86-64 with AVX2 (detected at run time, so the binary runs on any x86-64 and on aarch64)
+//! the kernel is compiled a second time for AVX2, and the choice of the controls, where the
+//! time goes, is written with AVX2 intrinsics (module `avx2`: the same operations, `blendv` for
+//! the selects, `vgatherdps` for the landing column's values, which the compiler does not emit
+//! from the portable form). Measured in BENCHMARKS.md: 1,384 → 554 instructions a node over the
+//! solve phase at 1024², about twice as fast at 4096².
 
 use super::common::{column_index, NO_CONTROL};
 use super::march::{MarchInputs, MarchState, Rim};
