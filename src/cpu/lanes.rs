@@ -171,7 +171,9 @@ fn backup_lanes_with<const AVX2: bool>(
         .contains(&c)
         .then(|| state.column(c as u32));
     let (lower, upper) = match landing_column {
-        Some(_) => stage_cone_lanes(inputs, &axis, i, c as u32, forward, v0, lower_in, upper_in),
+        Some(_) => {
+            stage_cone_lanes::<AVX2>(inputs, &axis, i, c as u32, forward, v0, lower_in, upper_in)
+        }
         // No end bounds off the grid: narrow_cone keeps the start's.
         None => (*lower_in, *upper_in),
     };
@@ -352,7 +354,7 @@ fn stage_costs(landing: &Landing, speed: &Lanes, mirror: &Lanes, push: &Lanes) -
 /// ends land on column `c` (the next column in the direction of motion, on the grid).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn stage_cone_lanes(
+fn stage_cone_lanes<const AVX2: bool>(
     inputs: &MarchInputs,
     axis: &Axis,
     i: u32,
@@ -371,6 +373,13 @@ fn stage_cone_lanes(
         forward,
         dtheta,
     };
+    #[cfg(target_arch = "x86_64")]
+    {
+        if AVX2 {
+            // SAFETY: AVX2 is only asked for from backup_lanes_avx2, run on a CPU that has it.
+            return unsafe { avx2::stage_cone(inputs, &ends, (here, there), v0, lower, upper) };
+        }
+    }
     let end_lower = ends.bound(inputs.lower, (here.0, there.0), v0, lower);
     let end_upper = ends.bound(inputs.upper, (here.1, there.1), v0, upper);
     let (mut lo, mut hi) = ([0.0f32; LANES], [0.0f32; LANES]);
@@ -554,7 +563,7 @@ fn sample_lanes(rim: &Rim, axis: &Axis, load: impl Fn(u32) -> f32, v_in: &Lanes)
 /// (`vgatherdps`), which the compiler does not emit for the portable form.
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Choice, Landing, Lanes, LANES, NO_CONTROL};
+    use super::{Choice, Ends, Landing, Lanes, MarchInputs, LANES, NO_CONTROL};
     use std::arch::x86_64::*;
 
     /// See [`super::choose`].
@@ -622,6 +631,117 @@ mod avx2 {
             _mm256_storeu_si256(control.as_mut_ptr().cast(), best_k);
         }
         (value, control)
+    }
+
+    /// See [`super::stage_cone_lanes`]: the stage cone of every lane, with `at_rest` the bounds
+    /// at θ̇ = 0 on columns i and c.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn stage_cone(
+        inputs: &MarchInputs,
+        ends: &Ends,
+        at_rest: ((f32, f32), (f32, f32)),
+        v0: &Lanes,
+        lower: &Lanes,
+        upper: &Lanes,
+    ) -> (Lanes, Lanes) {
+        let (here, there) = at_rest;
+        // SAFETY (the loads and stores): each array holds LANES = 8 f32.
+        let load = |a: &Lanes| unsafe { _mm256_loadu_ps(a.as_ptr()) };
+        let (v0, lower, upper) = (load(v0), load(lower), load(upper));
+        // SAFETY: this function has AVX2; the fields hold nt · nd values and c < nt.
+        let (end_lower, end_upper) = unsafe {
+            (
+                end_bound(ends, inputs.lower, (here.0, there.0), v0, lower),
+                end_bound(ends, inputs.upper, (here.1, there.1), v0, upper),
+            )
+        };
+        // narrow_cone
+        let a = _mm256_blendv_ps(
+            lower,
+            end_lower,
+            _mm256_cmp_ps::<_CMP_GT_OQ>(end_lower, lower),
+        );
+        let b = _mm256_blendv_ps(
+            upper,
+            end_upper,
+            _mm256_cmp_ps::<_CMP_LT_OQ>(end_upper, upper),
+        );
+        let keep = _mm256_cmp_ps::<_CMP_LE_OQ>(a, b);
+        let (mut lo, mut hi) = ([0.0f32; LANES], [0.0f32; LANES]);
+        // SAFETY: as above.
+        unsafe {
+            _mm256_storeu_ps(lo.as_mut_ptr(), _mm256_blendv_ps(lower, a, keep));
+            _mm256_storeu_ps(hi.as_mut_ptr(), _mm256_blendv_ps(upper, b, keep));
+        }
+        (lo, hi)
+    }
+
+    /// See [`super::Ends::bound`].
+    ///
+    /// # Safety
+    /// `field` holds nt · nd values and `ends.c < nt`; and as [`stage_costs`].
+    #[inline(always)]
+    unsafe fn end_bound(
+        ends: &Ends,
+        field: &[f32],
+        at_rest: (f32, f32),
+        v0: __m256,
+        u: __m256,
+    ) -> __m256 {
+        let axis = ends.axis;
+        let splat = _mm256_set1_ps;
+        let zero = _mm256_setzero_ps();
+        let dtheta = splat(ends.dtheta);
+        let two = splat(2.0);
+        let v2 = _mm256_mul_ps(v0, v0);
+        let reach = _mm256_mul_ps(_mm256_mul_ps(two, u), dtheta);
+        let disc = if ends.forward {
+            _mm256_add_ps(v2, reach)
+        } else {
+            _mm256_sub_ps(v2, reach)
+        };
+        let root = _mm256_sqrt_ps(disc);
+        let v1 = if ends.forward {
+            root
+        } else {
+            _mm256_xor_ps(root, splat(-0.0))
+        };
+        // bounds_between(c, v1)
+        let x = _mm256_mul_ps(
+            _mm256_sub_ps(v1, splat(axis.theta_dot_min)),
+            splat(1.0 / axis.theta_dot_step),
+        );
+        let on_axis = _mm256_and_ps(
+            _mm256_cmp_ps::<_CMP_GE_OQ>(x, zero),
+            _mm256_cmp_ps::<_CMP_LE_OQ>(x, splat((axis.nd - 1) as f32)),
+        );
+        let clamped = _mm256_min_ps(_mm256_max_ps(x, zero), splat((axis.nd - 2) as f32));
+        let j = _mm256_min_epu32(
+            _mm256_cvttps_epi32(clamped),
+            _mm256_set1_epi32((axis.nd - 2) as i32),
+        );
+        let w = _mm256_sub_ps(x, _mm256_cvtepi32_ps(j));
+        let column = field.as_ptr().add(ends.c as usize * axis.nd as usize);
+        let (a, b) = (
+            _mm256_i32gather_ps::<4>(column, j),
+            _mm256_i32gather_ps::<4>(column.add(1), j),
+        );
+        let between = select(
+            on_axis,
+            _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), w)),
+            splat(f32::NAN),
+        );
+        let magnitude = _mm256_andnot_ps(splat(-0.0), u);
+        let turn = _mm256_min_ps(
+            _mm256_div_ps(v2, _mm256_mul_ps(_mm256_mul_ps(two, magnitude), dtheta)),
+            splat(1.0),
+        );
+        let (at_here, at_there) = (splat(at_rest.0), splat(at_rest.1));
+        let rest = _mm256_add_ps(
+            at_here,
+            _mm256_mul_ps(_mm256_sub_ps(at_there, at_here), turn),
+        );
+        select(_mm256_cmp_ps::<_CMP_GE_OQ>(disc, zero), between, rest)
     }
 
     /// See [`super::stage_costs`]: the cost of every lane's push `push` (s u).
