@@ -129,12 +129,22 @@ fn sample_column(c: i32, r: Rim, v_in: f32) -> f32 {
     }
     let cu = u32(c);
     var va = theta_dot_of(j);
-    var value_a = node_value(cu, j);
     var vb = theta_dot_of(j + 1u);
-    var value_b = node_value(cu, j + 1u);
+    // A node across θ̇ = 0 from v is never read (the rim's value at rest stands for it below): a
+    // reversal samples the other half of the column being written, whose node next to rest lies
+    // in the half this dispatch writes.
+    let positive = v >= 0.0;
+    var value_a = nan_f32();
+    if (!(positive && va < 0.0)) {
+        value_a = node_value(cu, j);
+    }
+    var value_b = nan_f32();
+    if (!(!positive && vb >= 0.0)) {
+        value_b = node_value(cu, j + 1u);
+    }
     let node_a = va;
     let node_b = vb;
-    if (v >= 0.0) {
+    if (positive) {
         if (va < 0.0) {
             va = 0.0;
             value_a = r.zero_value;
@@ -154,7 +164,7 @@ fn sample_column(c: i32, r: Rim, v_in: f32) -> f32 {
         }
     } else {
         // At or above θ̇ = 0 the rim's value, never the node there: a reversal lands here from
-        // the positive half of the column being written (another invocation's node).
+        // the positive half of the column being written (another invocation's node, not read).
         if (vb >= 0.0) {
             vb = 0.0;
             value_b = r.zero_value;

@@ -191,6 +191,10 @@ fn backup_lanes_with<const AVX2: bool>(
     let mirror = if reversal_leaves {
         [f32::INFINITY; LANES]
     } else {
+        // The mirror lies in the other half of the column being written. Every lane loads
+        // both nodes of its cell, so the node next to rest in the half being written is loaded
+        // too (and replaced by the rim's value at rest, never used): skipping that load would
+        // keep this sample from vectorising (+15% instructions), see MarchInputs::sample_column.
         sample_lanes(&rims[1], &axis, |j| state.value(i, j), &mirror_v)
     };
     let landing = Landing {

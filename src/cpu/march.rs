@@ -179,9 +179,23 @@ impl MarchInputs<'_> {
             (va, vb) = (vb, self.theta_dot(j + 1));
         }
         let c = c as u32;
-        let (mut value_a, mut value_b) = (state.value(c, j), state.value(c, j + 1));
+        // A node across θ̇ = 0 from v is never read (the rim's value at rest stands for it
+        // below): a reversal samples the other half of the column being written, whose node
+        // next to rest lies in the half being written.
+        let read = |row: u32, across: bool| {
+            if across {
+                f32::NAN
+            } else {
+                state.value(c, row)
+            }
+        };
+        let positive = v >= 0.0;
+        let (mut value_a, mut value_b) = (
+            read(j, positive && va < 0.0),
+            read(j + 1, !positive && vb >= 0.0),
+        );
         let (node_a, node_b) = (va, vb);
-        if v >= 0.0 {
+        if positive {
             if va < 0.0 {
                 (va, value_a) = (0.0, rim.zero_value);
             }
@@ -198,7 +212,7 @@ impl MarchInputs<'_> {
         } else {
             // At or above θ̇ = 0 the rim's value, never the node there: a reversal lands here
             // from the positive half of the column being written (a node another worker, or
-            // another GPU invocation, may be writing at the same time).
+            // another GPU invocation, may be writing at the same time; it is not read above).
             if vb >= 0.0 {
                 (vb, value_b) = (0.0, rim.zero_value);
             }
