@@ -3,11 +3,11 @@
 //! `cargo bench --bench cone` (set PHASEDP_BENCH_SIZES=1024,4096 to choose sizes).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use phasedp::backend::Backend;
-use phasedp::gpu::context::{AdapterChoice, GpuContext};
-use phasedp::grid::Grid;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::gpu::context::{AdapterChoice, GpuContext};
+use phasedp::solver::grid::Grid;
 use std::time::Duration;
 
 fn sizes() -> Vec<usize> {

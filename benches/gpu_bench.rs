@@ -11,14 +11,14 @@
 //! times at 128² and 256² and sweeps 8 points at 128² (CI runs it on llvmpipe). Exit status 1
 //! when a check fails, 2 on bad arguments or when no adapter is found.
 
-use phasedp::backend::{Backend, BackendChoice};
-use phasedp::dp::{Method, Problem, Solution, SolveOptions};
-use phasedp::grid::Grid;
 use phasedp::jobs;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
 use phasedp::progress::Silent;
-use phasedp::reach::Reach;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::{Backend, BackendChoice};
+use phasedp::solver::dp::{Method, Problem, Solution, SolveOptions};
+use phasedp::solver::grid::Grid;
+use phasedp::solver::reach::Reach;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -148,7 +148,7 @@ fn seconds(f: impl FnOnce()) -> f64 {
 /// Cone, march, reach (and value iteration where asked) at size `n` on `backend`.
 fn time_size(backend: &Backend, n: usize, vi: bool) -> Value {
     let s = scenario(n);
-    phasedp::gpu::work::begin();
+    phasedp::solver::gpu::work::begin();
     let (p, cone_s) = problem(backend, &s);
     let o = options(Method::March);
     let mut solution = None;
@@ -180,10 +180,10 @@ fn time_size(backend: &Backend, n: usize, vi: bool) -> Value {
 
 fn sweep(backend: &Backend, points: usize, n: usize) -> (jobs::sweep::SweepResult, f64) {
     let options = jobs::sweep::SweepOptions {
-        vary: vec![
-            phasedp::sweep::Vary::parse(&format!("contact.friction=1.3:2.5:{points}"))
-                .expect("vary"),
-        ],
+        vary: vec![phasedp::jobs::sweep::table::Vary::parse(&format!(
+            "contact.friction=1.3:2.5:{points}"
+        ))
+        .expect("vary")],
         shard: None,
         solve: SolveOptions::default(),
     };
@@ -244,7 +244,7 @@ fn main() {
     let mut rows = Vec::new();
     for &n in mode.sizes {
         let on_gpu = time_size(&gpu, n, mode.vi_gpu.contains(&n));
-        let work = phasedp::gpu::work::current();
+        let work = phasedp::solver::gpu::work::current();
         let on_cpu = time_size(&Backend::Cpu, n, mode.vi_cpu.contains(&n));
         eprintln!(
             "  {n}²: march GPU {:.3} s, CPU {:.3} s",
@@ -254,9 +254,9 @@ fn main() {
     }
 
     let (points, n) = mode.sweep;
-    phasedp::gpu::work::begin();
+    phasedp::solver::gpu::work::begin();
     let (gpu_sweep, gpu_sweep_s) = sweep(&gpu, points, n);
-    let sweep_work = phasedp::gpu::work::current();
+    let sweep_work = phasedp::solver::gpu::work::current();
     let (cpu_sweep, cpu_sweep_s) = sweep(&Backend::Cpu, points, n);
     let same_table = gpu_sweep
         .points

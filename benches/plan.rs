@@ -4,11 +4,11 @@
 //! `cargo bench --bench plan`
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use phasedp::family::{self, Schedule};
+use phasedp::model::tipping::family::{self, Schedule};
+use phasedp::model::tipping::physics::{self, Body};
+use phasedp::model::tipping::plan;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::physics::{self, Body};
-use phasedp::plan;
-use phasedp::scenario::Scenario;
 use std::time::Duration;
 
 fn planning(c: &mut Criterion) {

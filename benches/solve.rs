@@ -4,12 +4,12 @@
 //! value iteration at 256², through whatever adapter is found: llvmpipe here).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use phasedp::backend::Backend;
-use phasedp::dp::{default_dt, Method, Problem, SolveOptions};
-use phasedp::gpu::context::{AdapterChoice, GpuContext};
-use phasedp::grid::Grid;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::dp::{default_dt, Method, Problem, SolveOptions};
+use phasedp::solver::gpu::context::{AdapterChoice, GpuContext};
+use phasedp::solver::grid::Grid;
 use std::time::Duration;
 
 fn problem(n: usize) -> Problem {

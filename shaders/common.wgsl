@@ -1,8 +1,8 @@
 // Shared by every stage (prepended to each stage's source): the structs shared with Rust and the
 // formulas every stage uses (grid coordinate and index, the contact map, the cone clip), in f32.
-// Twin: src/cpu/common.rs, same names, same order of operations.
+// Twin: src/solver/cpu/common.rs, same names, same order of operations.
 
-// Keep in sync with src/cpu/common.rs: ConeParams.
+// Keep in sync with src/solver/cpu/common.rs: ConeParams.
 struct ConeParams {
     friction: f32,      // μ
     gravity: f32,       // g, m/s²
@@ -17,7 +17,7 @@ struct ConeParams {
 const MODEL_TIPPING: u32 = 0u;
 const MODEL_DOUBLE_INTEGRATOR: u32 = 1u;
 
-// Keep in sync with src/cpu/common.rs: GridParams.
+// Keep in sync with src/solver/cpu/common.rs: GridParams.
 struct GridParams {
     nt: u32,            // nodes along θ
     nd: u32,            // nodes along θ̇ in the whole grid
@@ -35,7 +35,7 @@ struct ConeBounds {
     feasible: u32,      // 1 where rolling contact can be kept
 }
 
-// Keep in sync with src/cpu/common.rs: ClipRange.
+// Keep in sync with src/solver/cpu/common.rs: ClipRange.
 struct ClipRange {
     lower: f32,
     upper: f32,
@@ -50,17 +50,17 @@ fn node_index(nt: u32, i: u32, j: u32) -> u32 {
 }
 
 // The solvers' fields are column-major: node (i, j) is element i * nd + j, so a column is
-// contiguous. Keep in sync with src/cpu/common.rs: column_index.
+// contiguous. Keep in sync with src/solver/cpu/common.rs: column_index.
 fn column_index(nd: u32, i: u32, j: u32) -> u32 {
     return i * nd + j;
 }
 
 // `policy` of a node with no control (goal, infeasible or unreachable).
-// Keep in sync with src/cpu/common.rs: NO_CONTROL.
+// Keep in sync with src/solver/cpu/common.rs: NO_CONTROL.
 const NO_CONTROL: u32 = 0xffffffffu;
 
 // How much a backup changed a value, s: |old − new|, +inf where exactly one side is unreachable.
-// Keep in sync with src/cpu/common.rs: value_change.
+// Keep in sync with src/solver/cpu/common.rs: value_change.
 fn value_change(old_value: f32, new_value: f32) -> f32 {
     if (old_value == new_value) {
         return 0.0;
@@ -120,7 +120,7 @@ fn nan_f32() -> f32 {
 // [L, U] at a state: the shifted palm box clipped by the pulled-back friction cone.
 // radial is (cos(θ+β), sin(θ+β)) of the node's column (computed once per column in f64).
 // The extremes of θ̈ over the box cut by two half-planes through the origin, at its vertices,
-// visited edge by edge with no polygon built (see the twin, src/cpu/common.rs: cone_clip).
+// visited edge by edge with no polygon built (see the twin, src/solver/cpu/common.rs: cone_clip).
 fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds {
     if (cone.model == MODEL_DOUBLE_INTEGRATOR) {
         return ConeBounds(-cone.accel_x, cone.accel_x, 1u);
@@ -154,7 +154,7 @@ fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds 
     return ConeBounds(lower, upper, 1u);
 }
 
-// Keep in sync with src/cpu/common.rs: DpParams.
+// Keep in sync with src/solver/cpu/common.rs: DpParams.
 struct DpParams {
     goal_theta: f32,        // goal: θ >= goal_theta, rad
     goal_theta_dot_lo: f32, // goal: θ̇ >= lo, rad/s
@@ -279,7 +279,7 @@ fn goal_entry(dp: DpParams, theta0: f32, v0: f32, u: f32, t_end: f32) -> f32 {
     return best;
 }
 
-// Keep in sync with src/cpu/march.rs: MarchStep.
+// Keep in sync with src/solver/cpu/march.rs: MarchStep.
 struct MarchStep {
     column: u32,    // the first column
     half: u32,      // HALF_POSITIVE (θ̇ >= 0, marched right to left) or HALF_NEGATIVE

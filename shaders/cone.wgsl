@@ -1,7 +1,7 @@
 // Stage `cone_field`: the feasible tangent cone [L, U] of θ̈ at every node of a band of rows.
 // One invocation: one node (column i = global x, band row = global y); writes its L, U (NaN where
 // infeasible) and feasibility flag. One workgroup: WG_SIZE consecutive nodes of one row.
-// Twin: src/cpu/cone.rs (cone_field), same bindings in the same order.
+// Twin: src/solver/cpu/cone.rs (cone_field), same bindings in the same order.
 
 @group(0) @binding(0) var<uniform> cone: ConeParams;
 @group(0) @binding(1) var<uniform> grid: GridParams;

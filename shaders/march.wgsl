@@ -1,5 +1,5 @@
 // Stage `march_column`: the fast solver's Bellman backup of one half-column (θ as the stage
-// variable; see src/cpu/march.rs for the method), for `step.columns` consecutive columns.
+// variable; see src/solver/cpu/march.rs for the method), for `step.columns` consecutive columns.
 // One invocation: one node of the half-column at a time (row step.row_start + r), the best of
 // the K controls, each a stage to the next column (or a reversal back to the mirror node), valued
 // by interpolation between the landing column's nodes and rim points.
@@ -15,12 +15,12 @@
 // Values are column-major: node (i, j) is value[i * nd + j].
 // Batched: a dispatch backs up the same half-column of every instance in `instances` (one per
 // workgroup_id.z: the points of a sweep, time-to-go and time-to-come), each with its own cone,
-// goal and fields, concatenated in the buffers. Twin: src/cpu/march.rs (MarchInputs, one
+// goal and fields, concatenated in the buffers. Twin: src/solver/cpu/march.rs (MarchInputs, one
 // instance), same names; its bindings are this stage's for one instance.
 
 // MarchStep (the dispatch's columns, half and band): in common.wgsl, shared with march_init.
 
-// Keep in sync with src/cpu/march.rs: Rim. θ̇ in rad/s, values in s; +inf unreachable, NaN absent.
+// Keep in sync with src/solver/cpu/march.rs: Rim. θ̇ in rad/s, values in s; +inf unreachable, NaN absent.
 struct Rim {
     edge_pos: f32,
     edge_pos_value: f32,
@@ -59,10 +59,10 @@ override WG_SIZE: u32 = 64u;
 
 const HALF_POSITIVE: u32 = 0u;
 const HALF_NEGATIVE: u32 = 1u;
-// Keep in sync with src/cpu/march.rs: RIM_LEVELS.
+// Keep in sync with src/solver/cpu/march.rs: RIM_LEVELS.
 const RIM_LEVELS: u32 = 24u;
 // Added to the residual when the loops ended before the last column (a driver's limit on loop
-// iterations per invocation). Keep in sync with src/gpu/march.rs: CUT_SHORT.
+// iterations per invocation). Keep in sync with src/solver/gpu/march.rs: CUT_SHORT.
 const CUT_SHORT: u32 = 0xffffffffu;
 
 var<workgroup> rim_local: Rim;
@@ -355,7 +355,7 @@ fn edge_control(rims: Rims, v0: f32, lo: f32, up: f32, dtheta: f32) -> f32 {
     return nan_f32();
 }
 
-// The m-th of the 2^RIM_LEVELS steps from 0 to s_max. Twin: src/cpu/march.rs, rim_speed.
+// The m-th of the 2^RIM_LEVELS steps from 0 to s_max. Twin: src/solver/cpu/march.rs, rim_speed.
 fn rim_speed(s_max: f32, m: u32) -> f32 {
     return s_max * (f32(m) * (1.0 / f32(1u << RIM_LEVELS)));
 }
@@ -501,7 +501,7 @@ fn column_rim(i: u32, half: u32) -> Rim {
 }
 
 // Backs up node j of column i (in the half `step.half`), returns how much its value changed
-// (value_change's bits, 0 when unchanged). Twin: the loop body of src/cpu/march.rs, march_column.
+// (value_change's bits, 0 when unchanged). Twin: the loop body of src/solver/cpu/march.rs, march_column.
 fn march_node(i: u32, j: u32, rim_i: Rim) -> u32 {
     let theta = theta_of(i);
     let v0 = theta_dot_of(j);

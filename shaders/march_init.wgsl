@@ -5,7 +5,7 @@
 // problem's bounds are its cone's (Problem::bounds_from_cone).
 // One invocation: one node (row j = global x, column step.band_column + global y, instance
 // global z). Layout as the march reads it: instance by instance, the band's columns, column-major.
-// Twin: src/cpu/march.rs (march_init), same bindings in the same order.
+// Twin: src/solver/cpu/march.rs (march_init), same bindings in the same order.
 
 @group(0) @binding(0) var<uniform> grid: GridParams;
 @group(0) @binding(1) var<storage, read> step: MarchStep;

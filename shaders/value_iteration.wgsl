@@ -8,7 +8,7 @@
 // A field too large for one binding is swept in bands of columns: the buffers then hold
 // columns dp.band_column on (the band's own, from dp.band_first, and as many beside them as one
 // step can reach, kept current by the host), and a dispatch sweeps its band's own columns.
-// Twin: src/cpu/value_iteration.rs (vi_sweep), same bindings in the same order (it holds the
+// Twin: src/solver/cpu/value_iteration.rs (vi_sweep), same bindings in the same order (it holds the
 // field whole: band_column and band_first are 0).
 
 @group(0) @binding(0) var<uniform> cone: ConeParams;

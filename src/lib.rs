@@ -5,18 +5,28 @@
 //! dynamic contact manipulation" (IROS 2005). A block on a flat palm is tipped from lying (θ = 0)
 //! to standing (θ = π/2) while the pivot keeps rolling inside the friction cone.
 //!
-//! The grid work runs as WGSL compute stages through wgpu ([`gpu`]), each with a CPU twin
-//! ([`cpu`]) that computes the same thing where there is no GPU; [`backend::Backend`] hides which.
-//! Every front end (the command line, a Python binding, a server) calls the validated entry
-//! points of [`jobs`]; the physics they implement is written out in `docs/model.md`.
+//! The crate is laid out by layer, each knowing only the ones below it:
+//!
+//! | layer | what it holds |
+//! | --- | --- |
+//! | [`jobs`] | the front door: one validated entry point per job, typed results that save their files |
+//! | [`output`] | the files and figures of a job: staged output directories, `.npy`, PNG and GIF |
+//! | [`model`] | the physical models; [`model::tipping`] is the block on the palm (scenario, cone in closed form, plans, physics check, live simulation) |
+//! | [`solver`] | a phase-plane problem's grid, cone field, cost-to-go, feedback, reachable sets, on a GPU ([`solver::gpu`]) or its CPU twin ([`solver::cpu`]) behind [`solver::backend::Backend`] |
+//!
+//! The front ends (the command line, a Python binding, a server) call [`jobs`]; the physics they
+//! implement is written out in `docs/model.md`.
 //!
 //! ```
-//! use phasedp::{backend::Backend, dp::SolveOptions, jobs, progress::Silent, scenario::Scenario};
+//! use phasedp::jobs;
+//! use phasedp::model::tipping::scenario::Scenario;
+//! use phasedp::progress::Silent;
+//! use phasedp::solver::{backend::Backend, dp::SolveOptions};
 //!
 //! let mut scenario = Scenario::default();
 //! scenario.apply_override("grid.size=[129, 129]")?;
 //! let result = jobs::solve::solve(&scenario, &SolveOptions::default(), &Backend::Cpu, &Silent)?;
-//! let exact = phasedp::bang_bang::optimum(&scenario).expect("the canonical block tips").time;
+//! let exact = phasedp::model::tipping::bang_bang::optimum(&scenario).expect("the canonical block tips").time;
 //! let v = result.start_cost_s.expect("the goal is reachable");
 //! assert!(v > exact && v < 1.05 * exact); // the grid's V(start) is a little above the optimum
 //! assert_eq!(result.value().len(), 129 * 129); // row-major (ND, NT), as cost_to_go.npy
@@ -30,7 +40,7 @@
 //! The model itself:
 //!
 //! ```
-//! use phasedp::{model::TippingModel, scenario::Scenario};
+//! use phasedp::model::{tipping::scenario::Scenario, TippingModel};
 //!
 //! let model = TippingModel::new(&Scenario::default());
 //! let b = model.bounds(0.0, 0.0).expect("rest is feasible in the canonical scenario");
@@ -40,33 +50,15 @@
 
 #![warn(missing_docs)]
 
-pub mod backend;
-pub mod bang_bang;
 #[cfg(feature = "cli")]
 pub mod cli;
-pub mod cone;
-pub mod cpu;
-pub mod dp;
 pub mod error;
-pub mod extrapolate;
-pub mod family;
-pub mod gpu;
-pub mod grid;
 pub mod jobs;
-pub mod live;
 pub mod model;
-pub mod npy;
 pub mod output;
-pub mod physics;
-pub mod plan;
-pub mod plot;
 pub mod progress;
-pub mod reach;
-pub mod rollout;
-pub mod scenario;
 #[cfg(feature = "serve")]
 pub mod serve;
-pub mod stages;
-pub mod sweep;
+pub mod solver;
 
 pub use error::{Error, Result};

@@ -11,12 +11,12 @@
 //! except at nodes within one grid cell of the feasibility boundary, where the polygon has
 //! nearly collapsed and the flag itself may flip.
 
-use phasedp::backend::Backend;
-use phasedp::cone::{cone_params, grid_params, radial_table};
-use phasedp::cpu;
-use phasedp::grid::Grid;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::cone::{cone_params, grid_params, radial_table};
+use phasedp::solver::cpu;
+use phasedp::solver::grid::Grid;
 
 mod common;
 
@@ -108,7 +108,7 @@ fn twin_cone_clip_exact_on_a_tiny_case() {
     // At θ + β = π/2 and θ̇ = 0: ν = (−1, 0), the box is [−a1, a1] × [g − a2, g + a2], M maps
     // (x, y) to (x/4, y), the friction cone is |x| <= 4 μ y, and θ̈ = k x. With μ = 1, a = (2, 1),
     // g = 3: x in [−2, 2] (the cone |x| <= 8 holds on the whole box), so [L, U] = k [−2, 2].
-    let params = phasedp::cpu::common::ConeParams {
+    let params = phasedp::solver::cpu::common::ConeParams {
         friction: 1.0,
         gravity: 3.0,
         accel_x: 2.0,
@@ -122,7 +122,7 @@ fn twin_cone_clip_exact_on_a_tiny_case() {
     assert_eq!((b.lower, b.upper, b.feasible), (-2.0, 2.0, 1));
     // μ = 0.1: the cone is |x| <= 0.4 y, widest at the box's top y = 4: |x| <= 1.6.
     let b = cpu::common::cone_clip(
-        &phasedp::cpu::common::ConeParams {
+        &phasedp::solver::cpu::common::ConeParams {
             friction: 0.1,
             ..params
         },
@@ -141,9 +141,9 @@ fn twin_cone_clip_exact_on_a_tiny_case() {
 /// canonical scenario, a random one, their time-to-come mirrors, and the double integrator.
 #[test]
 fn march_init_rebuilds_every_problems_fields_from_its_cone() {
-    use phasedp::cpu::common::goal_values;
-    use phasedp::cpu::march::{march_init, MarchStep};
-    use phasedp::dp::Problem;
+    use phasedp::solver::cpu::common::goal_values;
+    use phasedp::solver::cpu::march::{march_init, MarchStep};
+    use phasedp::solver::dp::Problem;
     let mut problems = Vec::new();
     for s in [
         Scenario::default(),

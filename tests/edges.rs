@@ -2,11 +2,11 @@
 //! reached for reasons other than the start, and the names `t_star_s` (the exact optimum) and
 //! `start_cost_s` (the grid's value) meaning one thing in every command.
 
-use phasedp::backend::Backend;
-use phasedp::dp::SolveOptions;
 use phasedp::jobs;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::progress::Silent;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::dp::SolveOptions;
 
 mod common;
 
@@ -211,7 +211,7 @@ fn policy_palm_reproduces_the_policy_within_the_box_and_the_cone() {
 /// its start, and all of them pass the physics check).
 #[test]
 fn least_norm_and_near_home_members_are_what_they_say() {
-    use phasedp::family::{beta_at, least_norm_beta, mean_square_travel};
+    use phasedp::model::tipping::family::{beta_at, least_norm_beta, mean_square_travel};
     use phasedp::model::TippingModel;
     let mut rng = common::rng();
     use rand::Rng;

@@ -1,17 +1,17 @@
 //! `--extrapolate`: Richardson's 2 V_h − V_2h from the grid and its nested grid, against the
 //! exact grid-free optimum on the canonical and random scenarios at two sizes.
 
-use phasedp::backend::Backend;
-use phasedp::dp::SolveOptions;
 use phasedp::jobs;
 use phasedp::progress::Silent;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::dp::SolveOptions;
 
 mod common;
 
 #[test]
 fn extrapolated_start_cost_is_far_closer_to_the_exact_optimum() {
     let mut rng = common::rng();
-    let mut cases = vec![phasedp::scenario::Scenario::default()];
+    let mut cases = vec![phasedp::model::tipping::scenario::Scenario::default()];
     while cases.len() < 3 {
         let s = common::random_scenario(&mut rng);
         // The exact plan must stay inside the grid's θ̇ range (its peak speed is at the switch),
@@ -40,7 +40,7 @@ fn extrapolated_start_cost_is_far_closer_to_the_exact_optimum() {
                 // The third grid did not show first order: the grid's value stands.
                 println!("not combined: grid {fine:e}, nested grid {coarse:e}, {s:?}");
                 assert_eq!(r.start_cost_s, e.start_cost_s[0]);
-                assert!(*base != phasedp::scenario::Scenario::default());
+                assert!(*base != phasedp::model::tipping::scenario::Scenario::default());
                 continue;
             }
             // Closer than the grid's own value wherever combined, and on the canonical scenario
@@ -50,7 +50,7 @@ fn extrapolated_start_cost_is_far_closer_to_the_exact_optimum() {
                 ext.abs() < 0.6 * fine.abs(),
                 "{n}: extrapolated {ext:e}, grid {fine:e}, {s:?}"
             );
-            if n == 1025 && *base == phasedp::scenario::Scenario::default() {
+            if n == 1025 && *base == phasedp::model::tipping::scenario::Scenario::default() {
                 assert!(ext.abs() < 1e-4, "canonical: {ext:e}");
             }
             let summary = r.summary();

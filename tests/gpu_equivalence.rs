@@ -7,11 +7,11 @@
 //! f64 (tests/cpu_twin.rs), bounded by C ε k S κ with C = 16. Flags must be identical except at
 //! nodes within one grid cell of the feasibility boundary.
 
-use phasedp::backend::Backend;
-use phasedp::cone::ConeField;
-use phasedp::grid::Grid;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::cone::ConeField;
+use phasedp::solver::grid::Grid;
 
 mod common;
 
@@ -91,7 +91,7 @@ fn cone_field_in_bands_equals_one_dispatch() {
     let run = |rows| {
         let n = grid.len();
         let (mut lo, mut up, mut fe) = (vec![0f32; n], vec![0f32; n], vec![0u32; n]);
-        phasedp::gpu::cone::cone_field_in_bands(
+        phasedp::solver::gpu::cone::cone_field_in_bands(
             &gpu, &model, &grid, rows, &mut lo, &mut up, &mut fe,
         )
         .unwrap();
@@ -113,18 +113,18 @@ fn bind_groups_are_made_by_name_from_the_stage_description() {
     let Some(Backend::Gpu(gpu)) = gpu_backend() else {
         return;
     };
-    let stage = gpu.pipeline(&phasedp::stages::CONE_FIELD);
-    let buf = phasedp::gpu::buffers::storage(&gpu, "x", &[0f32; 64]);
+    let stage = gpu.pipeline(&phasedp::solver::stages::CONE_FIELD);
+    let buf = phasedp::solver::gpu::buffers::storage(&gpu, "x", &[0f32; 64]);
     let names = ["cone", "grid", "radial", "lower", "upper"];
     let missing: Vec<_> = names
         .iter()
         .map(|n| (*n, buf.as_entire_binding()))
         .collect();
-    let e = phasedp::gpu::buffers::bind_group(&gpu, stage, &missing).unwrap_err();
+    let e = phasedp::solver::gpu::buffers::bind_group(&gpu, stage, &missing).unwrap_err();
     assert!(e.to_string().contains("`feasible`"), "{e}");
     let mut extra = missing.clone();
     extra.push(("feasible", buf.as_entire_binding()));
     extra.push(("flags", buf.as_entire_binding()));
-    let e = phasedp::gpu::buffers::bind_group(&gpu, stage, &extra).unwrap_err();
+    let e = phasedp::solver::gpu::buffers::bind_group(&gpu, stage, &extra).unwrap_err();
     assert!(e.to_string().contains("`flags`"), "{e}");
 }

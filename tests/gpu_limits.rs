@@ -5,14 +5,14 @@
 //! hands the job to the CPU with a notice, with the CPU's numbers. One test in this file: it
 //! sets the process's environment.
 
-use phasedp::backend::Backend;
-use phasedp::dp::{Method, Problem, SolveOptions};
-use phasedp::gpu::context::MarchShape;
-use phasedp::grid::Grid;
 use phasedp::jobs;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
 use phasedp::progress::{Progress, Silent};
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::dp::{Method, Problem, SolveOptions};
+use phasedp::solver::gpu::context::MarchShape;
+use phasedp::solver::grid::Grid;
 use std::sync::Mutex;
 
 mod common;

@@ -2,15 +2,15 @@
 //! and policies), and the work a GPU job reports in summary.json's `"gpu"`, against what the
 //! layout of its buffers says it must be.
 
-use phasedp::backend::Backend;
-use phasedp::dp::{Method, Problem, SolveOptions};
-use phasedp::gpu::context::MarchShape;
-use phasedp::gpu::march;
-use phasedp::grid::Grid;
 use phasedp::jobs;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
 use phasedp::progress::Silent;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::dp::{Method, Problem, SolveOptions};
+use phasedp::solver::gpu::context::MarchShape;
+use phasedp::solver::gpu::march;
+use phasedp::solver::grid::Grid;
 
 mod common;
 
@@ -193,7 +193,7 @@ fn sweep_of(backend: &Backend, vary: &str) -> (jobs::sweep::SweepResult, serde_j
     let mut s = Scenario::default();
     s.grid.size = [129, 129];
     let options = jobs::sweep::SweepOptions {
-        vary: vec![phasedp::sweep::Vary::parse(vary).unwrap()],
+        vary: vec![phasedp::jobs::sweep::table::Vary::parse(vary).unwrap()],
         shard: None,
         solve: SolveOptions::default(),
     };

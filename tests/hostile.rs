@@ -301,9 +301,11 @@ fn wrong_results_are_now_refused_or_right() {
         ],
     );
     let v = summary(&d.join("vi"))["start_cost_s"].as_f64().unwrap();
-    let exact = phasedp::bang_bang::optimum(&phasedp::scenario::Scenario::default())
-        .unwrap()
-        .time;
+    let exact = phasedp::model::tipping::bang_bang::optimum(
+        &phasedp::model::tipping::scenario::Scenario::default(),
+    )
+    .unwrap()
+    .time;
     assert!(v > exact && v < 1.1 * exact, "{v} vs {exact}");
 
     // A slow-motion GIF that hits the frame cap says the frame rate it plays at.
@@ -535,7 +537,7 @@ fn the_readme_cluster_recipe_runs_under_gnu_parallel() {
     );
     let table = |dir: &str| {
         let text = std::fs::read_to_string(d.join(dir).join("sweep.csv")).unwrap();
-        let (keys, mut points) = phasedp::sweep::read_csv(&text, dir).unwrap();
+        let (keys, mut points) = phasedp::jobs::sweep::table::read_csv(&text, dir).unwrap();
         for p in &mut points {
             p.wall_s = 0.0;
         }
@@ -558,7 +560,7 @@ fn the_readme_cluster_recipe_runs_under_gnu_parallel() {
 fn a_start_the_block_cannot_leave_is_a_result_not_a_panic() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let s = phasedp::scenario::Scenario::default();
+    let s = phasedp::model::tipping::scenario::Scenario::default();
     let ratio = s.block.length / s.block.width;
     let [_, a2] = s.palm.max_accel;
     // Both thresholds of docs/model.md section 4 at equality: μ = l/w, a1 = (l/w)(g − a2).

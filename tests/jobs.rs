@@ -1,11 +1,11 @@
 //! The library's entry points called directly, without the CLI, against the files the CLI writes
 //! for the same inputs: the arrays bit for bit, summary.json equal apart from the timings.
 
-use phasedp::backend::Backend;
-use phasedp::dp::{Method, SolveOptions};
 use phasedp::jobs;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::progress::{CancelFlag, Progress, Silent};
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::dp::{Method, SolveOptions};
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -130,13 +130,13 @@ fn sweep_and_plan_equal_the_cli_files() {
     let mut s = Scenario::default();
     s.grid.size = [33, 33];
     let options = jobs::sweep::SweepOptions {
-        vary: vec![phasedp::sweep::Vary::parse("contact.friction=1.3:1.7:3").unwrap()],
+        vary: vec![phasedp::jobs::sweep::table::Vary::parse("contact.friction=1.3:1.7:3").unwrap()],
         shard: None,
         solve: SolveOptions::default(),
     };
     let w = jobs::sweep::sweep(&s, &options, &Backend::Cpu, &Silent).unwrap();
     let text = std::fs::read_to_string(d.join("sweep/sweep.csv")).unwrap();
-    let (keys, points) = phasedp::sweep::read_csv(&text, "sweep.csv").unwrap();
+    let (keys, points) = phasedp::jobs::sweep::table::read_csv(&text, "sweep.csv").unwrap();
     assert_eq!(keys, ["contact.friction"]);
     assert_eq!(points.len(), w.points.len());
     for (a, b) in points.iter().zip(&w.points) {
@@ -233,21 +233,23 @@ fn a_cancelled_solve_stops_at_the_next_pass() {
 fn a_library_caller_who_leaves_dt_at_zero_gets_the_default_step() {
     // The problem's dt left at 0 and no dt in the options: value iteration uses default_dt
     // (before, it "converged" in two sweeps with every node unreachable).
-    use phasedp::dp::Problem;
     use phasedp::model::TippingModel;
+    use phasedp::solver::dp::Problem;
     let s = scenario(65);
     let model = TippingModel::new(&s);
-    let grid = phasedp::grid::Grid::new(&s);
+    let grid = phasedp::solver::grid::Grid::new(&s);
     let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
     let problem = Problem::tipping(&s, &model, &field).unwrap();
     assert_eq!(problem.dp.dt, 0.0);
     let options = SolveOptions::for_method(Method::ValueIteration);
     let sol = Backend::Cpu.solve(&problem, &options, |_, _| {}).unwrap();
     assert!(sol.converged && sol.passes > 2, "{} passes", sol.passes);
-    let v = phasedp::rollout::choice(&problem, &sol, 0.0, 0.0)
+    let v = phasedp::solver::rollout::choice(&problem, &sol, 0.0, 0.0)
         .unwrap()
         .cost as f64;
-    let exact = phasedp::bang_bang::optimum(&s).unwrap().time;
+    let exact = phasedp::model::tipping::bang_bang::optimum(&s)
+        .unwrap()
+        .time;
     assert!(
         v > exact && v < 1.2 * exact,
         "V(start) {v} against T* {exact}"

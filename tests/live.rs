@@ -4,11 +4,11 @@
 
 mod common;
 
-use phasedp::family::{self, Schedule};
-use phasedp::live::{ContactMode, Live, TRACKING_TOLERANCE_RAD};
+use phasedp::model::tipping::family::{self, Schedule};
+use phasedp::model::tipping::live::{ContactMode, Live, TRACKING_TOLERANCE_RAD};
+use phasedp::model::tipping::plan::{self, DurationError};
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::plan::{self, DurationError};
-use phasedp::scenario::Scenario;
 use rand::Rng;
 
 #[test]
@@ -70,7 +70,7 @@ fn random_beta_keeps_random_blocks_rolling_on_the_plan() {
                 let finish = live.finished().unwrap();
                 assert!(finish.reached_goal, "{factor:?}: {finish:?} on {s:?}");
                 assert!(snap.max_theta_error < TRACKING_TOLERANCE_RAD);
-                assert!(snap.max_slip_speed < phasedp::physics::SLIP_DETECT);
+                assert!(snap.max_slip_speed < phasedp::model::tipping::physics::SLIP_DETECT);
             }
         }
     }

@@ -5,13 +5,13 @@
 //! node alone (in every lane) and in batches of eight different nodes, in the form this CPU
 //! takes (AVX2 on x86-64 where it has it) and in the portable form.
 
-use phasedp::backend::Backend;
-use phasedp::cpu::common::cone_clip;
-use phasedp::cpu::lanes::LANES;
-use phasedp::dp::{Problem, SolutionState, SolveOptions};
-use phasedp::grid::Grid;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::cpu::common::cone_clip;
+use phasedp::solver::cpu::lanes::LANES;
+use phasedp::solver::dp::{Problem, SolutionState, SolveOptions};
+use phasedp::solver::grid::Grid;
 
 mod common;
 

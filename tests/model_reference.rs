@@ -4,8 +4,8 @@
 //! the closed form of the contact constraint of docs/model.md (section 3) nor the polygon clipping of the model is used here.
 
 use glam::DVec2;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::scenario::Scenario;
 use rand::Rng;
 use std::f64::consts::FRAC_PI_2;
 

@@ -4,13 +4,13 @@
 mod common;
 
 use glam::DVec2;
-use phasedp::backend::Backend;
-use phasedp::dp::{Method, Problem, Solution, SolveOptions};
-use phasedp::family::{self, Knot, Member, Schedule};
+use phasedp::model::tipping::family::{self, Knot, Member, Schedule};
+use phasedp::model::tipping::physics::{self, Body, BodyState, Mode};
+use phasedp::model::tipping::plan;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::physics::{self, Body, BodyState, Mode};
-use phasedp::plan;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::dp::{Method, Problem, Solution, SolveOptions};
 
 /// The exact optimum of the canonical scenario.
 const T_STAR: f64 = 0.241947;
@@ -20,7 +20,7 @@ fn dp_solve(s: &Scenario, n: usize) -> (Problem, Solution) {
     let mut s = s.clone();
     s.grid.size = [n, n];
     let model = TippingModel::new(&s);
-    let grid = phasedp::grid::Grid::new(&s);
+    let grid = phasedp::solver::grid::Grid::new(&s);
     let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
     let (problem, _) = Problem::tipping_owned(&s, &model, field).unwrap();
     let options = SolveOptions {
@@ -38,7 +38,7 @@ fn dp_solve(s: &Scenario, n: usize) -> (Problem, Solution) {
 fn dp_start_cost(s: &Scenario, n: usize) -> f64 {
     let (problem, solution) = dp_solve(s, n);
     let [a, b] = s.start.state;
-    phasedp::rollout::choice(&problem, &solution, a as f32, b as f32)
+    phasedp::solver::rollout::choice(&problem, &solution, a as f32, b as f32)
         .unwrap()
         .cost as f64
 }
@@ -265,7 +265,7 @@ fn the_dp_rollout_as_a_plan_passes_the_physics_check() {
     let model = TippingModel::new(&s);
     let (problem, solution) = dp_solve(&s, 513);
     let p = plan::from_controller(&model, &s, 1e-5, 5.0, |_, a, b| {
-        phasedp::rollout::choice(&problem, &solution, a as f32, b as f32)
+        phasedp::solver::rollout::choice(&problem, &solution, a as f32, b as f32)
             .map(|c| c.theta_ddot as f64)
     })
     .unwrap();

@@ -1,13 +1,13 @@
 //! Reachability: time-to-come against time-to-go and the exact optimum, the double integrator's
 //! closed form, CPU against GPU, and the command line.
 
-use phasedp::backend::Backend;
-use phasedp::dp::{Problem, SolveOptions};
-use phasedp::grid::{Axis, Grid};
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::reach::Reach;
-use phasedp::rollout;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::dp::{Problem, SolveOptions};
+use phasedp::solver::grid::{Axis, Grid};
+use phasedp::solver::reach::Reach;
+use phasedp::solver::rollout;
 
 use rand::Rng;
 
@@ -62,7 +62,7 @@ fn least_total_time_is_the_exact_optimum_from_above() {
             common::random_scenario(&mut rng)
         };
         // Long crawls (T* of seconds) are the grid's hard cases; they have their own test.
-        let Some(t_star) = phasedp::bang_bang::optimum(&s).map(|b| b.time) else {
+        let Some(t_star) = phasedp::model::tipping::bang_bang::optimum(&s).map(|b| b.time) else {
             continue;
         };
         if t_star >= 1.0 {
@@ -183,7 +183,7 @@ fn wide_blocks_are_never_solved_below_the_exact_optimum() {
         s.palm.max_accel[0] =
             ratio * (s.world.gravity - s.palm.max_accel[1]) * rng.random_range(1.1..3.0);
         s.grid.size = [257, 257];
-        let Some(bb) = phasedp::bang_bang::optimum(&s) else {
+        let Some(bb) = phasedp::model::tipping::bang_bang::optimum(&s) else {
             continue;
         };
         let model = TippingModel::new(&s);

@@ -7,8 +7,13 @@
 mod common;
 mod serve_support;
 
-use phasedp::scenario::Scenario;
-use phasedp::{backend::Backend, dp::SolveOptions, jobs, live, progress::Silent};
+use phasedp::model::tipping::scenario::Scenario;
+use phasedp::{
+    jobs,
+    model::tipping::live,
+    progress::Silent,
+    solver::{backend::Backend, dp::SolveOptions},
+};
 use rand::Rng;
 use serde_json::{json, Value};
 use serve_support::*;

@@ -1,12 +1,12 @@
 //! The Bellman solvers against the exact optimum, closed forms, each other, the rollout, and
 //! across backends.
 
-use phasedp::backend::Backend;
-use phasedp::dp::{default_dt, Method, Problem, Solution, SolveOptions};
-use phasedp::grid::{Axis, Grid};
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::rollout;
-use phasedp::scenario::Scenario;
+use phasedp::solver::backend::Backend;
+use phasedp::solver::dp::{default_dt, Method, Problem, Solution, SolveOptions};
+use phasedp::solver::grid::{Axis, Grid};
+use phasedp::solver::rollout;
 
 mod common;
 

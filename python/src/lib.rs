@@ -5,8 +5,8 @@
 //! (each `Vec` the engine returns becomes the array's buffer). Nothing is computed here.
 
 use numpy::{IntoPyArray, PyArray1, PyArrayMethods};
-use phasedp::backend::{Backend, BackendChoice};
-use phasedp::dp::{Method, SolveOptions};
+use phasedp::solver::backend::{Backend, BackendChoice};
+use phasedp::solver::dp::{Method, SolveOptions};
 use phasedp::jobs;
 use phasedp::progress::Progress;
 use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyValueError};
@@ -34,7 +34,7 @@ fn to_python(py: Python<'_>, value: &serde_json::Value) -> PyResult<Py<PyAny>> {
 fn field<'py, T: numpy::Element>(
     py: Python<'py>,
     data: Vec<T>,
-    grid: &phasedp::grid::Grid,
+    grid: &phasedp::solver::grid::Grid,
 ) -> PyResult<Py<PyAny>> {
     let array = data.into_pyarray(py);
     Ok(array.reshape([grid.nd(), grid.nt()])?.into_any().unbind())
@@ -139,7 +139,7 @@ fn toml_value(key: &str, value: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
 #[pyclass(module = "phasedp", frozen)]
 #[derive(Clone)]
 struct Scenario {
-    inner: phasedp::scenario::Scenario,
+    inner: phasedp::model::tipping::scenario::Scenario,
 }
 
 #[pymethods]
@@ -148,14 +148,14 @@ impl Scenario {
     #[new]
     fn new() -> Self {
         Scenario {
-            inner: phasedp::scenario::Scenario::default(),
+            inner: phasedp::model::tipping::scenario::Scenario::default(),
         }
     }
 
     /// A scenario from a TOML file (the CLI's `--config`).
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
-        let inner = phasedp::scenario::Scenario::load(Some(&path), &[]).map_err(py_err)?;
+        let inner = phasedp::model::tipping::scenario::Scenario::load(Some(&path), &[]).map_err(py_err)?;
         Ok(Scenario { inner })
     }
 
@@ -190,7 +190,7 @@ impl Scenario {
 #[pyfunction]
 fn grid_axes(py: Python<'_>, scenario: &Scenario) -> PyResult<(Py<PyAny>, Py<PyAny>)> {
     scenario.inner.validate().map_err(py_err)?;
-    let g = phasedp::grid::Grid::new(&scenario.inner);
+    let g = phasedp::solver::grid::Grid::new(&scenario.inner);
     let theta: Vec<f64> = (0..g.nt()).map(|i| g.theta.coord(i)).collect();
     let theta_dot: Vec<f64> = (0..g.nd()).map(|j| g.theta_dot.coord(j)).collect();
     Ok((
@@ -203,7 +203,7 @@ fn grid_axes(py: Python<'_>, scenario: &Scenario) -> PyResult<(Py<PyAny>, Py<PyA
 /// bang-bang control; None otherwise.
 #[pyfunction]
 fn optimum(scenario: &Scenario) -> Option<f64> {
-    phasedp::bang_bang::optimum(&scenario.inner).map(|b| b.time)
+    phasedp::model::tipping::bang_bang::optimum(&scenario.inner).map(|b| b.time)
 }
 
 /// The feasible cone at every node.
@@ -266,7 +266,7 @@ fn trajectory(py: Python<'_>, columns: &[(&str, Vec<f64>)]) -> PyResult<Py<PyAny
     Ok(dict.into_any().unbind())
 }
 
-fn rollout_columns(rollout: &phasedp::rollout::Rollout) -> Vec<(&'static str, Vec<f64>)> {
+fn rollout_columns(rollout: &phasedp::solver::rollout::Rollout) -> Vec<(&'static str, Vec<f64>)> {
     let s = &rollout.samples;
     vec![
         ("t", s.iter().map(|p| p.t).collect()),
@@ -590,7 +590,7 @@ fn sweep(
                 "each key takes a (start, stop, count) tuple",
             ))
         })?;
-        let v = phasedp::sweep::Vary {
+        let v = phasedp::jobs::sweep::table::Vary {
             key,
             start,
             stop,
@@ -601,7 +601,7 @@ fn sweep(
     }
     let shard = match shard {
         Some((index, count)) => {
-            Some(phasedp::sweep::Shard::parse(&format!("{index}/{count}")).map_err(py_err)?)
+            Some(phasedp::jobs::sweep::table::Shard::parse(&format!("{index}/{count}")).map_err(py_err)?)
         }
         None => None,
     };
@@ -615,8 +615,8 @@ fn sweep(
         jobs::sweep::sweep(&scenario.inner, &options, &self::backend(&choice)?, p)
     })?;
     let table = PyDict::new(py);
-    let header = phasedp::sweep::header(&inner.keys());
-    let records: Vec<Vec<String>> = inner.points.iter().map(phasedp::sweep::record).collect();
+    let header = phasedp::jobs::sweep::table::header(&inner.keys());
+    let records: Vec<Vec<String>> = inner.points.iter().map(phasedp::jobs::sweep::table::record).collect();
     for (c, name) in header.iter().enumerate() {
         let text = records.iter().map(|r| r[c].as_str());
         match name.as_str() {

@@ -2,12 +2,12 @@
 //! ([`crate::jobs`]) called, their results printed. No computation and no JSON shapes live here.
 //! `main` only calls [`run`].
 
-use crate::backend::{Backend, BackendChoice};
-use crate::dp::{Method, SolveOptions};
 use crate::error::{Error, Result};
 use crate::jobs;
+use crate::model::tipping::scenario::Scenario;
 use crate::progress::{CancelFlag, Progress};
-use crate::scenario::Scenario;
+use crate::solver::backend::{Backend, BackendChoice};
+use crate::solver::dp::{Method, SolveOptions};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -402,7 +402,7 @@ fn open(common: &Common) -> Result<Backend> {
 }
 
 /// `kind (adapter)` of a backend.
-fn describe(info: &crate::backend::BackendInfo) -> String {
+fn describe(info: &crate::solver::backend::BackendInfo) -> String {
     format!(
         "{}{}",
         info.kind,
@@ -421,7 +421,7 @@ fn wrote(common: &Common, files: &[PathBuf]) -> String {
 pub fn cone(common: &Common, progress: &Bar) -> Result<()> {
     let scenario = common.scenario()?;
     let backend = open(common)?;
-    let grid = crate::grid::Grid::new(&scenario);
+    let grid = crate::solver::grid::Grid::new(&scenario);
     common.say(&format!(
         "phasedp cone: grid {}x{} on {}",
         grid.nt(),
@@ -459,7 +459,7 @@ fn phases(timings: &[(String, f64)]) -> String {
 }
 
 fn header(common: &Common, command: &str, scenario: &Scenario, method: Method, backend: &Backend) {
-    let grid = crate::grid::Grid::new(scenario);
+    let grid = crate::solver::grid::Grid::new(scenario);
     common.say(&format!(
         "phasedp {command}: grid {}x{}, {:?} on {}",
         grid.nt(),
@@ -572,13 +572,13 @@ pub fn sweep(common: &Common, args: &SweepArgs, progress: &Bar) -> Result<()> {
         let vary = args
             .vary
             .iter()
-            .map(|v| crate::sweep::Vary::parse(v))
+            .map(|v| crate::jobs::sweep::table::Vary::parse(v))
             .collect::<Result<Vec<_>>>()?;
-        crate::sweep::check_varies(&vary)?;
+        crate::jobs::sweep::table::check_varies(&vary)?;
         let shard = args
             .shard
             .as_deref()
-            .map(crate::sweep::Shard::parse)
+            .map(crate::jobs::sweep::table::Shard::parse)
             .transpose()?;
         let scenario = common.scenario()?;
         let options = jobs::sweep::SweepOptions {

@@ -3,7 +3,7 @@
 use super::{Bar, Common};
 use crate::error::Result;
 use crate::jobs::plan::{AnimateOptions, PlanOptions, PlanResult};
-use crate::physics::MemberCheck;
+use crate::model::tipping::physics::MemberCheck;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -127,11 +127,11 @@ pub fn plan(common: &Common, args: &PlanArgs, progress: &Bar) -> Result<()> {
 
 /// The only grid work of a plan is the figure's small cone field (and the DP fallback): `auto`
 /// stays on the CPU rather than probe for a GPU.
-fn plan_backend(common: &Common) -> Result<crate::backend::Backend> {
+fn plan_backend(common: &Common) -> Result<crate::solver::backend::Backend> {
     crate::output::check_out_dir(&common.out)?;
     match common.backend {
-        crate::backend::BackendChoice::Auto => Ok(crate::backend::Backend::Cpu),
-        choice => crate::backend::Backend::open(choice),
+        crate::solver::backend::BackendChoice::Auto => Ok(crate::solver::backend::Backend::Cpu),
+        choice => crate::solver::backend::Backend::open(choice),
     }
 }
 
@@ -154,7 +154,7 @@ pub fn animate(common: &Common, args: &AnimateArgs, progress: &Bar) -> Result<()
             "phasedp animate: {} frames at {} fps would exceed {} frames: the GIF plays {:.1} frames per second (same slow motion, fewer frames)",
             (a.plan.plan.duration() * args.slowdown * args.fps as f64).ceil() as usize + 1,
             args.fps,
-            crate::plot::animate::MAX_FRAMES,
+            crate::output::plot::animate::MAX_FRAMES,
             gif.fps
         ));
     }

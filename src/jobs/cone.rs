@@ -1,14 +1,14 @@
 //! The cone job: `[L, U]` and feasibility at every node of the scenario's grid.
 
 use super::{base_summary, finite_or_null, on_backend, secs, with_total, Saved, Timings};
-use crate::backend::{Backend, BackendInfo};
-use crate::cone::ConeField;
 use crate::error::Result;
-use crate::grid::Grid;
+use crate::model::tipping::scenario::Scenario;
 use crate::model::TippingModel;
 use crate::output::{write_field, Staged};
 use crate::progress::Progress;
-use crate::scenario::Scenario;
+use crate::solver::backend::{Backend, BackendInfo};
+use crate::solver::cone::ConeField;
+use crate::solver::grid::Grid;
 use serde_json::{json, Map, Value};
 use std::path::Path;
 use std::time::Instant;
@@ -34,7 +34,7 @@ pub struct ConeResult {
 
 /// Evaluates the cone field of `scenario` on `backend`.
 pub fn cone(scenario: &Scenario, backend: &Backend, progress: &dyn Progress) -> Result<ConeResult> {
-    let _work = crate::gpu::work::begin();
+    let _work = crate::solver::gpu::work::begin();
     scenario.validate()?;
     let t = Instant::now();
     let model = TippingModel::new(scenario);
@@ -43,7 +43,9 @@ pub fn cone(scenario: &Scenario, backend: &Backend, progress: &dyn Progress) -> 
     let [s0, s1] = scenario.start.state;
     let at_start = model.bounds(s0, s1);
     let unreachable_reason = match at_start {
-        None => Some(crate::plan::unreachable_reason(&model, scenario)),
+        None => Some(crate::model::tipping::plan::unreachable_reason(
+            &model, scenario,
+        )),
         Some(_) => model.start_blocked(scenario),
     };
     Ok(ConeResult {
@@ -92,7 +94,7 @@ impl ConeResult {
 
     /// cone.png, as bytes.
     pub fn figure(&self) -> Result<Vec<u8>> {
-        crate::plot::cone::render(&self.field, &self.scenario)
+        crate::output::plot::cone::render(&self.field, &self.scenario)
     }
 
     /// Writes lower.npy, upper.npy, feasible.npy, cone.png and summary.json into `dir`.

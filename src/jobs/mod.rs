@@ -9,8 +9,8 @@
 //! | a parameter sweep, and the merge of its shards | [`sweep::sweep`], [`sweep::merge`] | [`sweep::SweepResult`] |
 //! | a phase-plane plan, its palm family, the physics check | [`plan::plan`] | [`plan::PlanResult`] |
 //! | the plan as a GIF | [`plan::animate`] | [`plan::AnimateResult`] |
-//! | the plan alone, for a live simulation | [`plan::plan_only`] | [`crate::plan::Plan`] |
-//! | the controllable simulation | [`crate::live::Live::start`] | [`crate::live::Live`] |
+//! | the plan alone, for a live simulation | [`plan::plan_only`] | [`crate::model::tipping::plan::Plan`] |
+//! | the controllable simulation | [`crate::model::tipping::live::Live::start`] | [`crate::model::tipping::live::Live`] |
 //!
 //! Every result has `summary()`, the object the CLI writes to summary.json (its timings so far),
 //! and `save(dir)`, which renders the figures and writes the files of the command, staged and
@@ -18,11 +18,11 @@
 //! server call these and nothing below them, so the same bad input gets the same sentence
 //! everywhere.
 
-use crate::backend::{Backend, BackendInfo};
 use crate::error::{Error, Result};
-use crate::grid::Grid;
+use crate::model::tipping::scenario::Scenario;
 use crate::progress::Progress;
-use crate::scenario::Scenario;
+use crate::solver::backend::{Backend, BackendInfo};
+use crate::solver::grid::Grid;
 use serde_json::{json, Map, Value};
 use std::path::PathBuf;
 

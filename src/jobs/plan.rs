@@ -6,20 +6,20 @@ use super::solve::prepare;
 use super::{
     base_summary, check_start, finite_or_null, on_backend, secs, with_total, Saved, Timings,
 };
-use crate::backend::{Backend, BackendInfo};
-use crate::cone::ConeField;
-use crate::dp::SolveOptions;
 use crate::error::{Error, Result};
-use crate::family::{self, FrictionStretch, Member, Schedule, Slide};
-use crate::grid::Grid;
+use crate::model::tipping::family::{self, FrictionStretch, Member, Schedule, Slide};
+use crate::model::tipping::physics::{self, MemberCheck};
+use crate::model::tipping::plan::{self, Plan, PlanKind};
+use crate::model::tipping::scenario::Scenario;
 use crate::model::TippingModel;
+use crate::output::plot;
 use crate::output::Staged;
-use crate::physics::{self, MemberCheck};
-use crate::plan::{self, Plan, PlanKind};
-use crate::plot;
 use crate::progress::Progress;
-use crate::rollout::start_cost;
-use crate::scenario::Scenario;
+use crate::solver::backend::{Backend, BackendInfo};
+use crate::solver::cone::ConeField;
+use crate::solver::dp::SolveOptions;
+use crate::solver::grid::Grid;
+use crate::solver::rollout::start_cost;
 use serde_json::{json, Value};
 use std::path::Path;
 use std::time::Instant;
@@ -157,7 +157,7 @@ pub fn plan(
     backend: &Backend,
     progress: &dyn Progress,
 ) -> Result<PlanResult> {
-    let _work = crate::gpu::work::begin();
+    let _work = crate::solver::gpu::work::begin();
     make_plan(scenario, options, backend, progress, "plan", None)
 }
 
@@ -433,7 +433,7 @@ fn make_plan(
     })
 }
 
-/// The plan alone, for the live simulation of `phasedp serve` ([`crate::live`]): `duration`
+/// The plan alone, for the live simulation of `phasedp serve` ([`crate::model::tipping::live`]): `duration`
 /// seconds, or `factor` times the optimum T*, or the time-optimal plan (the DP's rollout where
 /// the curves fail). No family, no physics check, no figure: those are `plan`'s.
 pub fn plan_only(
@@ -540,12 +540,12 @@ fn dp_plan(
         b.solve_with(&prepared.problem, &prepared.options, progress)
     })?;
     let Some(cost) = start_cost(&prepared.problem, &solution, scenario) else {
-        return Err(Error::Unreachable(crate::plan::unreachable_reason(
-            model, scenario,
-        )));
+        return Err(Error::Unreachable(
+            crate::model::tipping::plan::unreachable_reason(model, scenario),
+        ));
     };
     let plan = plan::from_controller(model, scenario, 1e-5, 10.0 * cost + 1.0, |_, theta, v| {
-        crate::rollout::choice(&prepared.problem, &solution, theta as f32, v as f32)
+        crate::solver::rollout::choice(&prepared.problem, &solution, theta as f32, v as f32)
             .filter(|c| c.cost.is_finite())
             .map(|c| c.theta_ddot as f64)
     })

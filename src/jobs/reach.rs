@@ -3,16 +3,16 @@
 
 use super::solve::{prepare, Prepared};
 use super::{base_summary, finite_or_null, on_backend, secs, with_total, Saved, Timings};
-use crate::backend::{Backend, BackendInfo};
-use crate::dp::{Problem, SolveOptions};
 use crate::error::{Error, Result};
-use crate::grid::Grid;
+use crate::model::tipping::scenario::Scenario;
 use crate::output::{write_field_with, Staged};
 use crate::progress::Progress;
-use crate::reach::{Areas, Reach};
-use crate::rollout::start_cost;
-use crate::rollout::Rollout;
-use crate::scenario::Scenario;
+use crate::solver::backend::{Backend, BackendInfo};
+use crate::solver::dp::{Problem, SolveOptions};
+use crate::solver::grid::Grid;
+use crate::solver::reach::{Areas, Reach};
+use crate::solver::rollout::start_cost;
+use crate::solver::rollout::Rollout;
 use serde_json::{json, Map, Value};
 use std::path::Path;
 use std::time::Instant;
@@ -95,7 +95,7 @@ pub fn reach(
     backend: &Backend,
     progress: &dyn Progress,
 ) -> Result<ReachResult> {
-    let _work = crate::gpu::work::begin();
+    let _work = crate::solver::gpu::work::begin();
     budget.validate()?;
     let Prepared {
         options,
@@ -126,7 +126,7 @@ pub fn reach(
                 let (r, _) = on_backend(backend, progress, |b| {
                     Reach::solve_with(b, &p.problem, s.start.state, &p.options, progress)
                 })?;
-                let start = crate::rollout::start_cost(&p.problem, &r.go, s);
+                let start = crate::solver::rollout::start_cost(&p.problem, &r.go, s);
                 let value = r.time_to_go.clone();
                 // The nested grid's (the first call; the second is the check's third grid).
                 if coarse_fields.borrow().is_none() {
@@ -136,7 +136,7 @@ pub fn reach(
             },
         )?;
         if let Some((coarse_grid, come)) = coarse_fields.into_inner() {
-            reach.time_to_come = crate::extrapolate::combine(
+            reach.time_to_come = crate::solver::extrapolate::combine(
                 &problem.grid,
                 &reach.time_to_come,
                 &coarse_grid,
@@ -145,14 +145,15 @@ pub fn reach(
             .0;
         }
         reach.time_to_go = go.value.clone();
-        start_cost = crate::extrapolate::combine_value(
+        start_cost = crate::solver::extrapolate::combine_value(
             go.start_cost_s[0],
             go.start_cost_s[1],
             go.quarter_start_cost_s,
         );
         extrapolation = Some(go);
     }
-    let rollout = crate::rollout::rollout_solution(&problem, &reach.go, scenario.start.state);
+    let rollout =
+        crate::solver::rollout::rollout_solution(&problem, &reach.go, scenario.start.state);
     let (budget, factor) = match (budget, start_cost) {
         (Budget::Seconds(b), t) => (Some(b), t.map(|t| b / t)),
         (Budget::Factor(k), Some(t)) => (Some(k * t), Some(k)),
@@ -220,7 +221,7 @@ impl ReachResult {
 
     /// A row-major `(ND, NT)` copy of a column-major field.
     fn row_major<T: Copy + Default + Send + Sync>(&self, field: &[T]) -> Vec<T> {
-        crate::dp::to_row_major(self.grid(), field, |_, v| v)
+        crate::solver::dp::to_row_major(self.grid(), field, |_, v| v)
     }
 
     /// Time-to-go, s, row-major `(ND, NT)`.
@@ -295,7 +296,7 @@ impl ReachResult {
 
     /// reach.png, as bytes.
     pub fn figure(&self) -> Result<Vec<u8>> {
-        crate::plot::reach::render(&crate::plot::reach::ReachFigure {
+        crate::output::plot::reach::render(&crate::output::plot::reach::ReachFigure {
             reach: &self.reach,
             feasible: &self.feasible,
             rollout: &self.rollout,

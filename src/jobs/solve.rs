@@ -4,15 +4,15 @@
 use super::{
     base_summary, check_start, finite_or_null, on_backend, secs, with_total, Saved, Timings,
 };
-use crate::backend::{Backend, BackendInfo};
-use crate::dp::{Method, Problem, Solution, SolveOptions};
 use crate::error::Result;
-use crate::grid::Grid;
+use crate::model::tipping::scenario::Scenario;
 use crate::model::TippingModel;
 use crate::output::{write_field_with, Staged};
 use crate::progress::Progress;
-use crate::rollout::Rollout;
-use crate::scenario::Scenario;
+use crate::solver::backend::{Backend, BackendInfo};
+use crate::solver::dp::{Method, Problem, Solution, SolveOptions};
+use crate::solver::grid::Grid;
+use crate::solver::rollout::Rollout;
 use serde_json::{json, Map, Value};
 use std::path::Path;
 use std::time::Instant;
@@ -35,9 +35,9 @@ pub struct SolveResult {
     /// V(start), s (the grid's value), where the goal can be reached.
     pub start_cost_s: Option<f64>,
     /// The exact grid-free optimum, s, where the one-switch bang-bang plan exists
-    /// ([`crate::bang_bang::optimum`]).
+    /// ([`crate::model::tipping::bang_bang::optimum`]).
     pub t_star_s: Option<f64>,
-    /// Why the goal cannot be reached, where it cannot ([`crate::plan::unreachable_reason`]).
+    /// Why the goal cannot be reached, where it cannot ([`crate::model::tipping::plan::unreachable_reason`]).
     pub unreachable_reason: Option<String>,
     /// With `extrapolate`: the nested grid's solve and the combined field.
     pub extrapolation: Option<Extrapolation>,
@@ -47,7 +47,7 @@ pub struct SolveResult {
     pub timings: Timings,
 }
 
-/// The Richardson extrapolation of a solve ([`crate::extrapolate`]).
+/// The Richardson extrapolation of a solve ([`crate::solver::extrapolate`]).
 #[derive(Clone, Debug)]
 pub struct Extrapolation {
     /// The nested grid's size `[NT, ND]`.
@@ -59,7 +59,7 @@ pub struct Extrapolation {
     /// V(start) on the fine grid and on the nested grid, s.
     pub start_cost_s: [Option<f64>; 2],
     /// V(start) on the grid nested in the nested grid (cells four times the fine ones), where
-    /// its size is odd too: the check of first order ([`crate::extrapolate::combine_value`]).
+    /// its size is odd too: the check of first order ([`crate::solver::extrapolate::combine_value`]).
     pub quarter_start_cost_s: Option<Option<f64>>,
     /// The nested grid's wall seconds: cone and solve.
     pub seconds: f64,
@@ -73,9 +73,9 @@ impl Extrapolation {
             "fine_start_cost_s": self.start_cost_s[0],
             "coarse_start_cost_s": self.start_cost_s[1],
             "quarter_start_cost_s": self.quarter_start_cost_s.flatten(),
-            "start_cost_combined": crate::extrapolate::combine_value(self.start_cost_s[0], self.start_cost_s[1], self.quarter_start_cost_s) != self.start_cost_s[0],
+            "start_cost_combined": crate::solver::extrapolate::combine_value(self.start_cost_s[0], self.start_cost_s[1], self.quarter_start_cost_s) != self.start_cost_s[0],
             "combined_nodes": self.combined_nodes,
-            "rule": format!("2 V_h − V_2h at the nodes the grids share (corrections interpolated bilinearly between them), where both values are finite at every shared node used and each correction is at most {}% of the fine value plus 1 µs; elsewhere the fine value", crate::extrapolate::MAX_CORRECTION * 100.0),
+            "rule": format!("2 V_h − V_2h at the nodes the grids share (corrections interpolated bilinearly between them), where both values are finite at every shared node used and each correction is at most {}% of the fine value plus 1 µs; elsewhere the fine value", crate::solver::extrapolate::MAX_CORRECTION * 100.0),
         })
     }
 }
@@ -93,7 +93,7 @@ pub(crate) fn extrapolate_field(
 ) -> Result<Extrapolation> {
     let t = Instant::now();
     let size = scenario.grid.size;
-    let coarse_size = crate::extrapolate::coarse_size(size).ok_or_else(|| {
+    let coarse_size = crate::solver::extrapolate::coarse_size(size).ok_or_else(|| {
         crate::error::Error::option("--extrapolate", "(grid)", "needs odd grid sizes")
     })?;
     let mut coarse = scenario.clone();
@@ -105,7 +105,7 @@ pub(crate) fn extrapolate_field(
     let prepared = prepare(&coarse, &options, backend, progress, 1, "--extrapolate")?;
     let (coarse_value, coarse_start) = solve(&prepared, &coarse)?;
     // The third grid, for the check of first order at the start.
-    let quarter_start_cost_s = match crate::extrapolate::coarse_size(coarse_size) {
+    let quarter_start_cost_s = match crate::solver::extrapolate::coarse_size(coarse_size) {
         Some(quarter_size) => {
             let mut quarter = scenario.clone();
             quarter.grid.size = quarter_size;
@@ -114,7 +114,7 @@ pub(crate) fn extrapolate_field(
         }
         None => None,
     };
-    let (value, combined_nodes) = crate::extrapolate::combine(
+    let (value, combined_nodes) = crate::solver::extrapolate::combine(
         &Grid::new(scenario),
         fine,
         &prepared.problem.grid,
@@ -153,9 +153,9 @@ pub(crate) fn prepare(
     let grid = Grid::new(scenario);
     options.validate(&grid, Some(scenario.goal.theta_dot))?;
     check_start(&model, scenario)?;
-    crate::cone::check_host_memory(
+    crate::solver::cone::check_host_memory(
         &grid,
-        crate::cone::HOST_BYTES_PER_NODE + fields * crate::dp::SOLVE_BYTES_PER_NODE,
+        crate::solver::cone::HOST_BYTES_PER_NODE + fields * crate::solver::dp::SOLVE_BYTES_PER_NODE,
         what,
     )?;
     let t = Instant::now();
@@ -164,7 +164,9 @@ pub(crate) fn prepare(
     let (mut problem, feasible) = Problem::tipping_owned(scenario, &model, field)?;
     let mut options = *options;
     if options.method == Method::ValueIteration {
-        let dt = options.dt.unwrap_or_else(|| crate::dp::default_dt(&grid));
+        let dt = options
+            .dt
+            .unwrap_or_else(|| crate::solver::dp::default_dt(&grid));
         options.dt = Some(dt);
         problem.dp.dt = dt;
     }
@@ -179,9 +181,10 @@ pub(crate) fn prepare(
 /// The exact grid-free optimum T* (where the one-switch plan exists) and, where the grid finds
 /// the goal unreachable (`reachable` false), why.
 pub(crate) fn exact_optimum(scenario: &Scenario, reachable: bool) -> (Option<f64>, Option<String>) {
-    let t_star = crate::bang_bang::optimum(scenario).map(|b| b.time);
-    let reason = (!reachable)
-        .then(|| crate::plan::unreachable_reason(&TippingModel::new(scenario), scenario));
+    let t_star = crate::model::tipping::bang_bang::optimum(scenario).map(|b| b.time);
+    let reason = (!reachable).then(|| {
+        crate::model::tipping::plan::unreachable_reason(&TippingModel::new(scenario), scenario)
+    });
     (t_star, reason)
 }
 
@@ -192,7 +195,7 @@ pub fn solve(
     backend: &Backend,
     progress: &dyn Progress,
 ) -> Result<SolveResult> {
-    let _work = crate::gpu::work::begin();
+    let _work = crate::solver::gpu::work::begin();
     let Prepared {
         options,
         problem,
@@ -205,8 +208,9 @@ pub fn solve(
     })?;
     let t_solve = secs(t);
     let t = Instant::now();
-    let start_cost_s = crate::rollout::start_cost(&problem, &solution, scenario);
-    let rollout = crate::rollout::rollout_solution(&problem, &solution, scenario.start.state);
+    let start_cost_s = crate::solver::rollout::start_cost(&problem, &solution, scenario);
+    let rollout =
+        crate::solver::rollout::rollout_solution(&problem, &solution, scenario.start.state);
     let t_rollout = secs(t);
     let t = Instant::now();
     let (t_star_s, unreachable_reason) = exact_optimum(scenario, start_cost_s.is_some());
@@ -223,7 +227,7 @@ pub fn solve(
                 let (sol, _) = on_backend(backend, progress, |b| {
                     b.solve_with(&p.problem, &p.options, progress)
                 })?;
-                let start = crate::rollout::start_cost(&p.problem, &sol, s);
+                let start = crate::solver::rollout::start_cost(&p.problem, &sol, s);
                 Ok((sol.value, start))
             },
         )?)
@@ -231,7 +235,7 @@ pub fn solve(
         None
     };
     let start_cost_s = match &extrapolation {
-        Some(e) => crate::extrapolate::combine_value(
+        Some(e) => crate::solver::extrapolate::combine_value(
             e.start_cost_s[0],
             e.start_cost_s[1],
             e.quarter_start_cost_s,
@@ -274,7 +278,7 @@ impl SolveResult {
     /// The cost-to-go, s, row-major `(ND, NT)` as cost_to_go.npy holds it (+inf: unreachable).
     pub fn value(&self) -> Vec<f32> {
         match &self.extrapolation {
-            Some(e) => crate::dp::to_row_major(self.grid(), &e.value, |_, v| v),
+            Some(e) => crate::solver::dp::to_row_major(self.grid(), &e.value, |_, v| v),
             None => self.solution.value_row_major(&self.problem),
         }
     }
@@ -292,7 +296,7 @@ impl SolveResult {
     }
 
     /// The palm acceleration `(q̈1, q̈2)` (m/s²) for the policy's θ̈ at column-major node `k`,
-    /// with the least-norm β ([`crate::family::palm_command`]); NaN where there is no control.
+    /// with the least-norm β ([`crate::model::tipping::family::palm_command`]); NaN where there is no control.
     pub fn palm_command_at(&self, k: usize) -> [f32; 2] {
         self.palm_command_with(&TippingModel::new(&self.scenario), k)
     }
@@ -306,7 +310,7 @@ impl SolveResult {
         let grid = self.grid();
         let (i, j) = (k / grid.nd(), k % grid.nd());
         let theta_ddot = theta_ddot as f64;
-        crate::family::palm_command(
+        crate::model::tipping::family::palm_command(
             model,
             grid.theta.coord(i),
             grid.theta_dot.coord(j),
@@ -362,7 +366,7 @@ impl SolveResult {
                 "converged": s.converged,
                 "tolerance_s": self.options.tolerance,
                 "dt_s": if self.options.method == Method::ValueIteration { json!(self.problem.dp.dt) } else { Value::Null },
-                "bytes_per_node": crate::cone::HOST_BYTES_PER_NODE + crate::dp::SOLVE_BYTES_PER_NODE,
+                "bytes_per_node": crate::solver::cone::HOST_BYTES_PER_NODE + crate::solver::dp::SOLVE_BYTES_PER_NODE,
             }),
         );
         map.insert(
@@ -403,7 +407,7 @@ impl SolveResult {
 
     /// cost_to_go.png, as bytes.
     pub fn figure(&self) -> Result<Vec<u8>> {
-        crate::plot::cost_to_go::render(&crate::plot::cost_to_go::CostToGoFigure {
+        crate::output::plot::cost_to_go::render(&crate::output::plot::cost_to_go::CostToGoFigure {
             grid: self.grid(),
             value: self.value_column_major(),
             feasible: &self.feasible,

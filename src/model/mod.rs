@@ -1,4 +1,8 @@
-//! Physical models whose phase plane the explorer works in.
+//! The models layer: physical problems whose phase plane the solver works in. Each model gives the
+//! solver what [`crate::solver`] reads (the cone `[L, U]` at a state and on a grid, the goal, the
+//! start) and keeps the rest of its physics (forces, the palm, plans, checks) to itself.
+//!
+//! - [`tipping`]: the block tipped on a palm, after Srinivasa, Erdmann and Mason (IROS 2005).
 
 pub mod tipping;
 

@@ -1,9 +1,9 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use phasedp::gpu::context::{AdapterChoice, GpuContext};
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
-use phasedp::scenario::Scenario;
+use phasedp::solver::gpu::context::{AdapterChoice, GpuContext};
 use rand::Rng;
 
 /// A GPU context on any adapter (llvmpipe counts). Without an adapter: a panic when
@@ -89,7 +89,7 @@ pub fn f32_error_scale(model: &TippingModel, theta: f64, theta_dot: f64) -> f64 
 
 /// The exact bang-bang optimum (the library's; checked against the T* in tests/solve.rs).
 pub fn bang_bang_optimum(s: &Scenario) -> Option<(f64, f64, f64)> {
-    phasedp::bang_bang::optimum(s).map(|b| (b.time, b.switch[0], b.switch[1]))
+    phasedp::model::tipping::bang_bang::optimum(s).map(|b| (b.time, b.switch[0], b.switch[1]))
 }
 
 /// A random scenario that tips from rest whose backward set a coarse grid (tens of nodes an
@@ -117,7 +117,7 @@ pub fn random_tippable_fitted(rng: &mut impl Rng) -> Scenario {
 /// fixed-tolerance checks leave such scenarios to `march_converges_through_a_dip_from_above`.
 pub fn dip_speed(s: &Scenario) -> Option<f64> {
     let model = TippingModel::new(s);
-    let plan = phasedp::plan::time_optimal(&model, s).ok()?;
+    let plan = phasedp::model::tipping::plan::time_optimal(&model, s).ok()?;
     let switch_t = plan
         .switch
         .and_then(|[theta, _]| plan.points.iter().find(|p| p.theta >= theta))

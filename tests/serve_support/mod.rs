@@ -3,9 +3,9 @@
 #![allow(dead_code)]
 
 use futures_util::{SinkExt, StreamExt};
-use phasedp::backend::Backend;
-use phasedp::scenario::Scenario;
+use phasedp::model::tipping::scenario::Scenario;
 use phasedp::serve::{serve, ServeOptions};
+use phasedp::solver::backend::Backend;
 use serde_json::Value;
 use std::net::SocketAddr;
 use std::time::Duration;

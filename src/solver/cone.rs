@@ -1,0 +1,105 @@
+//! The cone field: `L`, `U` and feasibility at every grid node, and the inputs both backends share.
+
+use crate::error::{Error, Result};
+use crate::model::TippingModel;
+use crate::solver::cpu::common::{ConeParams, GridParams};
+use crate::solver::grid::Grid;
+
+/// `L`, `U` (rad/s², NaN where infeasible) and feasibility (0/1) at every node, row-major `(ND, NT)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ConeField {
+    /// The grid the field was evaluated on.
+    pub grid: Grid,
+    /// `L`, rad/s².
+    pub lower: Vec<f32>,
+    /// `U`, rad/s².
+    pub upper: Vec<f32>,
+    /// 1 where rolling contact can be kept.
+    pub feasible: Vec<u8>,
+}
+
+impl ConeField {
+    /// The fraction of nodes that are feasible.
+    pub fn feasible_fraction(&self) -> f64 {
+        let count = self.feasible.iter().filter(|&&f| f != 0).count();
+        count as f64 / self.feasible.len() as f64
+    }
+}
+
+/// Bytes of host memory per node while the field is built: L, U, the u32 flags and the u8 flags.
+pub const HOST_BYTES_PER_NODE: usize = 4 + 4 + 4 + 1;
+
+/// The scenario constants in the layout the shader reads.
+pub fn cone_params(model: &TippingModel) -> ConeParams {
+    ConeParams {
+        friction: model.friction as f32,
+        gravity: model.gravity as f32,
+        accel_x: model.max_accel.x as f32,
+        accel_y: model.max_accel.y as f32,
+        half_diag: model.half_diag as f32,
+        accel_gain: model.accel_gain() as f32,
+        model: crate::solver::cpu::common::MODEL_TIPPING,
+        mirror: 0,
+    }
+}
+
+/// `(cos(θ_i+β), sin(θ_i+β))` for every column, in f64 then rounded, so neither backend needs
+/// a transcendental function (WGSL allows sin/cos an absolute error of 2⁻¹¹).
+pub fn radial_table(model: &TippingModel, grid: &Grid) -> Vec<[f32; 2]> {
+    (0..grid.nt())
+        .map(|i| {
+            let r = model.frame(grid.theta.coord(i)).radial;
+            [r.x as f32, r.y as f32]
+        })
+        .collect()
+}
+
+/// The grid parameters of a band of `rows` rows starting at `row_offset`.
+pub fn grid_params(grid: &Grid, row_offset: usize, rows: usize) -> GridParams {
+    GridParams {
+        nt: grid.nt() as u32,
+        nd: grid.nd() as u32,
+        row_offset: row_offset as u32,
+        rows: rows as u32,
+        theta_min: grid.theta.min as f32,
+        theta_step: grid.theta.step() as f32,
+        theta_dot_min: grid.theta_dot.min as f32,
+        theta_dot_step: grid.theta_dot.step() as f32,
+    }
+}
+
+/// Host memory available now, in bytes (MemAvailable), if the system says.
+pub fn available_memory() -> Option<usize> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Fails with a clear message when `bytes_per_node` over the grid exceeds available memory.
+pub fn check_host_memory(grid: &Grid, bytes_per_node: usize, what: &str) -> Result<()> {
+    let need = grid.len().checked_mul(bytes_per_node);
+    let have = available_memory();
+    match (need, have) {
+        (None, _) => Err(too_large(grid, format!("{what} needs more than 2^64 bytes"))),
+        (Some(need), Some(have)) if need > have => Err(too_large(
+            grid,
+            format!(
+                "{what} needs {:.1} GiB ({bytes_per_node} bytes per node) but only {:.1} GiB of memory is available",
+                need as f64 / GIB,
+                have as f64 / GIB
+            ),
+        )),
+        _ => Ok(()),
+    }
+}
+
+const GIB: f64 = (1u64 << 30) as f64;
+
+pub(crate) fn too_large(grid: &Grid, reason: String) -> Error {
+    Error::GridTooLarge {
+        nt: grid.nt(),
+        nd: grid.nd(),
+        reason,
+    }
+}

@@ -1,0 +1,366 @@
+//! The feedback controller rolled out from the start with continuous state: at each state the
+//! control is chosen by the same backup the solver uses, evaluated at that state (not at the
+//! nearest node), and applied with exact constant-acceleration kinematics.
+
+use crate::solver::cpu::common::{control, goal_entry, grid_coord, in_goal, march_stage};
+use crate::solver::cpu::march::MarchState;
+use crate::solver::dp::{Problem, Solution, SolutionState};
+
+/// One row of `trajectory.csv`: the state at `t` and the θ̈ applied from there on.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    /// s.
+    pub t: f64,
+    /// rad.
+    pub theta: f64,
+    /// rad/s.
+    pub theta_dot: f64,
+    /// rad/s² (NaN on the last row).
+    pub theta_ddot: f64,
+}
+
+/// A rollout: its samples and whether it entered the goal.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rollout {
+    /// The samples, from the start.
+    pub samples: Vec<Sample>,
+    /// Whether the goal set was entered.
+    pub reached_goal: bool,
+}
+
+impl Rollout {
+    /// Duration, s.
+    pub fn duration(&self) -> f64 {
+        self.samples.last().map_or(0.0, |s| s.t)
+    }
+}
+
+/// What the best control at a state does.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Choice {
+    /// Cost-to-go from the state, s (+inf: unreachable).
+    pub cost: f32,
+    /// The control, rad/s².
+    pub theta_ddot: f32,
+    /// Time to the next decision point (the next column, the reversal, or the goal entry), s.
+    pub time: f32,
+    /// The state there.
+    pub next: (f32, f32),
+    /// Whether the goal is entered at the next point.
+    pub enters_goal: bool,
+}
+
+/// The march's backup at a continuous state `(θ, v0)`.
+pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32) -> Option<Choice> {
+    let inputs = problem.march_inputs();
+    let g = &problem.grid_params;
+    let state = SolutionState {
+        value: &solution.value,
+        rims: &solution.rims,
+        nd: g.nd as usize,
+    };
+    let dp = &problem.dp;
+    if in_goal(dp, theta, v0) {
+        return Some(Choice {
+            cost: 0.0,
+            theta_ddot: 0.0,
+            time: 0.0,
+            next: (theta, v0),
+            enters_goal: true,
+        });
+    }
+    let col = |c: i64| grid_coord(g.theta_min, g.theta_step, c as u32);
+    // The column at or left of θ; a state within 1e-4 of a cell (or 8 ulp) of a column is on it
+    // (the rollout lands on columns up to f32 rounding).
+    let x = (theta - g.theta_min) / g.theta_step;
+    let on_column = (x - x.round()).abs() * g.theta_step
+        <= (1e-4 * g.theta_step).max(8.0 * f32::EPSILON * theta.abs());
+    let c_left = (if on_column { x.round() } else { x.floor() } as i64).clamp(0, g.nt as i64 - 1);
+    let theta = if on_column { col(c_left) } else { theta };
+    // A state on a column's reachable edge up to rounding (where the edge-landing control put
+    // it) is on the edge: a hair beyond it every control would overshoot the next edge.
+    let v0 = if on_column {
+        let rim = state.rim(c_left as u32);
+        let near = |e: f32| (v0 - e).abs() <= 1e-5 * (1.0 + e.abs());
+        if v0 > rim.edge_pos && near(rim.edge_pos) {
+            rim.edge_pos
+        } else if v0 < rim.edge_neg && near(rim.edge_neg) {
+            rim.edge_neg
+        } else {
+            v0
+        }
+    } else {
+        v0
+    };
+    let bounds = problem.bounds_at(theta, v0);
+    if bounds.feasible == 0 {
+        return None;
+    }
+    let mut best: Option<Choice> = None;
+    // The K spread controls, then the one that lands on the next column's edge (as the march).
+    let next_column = if v0 > 0.0 {
+        c_left + 1
+    } else if on_column {
+        c_left - 1
+    } else {
+        c_left
+    };
+    // The target column and stage length of a control (as the march's stages).
+    let target_of = |u: f32| {
+        let right = v0 > 0.0 || (v0 == 0.0 && u > 0.0);
+        let target = if right {
+            c_left + 1
+        } else if on_column {
+            c_left - 1
+        } else {
+            c_left
+        };
+        // On a column a stage covers the grid's step, as the march's stages (the difference of
+        // two column coordinates is rounded differently).
+        let dtheta = if on_column || target < 0 || target >= g.nt as i64 {
+            g.theta_step
+        } else {
+            (col(target) - theta).abs()
+        };
+        (target, dtheta)
+    };
+    // The march's stage cone: the bounds narrowed to those where the extreme controls land.
+    let end = |u: f32| {
+        let (target, dtheta) = target_of(u);
+        let land = march_stage(v0, u, dtheta);
+        if land.time == f32::INFINITY || !(0..g.nt as i64).contains(&target) {
+            return (f32::NAN, f32::NAN);
+        }
+        if land.dcol != 0 {
+            return inputs.bounds_between(target as u32, land.v1);
+        }
+        // A reversal turns between here and the target column, at rest (as the march's).
+        let turn = (v0 * v0 / (2.0 * u.abs() * dtheta)).min(1.0);
+        let here = problem.bounds_at(theta, 0.0);
+        let there = inputs.bounds_between(target as u32, 0.0);
+        (
+            here.lower + (there.0 - here.lower) * turn,
+            here.upper + (there.1 - here.upper) * turn,
+        )
+    };
+    let (lower, upper) = crate::solver::cpu::march::narrow_cone(
+        bounds.lower,
+        bounds.upper,
+        end(bounds.lower).0,
+        end(bounds.upper).1,
+    );
+    let edge_u = if (0..g.nt as i64).contains(&next_column) {
+        let rim = state.rim(next_column as u32);
+        let dtheta = if on_column {
+            g.theta_step
+        } else {
+            (col(next_column) - theta).abs()
+        };
+        // Within rounding of the cone: the march found this edge with its own rounding.
+        let slack = 1e-5 * (lower.abs() + upper.abs());
+        crate::solver::cpu::march::edge_control(&[rim; 3], v0, lower - slack, upper + slack, dtheta)
+    } else {
+        f32::NAN
+    };
+    for k in 0..=dp.controls {
+        let u = if k < dp.controls {
+            control(lower, upper, k, dp.controls)
+        } else {
+            edge_u
+        };
+        if u.is_nan() {
+            continue;
+        }
+        let (target, dtheta) = target_of(u);
+        let land = march_stage(v0, u, dtheta);
+        let t_goal = goal_entry(dp, theta, v0, u, land.time);
+        let choice = if t_goal >= 0.0 {
+            let next = (
+                theta + v0 * t_goal + 0.5 * u * t_goal * t_goal,
+                v0 + u * t_goal,
+            );
+            Choice {
+                cost: t_goal,
+                theta_ddot: u,
+                time: t_goal,
+                next,
+                enters_goal: true,
+            }
+        } else if land.time == f32::INFINITY {
+            continue;
+        } else if land.dcol == 0 {
+            // Back to (θ, −v0), between columns unless θ is on one.
+            let sample = |c: i64| {
+                inputs.sample_column(
+                    &state,
+                    c as i32,
+                    &state.rim(c.clamp(0, g.nt as i64 - 1) as u32),
+                    land.v1,
+                )
+            };
+            let value = if on_column {
+                sample(c_left)
+            } else {
+                let f = (theta - col(c_left)) / g.theta_step;
+                let (a, b) = (sample(c_left), sample(c_left + 1));
+                if a.is_finite() && b.is_finite() {
+                    a + (b - a) * f
+                } else {
+                    f32::INFINITY
+                }
+            };
+            Choice {
+                cost: land.time + value,
+                theta_ddot: u,
+                time: land.time,
+                next: (theta, land.v1),
+                enters_goal: false,
+            }
+        } else {
+            if target < 0 || target >= g.nt as i64 {
+                continue;
+            }
+            let value =
+                inputs.sample_column(&state, target as i32, &state.rim(target as u32), land.v1);
+            Choice {
+                cost: land.time + value,
+                theta_ddot: u,
+                time: land.time,
+                next: (col(target), land.v1),
+                enters_goal: false,
+            }
+        };
+        if choice.cost < best.map_or(f32::INFINITY, |b| b.cost) {
+            best = Some(choice);
+        }
+    }
+    best
+}
+
+/// Rolls the controller out from `start` until the goal is entered, contact would be lost, or
+/// Value iteration's backup at a continuous state.
+pub fn vi_choice(
+    problem: &Problem,
+    solution: &Solution,
+    theta: f32,
+    theta_dot: f32,
+) -> Option<Choice> {
+    let dp = &problem.dp;
+    if in_goal(dp, theta, theta_dot) {
+        return Some(Choice {
+            cost: 0.0,
+            theta_ddot: 0.0,
+            time: 0.0,
+            next: (theta, theta_dot),
+            enters_goal: true,
+        });
+    }
+    let bounds = problem.bounds_at(theta, theta_dot);
+    if bounds.feasible == 0 {
+        return None;
+    }
+    let mut best: Option<Choice> = None;
+    for k in 0..dp.controls {
+        let u = control(bounds.lower, bounds.upper, k, dp.controls);
+        let (cost, next, enters_goal) = crate::solver::cpu::value_iteration::vi_stage_cost(
+            &problem.grid_params,
+            dp,
+            &solution.value,
+            theta,
+            theta_dot,
+            u,
+        );
+        let time = if enters_goal { cost } else { dp.dt };
+        if cost < best.map_or(f32::INFINITY, |b| b.cost) {
+            best = Some(Choice {
+                cost,
+                theta_ddot: u,
+                time,
+                next,
+                enters_goal,
+            });
+        }
+    }
+    best
+}
+
+/// `max_steps` decisions were made.
+pub fn rollout(
+    start: [f64; 2],
+    max_steps: usize,
+    choose: impl Fn(f32, f32) -> Option<Choice>,
+) -> Rollout {
+    let (mut theta, mut v) = (start[0] as f32, start[1] as f32);
+    let mut t = 0.0f64;
+    let mut samples = Vec::new();
+    let sample = |t: f64, theta: f32, v: f32, u: f32| Sample {
+        t,
+        theta: theta as f64,
+        theta_dot: v as f64,
+        theta_ddot: u as f64,
+    };
+    for _ in 0..max_steps {
+        let Some(choice) = choose(theta, v).filter(|c| c.cost.is_finite()) else {
+            break;
+        };
+        if !(choice.time == 0.0 && choice.enters_goal) {
+            samples.push(sample(t, theta, v, choice.theta_ddot));
+            t += choice.time as f64;
+            (theta, v) = choice.next;
+        }
+        if choice.enters_goal {
+            samples.push(sample(t, theta, v, f32::NAN));
+            return Rollout {
+                samples,
+                reached_goal: true,
+            };
+        }
+    }
+    samples.push(sample(t, theta, v, f32::NAN));
+    Rollout {
+        samples,
+        reached_goal: false,
+    }
+}
+
+/// The solver's backup at a continuous state, for the solution's method.
+pub fn choice(
+    problem: &Problem,
+    solution: &Solution,
+    theta: f32,
+    theta_dot: f32,
+) -> Option<Choice> {
+    match solution.method {
+        crate::solver::dp::Method::March => march_choice(problem, solution, theta, theta_dot),
+        crate::solver::dp::Method::ValueIteration => vi_choice(problem, solution, theta, theta_dot),
+    }
+}
+
+/// Rolls the solution's feedback controller out from `start`.
+pub fn rollout_solution(problem: &Problem, solution: &Solution, start: [f64; 2]) -> Rollout {
+    let steps = match solution.method {
+        crate::solver::dp::Method::March => 8 * (problem.grid.nt() + problem.grid.nd()),
+        crate::solver::dp::Method::ValueIteration => 200_000,
+    };
+    rollout(start, steps, |theta, v| choice(problem, solution, theta, v))
+}
+
+/// V(start) by the controller's own interpolation, where finite, and None where the start
+/// cannot be left at rest ([`crate::model::TippingModel::start_blocked`]): whatever the grid's interpolation
+/// or a curve crawling at θ̈ = 1e-14 makes of an equilibrium, the block does not tip from it.
+pub fn start_cost(
+    problem: &Problem,
+    solution: &Solution,
+    scenario: &crate::model::tipping::scenario::Scenario,
+) -> Option<f64> {
+    if crate::model::TippingModel::new(scenario)
+        .start_blocked(scenario)
+        .is_some()
+    {
+        return None;
+    }
+    let [a, b] = scenario.start.state;
+    choice(problem, solution, a as f32, b as f32)
+        .map(|c| c.cost as f64)
+        .filter(|c| c.is_finite())
+}
