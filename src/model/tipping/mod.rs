@@ -34,6 +34,9 @@ pub struct TippingModel {
     pub corner_angle: f64,
     /// Block mass, kg.
     pub mass: f64,
+    /// The least normal force per unit mass a state must allow, m/s² (`margin.normal_force / m`;
+    /// 0 without a margin).
+    pub min_normal_accel: f64,
 }
 
 /// The interval of allowed θ̈ at a feasible state, rad/s².
@@ -55,16 +58,19 @@ pub struct Frame {
 }
 
 impl TippingModel {
-    /// The model of a scenario.
+    /// The model of a scenario, with its margins: μ (1 − margin.friction), the palm bounds
+    /// a (1 − margin.palm_accel), and the least normal force margin.normal_force.
     pub fn new(scenario: &Scenario) -> Self {
         let (l, w) = (scenario.block.length, scenario.block.width);
+        let margin = &scenario.margin;
         TippingModel {
-            friction: scenario.contact.friction,
+            friction: scenario.contact.friction * (1.0 - margin.friction),
             gravity: scenario.world.gravity,
-            max_accel: DVec2::from(scenario.palm.max_accel),
+            max_accel: DVec2::from(scenario.palm.max_accel) * (1.0 - margin.palm_accel),
             half_diag: 0.5 * l.hypot(w),
             corner_angle: w.atan2(l),
             mass: scenario.block.mass,
+            min_normal_accel: margin.normal_force / scenario.block.mass,
         }
     }
 
@@ -100,7 +106,7 @@ impl TippingModel {
         };
         let (l, w) = (scenario.block.length, scenario.block.width);
         let ratio = l / w;
-        let (mu, g, [a1, a2]) = (self.friction, self.gravity, scenario.palm.max_accel);
+        let (mu, g, [a1, a2]) = (self.friction, self.gravity, self.max_accel.to_array());
         let size = if upper < -tol {
             "below zero".to_string()
         } else {
@@ -165,6 +171,11 @@ impl TippingModel {
         for h in self.friction_normals(&frame) {
             poly = clip_half_plane(&poly, h);
         }
+        if self.min_normal_accel > 0.0 {
+            // fy / m = (M s)·ŷ = s·(M ŷ) >= the least normal force per unit mass.
+            let h = contact_map(frame.normal, DVec2::Y);
+            poly = clip_half_plane_at(&poly, h, self.min_normal_accel);
+        }
         poly
     }
 
@@ -204,6 +215,7 @@ impl TippingModel {
         // Each constraint is h·s >= k, i.e. h·base + β h·r̂ >= k.
         let [h1, h2] = self.friction_normals(&frame);
         let a = self.max_accel;
+        let normal = (contact_map(frame.normal, DVec2::Y), self.min_normal_accel);
         let constraints = [
             (h1, 0.0),
             (h2, 0.0),
@@ -212,12 +224,14 @@ impl TippingModel {
             (DVec2::Y, centre.y - a.y),
             (-DVec2::Y, -centre.y - a.y),
         ];
+        // The least normal force, with a margin (without one, fy >= 0 follows from friction).
+        let margin = (self.min_normal_accel > 0.0).then_some(normal);
         // The same interval with every constraint relaxed by rounding's scale (1e-12 of its
         // terms, m/s²), for when the exact one comes out empty by a hair: at α = L or U the point
         // sits on a constraint exactly, and one nearly along r̂ (a small slope, as the palm box's x
         // edge is at θ + β ≈ π/2) turns rounding into a large, spurious gap.
         let (mut relaxed_lo, mut relaxed_hi) = (f64::NEG_INFINITY, f64::INFINITY);
-        for (h, k) in constraints {
+        for (h, k) in constraints.into_iter().chain(margin) {
             let slope = h.dot(frame.radial);
             let slack = h.dot(base) - k;
             let relaxed = slack + 1e-12 * (1.0 + k.abs() + h.dot(base).abs());
@@ -298,10 +312,15 @@ impl std::ops::Deref for Polygon {
 
 /// Sutherland–Hodgman: the part of a convex polygon where `h · s >= 0`.
 pub fn clip_half_plane(poly: &[DVec2], h: DVec2) -> Polygon {
+    clip_half_plane_at(poly, h, 0.0)
+}
+
+/// [`clip_half_plane`] for the half-plane `h · s >= c`.
+pub fn clip_half_plane_at(poly: &[DVec2], h: DVec2, c: f64) -> Polygon {
     let mut out = Polygon::from_slice(&[]);
     for (k, &a) in poly.iter().enumerate() {
         let b = poly[(k + 1) % poly.len()];
-        let (da, db) = (h.dot(a), h.dot(b));
+        let (da, db) = (h.dot(a) - c, h.dot(b) - c);
         if da >= 0.0 {
             out.push(a);
         }

@@ -75,6 +75,34 @@ pub struct Dp {
     pub controls: usize,
 }
 
+/// Margins a plan (and a policy) keeps from the limits of the contact and the palm: the cone is
+/// computed with `μ (1 − friction)`, the palm bounds `a (1 − palm_accel)`, and a contact force
+/// whose normal part is at least `normal_force`. All zero (the default) is the physical limit.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Margin {
+    /// Fraction of μ held back, in [0, 1).
+    pub friction: f64,
+    /// The least normal force a plan keeps, N (plans and execution; the grid's cone leaves it
+    /// out, see docs/model.md).
+    pub normal_force: f64,
+    /// Fraction of the palm's acceleration bounds held in reserve, in [0, 1).
+    pub palm_accel: f64,
+}
+
+impl Margin {
+    /// No margin: the physical limit.
+    pub const NONE: Margin = Margin {
+        friction: 0.0,
+        normal_force: 0.0,
+        palm_accel: 0.0,
+    };
+
+    /// Whether every margin is zero.
+    pub fn is_none(&self) -> bool {
+        *self == Margin::NONE
+    }
+}
+
 /// A whole scenario, in the nesting of the TOML file.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Scenario {
@@ -94,6 +122,8 @@ pub struct Scenario {
     pub grid: GridSpec,
     /// The DP settings.
     pub dp: Dp,
+    /// The margins plans keep from the limits.
+    pub margin: Margin,
 }
 
 impl Default for Scenario {
@@ -121,6 +151,7 @@ impl Default for Scenario {
                 size: [1024, 1024],
             },
             dp: Dp { controls: 10 },
+            margin: Margin::NONE,
         }
     }
 }
@@ -140,6 +171,9 @@ pub const KEYS: &[&str] = &[
     "grid.theta_dot",
     "grid.size",
     "dp.controls",
+    "margin.friction",
+    "margin.normal_force",
+    "margin.palm_accel",
 ];
 
 /// The most nodes along one grid axis (keeps every index in `u32` on the GPU).
@@ -162,6 +196,34 @@ pub const PAIR_KEYS: &[&str] = &[
 ];
 
 impl Scenario {
+    /// The margins [`Scenario::with_recommended_margins`] sets: 10% of μ, 5% of the palm's
+    /// bounds, and a normal force of 5% of the block's weight.
+    pub const RECOMMENDED_FRICTION_MARGIN: f64 = 0.1;
+    /// See [`Scenario::RECOMMENDED_FRICTION_MARGIN`].
+    pub const RECOMMENDED_PALM_MARGIN: f64 = 0.05;
+    /// See [`Scenario::RECOMMENDED_FRICTION_MARGIN`]: the normal force as a fraction of m·g.
+    pub const RECOMMENDED_NORMAL_FRACTION: f64 = 0.05;
+
+    /// A copy with the recommended margins: what a robot should run (`phasedp execute` plans
+    /// with them when the scenario sets none).
+    pub fn with_recommended_margins(&self) -> Scenario {
+        let mut s = self.clone();
+        s.margin = Margin {
+            friction: Self::RECOMMENDED_FRICTION_MARGIN,
+            normal_force: Self::RECOMMENDED_NORMAL_FRACTION * s.block.mass * s.world.gravity,
+            palm_accel: Self::RECOMMENDED_PALM_MARGIN,
+        };
+        s
+    }
+
+    /// A copy without margins: the physical limit.
+    pub fn without_margins(&self) -> Scenario {
+        Scenario {
+            margin: Margin::NONE,
+            ..self.clone()
+        }
+    }
+
     /// The canonical scenario with a TOML file (if any) and `--set` overrides applied, validated.
     pub fn load(config: Option<&Path>, overrides: &[String]) -> Result<Scenario> {
         let mut scenario = Scenario::default();
@@ -249,6 +311,9 @@ impl Scenario {
             "grid.theta_dot" => self.grid.theta_dot = float_pair(key, value)?,
             "grid.size" => self.grid.size = count_pair(key, value)?,
             "dp.controls" => self.dp.controls = count(key, value, CONTROLS_RULE)?,
+            "margin.friction" => self.margin.friction = float(key, value)?,
+            "margin.normal_force" => self.margin.normal_force = float(key, value)?,
+            "margin.palm_accel" => self.margin.palm_accel = float(key, value)?,
             _ => {
                 return Err(Error::UnknownKey {
                     key: key.to_string(),
@@ -335,6 +400,28 @@ impl Scenario {
                 "dp.controls",
                 self.dp.controls,
                 CONTROLS_RULE,
+            ));
+        }
+
+        for (key, m) in [
+            ("margin.friction", self.margin.friction),
+            ("margin.palm_accel", self.margin.palm_accel),
+        ] {
+            if !(m.is_finite() && (0.0..1.0).contains(&m)) {
+                return Err(Error::invalid(
+                    key,
+                    m,
+                    "must be a fraction from 0 (no margin) up to, not including, 1",
+                ));
+            }
+        }
+        let n = self.margin.normal_force;
+        let weight = self.block.mass * self.world.gravity;
+        if !(n.is_finite() && n >= 0.0 && n < weight) {
+            return Err(Error::invalid(
+                "margin.normal_force",
+                n,
+                format!("must be a force in N from 0 up to, not including, the block's weight m·g = {weight:.6} N"),
             ));
         }
 
