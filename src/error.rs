@@ -150,6 +150,24 @@ impl Error {
         }
     }
 
+    /// The same error with an option's library name (`model_error`) spelt as `spell` writes it
+    /// (`--model-error` on the command line, `model_error=` in Python): each front end adds its
+    /// spelling to the library's sentence.
+    pub fn spelt(self, spell: impl Fn(&str) -> String) -> Self {
+        match self {
+            Error::InvalidOption {
+                option,
+                value,
+                allowed,
+            } if !option.starts_with('-') => Error::InvalidOption {
+                option: spell(&option),
+                value,
+                allowed,
+            },
+            other => other,
+        }
+    }
+
     /// Shorthand for [`Error::Io`].
     pub fn io(action: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Error::Io {

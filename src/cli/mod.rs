@@ -12,6 +12,7 @@ use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Instant;
 
+pub mod execute;
 pub mod plan;
 pub use plan::{AnimateArgs, PlanArgs};
 
@@ -49,6 +50,10 @@ pub enum Command {
     /// A GIF of the palm and block moving for a plan, a few family members side by side:
     /// plan.gif, summary.json.
     Animate(AnimateArgs),
+    /// Closed-loop execution: each family member of a plan (with margins) run on the independent
+    /// rigid body without restarts, the palm commanded every period from the measured state:
+    /// execution.csv, execution.png, summary.json.
+    Execute(execute::ExecuteArgs),
     /// The explorer in a browser: a local web page where you steer β while the block tips (or
     /// take the palm's two joysticks), and re-solve as you change the scenario. Serves until
     /// Ctrl-C.
@@ -253,6 +258,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Some(Command::Sweep(args)) => sweep(&cli.common, &args, &progress),
         Some(Command::Plan(args)) => plan::plan(&cli.common, &args, &progress),
         Some(Command::Animate(args)) => plan::animate(&cli.common, &args, &progress),
+        Some(Command::Execute(args)) => execute::execute(&cli.common, &args, &progress),
         #[cfg(feature = "serve")]
         Some(Command::Serve(_)) => unreachable!("served above"),
         None => solve(&cli.common, &SolveArgs::default(), &progress),

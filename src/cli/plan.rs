@@ -127,7 +127,7 @@ pub fn plan(common: &Common, args: &PlanArgs, progress: &Bar) -> Result<()> {
 
 /// The only grid work of a plan is the figure's small cone field (and the DP fallback): `auto`
 /// stays on the CPU rather than probe for a GPU.
-fn plan_backend(common: &Common) -> Result<crate::solver::backend::Backend> {
+pub(crate) fn plan_backend(common: &Common) -> Result<crate::solver::backend::Backend> {
     crate::output::check_out_dir(&common.out)?;
     match common.backend {
         crate::solver::backend::BackendChoice::Auto => Ok(crate::solver::backend::Backend::Cpu),

@@ -27,6 +27,7 @@ use serde_json::{json, Map, Value};
 use std::path::PathBuf;
 
 pub mod cone;
+pub mod execute;
 pub mod plan;
 pub mod reach;
 pub mod solve;

@@ -182,6 +182,8 @@ pub struct PlanResult {
     pub t_star: Option<f64>,
     /// The family (and the sliding member last, with --slide).
     pub members: Vec<Member>,
+    /// The β rule of each rolling member, in the order of `members` (a sliding member has none).
+    pub schedules: Vec<Schedule>,
     /// The physics check of each member.
     pub checks: Vec<MemberCheck>,
     /// Friction-limited stretches of the first member.
@@ -340,6 +342,7 @@ fn make_plan(
     if let Some(rows) = table {
         schedules.push(Schedule::Table(rows));
     }
+    let mut member_schedules: Vec<Schedule> = Vec::new();
     let mut members: Vec<Member> = if unreachable.is_some() {
         Vec::new()
     } else {
@@ -353,6 +356,7 @@ fn make_plan(
             at + 1,
             (family::near_home_schedule(&model, &plan), NEAR_HOME.into()),
         );
+        member_schedules = named.iter().map(|(s, _)| s.clone()).collect();
         named
             .iter()
             .map(|(s, name)| family::member(&model, &plan, s, name))
@@ -418,6 +422,7 @@ fn make_plan(
         fallback,
         t_star,
         members,
+        schedules: member_schedules,
         checks,
         stretches,
         slide,
@@ -560,7 +565,7 @@ fn thinned(n: usize, max_rows: usize) -> impl Iterator<Item = usize> {
 }
 
 /// The plan's `summary.json` keys (shared by `plan` and `animate`).
-fn plan_summary(p: &PlanResult) -> serde_json::Map<String, Value> {
+pub(crate) fn plan_summary(p: &PlanResult) -> serde_json::Map<String, Value> {
     let mut map = serde_json::Map::new();
     map.insert(
         "duration_s".into(),
@@ -621,6 +626,7 @@ fn plan_summary(p: &PlanResult) -> serde_json::Map<String, Value> {
             "passed": if p.unreachable.is_some() { Value::Null } else { json!(failed == 0) },
             "members": p.checks.len(),
             "members_failed": failed,
+            "windowed": true,
             "max_theta_error_rad": fold(|c| c.max_theta_error_rad, true),
             "min_friction_margin": finite_or_null(fold(|c| c.min_friction_margin, false)),
             "min_normal_force_n": finite_or_null(fold(|c| c.min_normal_force_n, false)),

@@ -10,6 +10,7 @@
 //! order, so the three can be read side by side.
 
 pub mod bang_bang;
+pub mod execute;
 pub mod family;
 pub mod live;
 pub mod physics;

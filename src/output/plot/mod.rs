@@ -4,6 +4,7 @@
 pub mod animate;
 pub mod cone;
 pub mod cost_to_go;
+pub mod execution;
 pub mod family;
 pub mod plan;
 pub mod reach;
