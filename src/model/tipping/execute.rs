@@ -512,7 +512,7 @@ pub fn execute(run: &Run, trial: usize, member: &str, start: [f64; 2]) -> RunRep
             Some(format!("the block left the palm at t = {t:.4} s"))
         } else if report.max_slip_m > 1e-3 {
             Some(format!("the pivot slid more than 1 mm by t = {t:.4} s"))
-        } else if theta < -0.05 || theta > std::f64::consts::PI - 0.05 {
+        } else if !(-0.05..=std::f64::consts::PI - 0.05).contains(&theta) {
             Some(format!(
                 "the block fell over (θ = {theta:.3} rad) at t = {t:.4} s"
             ))

@@ -1,0 +1,260 @@
+//! Closed-loop execution on the independent rigid body (`phasedp execute`): slow plans that fall
+//! over open loop stand up in closed loop, every family member, on the canonical block and on
+//! generated ones; batches with start, friction and sensor errors; margins against the bang-bang
+//! optimum of the reduced scenario; the command line's files and refusals.
+
+mod common;
+
+use phasedp::jobs::execute::{execute, ExecuteRequest, ExecuteResult, Margins};
+use phasedp::jobs::plan::PlanOptions;
+use phasedp::model::tipping::execute::ExecuteOptions;
+use phasedp::model::tipping::scenario::Scenario;
+use phasedp::progress::Silent;
+use phasedp::solver::backend::Backend;
+
+fn request(duration: Option<f64>, execute: ExecuteOptions) -> ExecuteRequest {
+    ExecuteRequest {
+        plan: PlanOptions {
+            duration,
+            family: 5,
+            schedule: None,
+            slide: false,
+            slide_distance: None,
+        },
+        execute,
+        margins: Margins::Recommended,
+    }
+}
+
+fn run(s: &Scenario, duration: Option<f64>, execute_options: ExecuteOptions) -> ExecuteResult {
+    let mut s = s.clone();
+    s.grid.size = [129, 129];
+    execute(
+        &s,
+        &request(duration, execute_options),
+        &Backend::Cpu,
+        &Silent,
+    )
+    .expect("executes")
+}
+
+/// Every member of a nominal run: the goal, |θ − θ_plan| ≤ 1e-3 rad, no slip, no lift-off.
+fn assert_nominal(r: &ExecuteResult, what: &str) {
+    assert_eq!(
+        r.runs.len(),
+        7,
+        "{what}: 5 members + least norm + near home"
+    );
+    for x in &r.runs {
+        assert!(x.succeeded, "{what}: {} failed: {}", x.member, x.ended);
+        assert!(
+            x.max_theta_error_rad <= 1e-3,
+            "{what}: {} drifts {:.2e} rad from the plan",
+            x.member,
+            x.max_theta_error_rad
+        );
+        assert!(x.min_normal_force_n > 0.0 && !x.lifted_off, "{what}");
+    }
+}
+
+#[test]
+fn slow_plans_fall_open_loop_and_stand_in_closed_loop() {
+    for duration in [1.0, 2.5] {
+        let r = run(
+            &Scenario::default(),
+            Some(duration),
+            ExecuteOptions::default(),
+        );
+        assert_nominal(&r, &format!("{duration} s"));
+        // Open loop the same palm motion amplifies a 1e-6 rad/s error by orders of magnitude:
+        // the block on its corner is an inverted pendulum (the rate is near sqrt(3g/(4d)) on
+        // the order of 10 /s for this block).
+        let rate = r.growth_rate_per_s().expect("a growth rate");
+        let d = 0.5 * 0.1f64.hypot(0.08);
+        let pendulum = (0.75 * 9.81 / d).sqrt();
+        assert!(
+            rate > 0.3 * pendulum && rate < 3.0 * pendulum,
+            "{duration} s: growth {rate} /s against the pendulum's {pendulum} /s"
+        );
+        let end_error = r
+            .open_loop
+            .iter()
+            .filter_map(|(_, g)| g.map(|g| g.1))
+            .fold(0.0, f64::max);
+        assert!(
+            end_error > 1e-6 * (0.5 * rate * duration).exp(),
+            "{duration} s: open-loop error at the end {end_error:.2e} rad"
+        );
+    }
+}
+
+#[test]
+fn generated_blocks_stand_up_in_closed_loop() {
+    let mut rng = common::rng();
+    let mut tried = 0;
+    while tried < 3 {
+        let s = common::random_scenario(&mut rng);
+        let model = phasedp::model::TippingModel::new(&s.with_recommended_margins());
+        let Ok(optimum) =
+            phasedp::model::tipping::plan::time_optimal(&model, &s.with_recommended_margins())
+        else {
+            continue;
+        };
+        // A slow plan: three times the optimum (or what the block allows).
+        let duration = 3.0 * optimum.duration();
+        if phasedp::model::tipping::plan::with_duration(
+            &model,
+            &s.with_recommended_margins(),
+            duration,
+        )
+        .is_err()
+        {
+            continue;
+        }
+        tried += 1;
+        let r = run(&s, Some(duration), ExecuteOptions::default());
+        assert_nominal(&r, &format!("{s:?} at {duration} s"));
+    }
+}
+
+#[test]
+fn batches_with_start_friction_and_sensor_errors_succeed() {
+    for duration in [1.0, 2.5] {
+        let options = ExecuteOptions {
+            trials: 100,
+            seed: 11,
+            start_error: [0.01, 0.1],
+            model_error: vec![("contact.friction".into(), -0.05)],
+            ..ExecuteOptions::default()
+        };
+        let r = run(&Scenario::default(), Some(duration), options);
+        // A trial succeeds when every member does.
+        let trials_ok = (0..100)
+            .filter(|&t| r.runs.iter().filter(|x| x.trial == t).all(|x| x.succeeded))
+            .count();
+        assert!(trials_ok >= 99, "{duration} s: {trials_ok} of 100 trials");
+    }
+    // Sensor noise and a delay of one period on the 1 s plan.
+    let options = ExecuteOptions {
+        trials: 20,
+        seed: 5,
+        noise: [1e-4, 1e-3],
+        delay: 1e-3,
+        ..ExecuteOptions::default()
+    };
+    let r = run(&Scenario::default(), Some(1.0), options);
+    assert!(r.runs.iter().all(|x| x.succeeded), "noise and delay");
+}
+
+#[test]
+fn the_time_optimal_plan_with_margins_executes_and_the_limit_does_not() {
+    let r = run(&Scenario::default(), None, ExecuteOptions::default());
+    for x in &r.runs {
+        assert!(x.succeeded, "{}: {}", x.member, x.ended);
+    }
+    // At the limit (no margins) the same closed loop rides the friction edge and loses hold.
+    let mut s = Scenario::default();
+    s.grid.size = [129, 129];
+    let mut limit = request(None, ExecuteOptions::default());
+    limit.margins = Margins::AsSet;
+    let l = execute(&s, &limit, &Backend::Cpu, &Silent).unwrap();
+    assert!(l.margins.0.is_none());
+    assert!(
+        l.runs.iter().any(|x| !x.succeeded),
+        "the zero-margin optimum has no slack for a sampled controller"
+    );
+}
+
+#[test]
+fn margins_plan_the_optimum_of_the_reduced_scenario() {
+    // With only friction and palm margins, the plan is the bang-bang optimum of a scenario whose
+    // μ and palm bounds are reduced (computed here without the margin keys).
+    let mut rng = common::rng();
+    for _ in 0..4 {
+        let mut s = common::random_scenario(&mut rng);
+        s.margin.friction = 0.08;
+        s.margin.palm_accel = 0.03;
+        let mut reduced = s.without_margins();
+        reduced.contact.friction *= 0.92;
+        reduced.palm.max_accel = reduced.palm.max_accel.map(|a| a * 0.97);
+        let a = common::bang_bang_optimum(&s).map(|x| x.0);
+        let b = common::bang_bang_optimum(&reduced).map(|x| x.0);
+        match (a, b) {
+            (Some(a), Some(b)) => assert!((a - b).abs() <= 1e-9 * b, "{a} against {b}"),
+            (None, None) => {}
+            other => panic!("{other:?}"),
+        }
+    }
+    // A normal-force margin keeps the polygon's normal force above it at every vertex.
+    let mut s = Scenario::default();
+    s.margin.normal_force = 0.3;
+    let model = phasedp::model::TippingModel::new(&s);
+    for (theta, theta_dot) in [(0.3, 2.0), (0.8, 10.0), (1.2, 4.0)] {
+        let frame = model.frame(theta);
+        for v in model.polygon(theta, theta_dot).iter() {
+            let fy = model.force_per_mass(&frame, *v).y * s.block.mass;
+            assert!(fy >= 0.3 - 1e-9, "({theta}, {theta_dot}): {fy} N");
+        }
+    }
+}
+
+#[test]
+fn the_command_writes_its_files_and_refuses_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    common::run_ok(
+        dir.path(),
+        &["execute", "--duration", "1", "--quiet", "--grid", "65x65"],
+    );
+    let out = dir.path().join("out");
+    let csv = std::fs::read_to_string(out.join("execution.csv")).unwrap();
+    assert!(csv.starts_with(
+        "trial,member,t,theta,theta_dot,theta_plan,palm_x,palm_y,normal_force_n,friction_margin,mode"
+    ));
+    let png = image::open(out.join("execution.png")).unwrap();
+    assert_eq!((png.width(), png.height()), (1100, 1000));
+    let s = common::summary_json(&out);
+    assert_eq!(s["command"], "execute");
+    assert_eq!(s["execution"]["controller"], "track");
+    assert_eq!(s["execution"]["runs"], 7);
+    assert_eq!(s["execution"]["success_rate"], 1.0);
+    assert_eq!(s["margins"]["source"], "recommended");
+    assert_eq!(s["physics_check"]["windowed"], true);
+    assert!(s["growth_rate_per_s"].as_f64().unwrap() > 1.0);
+    common::assert_bad_inputs(
+        dir.path(),
+        &["execute", "--quiet"],
+        &[
+            (&["--period", "0"], "--period"),
+            (&["--trials", "0"], "--trials"),
+            (&["--start-error", "0.1"], "--start-error"),
+            (&["--model-error", "contact.frction=-0.05"], "--model-error"),
+            (&["--model-error", "contact.friction=-0.9"], "--model-error"),
+            (&["--set", "margin.friction=1.2"], "margin.friction"),
+            (&["--slide"], "slide"),
+        ],
+        Some(&out),
+    );
+}
+
+#[test]
+fn the_policy_closes_the_loop_too() {
+    let options = ExecuteOptions {
+        controller: phasedp::model::tipping::execute::Controller::Policy,
+        ..ExecuteOptions::default()
+    };
+    let mut s = Scenario::default();
+    s.grid.size = [257, 257];
+    let r = execute(&s, &request(None, options), &Backend::Cpu, &Silent).unwrap();
+    let reached = r.runs.iter().filter(|x| x.reached_goal).count();
+    assert!(reached >= 1, "the policy reaches the goal in some run");
+    for x in r.runs.iter().filter(|x| x.reached_goal) {
+        // The policy is time-optimal on the grid: within a few percent of the plan's time.
+        assert!(
+            x.time_s < 1.2 * r.plan.plan.duration(),
+            "{}: {} s against {}",
+            x.member,
+            x.time_s,
+            r.plan.plan.duration()
+        );
+    }
+}
