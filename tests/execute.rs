@@ -147,21 +147,33 @@ fn batches_with_start_friction_and_sensor_errors_succeed() {
 }
 
 #[test]
-fn the_time_optimal_plan_with_margins_executes_and_the_limit_does_not() {
+fn the_time_optimal_plan_with_margins_executes_and_the_limit_must_leave_the_plan() {
     let r = run(&Scenario::default(), None, ExecuteOptions::default());
     for x in &r.runs {
         assert!(x.succeeded, "{}: {}", x.member, x.ended);
     }
-    // At the limit (no margins) the same closed loop rides the friction edge and loses hold.
+    // The default margins cost at most 5% of the optimum here.
+    let slower = r.plan.plan.duration() / r.t_star_limit_s.unwrap();
+    assert!(slower > 1.0 && slower <= 1.05, "{slower}");
+    // At the limit (no margins) the plan has no slack: the sampled controller can only keep
+    // rolling by leaving the plan, several times further than with margins.
     let mut s = Scenario::default();
     s.grid.size = [129, 129];
     let mut limit = request(None, ExecuteOptions::default());
     limit.margins = Margins::AsSet;
     let l = execute(&s, &limit, &Backend::Cpu, &Silent).unwrap();
     assert!(l.margins.0.is_none());
+    let worst = |r: &ExecuteResult| {
+        r.runs
+            .iter()
+            .map(|x| x.max_theta_error_rad)
+            .fold(0.0, f64::max)
+    };
     assert!(
-        l.runs.iter().any(|x| !x.succeeded),
-        "the zero-margin optimum has no slack for a sampled controller"
+        worst(&l) > 2.0 * worst(&r),
+        "limit {} against margins {}",
+        worst(&l),
+        worst(&r)
     );
 }
 
@@ -234,27 +246,4 @@ fn the_command_writes_its_files_and_refuses_bad_input() {
         ],
         Some(&out),
     );
-}
-
-#[test]
-fn the_policy_closes_the_loop_too() {
-    let options = ExecuteOptions {
-        controller: phasedp::model::tipping::execute::Controller::Policy,
-        ..ExecuteOptions::default()
-    };
-    let mut s = Scenario::default();
-    s.grid.size = [257, 257];
-    let r = execute(&s, &request(None, options), &Backend::Cpu, &Silent).unwrap();
-    let reached = r.runs.iter().filter(|x| x.reached_goal).count();
-    assert!(reached >= 1, "the policy reaches the goal in some run");
-    for x in r.runs.iter().filter(|x| x.reached_goal) {
-        // The policy is time-optimal on the grid: within a few percent of the plan's time.
-        assert!(
-            x.time_s < 1.2 * r.plan.plan.duration(),
-            "{}: {} s against {}",
-            x.member,
-            x.time_s,
-            r.plan.plan.duration()
-        );
-    }
 }

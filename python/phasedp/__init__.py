@@ -22,6 +22,7 @@ if not _os.path.isdir(_os.environ.get("XDG_RUNTIME_DIR", "")):
 
 from ._phasedp import (  # noqa: E402
     ConeResult,
+    ExecuteResult,
     PlanResult,
     ReachResult,
     Scenario,
@@ -29,6 +30,7 @@ from ._phasedp import (  # noqa: E402
     SweepResult,
     __version__,
     cone,
+    execute,
     grid_axes,
     optimum,
     plan,
@@ -39,6 +41,7 @@ from ._phasedp import (  # noqa: E402
 
 __all__ = [
     "ConeResult",
+    "ExecuteResult",
     "PlanResult",
     "ReachResult",
     "Scenario",
@@ -46,6 +49,7 @@ __all__ = [
     "SweepResult",
     "__version__",
     "cone",
+    "execute",
     "grid_axes",
     "optimum",
     "plan",

@@ -132,6 +132,38 @@ def plan(
     checked by the independent physics simulation; slide_distance (m): a plan whose pivot slides
     that far along the palm (as --slide-distance)."""
 
+class ExecuteResult:
+    success_rate: float
+    growth_rate_per_s: Optional[float]
+    """How fast errors grow along the plan open loop, 1/s."""
+    runs: List[Dict[str, Any]]
+    """trial, member, reached_goal, succeeded, time_s, max_theta_error_rad, max_slip_m,
+    lifted_off, min_normal_force_n, min_friction_margin, and the arrays t, theta, theta_dot,
+    theta_plan, palm_x, palm_y, normal_force_n, friction_margin (one value a control period)."""
+    summary: Dict[str, Any]
+    def save(self, dir: PathLike) -> List[pathlib.Path]:
+        """Writes execution.csv, execution.png, summary.json."""
+
+def execute(
+    scenario: Scenario,
+    duration: Optional[float] = None,
+    family: int = 5,
+    controller: str = "track",
+    period: float = 1e-3,
+    delay: float = 0.0,
+    trials: int = 1,
+    seed: int = 0,
+    start_error: Tuple[float, float] = (0.0, 0.0),
+    noise: Tuple[float, float] = (0.0, 0.0),
+    model_error: Optional[Dict[str, float]] = None,
+    limit: bool = False,
+    backend: str = "cpu",
+    progress: Optional[Progress] = None,
+) -> ExecuteResult:
+    """Each family member of a plan (with the recommended margins unless limit=True or the
+    scenario sets its own) run in closed loop on the independent rigid body without restarts,
+    the palm commanded every period from the measured state (as `phasedp execute`)."""
+
 class SweepResult:
     table: Dict[str, npt.NDArray[Any]]
     """sweep.csv's columns: point (int64), the keys and numbers (float64, NaN where empty),

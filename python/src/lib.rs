@@ -547,6 +547,141 @@ fn plan(
     })
 }
 
+/// Closed-loop runs of a plan's family on the rigid body, and their report.
+#[pyclass(module = "phasedp", frozen)]
+struct ExecuteResult {
+    inner: jobs::execute::ExecuteResult,
+    /// summary["execution"]["success_rate"].
+    #[pyo3(get)]
+    success_rate: f64,
+    /// summary["growth_rate_per_s"]: how fast errors grow along the plan open loop, 1/s.
+    #[pyo3(get)]
+    growth_rate_per_s: Option<f64>,
+    /// One dict per run: trial, member, reached_goal, succeeded, time_s, max_theta_error_rad,
+    /// max_slip_m, lifted_off, min_normal_force_n, min_friction_margin, and the arrays t, theta,
+    /// theta_dot, theta_plan, palm_x, palm_y, normal_force_n, friction_margin (every period).
+    #[pyo3(get)]
+    runs: Py<PyAny>,
+    /// summary.json for the same inputs.
+    #[pyo3(get)]
+    summary: Py<PyAny>,
+}
+
+#[pymethods]
+impl ExecuteResult {
+    /// Writes execution.csv, execution.png and summary.json.
+    fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
+        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
+    }
+}
+
+/// `model_error=` and the pairs: Python's spelling of the library's option names.
+fn keyword(name: &str) -> String {
+    format!("{name}=")
+}
+
+/// Executes a plan's family in closed loop on the independent rigid body (`phasedp execute`):
+/// `controller` "track" or "policy", the control `period` (s), measurement `delay` (s), `trials`
+/// with `seed`, `start_error` and `noise` as (rad, rad/s) pairs, `model_error` as {key: rel};
+/// `limit=True` plans without the recommended margins.
+#[pyfunction]
+#[pyo3(signature = (scenario, duration = None, family = 5, controller = "track", period = 1e-3, delay = 0.0, trials = 1, seed = 0, start_error = (0.0, 0.0), noise = (0.0, 0.0), model_error = None, limit = false, backend = "cpu", progress = None))]
+#[allow(clippy::too_many_arguments)]
+fn execute(
+    py: Python<'_>,
+    scenario: &Scenario,
+    duration: Option<f64>,
+    family: usize,
+    controller: &str,
+    period: f64,
+    delay: f64,
+    trials: usize,
+    seed: u64,
+    start_error: (f64, f64),
+    noise: (f64, f64),
+    model_error: Option<std::collections::BTreeMap<String, f64>>,
+    limit: bool,
+    backend: &str,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<ExecuteResult> {
+    use phasedp::model::tipping::execute::{Controller, ExecuteOptions};
+    let controller = match controller {
+        "track" => Controller::Track,
+        "policy" => Controller::Policy,
+        other => {
+            return Err(py_err(phasedp::Error::option(
+                "controller=",
+                other,
+                "must be \"track\" or \"policy\"",
+            )))
+        }
+    };
+    let request = jobs::execute::ExecuteRequest {
+        plan: jobs::plan::PlanOptions {
+            duration,
+            family,
+            schedule: None,
+            slide: false,
+            slide_distance: None,
+        },
+        execute: ExecuteOptions {
+            controller,
+            period,
+            delay,
+            trials,
+            seed,
+            start_error: [start_error.0, start_error.1],
+            noise: [noise.0, noise.1],
+            model_error: model_error.unwrap_or_default().into_iter().collect(),
+            ..ExecuteOptions::default()
+        },
+        margins: if limit {
+            jobs::execute::Margins::AsSet
+        } else {
+            jobs::execute::Margins::Recommended
+        },
+    };
+    let choice = backend.to_string();
+    let inner = run(py, progress, |p| {
+        jobs::execute::execute(&scenario.inner, &request, &self::backend(&choice)?, p)
+            .map_err(|e| e.spelt(keyword))
+    })?;
+    let summary = inner.summary();
+    let runs = PyList::empty(py);
+    for r in &inner.runs {
+        let d = PyDict::new(py);
+        d.set_item("trial", r.trial)?;
+        d.set_item("member", &r.member)?;
+        d.set_item("reached_goal", r.reached_goal)?;
+        d.set_item("succeeded", r.succeeded)?;
+        d.set_item("time_s", r.time_s)?;
+        d.set_item("max_theta_error_rad", r.max_theta_error_rad)?;
+        d.set_item("max_slip_m", r.max_slip_m)?;
+        d.set_item("lifted_off", r.lifted_off)?;
+        d.set_item("min_normal_force_n", r.min_normal_force_n)?;
+        d.set_item("min_friction_margin", r.min_friction_margin)?;
+        let column = |f: fn(&phasedp::model::tipping::execute::Sample) -> f64| {
+            PyArray1::from_vec(py, r.samples.iter().map(f).collect())
+        };
+        d.set_item("t", column(|s| s.t))?;
+        d.set_item("theta", column(|s| s.theta))?;
+        d.set_item("theta_dot", column(|s| s.theta_dot))?;
+        d.set_item("theta_plan", column(|s| s.theta_plan))?;
+        d.set_item("palm_x", column(|s| s.palm.x))?;
+        d.set_item("palm_y", column(|s| s.palm.y))?;
+        d.set_item("normal_force_n", column(|s| s.normal_force_n))?;
+        d.set_item("friction_margin", column(|s| s.friction_margin))?;
+        runs.append(d)?;
+    }
+    Ok(ExecuteResult {
+        success_rate: inner.succeeded() as f64 / inner.runs.len().max(1) as f64,
+        growth_rate_per_s: inner.growth_rate_per_s(),
+        runs: runs.into_any().unbind(),
+        summary: to_python(py, &summary)?,
+        inner,
+    })
+}
+
 /// A sweep's table.
 #[pyclass(module = "phasedp", frozen)]
 struct SweepResult {
@@ -651,6 +786,7 @@ fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ReachResult>()?;
     m.add_class::<PlanResult>()?;
     m.add_class::<SweepResult>()?;
+    m.add_class::<ExecuteResult>()?;
     m.add_function(wrap_pyfunction!(grid_axes, m)?)?;
     m.add_function(wrap_pyfunction!(optimum, m)?)?;
     m.add_function(wrap_pyfunction!(cone, m)?)?;
@@ -658,5 +794,6 @@ fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(reach, m)?)?;
     m.add_function(wrap_pyfunction!(plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(execute, m)?)?;
     Ok(())
 }

@@ -355,3 +355,32 @@ def test_scenario_round_trips(tmp_path):
     assert d["contact"]["friction"] == 1.3 and d["palm"]["max_accel"] == [12.0, 5.0]
     (tmp_path / "s.toml").write_text("[contact]\nfriction = 1.3\n[palm]\nmax_accel = [12.0, 5.0]\n")
     assert phasedp.Scenario.load(tmp_path / "s.toml") == sc
+
+
+def test_execute_closes_the_loop_and_equals_the_cli(tmp_path):
+    sc = phasedp.Scenario().with_values({"grid.size": [65, 65]})
+    r = phasedp.execute(sc, duration=1.0)
+    assert r.success_rate == 1.0
+    assert len(r.runs) == 7
+    for run in r.runs:
+        assert run["succeeded"] and not run["lifted_off"]
+        # The executed angle follows the planned one to within 1e-3 rad throughout.
+        assert np.max(np.abs(run["theta"] - run["theta_plan"])) <= 1e-3
+        assert run["theta"][-1] >= sc.to_dict()["goal"]["theta_min"]
+    # Open loop, errors grow like an inverted pendulum's (order 10 /s for this block).
+    assert 3.0 < r.growth_rate_per_s < 50.0
+    r.save(tmp_path / "py")
+    run_cli(tmp_path, "execute", "--duration", "1", "--grid", "65x65", "--out", "cli")
+    py = json.loads((tmp_path / "py" / "summary.json").read_text())
+    cli = json.loads((tmp_path / "cli" / "summary.json").read_text())
+    assert py["execution"]["per_run"] == cli["execution"]["per_run"]
+
+
+def test_execute_names_bad_keywords_in_python_words():
+    sc = phasedp.Scenario().with_values({"grid.size": [65, 65]})
+    with pytest.raises(ValueError, match="period="):
+        phasedp.execute(sc, duration=1.0, period=0.0)
+    with pytest.raises(ValueError, match="model_error="):
+        phasedp.execute(sc, duration=1.0, model_error={"contact.frction": -0.05})
+    with pytest.raises(ValueError, match="controller="):
+        phasedp.execute(sc, controller="pid")

@@ -13,6 +13,7 @@ pub enum ControllerArg {
     /// Follow the plan's curve θ̇(θ) in the phase plane.
     Track,
     /// The time-optimal feedback of `solve` (a solve of the planned scenario runs first).
+    /// Experimental: it does not yet keep rolling contact on the canonical block.
     Policy,
 }
 

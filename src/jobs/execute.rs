@@ -168,6 +168,8 @@ pub fn parse_pair(name: &str, text: &str) -> Result<[f64; 2]> {
 pub struct ExecuteResult {
     /// The request.
     pub request: ExecuteRequest,
+    /// The scenario executed: the given one with the margins it was planned with.
+    pub scenario: Scenario,
     /// The plan made with the margins, its family and its windowed physics check.
     pub plan: PlanResult,
     /// The margins the plan kept, and where they came from (`"recommended"`, `"scenario"`, `"none"`).
@@ -301,6 +303,7 @@ pub fn execute(
     Ok(ExecuteResult {
         request: request.clone(),
         margins: (planned.margin.clone(), source),
+        scenario: planned,
         plan,
         t_star_limit_s,
         runs,
@@ -326,7 +329,7 @@ impl ExecuteResult {
     /// What summary.json holds.
     pub fn summary_with(&self, timings: &[(String, f64)]) -> Value {
         let p = &self.plan;
-        let mut map = base_summary("execute", &p.scenario, &p.grid, &p.backend, timings);
+        let mut map = base_summary("execute", &self.scenario, &p.grid, &p.backend, timings);
         map.extend(plan_summary(p));
         let runs = &self.runs;
         let fold = |f: fn(&RunReport) -> f64, max: bool| {
@@ -415,7 +418,7 @@ impl ExecuteResult {
     pub fn save(&self, dir: &Path) -> Result<Saved> {
         let t = Instant::now();
         let png = plot::execution::render(&plot::execution::ExecutionFigure {
-            scenario: &self.plan.scenario,
+            scenario: &self.scenario,
             plan: &self.plan.plan,
             runs: &self.runs,
             controller: self.request.execute.controller,

@@ -32,7 +32,7 @@ pub const SLIP_TOLERANCE_M: f64 = 1e-5;
 /// than the inverted pendulum of the block on its corner grows (about 10–16 /s).
 pub const DEFAULT_GAIN: f64 = 50.0;
 /// The default fraction of each margin the controller may use for corrections.
-pub const DEFAULT_ROOM: f64 = 0.5;
+pub const DEFAULT_ROOM: f64 = 0.25;
 
 /// Which feedback law commands the palm.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -230,6 +230,10 @@ impl Law<'_> {
     ) -> Option<f64> {
         let ([theta, theta_dot], [lo, hi]) = (state, bounds);
         match self {
+            // The plan never turns back (θ̇_p >= 0), so a block that does is below the curve, where
+            // U is the way back to it (measured against the curve, a block falling back near rest
+            // would seem to approach it: θ̇_p(θ) falls steeply towards θ = 0).
+            Law::Track(..) if theta_dot < 0.0 => Some(hi),
             Law::Track(reference, gain) => {
                 let (v, _) = reference.at_theta(theta);
                 let target =
@@ -390,6 +394,21 @@ pub fn trial_start(scenario: &Scenario, options: &ExecuteOptions, trial: usize) 
 }
 
 /// The palm acceleration the controller commands at a measured state at time `t`, m/s².
+/// How many steps [`command`] may take from the law's θ̈ and the member's β towards the middle of
+/// the cone and of β's interval, to find a command that holds over the whole period.
+pub const STEPS_TO_SAFETY: usize = 8;
+
+/// Whether the palm acceleration `accel` keeps the contact force of the block at `(θ, θ̇)` inside
+/// the model's friction cone and above its least normal force (the palm's own bounds are the
+/// command's, not the state's).
+fn holds(model: &TippingModel, accel: DVec2, [theta, theta_dot]: [f64; 2]) -> bool {
+    let frame = model.frame(theta);
+    let s = accel - (theta_dot * theta_dot * model.half_diag) * frame.radial
+        + DVec2::new(0.0, model.gravity);
+    let force = model.force_per_mass(&frame, s);
+    force.y >= model.min_normal_accel && force.x.abs() <= model.friction * force.y
+}
+
 /// The phase error `e = θ̇ − θ̇_p(θ)` is added to `integral` (times the period) when the chosen
 /// θ̈ is not on a bound of the cone.
 fn command(run: &Run, t: f64, theta: f64, theta_dot: f64, integral: &mut f64) -> Option<DVec2> {
@@ -407,28 +426,77 @@ fn command(run: &Run, t: f64, theta: f64, theta_dot: f64, integral: &mut f64) ->
     if theta_ddot > bounds.lower && theta_ddot < bounds.upper {
         *integral += (theta_dot - run.reference.at_theta(theta).0) * h;
     }
-    let alpha = theta_ddot / run.control_model.accel_gain();
-    let (model, (lo, hi)) = match run.plan_model.beta_interval(theta, theta_dot, alpha) {
-        Some(i) => (run.plan_model, i),
-        None => (
-            run.control_model,
-            run.control_model.beta_interval(theta, theta_dot, alpha)?,
-        ),
-    };
-    let beta = match run.schedule {
-        Schedule::LeastNorm => least_norm_beta(model, theta, theta_dot, lo, hi),
-        s => beta_at(
-            lo,
-            hi,
-            s.fraction(t, run.reference.duration()).clamp(0.0, 1.0),
-        ),
-    };
-    let frame = model.frame(theta);
-    let accel = model.palm_accel(
-        &frame,
-        theta_dot,
-        model.nullspace_point(&frame, alpha, beta),
+    // The command is made for the state half a period ahead: the palm's acceleration is held
+    // while the block moves, and made for the middle of the period it is off by ±h/2 at the ends
+    // rather than by h at the end (the block's θ̈ under a held palm drifts through the period,
+    // and near a cone's edge that drift is what breaks rolling).
+    let start = [theta, theta_dot];
+    let (theta, theta_dot) = (
+        theta + 0.5 * h * theta_dot + 0.125 * h * h * theta_ddot,
+        theta_dot + 0.5 * h * theta_ddot,
     );
+    let cone = run.control_model.bounds(theta, theta_dot);
+    let wanted = match cone {
+        Some(b) => theta_ddot.clamp(b.lower, b.upper),
+        None => theta_ddot,
+    };
+    // The plan's own θ̈ here: feasible with all the margins (the policy follows no plan: its
+    // safety steps go to the middle of the cone alone).
+    let planned = match run.law {
+        Law::Track(..) => run.reference.at_theta(theta).1,
+        Law::Policy(_) => theta_ddot,
+    };
+    let planned = cone.map_or(planned, |b| planned.clamp(b.lower, b.upper));
+    let middle = cone.map_or(planned, |b| 0.5 * (b.lower + b.upper));
+    let fraction = match run.schedule {
+        Schedule::LeastNorm => None,
+        s => Some(
+            s.fraction(t + 0.5 * h, run.reference.duration())
+                .clamp(0.0, 1.0),
+        ),
+    };
+    // Made for the middle of the period, the command must also hold at its two ends, where the
+    // block has moved under it (near a friction edge the contact's load can change by a tenth of
+    // μ in a millisecond). If it does not, β is moved towards the middle of its interval in
+    // eighths, then θ̈ towards the plan's own θ̈ there, then on towards the middle of the cone,
+    // until it does.
+    let mut accel = None;
+    for k in 0..=3 * STEPS_TO_SAFETY {
+        let n = STEPS_TO_SAFETY as f64;
+        let step = |from: usize| (k.saturating_sub(from).min(STEPS_TO_SAFETY) as f64) / n;
+        let (f, g, m) = (step(0), step(STEPS_TO_SAFETY), step(2 * STEPS_TO_SAFETY));
+        let theta_ddot = wanted + g * (planned - wanted) + m * (middle - planned);
+        let alpha = theta_ddot / run.control_model.accel_gain();
+        let (model, (lo, hi)) = match run.plan_model.beta_interval(theta, theta_dot, alpha) {
+            Some(i) => (run.plan_model, i),
+            None => match run.control_model.beta_interval(theta, theta_dot, alpha) {
+                Some(i) => (run.control_model, i),
+                None => continue,
+            },
+        };
+        let beta = match fraction {
+            None => {
+                let b = least_norm_beta(model, theta, theta_dot, lo, hi);
+                b + f * (0.5 * (lo + hi) - b)
+            }
+            Some(x) => beta_at(lo, hi, x + f * (0.5 - x)),
+        };
+        let frame = model.frame(theta);
+        let a = model.palm_accel(
+            &frame,
+            theta_dot,
+            model.nullspace_point(&frame, alpha, beta),
+        );
+        let end = [
+            start[0] + h * start[1] + 0.5 * h * h * theta_ddot,
+            start[1] + h * theta_ddot,
+        ];
+        accel = Some(a);
+        if holds(run.control_model, a, start) && holds(run.control_model, a, end) {
+            break;
+        }
+    }
+    let accel = accel?;
     let [a1, a2] = run.scenario.palm.max_accel;
     Some(DVec2::new(accel.x.clamp(-a1, a1), accel.y.clamp(-a2, a2)))
 }
@@ -553,7 +621,7 @@ pub fn execute(run: &Run, trial: usize, member: &str, start: [f64; 2]) -> RunRep
             palm_pos = palm.position;
             palm_vel = palm.velocity;
             state = next;
-            if c.mode == Mode::Separated && state.angle > 1e-6 {
+            if (c.mode == Mode::Separated || c.force.y < 0.0) && state.angle > 1e-6 {
                 report.lifted_off = true;
             } else if c.mode != Mode::Separated {
                 report.min_normal_force_n = report.min_normal_force_n.min(c.force.y);

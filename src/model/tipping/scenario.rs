@@ -196,11 +196,11 @@ pub const PAIR_KEYS: &[&str] = &[
 ];
 
 impl Scenario {
-    /// The margins [`Scenario::with_recommended_margins`] sets: 10% of μ, 5% of the palm's
+    /// The margins [`Scenario::with_recommended_margins`] sets: 7% of μ, 1% of the palm's
     /// bounds, and a normal force of 5% of the block's weight.
-    pub const RECOMMENDED_FRICTION_MARGIN: f64 = 0.1;
+    pub const RECOMMENDED_FRICTION_MARGIN: f64 = 0.07;
     /// See [`Scenario::RECOMMENDED_FRICTION_MARGIN`].
-    pub const RECOMMENDED_PALM_MARGIN: f64 = 0.05;
+    pub const RECOMMENDED_PALM_MARGIN: f64 = 0.01;
     /// See [`Scenario::RECOMMENDED_FRICTION_MARGIN`]: the normal force as a fraction of m·g.
     pub const RECOMMENDED_NORMAL_FRACTION: f64 = 0.05;
 
