@@ -313,6 +313,38 @@ pub fn execute(
 }
 
 impl ExecuteResult {
+    /// The errors the plan did not know, in words for the figure.
+    fn conditions(&self) -> String {
+        let o = &self.request.execute;
+        let mut parts = vec![format!(
+            "{} trial{} of the body without restarts, commands every {} ms",
+            o.trials,
+            if o.trials == 1 { "" } else { "s" },
+            plot::short(1e3 * o.period)
+        )];
+        if o.start_error != [0.0, 0.0] {
+            parts.push(format!(
+                "start off by up to ±{} rad, ±{} rad/s",
+                plot::short(o.start_error[0]),
+                plot::short(o.start_error[1])
+            ));
+        }
+        for (key, rel) in &o.model_error {
+            parts.push(format!("true {key} {:+}%", plot::short(100.0 * rel)));
+        }
+        if o.noise != [0.0, 0.0] {
+            parts.push(format!(
+                "sensor noise σ ({}, {})",
+                plot::short(o.noise[0]),
+                plot::short(o.noise[1])
+            ));
+        }
+        if o.delay > 0.0 {
+            parts.push(format!("delay {} ms", plot::short(1e3 * o.delay)));
+        }
+        parts.join("  ·  ")
+    }
+
     /// How many runs succeeded.
     pub fn succeeded(&self) -> usize {
         self.runs.iter().filter(|r| r.succeeded).count()
@@ -424,6 +456,7 @@ impl ExecuteResult {
             controller: self.request.execute.controller,
             succeeded: self.succeeded(),
             margins: &self.margins.0,
+            conditions: self.conditions(),
         })?;
         let t_render = secs(t);
         let t = Instant::now();

@@ -29,6 +29,8 @@ pub struct ExecutionFigure<'a> {
     pub succeeded: usize,
     /// The plan's margins.
     pub margins: &'a Margin,
+    /// The errors the plan did not know, in words (empty: none).
+    pub conditions: String,
 }
 
 /// A colour per member (the family's palette order).
@@ -73,10 +75,12 @@ fn draw(root: &Area, f: &ExecutionFigure) -> Result<()> {
         short(f.scenario.block.length),
         short(f.scenario.block.width),
     );
-    let (head, body) = root.split_vertically(70);
+    let (head, body) = root.split_vertically(if f.conditions.is_empty() { 70 } else { 92 });
     head.draw(&Text::new(title, (20, 12), (FONT, 22)))
         .map_err(err)?;
     head.draw(&Text::new(subtitle, (20, 42), (FONT, 15)))
+        .map_err(err)?;
+    head.draw(&Text::new(f.conditions.clone(), (20, 64), (FONT, 15)))
         .map_err(err)?;
     let panels = body.split_evenly((3, 1));
     let t_end = f
