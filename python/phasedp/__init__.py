@@ -28,6 +28,7 @@ from ._phasedp import (  # noqa: E402
     Scenario,
     SolveResult,
     SweepResult,
+    Tracker,
     __version__,
     cone,
     execute,
@@ -37,6 +38,7 @@ from ._phasedp import (  # noqa: E402
     reach,
     solve,
     sweep,
+    tracker,
 )
 
 __all__ = [
@@ -47,6 +49,7 @@ __all__ = [
     "Scenario",
     "SolveResult",
     "SweepResult",
+    "Tracker",
     "__version__",
     "cone",
     "execute",
@@ -56,4 +59,5 @@ __all__ = [
     "reach",
     "solve",
     "sweep",
+    "tracker",
 ]

@@ -164,6 +164,26 @@ def execute(
     scenario sets its own) run in closed loop on the independent rigid body without restarts,
     the palm commanded every period from the measured state (as `phasedp execute`)."""
 
+class Tracker:
+    plan: Dict[str, npt.NDArray[np.float64]]
+    """The plan it tracks: t, theta, theta_dot, theta_ddot."""
+    palm: Dict[str, npt.NDArray[np.float64]]
+    """The member's open-loop palm motion: t, palm_x, palm_y."""
+    scenario: Dict[str, Any]
+    period: float
+    def command(self, t: float, theta: float, theta_dot: float) -> Optional[Tuple[float, float]]:
+        """The palm acceleration (m/s²) to hold for the next period from the measured state."""
+
+def tracker(
+    scenario: Scenario,
+    duration: Optional[float] = None,
+    member: int = 0,
+    family: int = 5,
+    period: float = 1e-3,
+    limit: bool = False,
+) -> Tracker:
+    """The tracking law of `phasedp execute` for one family member, stepped by the caller."""
+
 class SweepResult:
     table: Dict[str, npt.NDArray[Any]]
     """sweep.csv's columns: point (int64), the keys and numbers (float64, NaN where empty),

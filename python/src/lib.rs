@@ -682,6 +682,92 @@ fn execute(
     })
 }
 
+/// The tracking law of `execute` for one family member, stepped by the caller (a simulator or
+/// a robot): `command(t, theta, theta_dot)` once a control period.
+#[pyclass(module = "phasedp")]
+struct Tracker {
+    inner: std::sync::Mutex<phasedp::model::tipping::execute::Tracker>,
+    /// The plan it tracks: dict of arrays t, theta, theta_dot, theta_ddot (float64).
+    #[pyo3(get)]
+    plan: Py<PyAny>,
+    /// The member's open-loop palm motion: dict of arrays t, palm_x, palm_y (float64).
+    #[pyo3(get)]
+    palm: Py<PyAny>,
+    /// The scenario it plans for (with its margins), as Scenario.to_dict().
+    #[pyo3(get)]
+    scenario: Py<PyAny>,
+    /// The control period, s.
+    #[pyo3(get)]
+    period: f64,
+}
+
+#[pymethods]
+impl Tracker {
+    /// The palm acceleration (ax, ay) in m/s² to hold for the next period, from the measured
+    /// angle theta (rad) and rate theta_dot (rad/s) at time t (s); None: keep the last one.
+    fn command(&self, t: f64, theta: f64, theta_dot: f64) -> Option<(f64, f64)> {
+        let mut inner = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        inner.command(t, theta, theta_dot).map(|a| (a.x, a.y))
+    }
+}
+
+/// The tracking law of `phasedp execute` for family member `member` of the plan of `duration`
+/// seconds (None: time-optimal), with the recommended margins unless `limit`.
+#[pyfunction]
+#[pyo3(signature = (scenario, duration = None, member = 0, family = 5, period = 1e-3, limit = false))]
+fn tracker(
+    py: Python<'_>,
+    scenario: &Scenario,
+    duration: Option<f64>,
+    member: usize,
+    family: usize,
+    period: f64,
+    limit: bool,
+) -> PyResult<Tracker> {
+    let request = jobs::execute::ExecuteRequest {
+        plan: jobs::plan::PlanOptions {
+            duration,
+            family,
+            schedule: None,
+            slide: false,
+            slide_distance: None,
+        },
+        execute: phasedp::model::tipping::execute::ExecuteOptions {
+            period,
+            ..Default::default()
+        },
+        margins: if limit {
+            jobs::execute::Margins::AsSet
+        } else {
+            jobs::execute::Margins::Recommended
+        },
+    };
+    let (inner, plan) = run(py, None, |p| {
+        jobs::execute::tracker(&scenario.inner, &request, member, p).map_err(|e| e.spelt(keyword))
+    })?;
+    let points = PyDict::new(py);
+    let column = |f: fn(&phasedp::model::tipping::plan::PlanPoint) -> f64| {
+        PyArray1::from_vec(py, plan.plan.points.iter().map(f).collect())
+    };
+    points.set_item("t", column(|p| p.t))?;
+    points.set_item("theta", column(|p| p.theta))?;
+    points.set_item("theta_dot", column(|p| p.theta_dot))?;
+    points.set_item("theta_ddot", column(|p| p.theta_ddot))?;
+    let palm = PyDict::new(py);
+    let knots = &plan.members[member].knots;
+    palm.set_item("t", PyArray1::from_vec(py, knots.iter().map(|k| k.t).collect()))?;
+    palm.set_item("palm_x", PyArray1::from_vec(py, knots.iter().map(|k| k.palm.x).collect()))?;
+    palm.set_item("palm_y", PyArray1::from_vec(py, knots.iter().map(|k| k.palm.y).collect()))?;
+    let values = serde_json::to_value(&inner.scenario).unwrap_or_default();
+    Ok(Tracker {
+        plan: points.into_any().unbind(),
+        palm: palm.into_any().unbind(),
+        scenario: to_python(py, &values)?,
+        period,
+        inner: std::sync::Mutex::new(inner),
+    })
+}
+
 /// A sweep's table.
 #[pyclass(module = "phasedp", frozen)]
 struct SweepResult {
@@ -787,6 +873,7 @@ fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PlanResult>()?;
     m.add_class::<SweepResult>()?;
     m.add_class::<ExecuteResult>()?;
+    m.add_class::<Tracker>()?;
     m.add_function(wrap_pyfunction!(grid_axes, m)?)?;
     m.add_function(wrap_pyfunction!(optimum, m)?)?;
     m.add_function(wrap_pyfunction!(cone, m)?)?;
@@ -795,5 +882,6 @@ fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep, m)?)?;
     m.add_function(wrap_pyfunction!(execute, m)?)?;
+    m.add_function(wrap_pyfunction!(tracker, m)?)?;
     Ok(())
 }

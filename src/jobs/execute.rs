@@ -193,13 +193,7 @@ pub fn execute(
 ) -> Result<ExecuteResult> {
     request.validate()?;
     scenario.validate()?;
-    let (planned, source) = match request.margins {
-        Margins::Recommended if scenario.margin.is_none() => {
-            (scenario.with_recommended_margins(), "recommended")
-        }
-        _ if scenario.margin.is_none() => (scenario.clone(), "none"),
-        _ => (scenario.clone(), "scenario"),
-    };
+    let (planned, source) = with_margins(scenario, request.margins);
     planned.validate()?;
     let o = &request.execute;
     // Plans run on the CPU (the curves are f64; the grid is used only by the DP fallback).
@@ -231,13 +225,7 @@ pub fn execute(
     let t_solve = secs(t);
 
     let t = Instant::now();
-    let mut control = planned.clone();
-    control.margin = Margin {
-        friction: planned.margin.friction * (1.0 - o.room),
-        normal_force: planned.margin.normal_force * (1.0 - o.room),
-        palm_accel: planned.margin.palm_accel * (1.0 - o.room),
-    };
-    let control_model = TippingModel::new(&control);
+    let control_model = TippingModel::new(&control_scenario(&planned, o.room));
     let truth = run::true_scenario(&planned, &o.model_error);
     let body = Body::new(&truth);
     let reference = Reference::new(&plan.plan, planned.goal.theta_dot);
@@ -310,6 +298,67 @@ pub fn execute(
         open_loop,
         timings,
     })
+}
+
+/// The control model of a planned scenario: its margins with `room` of each given back.
+fn control_scenario(planned: &Scenario, room: f64) -> Scenario {
+    let mut control = planned.clone();
+    control.margin = Margin {
+        friction: planned.margin.friction * (1.0 - room),
+        normal_force: planned.margin.normal_force * (1.0 - room),
+        palm_accel: planned.margin.palm_accel * (1.0 - room),
+    };
+    control
+}
+
+/// The planned scenario: the recommended margins where the request asks for them and the
+/// scenario sets none; and where its margins came from.
+fn with_margins(scenario: &Scenario, margins: Margins) -> (Scenario, &'static str) {
+    match margins {
+        Margins::Recommended if scenario.margin.is_none() => {
+            (scenario.with_recommended_margins(), "recommended")
+        }
+        _ if scenario.margin.is_none() => (scenario.clone(), "none"),
+        _ => (scenario.clone(), "scenario"),
+    }
+}
+
+/// The tracking law of `execute` for one member (`member`, from 0, in the family's order) as a
+/// controller the caller steps, with the plan it tracks.
+pub fn tracker(
+    scenario: &Scenario,
+    request: &ExecuteRequest,
+    member: usize,
+    progress: &dyn Progress,
+) -> Result<(run::Tracker, PlanResult)> {
+    request.validate()?;
+    scenario.validate()?;
+    let (planned, _) = with_margins(scenario, request.margins);
+    planned.validate()?;
+    let plan = super::plan::plan(&planned, &request.plan, &Backend::Cpu, progress)?;
+    if let Some(reason) = &plan.unreachable {
+        return Err(Error::Unreachable(reason.clone()));
+    }
+    let schedule = plan.schedules.get(member).cloned().ok_or_else(|| {
+        Error::option(
+            "member",
+            member,
+            format!(
+                "must be a member of the family, from 0 to {}",
+                plan.schedules.len().saturating_sub(1)
+            ),
+        )
+    })?;
+    let control = control_scenario(&planned, request.execute.room);
+    let tracker = run::Tracker::new(
+        plan.model,
+        TippingModel::new(&control),
+        planned.clone(),
+        Reference::new(&plan.plan, planned.goal.theta_dot),
+        schedule,
+        request.execute.clone(),
+    );
+    Ok((tracker, plan))
 }
 
 impl ExecuteResult {

@@ -736,3 +736,63 @@ pub fn growth_rate(
     let last = (a.last()?.0.angle - b.last()?.0.angle).abs();
     (sxx > 0.0).then(|| (sxy / sxx, last))
 }
+
+/// The tracking law as a stand-alone controller, for a caller that steps its own simulator or
+/// robot (the MuJoCo example): [`Tracker::command`] once a control period.
+#[derive(Clone, Debug)]
+pub struct Tracker {
+    /// The plan's model (all margins).
+    pub plan_model: TippingModel,
+    /// The controller's model (some margins given back).
+    pub control_model: TippingModel,
+    /// The planned scenario.
+    pub scenario: Scenario,
+    /// The plan's curve.
+    pub reference: Reference,
+    /// The member's β rule.
+    pub schedule: Schedule,
+    /// The options (period, gain).
+    pub options: ExecuteOptions,
+    integral: f64,
+}
+
+impl Tracker {
+    /// A tracker of `reference` for the member whose β follows `schedule`.
+    pub fn new(
+        plan_model: TippingModel,
+        control_model: TippingModel,
+        scenario: Scenario,
+        reference: Reference,
+        schedule: Schedule,
+        options: ExecuteOptions,
+    ) -> Tracker {
+        Tracker {
+            plan_model,
+            control_model,
+            scenario,
+            reference,
+            schedule,
+            options,
+            integral: 0.0,
+        }
+    }
+
+    /// The palm acceleration (m/s²) to hold for the next period, from the block's measured angle
+    /// θ (rad) and rate θ̇ (rad/s) at time `t` (s); `None` where no command keeps rolling contact
+    /// (hold the last one).
+    pub fn command(&mut self, t: f64, theta: f64, theta_dot: f64) -> Option<DVec2> {
+        let body = Body::new(&self.scenario);
+        let law = Law::Track(&self.reference, self.options.gain);
+        let run = Run {
+            plan_model: &self.plan_model,
+            control_model: &self.control_model,
+            scenario: &self.scenario,
+            body: &body,
+            reference: &self.reference,
+            law: &law,
+            schedule: &self.schedule,
+            options: &self.options,
+        };
+        command(&run, t, theta, theta_dot, &mut self.integral)
+    }
+}
