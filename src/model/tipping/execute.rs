@@ -394,7 +394,7 @@ pub fn trial_start(scenario: &Scenario, options: &ExecuteOptions, trial: usize) 
 }
 
 /// The palm acceleration the controller commands at a measured state at time `t`, m/s².
-/// How many steps [`command`] may take from the law's θ̈ and the member's β towards the middle of
+/// How many steps a command may take from the law's θ̈ and the member's β towards the middle of
 /// the cone and of β's interval, to find a command that holds over the whole period.
 pub const STEPS_TO_SAFETY: usize = 8;
 

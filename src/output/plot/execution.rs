@@ -33,19 +33,9 @@ pub struct ExecutionFigure<'a> {
     pub conditions: String,
 }
 
-/// A colour per member (the family's palette order).
+/// A colour per member: palm_family.png's palette, in the family's order.
 fn member_colour(k: usize) -> RGBColor {
-    const C: [RGBColor; 8] = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-        RGBColor(140, 86, 75),
-        RGBColor(227, 119, 194),
-        RGBColor(23, 190, 207),
-    ];
-    C[k % C.len()]
+    super::family::COLOURS[k % super::family::COLOURS.len()]
 }
 
 /// Renders the figure.
