@@ -5,8 +5,8 @@
 //! (each `Vec` the engine returns becomes the array's buffer). Nothing is computed here.
 
 use numpy::{IntoPyArray, PyArray1, PyArrayMethods};
-use phasedp::solver::backend::{Backend, BackendChoice};
-use phasedp::solver::dp::{Method, SolveOptions};
+use phasedp::jobs::{Backend, BackendChoice};
+use phasedp::jobs::{Method, SolveOptions};
 use phasedp::jobs;
 use phasedp::progress::Progress;
 use pyo3::exceptions::{PyKeyboardInterrupt, PyRuntimeError, PyValueError};
@@ -34,7 +34,7 @@ fn to_python(py: Python<'_>, value: &serde_json::Value) -> PyResult<Py<PyAny>> {
 fn field<'py, T: numpy::Element>(
     py: Python<'py>,
     data: Vec<T>,
-    grid: &phasedp::solver::grid::Grid,
+    grid: &phasedp::jobs::Grid,
 ) -> PyResult<Py<PyAny>> {
     let array = data.into_pyarray(py);
     Ok(array.reshape([grid.nd(), grid.nt()])?.into_any().unbind())
@@ -139,7 +139,7 @@ fn toml_value(key: &str, value: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
 #[pyclass(module = "phasedp", frozen)]
 #[derive(Clone)]
 struct Scenario {
-    inner: phasedp::model::tipping::scenario::Scenario,
+    inner: phasedp::jobs::Scenario,
 }
 
 #[pymethods]
@@ -148,14 +148,14 @@ impl Scenario {
     #[new]
     fn new() -> Self {
         Scenario {
-            inner: phasedp::model::tipping::scenario::Scenario::default(),
+            inner: phasedp::jobs::Scenario::default(),
         }
     }
 
     /// A scenario from a TOML file (the CLI's `--config`).
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
-        let inner = phasedp::model::tipping::scenario::Scenario::load(Some(&path), &[]).map_err(py_err)?;
+        let inner = phasedp::jobs::Scenario::load(Some(&path), &[]).map_err(py_err)?;
         Ok(Scenario { inner })
     }
 
@@ -190,7 +190,7 @@ impl Scenario {
 #[pyfunction]
 fn grid_axes(py: Python<'_>, scenario: &Scenario) -> PyResult<(Py<PyAny>, Py<PyAny>)> {
     scenario.inner.validate().map_err(py_err)?;
-    let g = phasedp::solver::grid::Grid::new(&scenario.inner);
+    let g = phasedp::jobs::Grid::new(&scenario.inner);
     let theta: Vec<f64> = (0..g.nt()).map(|i| g.theta.coord(i)).collect();
     let theta_dot: Vec<f64> = (0..g.nd()).map(|j| g.theta_dot.coord(j)).collect();
     Ok((
@@ -203,7 +203,7 @@ fn grid_axes(py: Python<'_>, scenario: &Scenario) -> PyResult<(Py<PyAny>, Py<PyA
 /// bang-bang control; None otherwise.
 #[pyfunction]
 fn optimum(scenario: &Scenario) -> Option<f64> {
-    phasedp::model::tipping::bang_bang::optimum(&scenario.inner).map(|b| b.time)
+    phasedp::jobs::optimum(&scenario.inner).map(|b| b.time)
 }
 
 /// The feasible cone at every node.
@@ -266,7 +266,7 @@ fn trajectory(py: Python<'_>, columns: &[(&str, Vec<f64>)]) -> PyResult<Py<PyAny
     Ok(dict.into_any().unbind())
 }
 
-fn rollout_columns(rollout: &phasedp::solver::rollout::Rollout) -> Vec<(&'static str, Vec<f64>)> {
+fn rollout_columns(rollout: &phasedp::jobs::Rollout) -> Vec<(&'static str, Vec<f64>)> {
     let s = &rollout.samples;
     vec![
         ("t", s.iter().map(|p| p.t).collect()),
@@ -604,7 +604,7 @@ fn execute(
     backend: &str,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<ExecuteResult> {
-    use phasedp::model::tipping::execute::{Controller, ExecuteOptions};
+    use phasedp::jobs::execute::{Controller, ExecuteOptions};
     let controller = match controller {
         "track" => Controller::Track,
         "policy" => Controller::Policy,
@@ -660,7 +660,7 @@ fn execute(
         d.set_item("lifted_off", r.lifted_off)?;
         d.set_item("min_normal_force_n", r.min_normal_force_n)?;
         d.set_item("min_friction_margin", r.min_friction_margin)?;
-        let column = |f: fn(&phasedp::model::tipping::execute::Sample) -> f64| {
+        let column = |f: fn(&phasedp::jobs::execute::Sample) -> f64| {
             PyArray1::from_vec(py, r.samples.iter().map(f).collect())
         };
         d.set_item("t", column(|s| s.t))?;
@@ -686,7 +686,7 @@ fn execute(
 /// a robot): `command(t, theta, theta_dot)` once a control period.
 #[pyclass(module = "phasedp")]
 struct Tracker {
-    inner: std::sync::Mutex<phasedp::model::tipping::execute::Tracker>,
+    inner: std::sync::Mutex<phasedp::jobs::execute::Tracker>,
     /// The plan it tracks: dict of arrays t, theta, theta_dot, theta_ddot (float64).
     #[pyo3(get)]
     plan: Py<PyAny>,
@@ -732,7 +732,7 @@ fn tracker(
             slide: false,
             slide_distance: None,
         },
-        execute: phasedp::model::tipping::execute::ExecuteOptions {
+        execute: phasedp::jobs::execute::ExecuteOptions {
             period,
             ..Default::default()
         },
@@ -746,7 +746,7 @@ fn tracker(
         jobs::execute::tracker(&scenario.inner, &request, member, p).map_err(|e| e.spelt(keyword))
     })?;
     let points = PyDict::new(py);
-    let column = |f: fn(&phasedp::model::tipping::plan::PlanPoint) -> f64| {
+    let column = |f: fn(&phasedp::jobs::PlanPoint) -> f64| {
         PyArray1::from_vec(py, plan.plan.points.iter().map(f).collect())
     };
     points.set_item("t", column(|p| p.t))?;

@@ -4,7 +4,7 @@ use super::plan::{plan_backend, PlanArgs};
 use super::{Bar, Common};
 use crate::error::{Error, Result};
 use crate::jobs::execute::{self, ExecuteRequest, Margins};
-use crate::model::tipping::execute::{Controller, ExecuteOptions, DEFAULT_GAIN, DEFAULT_ROOM};
+use crate::jobs::execute::{Controller, ExecuteOptions, DEFAULT_GAIN, DEFAULT_ROOM};
 use clap::{Args, ValueEnum};
 
 /// The feedback law, as the command line spells it.
@@ -126,7 +126,7 @@ pub fn execute(common: &Common, args: &ExecuteArgs, progress: &Bar) -> Result<()
             )),
         );
         let runs = r.runs.len();
-        let worst = |f: fn(&crate::model::tipping::execute::RunReport) -> f64| {
+        let worst = |f: fn(&crate::jobs::execute::RunReport) -> f64| {
             r.runs.iter().map(f).fold(0.0, f64::max)
         };
         eprintln!(

@@ -4,10 +4,10 @@
 
 use crate::error::{Error, Result};
 use crate::jobs;
-use crate::model::tipping::scenario::Scenario;
+use crate::jobs::Scenario;
+use crate::jobs::{Backend, BackendChoice};
+use crate::jobs::{Method, SolveOptions};
 use crate::progress::{CancelFlag, Progress};
-use crate::solver::backend::{Backend, BackendChoice};
-use crate::solver::dp::{Method, SolveOptions};
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -403,12 +403,12 @@ impl Progress for Bar {
 
 /// Opens the backend after checking `--out` (so a bad path is refused before any work).
 fn open(common: &Common) -> Result<Backend> {
-    crate::output::check_out_dir(&common.out)?;
+    crate::jobs::check_out_dir(&common.out)?;
     Backend::open(common.backend)
 }
 
 /// `kind (adapter)` of a backend.
-fn describe(info: &crate::solver::backend::BackendInfo) -> String {
+fn describe(info: &crate::jobs::BackendInfo) -> String {
     format!(
         "{}{}",
         info.kind,
@@ -427,7 +427,7 @@ fn wrote(common: &Common, files: &[PathBuf]) -> String {
 pub fn cone(common: &Common, progress: &Bar) -> Result<()> {
     let scenario = common.scenario()?;
     let backend = open(common)?;
-    let grid = crate::solver::grid::Grid::new(&scenario);
+    let grid = crate::jobs::Grid::new(&scenario);
     common.say(&format!(
         "phasedp cone: grid {}x{} on {}",
         grid.nt(),
@@ -465,7 +465,7 @@ fn phases(timings: &[(String, f64)]) -> String {
 }
 
 fn header(common: &Common, command: &str, scenario: &Scenario, method: Method, backend: &Backend) {
-    let grid = crate::solver::grid::Grid::new(scenario);
+    let grid = crate::jobs::Grid::new(scenario);
     common.say(&format!(
         "phasedp {command}: grid {}x{}, {:?} on {}",
         grid.nt(),
@@ -572,7 +572,7 @@ pub fn sweep(common: &Common, args: &SweepArgs, progress: &Bar) -> Result<()> {
                 "joins finished shards: give it without --vary and --shard",
             ));
         }
-        crate::output::check_out_dir(&common.out)?;
+        crate::jobs::check_out_dir(&common.out)?;
         jobs::sweep::merge(&args.merge, progress)?
     } else {
         let vary = args

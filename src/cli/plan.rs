@@ -3,7 +3,7 @@
 use super::{Bar, Common};
 use crate::error::Result;
 use crate::jobs::plan::{AnimateOptions, PlanOptions, PlanResult};
-use crate::model::tipping::physics::MemberCheck;
+use crate::jobs::MemberCheck;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -125,14 +125,10 @@ pub fn plan(common: &Common, args: &PlanArgs, progress: &Bar) -> Result<()> {
     p.physics_error().map_or(Ok(()), Err)
 }
 
-/// The only grid work of a plan is the figure's small cone field (and the DP fallback): `auto`
-/// stays on the CPU rather than probe for a GPU.
-pub(crate) fn plan_backend(common: &Common) -> Result<crate::solver::backend::Backend> {
-    crate::output::check_out_dir(&common.out)?;
-    match common.backend {
-        crate::solver::backend::BackendChoice::Auto => Ok(crate::solver::backend::Backend::Cpu),
-        choice => crate::solver::backend::Backend::open(choice),
-    }
+/// The output directory checked, and the backend of a plan ([`crate::jobs::backend_for_plans`]).
+pub(crate) fn plan_backend(common: &Common) -> Result<crate::jobs::Backend> {
+    crate::jobs::check_out_dir(&common.out)?;
+    crate::jobs::backend_for_plans(common.backend)
 }
 
 /// `phasedp animate`.
@@ -154,7 +150,7 @@ pub fn animate(common: &Common, args: &AnimateArgs, progress: &Bar) -> Result<()
             "phasedp animate: {} frames at {} fps would exceed {} frames: the GIF plays {:.1} frames per second (same slow motion, fewer frames)",
             (a.plan.plan.duration() * args.slowdown * args.fps as f64).ceil() as usize + 1,
             args.fps,
-            crate::output::plot::animate::MAX_FRAMES,
+            crate::jobs::plan::MAX_FRAMES,
             gif.fps
         ));
     }

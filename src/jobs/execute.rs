@@ -5,9 +5,7 @@
 use super::plan::{plan_summary, PlanOptions, PlanResult};
 use super::{base_summary, secs, with_total, Saved, Timings};
 use crate::error::{Error, Result};
-use crate::model::tipping::execute::{
-    self as run, Controller, ExecuteOptions, Law, Reference, RunReport, MODEL_ERROR_KEYS,
-};
+use crate::model::tipping::execute::{self as run, Law, Reference, MODEL_ERROR_KEYS};
 use crate::model::tipping::physics::{Body, Mode};
 use crate::model::tipping::plan::PlanKind;
 use crate::model::tipping::scenario::{Margin, Scenario};
@@ -18,6 +16,10 @@ use crate::solver::backend::Backend;
 use serde_json::{json, Value};
 use std::path::Path;
 use std::time::Instant;
+
+pub use crate::model::tipping::execute::{
+    Controller, ExecuteOptions, RunReport, Sample, Tracker, DEFAULT_GAIN, DEFAULT_ROOM,
+};
 
 /// Where the plan's margins come from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

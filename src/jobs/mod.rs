@@ -19,15 +19,35 @@
 //! everywhere.
 
 use crate::error::{Error, Result};
-use crate::model::tipping::scenario::Scenario;
 use crate::progress::Progress;
-use crate::solver::backend::{Backend, BackendInfo};
-use crate::solver::grid::Grid;
 use serde_json::{json, Map, Value};
 use std::path::PathBuf;
 
 pub mod cone;
 pub mod execute;
+
+// What the front ends need of the layers below, re-exported here so that they import `jobs`
+// (and the error and progress types) only.
+pub use crate::model::tipping::bang_bang::optimum;
+pub use crate::model::tipping::live::{Finish, Live, Snapshot};
+pub use crate::model::tipping::physics::MemberCheck;
+pub use crate::model::tipping::plan::{Plan, PlanPoint};
+pub use crate::model::tipping::scenario::Scenario;
+pub use crate::output::check_out_dir;
+pub use crate::solver::backend::{Backend, BackendChoice, BackendInfo};
+pub use crate::solver::dp::{Method, SolveOptions};
+pub use crate::solver::grid::Grid;
+pub use crate::solver::rollout::Rollout;
+
+/// The backend a plan runs on: plans are f64 curves on the CPU, and their only grid work (the
+/// figure's small cone field, the DP fallback) does not pay for a GPU probe, so `auto` stays on
+/// the CPU; `gpu` or `cpu` are taken at their word. The one place this policy is written.
+pub fn backend_for_plans(choice: BackendChoice) -> Result<Backend> {
+    match choice {
+        BackendChoice::Auto => Ok(Backend::Cpu),
+        choice => Backend::open(choice),
+    }
+}
 pub mod plan;
 pub mod reach;
 pub mod solve;

@@ -851,6 +851,9 @@ impl PlanResult {
     }
 }
 
+/// The most frames a GIF has (a longer plan plays fewer frames a second).
+pub use crate::output::plot::animate::MAX_FRAMES;
+
 /// What to animate.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AnimateOptions {

@@ -16,10 +16,10 @@
 
 use crate::error::{Error, Result};
 use crate::jobs;
-use crate::model::tipping::scenario::Scenario;
+use crate::jobs::Backend;
+use crate::jobs::Scenario;
+use crate::jobs::SolveOptions;
 use crate::progress::Silent;
-use crate::solver::backend::Backend;
-use crate::solver::dp::SolveOptions;
 use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Path, State, WebSocketUpgrade};
 use axum::http::{header, StatusCode};
@@ -73,8 +73,7 @@ pub(crate) struct AppState {
     next_image: AtomicU64,
     /// The last plans made for `start`, by scenario and duration (a restart, or many pages on
     /// one scenario, plan once); held while one is made, so that the same plan is made once.
-    pub(crate) plans:
-        tokio::sync::Mutex<VecDeque<(String, Arc<crate::model::tipping::plan::Plan>)>>,
+    pub(crate) plans: tokio::sync::Mutex<VecDeque<(String, Arc<crate::jobs::Plan>)>>,
     pub(crate) shutdown: watch::Receiver<bool>,
 }
 
@@ -393,7 +392,7 @@ fn run_job(state: &AppState, request: &SolveRequest) -> Result<(Map<String, Valu
 /// Column-major fields (node `(i, j)` at `i · ND + j`) at most [`FIELD_NODES`] per axis, as
 /// `{"theta": [lo, hi], "theta_dot": [lo, hi], "size": [nt, nd], name: row-major values
 /// (θ̇ rows from the lowest, θ along a row; null where not finite)}`.
-fn field_json(grid: &crate::solver::grid::Grid, layers: &[(&str, &[f32])]) -> Value {
+fn field_json(grid: &crate::jobs::Grid, layers: &[(&str, &[f32])]) -> Value {
     let pick = |n: usize| -> Vec<usize> {
         let m = n.min(FIELD_NODES);
         (0..m)

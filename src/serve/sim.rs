@@ -1,4 +1,4 @@
-//! The WebSocket `/api/sim`: one controllable simulation ([`crate::model::tipping::live::Live`]) per connection,
+//! The WebSocket `/api/sim`: one controllable simulation ([`crate::jobs::Live`]) per connection,
 //! stepped in (scaled) real time and streamed at [`STREAM_HZ`].
 //!
 //! Client to server, one JSON object a message:
@@ -17,7 +17,7 @@
 
 use super::AppState;
 use crate::error::{Error, Result};
-use crate::model::tipping::live::Live;
+use crate::jobs::Live;
 use axum::extract::ws::{Message, WebSocket};
 use serde_json::{json, Map, Value};
 use std::sync::atomic::Ordering;
@@ -144,7 +144,7 @@ fn state_message(live: &Live) -> Value {
     v
 }
 
-fn done_message(live: &Live, finish: &crate::model::tipping::live::Finish) -> Value {
+fn done_message(live: &Live, finish: &crate::jobs::Finish) -> Value {
     json!({
         "type": "done",
         "reached_goal": finish.reached_goal,
@@ -215,10 +215,10 @@ fn no_run() -> Error {
 /// The plan of a `start`, from the server's cache or made on a blocking thread.
 async fn plan_for(
     state: &AppState,
-    scenario: &crate::model::tipping::scenario::Scenario,
+    scenario: &crate::jobs::Scenario,
     duration: Option<f64>,
     factor: Option<f64>,
-) -> Result<Arc<crate::model::tipping::plan::Plan>> {
+) -> Result<Arc<crate::jobs::Plan>> {
     let key = json!([scenario, duration, factor]).to_string();
     let mut plans = state.plans.lock().await;
     if let Some((_, plan)) = plans.iter().find(|(k, _)| *k == key) {
@@ -230,7 +230,7 @@ async fn plan_for(
             &s,
             duration,
             factor,
-            &crate::solver::backend::Backend::Cpu,
+            &crate::jobs::backend_for_plans(crate::jobs::BackendChoice::Auto)?,
             &crate::progress::Silent,
         )
     })
