@@ -60,5 +60,6 @@ pub mod progress;
 #[cfg(feature = "serve")]
 pub mod serve;
 pub mod solver;
+pub mod text;
 
 pub use error::{Error, Result};

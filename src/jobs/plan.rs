@@ -301,17 +301,17 @@ fn make_plan(
         ),
         _ => None,
     };
-    let plan = match (duration, optimum) {
+    let plan = match (&distance_slide, duration, optimum) {
         _ if blocked.is_some() => {
             unreachable = blocked;
             start_only(&scenario)
         }
-        _ if distance_slide.is_some() => distance_slide.as_ref().expect("checked").plan.clone(),
-        (Some(d), _) => {
+        (Some(slide), _, _) => slide.plan.clone(),
+        (None, Some(d), _) => {
             plan::with_duration(&model, &scenario, d).map_err(|e| bad_duration(d, e.to_string()))?
         }
-        (None, Ok(p)) => p,
-        (None, Err(why)) => {
+        (None, None, Ok(p)) => p,
+        (None, None, Err(why)) => {
             say(format!(
                 "phasedp {command}: {why}; falling back to the DP's time-optimal rollout"
             ));

@@ -45,11 +45,16 @@ pub fn write<T: NpyElement>(
     shape: &[usize],
     data: &[T],
 ) -> std::io::Result<()> {
-    assert_eq!(
-        shape.iter().product::<usize>(),
-        data.len(),
-        "shape does not match data"
-    );
+    let cells = shape.iter().product::<usize>();
+    if cells != data.len() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!(
+                "an array of shape {shape:?} has {cells} values, and {} were given",
+                data.len()
+            ),
+        ));
+    }
     out.write_all(&header::<T>(shape))?;
     out.write_all(bytemuck::cast_slice(data))?;
     out.flush()
@@ -69,5 +74,14 @@ mod tests {
         let text = std::str::from_utf8(&h[10..]).unwrap();
         assert!(text.starts_with("{'descr': '<f4', 'fortran_order': False, 'shape': (3, 5), }"));
         assert!(text.ends_with('\n'));
+    }
+
+    #[test]
+    fn a_shape_that_does_not_match_the_data_is_an_error_and_writes_nothing() {
+        let mut out = Vec::new();
+        let e = write(&mut out, &[2, 3], &[0f32; 5]).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput);
+        assert!(e.to_string().contains("[2, 3]"), "{e}");
+        assert!(out.is_empty());
     }
 }

@@ -114,9 +114,9 @@ impl Schedule {
     pub fn label(&self) -> String {
         match self {
             Schedule::LeastNorm => "least palm acceleration".into(),
-            Schedule::Constant(f) => format!("β fraction {}", crate::output::plot::short(*f)),
+            Schedule::Constant(f) => format!("β fraction {}", crate::text::short(*f)),
             Schedule::Sweep { cycles } => {
-                format!("β sweep ×{}", crate::output::plot::short(*cycles))
+                format!("β sweep ×{}", crate::text::short(*cycles))
             }
             Schedule::Table(_) => "β from schedule file".into(),
         }
@@ -643,7 +643,7 @@ pub fn slide_by_distance(
             if let Some((mut m, slide)) =
                 slide_on(&base, s.stretch, window, s.accel.signum(), accel)
             {
-                m.name = format!("sliding {} m", crate::output::plot::short(distance));
+                m.name = format!("sliding {} m", crate::text::short(distance));
                 if accept(&m) {
                     return Ok(DistanceSlide {
                         plan,
@@ -713,7 +713,7 @@ pub fn slide_by_distance(
         let accel = distance / per_unit;
         if per_unit > 0.0 && accel <= room {
             if let Some((mut m, slide)) = slide_on(&base, stretch, window, dir, accel) {
-                m.name = format!("sliding {} m", crate::output::plot::short(distance));
+                m.name = format!("sliding {} m", crate::text::short(distance));
                 if accept(&m) && accept(&member(model, &plan, &Schedule::Constant(0.5), "")) {
                     return Ok(DistanceSlide {
                         plan,

@@ -470,7 +470,11 @@ fn connect_to(
             if g0 < 0.0 && g1 >= 0.0 {
                 let f = g0 / (g0 - g1);
                 let at = [x[0] + f * (y[0] - x[0]), x[1] + f * (y[1] - x[1])];
-                let (_, tau) = backward_at(back, at[0]).expect("inside the backward range");
+                // `at` lies between two states inside the backward curve's range; on a rounding
+                // edge the step's end (inside, it has a gap) stands for it.
+                let tau = backward_at(back, at[0])
+                    .or_else(|| backward_at(back, y[0]))
+                    .map_or(f64::NAN, |(_, tau)| tau);
                 t += f * dt;
                 points.push(point(t, at, forward_u(at)?));
                 switch = Some((at, tau));

@@ -318,19 +318,7 @@ pub fn length_text(metres: f64) -> String {
     }
 }
 
-/// A scenario value for a title: at most 4 significant digits, no trailing zeros.
-pub fn short(x: f64) -> String {
-    if x == 0.0 || !x.is_finite() {
-        return x.to_string();
-    }
-    let decimals = (3 - x.abs().log10().floor() as i32).clamp(0, 8) as usize;
-    let s = format!("{x:.decimals$}");
-    if s.contains('.') {
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    } else {
-        s
-    }
-}
+pub use crate::text::short;
 
 /// The line under a phase-plane figure's title, and in red below it, wrapped at `width`
 /// characters, why the goal cannot be reached where it cannot.
