@@ -100,6 +100,9 @@ pub enum Error {
     /// A request to `phasedp serve` that cannot be taken, in one sentence.
     #[error("{0}")]
     Request(String),
+    /// The program's own failure, not the input's (a worker thread that panicked or was lost).
+    #[error("{0}")]
+    Internal(String),
 }
 
 /// The most characters of a user's value that an error message repeats.

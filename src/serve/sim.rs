@@ -235,7 +235,7 @@ async fn plan_for(
         )
     })
     .await
-    .map_err(|e| Error::PhysicsCheck(format!("the plan could not be made: {e}")))??;
+    .map_err(|e| Error::Internal(format!("the plan's worker thread failed: {e}")))??;
     let plan = Arc::new(plan);
     plans.push_back((key, plan.clone()));
     while plans.len() > super::KEPT_PLANS {
