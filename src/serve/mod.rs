@@ -60,6 +60,9 @@ pub struct ServeOptions {
     pub backend: Backend,
 }
 
+/// A plan being made, or made, for `start`.
+pub(crate) type PlanCell = Arc<tokio::sync::OnceCell<Arc<crate::jobs::Plan>>>;
+
 /// Shared by every request.
 pub(crate) struct AppState {
     pub(crate) scenario: Scenario,
@@ -71,9 +74,11 @@ pub(crate) struct AppState {
     solve_slots: Semaphore,
     images: Mutex<VecDeque<(u64, Bytes)>>,
     next_image: AtomicU64,
-    /// The last plans made for `start`, by scenario and duration (a restart, or many pages on
-    /// one scenario, plan once); held while one is made, so that the same plan is made once.
-    pub(crate) plans: tokio::sync::Mutex<VecDeque<(String, Arc<crate::jobs::Plan>)>>,
+    /// The last plans asked for by `start`, by scenario and duration (a restart, or many pages
+    /// on one scenario, plan once): a cell per plan, made once on a blocking thread while those
+    /// who ask for the same plan wait on its cell; the list's lock is held only to find or add a
+    /// cell, never across the work, so plans of other scenarios do not wait.
+    pub(crate) plans: std::sync::Mutex<VecDeque<(String, PlanCell)>>,
     pub(crate) shutdown: watch::Receiver<bool>,
 }
 
@@ -95,7 +100,7 @@ pub async fn serve(
         solve_slots: Semaphore::new(SOLVE_SLOTS),
         images: Mutex::new(VecDeque::new()),
         next_image: AtomicU64::new(1),
-        plans: tokio::sync::Mutex::new(VecDeque::new()),
+        plans: std::sync::Mutex::new(VecDeque::new()),
         shutdown: stopped,
     });
     let app = router(state);

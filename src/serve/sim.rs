@@ -220,28 +220,38 @@ async fn plan_for(
     factor: Option<f64>,
 ) -> Result<Arc<crate::jobs::Plan>> {
     let key = json!([scenario, duration, factor]).to_string();
-    let mut plans = state.plans.lock().await;
-    if let Some((_, plan)) = plans.iter().find(|(k, _)| *k == key) {
-        return Ok(plan.clone());
-    }
-    let s = scenario.clone();
-    let plan = tokio::task::spawn_blocking(move || {
-        crate::jobs::plan::plan_only(
-            &s,
-            duration,
-            factor,
-            &crate::jobs::backend_for_plans(crate::jobs::BackendChoice::Auto)?,
-            &crate::progress::Silent,
-        )
-    })
-    .await
-    .map_err(|e| Error::Internal(format!("the plan's worker thread failed: {e}")))??;
-    let plan = Arc::new(plan);
-    plans.push_back((key, plan.clone()));
-    while plans.len() > super::KEPT_PLANS {
-        plans.pop_front();
-    }
-    Ok(plan)
+    let cell = {
+        let mut plans = state.plans.lock().unwrap_or_else(|e| e.into_inner());
+        match plans.iter().find(|(k, _)| *k == key) {
+            Some((_, cell)) => cell.clone(),
+            None => {
+                let cell = super::PlanCell::default();
+                plans.push_back((key, cell.clone()));
+                while plans.len() > super::KEPT_PLANS {
+                    plans.pop_front();
+                }
+                cell
+            }
+        }
+    };
+    let plan = cell
+        .get_or_try_init(|| async {
+            let s = scenario.clone();
+            let plan = tokio::task::spawn_blocking(move || {
+                crate::jobs::plan::plan_only(
+                    &s,
+                    duration,
+                    factor,
+                    &crate::jobs::backend_for_plans(crate::jobs::BackendChoice::Auto)?,
+                    &crate::progress::Silent,
+                )
+            })
+            .await
+            .map_err(|e| Error::Internal(format!("the plan's worker thread failed: {e}")))??;
+            Ok::<_, Error>(Arc::new(plan))
+        })
+        .await?;
+    Ok(plan.clone())
 }
 
 /// Takes one message; the replies to send.
