@@ -33,7 +33,14 @@ fn extrapolated_start_cost_is_far_closer_to_the_exact_optimum() {
             let e = r.extrapolation.as_ref().expect("extrapolated");
             assert_eq!(e.coarse_size, [n.div_ceil(2), n.div_ceil(2)]);
             let fine = e.start_cost_s[0].unwrap() / exact - 1.0;
-            let coarse = e.start_cost_s[1].unwrap() / exact - 1.0;
+            let Some(coarse) = e.start_cost_s[1].map(|v| v / exact - 1.0) else {
+                // The nested grid does not reach the goal from the start (a slow block whose
+                // optimum dips through a funnel thinner than its cell): nothing to combine.
+                println!("nested grid unreachable: grid {fine:e}, {s:?}");
+                assert_eq!(r.start_cost_s, e.start_cost_s[0]);
+                assert!(*base != phasedp::model::tipping::scenario::Scenario::default());
+                continue;
+            };
             let ext = r.start_cost_s.unwrap() / exact - 1.0;
             let summary = r.summary();
             if summary["extrapolation"]["start_cost_combined"] != true {
