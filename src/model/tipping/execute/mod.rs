@@ -17,9 +17,12 @@
 //!    bounds and held for the period, while the body (with the *true* geometry, mass, friction) is
 //!    stepped by RK4 in [`SUBSTEPS`] steps.
 
-use crate::model::tipping::family::{beta_at, least_norm_beta, Schedule};
+mod law;
+
+pub use law::{Law, Reference, Tracker, STEPS_TO_SAFETY};
+
+use crate::model::tipping::family::Schedule;
 use crate::model::tipping::physics::{self, Body, BodyState, ContactForce, Mode, PalmState};
-use crate::model::tipping::plan::Plan;
 use crate::model::tipping::scenario::Scenario;
 use crate::model::TippingModel;
 use glam::DVec2;
@@ -120,148 +123,6 @@ pub fn true_scenario(planned: &Scenario, errors: &[(String, f64)]) -> Scenario {
         *slot *= 1.0 + rel;
     }
     s
-}
-
-/// The plan as a curve in the phase plane: `θ̇_p(θ)` and `θ̈_p(θ)` by θ, and `θ_p(t)` by time.
-#[derive(Clone, Debug)]
-pub struct Reference {
-    /// `(θ, θ̇, θ̈ of the segment that starts here)`, θ strictly increasing.
-    by_theta: Vec<[f64; 3]>,
-    /// Past the plan's end: the goal's θ̇ window `[lo, hi]`, a quarter of its width inside.
-    past_end: [f64; 2],
-    /// `(t, θ)`, t increasing.
-    by_time: Vec<[f64; 2]>,
-}
-
-impl Reference {
-    /// The reference of a plan whose θ does not decrease (every plan from rest towards standing),
-    /// into the goal window `goal_theta_dot` (rad/s).
-    pub fn new(plan: &Plan, goal_theta_dot: [f64; 2]) -> Reference {
-        let mut by_theta: Vec<[f64; 3]> = Vec::with_capacity(plan.points.len());
-        for (k, p) in plan.points.iter().enumerate() {
-            let theta_ddot = if p.theta_ddot.is_nan() && k > 0 {
-                plan.points[k - 1].theta_ddot
-            } else {
-                p.theta_ddot
-            };
-            match by_theta.last_mut() {
-                Some(last) if p.theta <= last[0] => last[2] = theta_ddot,
-                _ => by_theta.push([p.theta, p.theta_dot, theta_ddot]),
-            }
-        }
-        let by_time = plan.points.iter().map(|p| [p.t, p.theta]).collect();
-        let [g0, g1] = goal_theta_dot;
-        let inset = 0.25 * (g1 - g0);
-        Reference {
-            by_theta,
-            by_time,
-            past_end: [g0 + inset, g1 - inset],
-        }
-    }
-
-    /// `(θ̇_p, θ̈_p)` at θ: θ̇ linear between samples, θ̈ of the segment; held past the ends.
-    pub fn at_theta(&self, theta: f64) -> (f64, f64) {
-        let r = &self.by_theta;
-        let k = r.partition_point(|p| p[0] <= theta);
-        if k == 0 {
-            return (r[0][1], r[0][2]);
-        }
-        if k == r.len() {
-            let [lo, hi] = self.past_end;
-            return (r[k - 1][1].clamp(lo, hi), 0.0);
-        }
-        let (a, b) = (r[k - 1], r[k]);
-        let f = (theta - a[0]) / (b[0] - a[0]);
-        (a[1] + f * (b[1] - a[1]), a[2])
-    }
-
-    /// `θ_p(t)`, held at the end.
-    pub fn theta_at(&self, t: f64) -> f64 {
-        let r = &self.by_time;
-        let k = r.partition_point(|p| p[0] <= t);
-        if k == 0 {
-            return r[0][1];
-        }
-        if k == r.len() {
-            return r[k - 1][1];
-        }
-        let (a, b) = (r[k - 1], r[k]);
-        if b[0] <= a[0] {
-            return b[1];
-        }
-        a[1] + (t - a[0]) / (b[0] - a[0]) * (b[1] - a[1])
-    }
-
-    /// The plan's duration, s.
-    pub fn duration(&self) -> f64 {
-        self.by_time.last().map_or(0.0, |p| p[0])
-    }
-}
-
-/// A feedback law: the θ̈ it chooses at a measured `(θ, θ̇)` within `[lo, hi]`, to be held for
-/// one period `h`.
-pub enum Law<'a> {
-    /// [`Controller::Track`] with its gain, 1/s.
-    Track(&'a Reference, f64),
-    /// [`Controller::Policy`]: θ̈ at a state, `None` where the solve has no control.
-    Policy(&'a (dyn Fn(f64, f64) -> Option<f64> + Sync)),
-}
-
-impl Law<'_> {
-    /// The θ̈ to hold for `h` seconds from `(θ, θ̇)`, within `[lo, hi]` (rad/s²).
-    ///
-    /// Tracking is the sampled form of `ė = −k e` for the velocity error `e = θ̇ − θ̇_p(θ)`: the
-    /// constant θ̈ = a over the period that makes the error at its end `e · e^{−k h}`,
-    /// `θ̇ + a h − θ̇_p(θ + θ̇ h + ½ a h²) = e e^{−k h}`, found by bisection on `[lo, hi]` (or the
-    /// end nearer to it). At the plan's switch, where `θ̇_p(θ)` turns a corner, this holds the mix
-    /// of U and L that lands on the braking curve, where a law evaluated at the period's start
-    /// would hold U for a whole period too long, (U − L) h off the curve.
-    ///
-    /// `integral` is `∫ e dt` so far (rad): the law is a PI, `ė = −k e − (k²/4) ∫ e`, critically
-    /// damped, whose integral removes what a constant θ̈ over the period does not model (the
-    /// block is an inverted pendulum: under a held palm its θ̈ grows through the period) and a
-    /// model's error; the caller adds to it only while θ̈ is not clipped (no wind-up).
-    pub fn theta_ddot(
-        &self,
-        state: [f64; 2],
-        bounds: [f64; 2],
-        h: f64,
-        integral: f64,
-    ) -> Option<f64> {
-        let ([theta, theta_dot], [lo, hi]) = (state, bounds);
-        match self {
-            // The plan never turns back (θ̇_p >= 0), so a block that does is below the curve, where
-            // U is the way back to it (measured against the curve, a block falling back near rest
-            // would seem to approach it: θ̇_p(θ) falls steeply towards θ = 0).
-            Law::Track(..) if theta_dot < 0.0 => Some(hi),
-            Law::Track(reference, gain) => {
-                let (v, _) = reference.at_theta(theta);
-                let target =
-                    (theta_dot - v) * (-gain * h).exp() - 0.25 * gain * gain * h * integral;
-                let miss = |a: f64| {
-                    let end = theta + theta_dot * h + 0.5 * a * h * h;
-                    theta_dot + a * h - reference.at_theta(end).0 - target
-                };
-                if miss(lo) >= 0.0 {
-                    return Some(lo);
-                }
-                if miss(hi) <= 0.0 {
-                    return Some(hi);
-                }
-                let (mut a, mut b) = (lo, hi);
-                for _ in 0..48 {
-                    let m = 0.5 * (a + b);
-                    if miss(m) < 0.0 {
-                        a = m;
-                    } else {
-                        b = m;
-                    }
-                }
-                Some(0.5 * (a + b))
-            }
-            Law::Policy(f) => f(theta, theta_dot).map(|a| a.clamp(lo, hi)),
-        }
-    }
 }
 
 /// One sample of a run, every control period.
@@ -393,114 +254,6 @@ pub fn trial_start(scenario: &Scenario, options: &ExecuteOptions, trial: usize) 
     [theta, theta_dot]
 }
 
-/// The palm acceleration the controller commands at a measured state at time `t`, m/s².
-/// How many steps a command may take from the law's θ̈ and the member's β towards the middle of
-/// the cone and of β's interval, to find a command that holds over the whole period.
-pub const STEPS_TO_SAFETY: usize = 8;
-
-/// Whether the palm acceleration `accel` keeps the contact force of the block at `(θ, θ̇)` inside
-/// the model's friction cone and above its least normal force (the palm's own bounds are the
-/// command's, not the state's).
-fn holds(model: &TippingModel, accel: DVec2, [theta, theta_dot]: [f64; 2]) -> bool {
-    let frame = model.frame(theta);
-    let s = accel - (theta_dot * theta_dot * model.half_diag) * frame.radial
-        + DVec2::new(0.0, model.gravity);
-    let force = model.force_per_mass(&frame, s);
-    force.y >= model.min_normal_accel && force.x.abs() <= model.friction * force.y
-}
-
-/// The phase error `e = θ̇ − θ̇_p(θ)` is added to `integral` (times the period) when the chosen
-/// θ̈ is not on a bound of the cone.
-fn command(run: &Run, t: f64, theta: f64, theta_dot: f64, integral: &mut f64) -> Option<DVec2> {
-    let bounds = run
-        .control_model
-        .bounds(theta, theta_dot)
-        .or_else(|| run.plan_model.bounds(theta, theta_dot))?;
-    let h = run.options.period;
-    let theta_ddot = run.law.theta_ddot(
-        [theta, theta_dot],
-        [bounds.lower, bounds.upper],
-        h,
-        *integral,
-    )?;
-    if theta_ddot > bounds.lower && theta_ddot < bounds.upper {
-        *integral += (theta_dot - run.reference.at_theta(theta).0) * h;
-    }
-    // The command is made for the state half a period ahead: the palm's acceleration is held
-    // while the block moves, and made for the middle of the period it is off by ±h/2 at the ends
-    // rather than by h at the end (the block's θ̈ under a held palm drifts through the period,
-    // and near a cone's edge that drift is what breaks rolling).
-    let start = [theta, theta_dot];
-    let (theta, theta_dot) = (
-        theta + 0.5 * h * theta_dot + 0.125 * h * h * theta_ddot,
-        theta_dot + 0.5 * h * theta_ddot,
-    );
-    let cone = run.control_model.bounds(theta, theta_dot);
-    let wanted = match cone {
-        Some(b) => theta_ddot.clamp(b.lower, b.upper),
-        None => theta_ddot,
-    };
-    // The plan's own θ̈ here: feasible with all the margins (the policy follows no plan: its
-    // safety steps go to the middle of the cone alone).
-    let planned = match run.law {
-        Law::Track(..) => run.reference.at_theta(theta).1,
-        Law::Policy(_) => theta_ddot,
-    };
-    let planned = cone.map_or(planned, |b| planned.clamp(b.lower, b.upper));
-    let middle = cone.map_or(planned, |b| 0.5 * (b.lower + b.upper));
-    let fraction = match run.schedule {
-        Schedule::LeastNorm => None,
-        s => Some(
-            s.fraction(t + 0.5 * h, run.reference.duration())
-                .clamp(0.0, 1.0),
-        ),
-    };
-    // Made for the middle of the period, the command must also hold at its two ends, where the
-    // block has moved under it (near a friction edge the contact's load can change by a tenth of
-    // μ in a millisecond). If it does not, β is moved towards the middle of its interval in
-    // eighths, then θ̈ towards the plan's own θ̈ there, then on towards the middle of the cone,
-    // until it does.
-    let mut accel = None;
-    for k in 0..=3 * STEPS_TO_SAFETY {
-        let n = STEPS_TO_SAFETY as f64;
-        let step = |from: usize| (k.saturating_sub(from).min(STEPS_TO_SAFETY) as f64) / n;
-        let (f, g, m) = (step(0), step(STEPS_TO_SAFETY), step(2 * STEPS_TO_SAFETY));
-        let theta_ddot = wanted + g * (planned - wanted) + m * (middle - planned);
-        let alpha = theta_ddot / run.control_model.accel_gain();
-        let (model, (lo, hi)) = match run.plan_model.beta_interval(theta, theta_dot, alpha) {
-            Some(i) => (run.plan_model, i),
-            None => match run.control_model.beta_interval(theta, theta_dot, alpha) {
-                Some(i) => (run.control_model, i),
-                None => continue,
-            },
-        };
-        let beta = match fraction {
-            None => {
-                let b = least_norm_beta(model, theta, theta_dot, lo, hi);
-                b + f * (0.5 * (lo + hi) - b)
-            }
-            Some(x) => beta_at(lo, hi, x + f * (0.5 - x)),
-        };
-        let frame = model.frame(theta);
-        let a = model.palm_accel(
-            &frame,
-            theta_dot,
-            model.nullspace_point(&frame, alpha, beta),
-        );
-        let end = [
-            start[0] + h * start[1] + 0.5 * h * h * theta_ddot,
-            start[1] + h * theta_ddot,
-        ];
-        accel = Some(a);
-        if holds(run.control_model, a, start) && holds(run.control_model, a, end) {
-            break;
-        }
-    }
-    let accel = accel?;
-    let [a1, a2] = run.scenario.palm.max_accel;
-    Some(DVec2::new(accel.x.clamp(-a1, a1), accel.y.clamp(-a2, a2)))
-}
-
 /// Executes one member in closed loop from `start`; `trial` picks the noise stream.
 pub fn execute(run: &Run, trial: usize, member: &str, start: [f64; 2]) -> RunReport {
     let o = run.options;
@@ -606,7 +359,7 @@ pub fn execute(run: &Run, trial: usize, member: &str, start: [f64; 2]) -> RunRep
         let measured = history[0];
         let mt = measured[0] + o.noise[0] * noise.normal();
         let mv = measured[1] + o.noise[1] * noise.normal();
-        if let Some(a) = command(run, t, mt, mv, &mut integral) {
+        if let Some(a) = law::command(run, t, mt, mv, &mut integral) {
             palm_accel = a;
         }
         for _ in 0..SUBSTEPS {
@@ -735,64 +488,4 @@ pub fn growth_rate(
     });
     let last = (a.last()?.0.angle - b.last()?.0.angle).abs();
     (sxx > 0.0).then(|| (sxy / sxx, last))
-}
-
-/// The tracking law as a stand-alone controller, for a caller that steps its own simulator or
-/// robot (the MuJoCo example): [`Tracker::command`] once a control period.
-#[derive(Clone, Debug)]
-pub struct Tracker {
-    /// The plan's model (all margins).
-    pub plan_model: TippingModel,
-    /// The controller's model (some margins given back).
-    pub control_model: TippingModel,
-    /// The planned scenario.
-    pub scenario: Scenario,
-    /// The plan's curve.
-    pub reference: Reference,
-    /// The member's β rule.
-    pub schedule: Schedule,
-    /// The options (period, gain).
-    pub options: ExecuteOptions,
-    integral: f64,
-}
-
-impl Tracker {
-    /// A tracker of `reference` for the member whose β follows `schedule`.
-    pub fn new(
-        plan_model: TippingModel,
-        control_model: TippingModel,
-        scenario: Scenario,
-        reference: Reference,
-        schedule: Schedule,
-        options: ExecuteOptions,
-    ) -> Tracker {
-        Tracker {
-            plan_model,
-            control_model,
-            scenario,
-            reference,
-            schedule,
-            options,
-            integral: 0.0,
-        }
-    }
-
-    /// The palm acceleration (m/s²) to hold for the next period, from the block's measured angle
-    /// θ (rad) and rate θ̇ (rad/s) at time `t` (s); `None` where no command keeps rolling contact
-    /// (hold the last one).
-    pub fn command(&mut self, t: f64, theta: f64, theta_dot: f64) -> Option<DVec2> {
-        let body = Body::new(&self.scenario);
-        let law = Law::Track(&self.reference, self.options.gain);
-        let run = Run {
-            plan_model: &self.plan_model,
-            control_model: &self.control_model,
-            scenario: &self.scenario,
-            body: &body,
-            reference: &self.reference,
-            law: &law,
-            schedule: &self.schedule,
-            options: &self.options,
-        };
-        command(&run, t, theta, theta_dot, &mut self.integral)
-    }
 }
