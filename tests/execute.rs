@@ -6,24 +6,13 @@
 mod common;
 
 use phasedp::jobs::execute::{execute, ExecuteRequest, ExecuteResult, Margins};
-use phasedp::jobs::plan::PlanOptions;
 use phasedp::model::tipping::execute::ExecuteOptions;
 use phasedp::model::tipping::scenario::Scenario;
 use phasedp::progress::Silent;
 use phasedp::solver::backend::Backend;
 
 fn request(duration: Option<f64>, execute: ExecuteOptions) -> ExecuteRequest {
-    ExecuteRequest {
-        plan: PlanOptions {
-            duration,
-            family: 5,
-            schedule: None,
-            slide: false,
-            slide_distance: None,
-        },
-        execute,
-        margins: Margins::Recommended,
-    }
+    ExecuteRequest::new(duration, 5, execute, false)
 }
 
 fn run(s: &Scenario, duration: Option<f64>, execute_options: ExecuteOptions) -> ExecuteResult {

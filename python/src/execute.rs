@@ -76,31 +76,18 @@ pub(crate) fn execute(
             )))
         }
     };
-    let request = jobs::execute::ExecuteRequest {
-        plan: jobs::plan::PlanOptions {
-            duration,
-            family,
-            schedule: None,
-            slide: false,
-            slide_distance: None,
-        },
-        execute: ExecuteOptions {
-            controller,
-            period,
-            delay,
-            trials,
-            seed,
-            start_error: [start_error.0, start_error.1],
-            noise: [noise.0, noise.1],
-            model_error: model_error.unwrap_or_default().into_iter().collect(),
-            ..ExecuteOptions::default()
-        },
-        margins: if limit {
-            jobs::execute::Margins::AsSet
-        } else {
-            jobs::execute::Margins::Recommended
-        },
+    let execute = ExecuteOptions {
+        controller,
+        period,
+        delay,
+        trials,
+        seed,
+        start_error: [start_error.0, start_error.1],
+        noise: [noise.0, noise.1],
+        model_error: model_error.unwrap_or_default().into_iter().collect(),
+        ..ExecuteOptions::default()
     };
+    let request = jobs::execute::ExecuteRequest::new(duration, family, execute, limit);
     let choice = backend.to_string();
     let inner = run(py, progress, |p| {
         jobs::execute::execute(&scenario.inner, &request, &super::backend(&choice)?, p)
@@ -184,24 +171,11 @@ pub(crate) fn tracker(
     period: f64,
     limit: bool,
 ) -> PyResult<Tracker> {
-    let request = jobs::execute::ExecuteRequest {
-        plan: jobs::plan::PlanOptions {
-            duration,
-            family,
-            schedule: None,
-            slide: false,
-            slide_distance: None,
-        },
-        execute: phasedp::jobs::execute::ExecuteOptions {
-            period,
-            ..Default::default()
-        },
-        margins: if limit {
-            jobs::execute::Margins::AsSet
-        } else {
-            jobs::execute::Margins::Recommended
-        },
+    let execute = jobs::execute::ExecuteOptions {
+        period,
+        ..Default::default()
     };
+    let request = jobs::execute::ExecuteRequest::new(duration, family, execute, limit);
     let (inner, plan) = run(py, None, |p| {
         jobs::execute::tracker(&scenario.inner, &request, member, p).map_err(|e| e.spelt(keyword))
     })?;

@@ -48,6 +48,26 @@ pub const MAX_TRIALS: usize = 10_000;
 pub const MAX_CSV_ROWS: usize = 400_000;
 
 impl ExecuteRequest {
+    /// A rolling plan of `duration` seconds (None: time-optimal) with `family` members, run
+    /// with `execute`; `limit`: at the zero-margin limit, else with the recommended margins.
+    pub fn new(duration: Option<f64>, family: usize, execute: ExecuteOptions, limit: bool) -> Self {
+        ExecuteRequest {
+            plan: PlanOptions {
+                duration,
+                family,
+                schedule: None,
+                slide: false,
+                slide_distance: None,
+            },
+            execute,
+            margins: if limit {
+                Margins::AsSet
+            } else {
+                Margins::Recommended
+            },
+        }
+    }
+
     /// Checks every option, naming it.
     pub fn validate(&self) -> Result<()> {
         let o = &self.execute;
