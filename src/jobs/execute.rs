@@ -247,7 +247,7 @@ pub fn execute(
     let t_solve = secs(t);
 
     let t = Instant::now();
-    let control_model = TippingModel::new(&control_scenario(&planned, o.room));
+    let control_model = TippingModel::new(&run::control_scenario(&planned, o.room));
     let truth = run::true_scenario(&planned, &o.model_error);
     let body = Body::new(&truth);
     let reference = Reference::new(&plan.plan, planned.goal.theta_dot);
@@ -322,24 +322,11 @@ pub fn execute(
     })
 }
 
-/// The control model of a planned scenario: its margins with `room` of each given back.
-fn control_scenario(planned: &Scenario, room: f64) -> Scenario {
-    let mut control = planned.clone();
-    control.margin = Margin {
-        friction: planned.margin.friction * (1.0 - room),
-        normal_force: planned.margin.normal_force * (1.0 - room),
-        palm_accel: planned.margin.palm_accel * (1.0 - room),
-    };
-    control
-}
-
 /// The planned scenario: the recommended margins where the request asks for them and the
 /// scenario sets none; and where its margins came from.
 fn with_margins(scenario: &Scenario, margins: Margins) -> (Scenario, &'static str) {
     match margins {
-        Margins::Recommended if scenario.margin.is_none() => {
-            (scenario.with_recommended_margins(), "recommended")
-        }
+        Margins::Recommended if scenario.margin.is_none() => (scenario.for_robot(), "recommended"),
         _ if scenario.margin.is_none() => (scenario.clone(), "none"),
         _ => (scenario.clone(), "scenario"),
     }
@@ -371,7 +358,7 @@ pub fn tracker(
             ),
         )
     })?;
-    let control = control_scenario(&planned, request.execute.room);
+    let control = run::control_scenario(&planned, request.execute.room);
     let tracker = run::Tracker::new(
         plan.model,
         TippingModel::new(&control),

@@ -7,11 +7,13 @@
 //!   `x` times real time (default 1, from 0.01 to 4); replaces a run under way;
 //! - `{"type": "beta", "fraction": f}`: β at `f` (0 to 1) of its interval; back from the joysticks;
 //! - `{"type": "palm", "accel": [ax, ay]}`: the two joysticks, m/s², no guarantee;
+//! - `{"type": "push", "theta_dot": d}`: the block's spin changes by `d` rad/s at once (a
+//!   disturbance; in β mode the closed loop takes the block back to the plan);
 //! - `{"type": "pause"}`, `{"type": "resume"}`, `{"type": "speed", "speed": x}`;
 //! - `{"type": "stop"}`.
 //!
 //! Server to client: `{"type": "plan", ...}` once a run starts (its samples, for the phase
-//! plane), `{"type": "state", ...}` ([`crate::model::tipping::live::Snapshot`]) on every tick and at once after
+//! plane, and the margins it keeps), `{"type": "state", ...}` ([`crate::model::tipping::live::Snapshot`]) on every tick and at once after
 //! every input, `{"type": "done", "reached_goal", "t", "reason", "max_theta_error"}`, and
 //! `{"type": "error", "message"}` for a message it cannot take (the connection stays open).
 
@@ -176,6 +178,7 @@ fn plan_message(live: &Live) -> Value {
         "kind": plan.kind.describe(),
         "points": points,
         "switch": plan.switch,
+        "margins": live.scenario().margin,
     })
 }
 
@@ -273,7 +276,7 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
     let kind = map.get("type").and_then(Value::as_str).unwrap_or("");
     match kind {
         "start" => {
-            let scenario = super::scenario_with(&state.scenario, map.get("set"))?;
+            let scenario = super::scenario_with(&state.scenario, map.get("set"))?.for_robot();
             let duration = number(&map, "duration", "a number of seconds or null")?;
             let factor = number(&map, "duration_factor", "a multiple of T* (at least 1)")?;
             let speed = speed_of(&map)?.unwrap_or(1.0);
@@ -312,6 +315,19 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             r.live.set_palm([a[0], a[1]])?;
             Ok(vec![state_message(&r.live)])
         }
+        "push" => {
+            let r = run.as_mut().ok_or_else(no_run)?;
+            let kick = number(&map, "theta_dot", "a change of the block's spin in rad/s")?
+                .ok_or_else(|| {
+                    Error::option(
+                        "theta_dot",
+                        "missing",
+                        "must be a change of the block's spin in rad/s",
+                    )
+                })?;
+            r.live.push(kick)?;
+            Ok(vec![state_message(&r.live)])
+        }
         "pause" | "resume" => {
             let r = run.as_mut().ok_or_else(no_run)?;
             r.paused = kind == "pause";
@@ -323,7 +339,7 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             r.speed = speed_of(&map)?.ok_or_else(|| {
                 Error::option("speed", "missing", "must be a number from 0.01 to 4")
             })?;
-            Ok(Vec::new())
+            Ok(vec![state_message(&r.live)])
         }
         "stop" => {
             let Some(mut r) = run.take() else {
@@ -333,7 +349,7 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             Ok(vec![state_message(&r.live), done_message(&r.live, &finish)])
         }
         other => Err(Error::Request(format!(
-            "unknown message type `{other}`: the types are start, beta, palm, pause, resume, speed and stop"
+            "unknown message type `{other}`: the types are start, beta, palm, push, pause, resume, speed and stop"
         ))),
     }
 }

@@ -1,6 +1,7 @@
 // phasedp serve's page in a real browser: starts the server on a free loopback port, loads the
 // page, waits for the phase plane, plays a plan, drags the β slider during a second run and
-// checks that the palm's path changed while θ(t) did not, takes the two joysticks and sees the
+// checks that the palm's path changed while θ(t) did not, pushes the block and sees the closed
+// loop take it back to the goal, takes the two joysticks and sees the
 // contact mode change, and saves screenshots.
 //
 //   node tests/e2e/page.mjs [--binary target/release/phasedp] [--out out/e2e]
@@ -108,7 +109,20 @@ try {
   if (!(dPalm > 1e-3)) fail("dragging β did not change the palm's path");
   if (!(dTheta < 1e-3)) fail("θ(t) left the plan by " + dTheta + " rad");
 
-  // Run 3: take the two joysticks and push the palm hard to one side.
+  // Run 3: push the block halfway; the closed loop takes it back to the plan.
+  await page.click("#restart");
+  await page.waitForFunction(() => window.phasedp.plan !== null && window.phasedp.last && window.phasedp.last.t > 0.5 * window.phasedp.plan.duration, null, { timeout: 30000 });
+  await page.click("#push");
+  await waitDone();
+  await page.screenshot({ path: out + "/2-pushed.png" });
+  const pushed = await states();
+  const done3 = await page.evaluate(() => window.phasedp.done);
+  if (!done3.reached_goal) fail("the pushed run did not reach the goal: " + JSON.stringify(done3));
+  if (pushed.some((s) => s.mode !== "rolling")) fail("the contact left rolling after the push");
+  const kick = Math.max(...pushed.map((s) => Math.abs(s.theta - s.plan_theta)));
+  console.log(`e2e: after a push of 0.3 rad/s the block came back to the plan (at most ${kick.toExponential(2)} rad off) and stood`);
+
+  // Run 4: take the two joysticks and push the palm hard to one side.
   await page.selectOption("#speed", "0.25");
   await page.click("#restart");
   await page.waitForFunction(() => window.phasedp.last && window.phasedp.last.t > 0.08, null, { timeout: 30000 });

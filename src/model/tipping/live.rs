@@ -5,28 +5,27 @@
 //!
 //! The block is the physics check's free rigid body ([`crate::model::tipping::physics`]): it knows nothing of the
 //! cone, the plan or β, and the contact law alone decides whether the corner rolls, slides or
-//! separates. Only the palm's acceleration is chosen here:
-//! - **β mode** (the guarantee), the physics check's replay made live: the palm's acceleration at
-//!   any moment is the plan's α with the person's fraction of β's interval at the plan's state
-//!   ([`family::beta_at`]), `q̈ = s + θ̇² r − (0, g)`, linear in time between samples of the
-//!   plan, as a member of the nullspace family is replayed ([`family::member_with`]; [`STEP_S`]
-//!   says which samples). The block on its vertex is an inverted pendulum (instability about 10 /s), so
-//!   an open-loop replay drifts off the plan like `e^{λt}` from the integration error alone; as in
-//!   the physics check, every [`physics::WINDOW_S`] the block's angle and spin are set back onto
-//!   the plan (at its corner's place on the palm). The drift inside a window stays far below
-//!   [`TRACKING_TOLERANCE_RAD`] (tested under random β), and the contact law keeps the corner
-//!   rolling because `s` lies in `S(θ, θ̇)` at every instant.
-//! - **β after the joysticks**: the block is no longer on the plan, so no window puts it back.
-//!   The θ̈ applied is the plan's plus a feedback on the error in θ and θ̇ ([`GAIN_P`],
-//!   [`GAIN_D`]: critically damped at 20 rad/s), clipped into `[L, U]` *at the block's actual
-//!   state*, with β's fraction of the interval there; the palm's acceleration is held over each
-//!   step. Rolling contact is then assured wherever the state is feasible, tracking is not (the
-//!   plan may ride the cone's edge, where the feedback can push only one way).
+//! separates. Only the palm's acceleration is chosen here, as a robot chooses it: every control
+//! period ([`ExecuteOptions::period`], 1 ms) from the block's state, held over the period, the
+//! body integrated without restarts.
+//! - **β mode** (the guarantee): the closed loop of `phasedp execute`, the tracking law
+//!   ([`Tracker`], docs/model.md §11) on the plan's curve in the phase plane, with β at the
+//!   person's fraction of its interval (the member of that fraction, [`Schedule::Constant`]).
+//!   The block on its vertex is an inverted pendulum (errors grow at 10–16 /s): without the loop
+//!   the block drifts off a slow plan and falls; with it, it stays within
+//!   [`TRACKING_TOLERANCE_RAD`] of the plan's θ. The plan keeps the robot's margins
+//!   ([`Scenario::for_robot`]); the law may use a quarter of them for corrections, and where the
+//!   person's β would break rolling contact over a period it moves β towards the middle of its
+//!   interval until the command holds, so no β the slider offers breaks rolling while the law
+//!   has room. The same loop takes the block back after the joysticks (β mode again).
 //! - **palm mode** (the two joysticks): the palm's acceleration is what the person commands,
 //!   clipped to the palm's box `|q̈1| <= a1, |q̈2| <= a2`, with no guarantee at all.
 
 use crate::error::{Error, Result};
-use crate::model::tipping::family;
+use crate::model::tipping::execute::{
+    control_scenario, hold_contact, ExecuteOptions, Reference, Tracker, DEFAULT_ROOM, SUBSTEPS,
+};
+use crate::model::tipping::family::Schedule;
 use crate::model::tipping::physics::{
     self, rotate, Body, BodyState, ContactForce, Mode, PalmState,
 };
@@ -39,27 +38,14 @@ use glam::DVec2;
 use serde::Serialize;
 use std::sync::Arc;
 
-/// The simulation's longest step, s. On the plan a step ends on one of the plan's samples (a
-/// knot of the family member, so the palm's acceleration there is the member's exactly), never
-/// past a jump of θ̈, and is halved while the palm's acceleration bends away from the straight
-/// line over it by more than [`ACCEL_TOLERANCE`]. Measured under random β on the canonical and
-/// 15 random scenarios (640 runs, time-optimal and 1.6 × T*): at 1e-4 s none slid (largest slip
-/// speed 8e-14 m/s, θ within 4e-7 rad of the plan), at 13 ms of one core per simulated second;
-/// stepping on every sample (about 1e-5 s apart) costs 45 ms; 2e-4 s let the corner creep at
-/// 7e-7 m/s, too near [`physics::SLIP_DETECT`]. After the joysticks every step is this long.
+/// The body's step, s: [`SUBSTEPS`] to a control period of 1 ms, as `execute` steps it.
 pub const STEP_S: f64 = 1e-4;
-/// How far the palm's acceleration may leave the straight line over a step, m/s².
-pub const ACCEL_TOLERANCE: f64 = 1e-3;
-/// Feedback on the error in θ, 1/s².
-pub const GAIN_P: f64 = 400.0;
-/// Feedback on the error in θ̇, 1/s.
-pub const GAIN_D: f64 = 40.0;
 /// In β mode the block stays this close to the plan's θ, rad (what the tests hold it to).
 pub const TRACKING_TOLERANCE_RAD: f64 = 1e-3;
 /// The goal counts as reached within this of its θ̇ range, rad/s (and
 /// [`TRACKING_TOLERANCE_RAD`] of its θ).
 pub const GOAL_THETA_DOT_TOLERANCE: f64 = 1e-2;
-/// Under the joysticks the run lasts this much longer than the plan, s.
+/// A run lasts at most this much longer than the plan, s.
 pub const PALM_GRACE_S: f64 = 1.0;
 /// A corner this far below the palm line has struck it (an impact, which the contact law does
 /// not model), m.
@@ -71,7 +57,7 @@ pub const FLOWN_M: f64 = 1.0;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Control {
     /// β at this fraction of its interval at the current state (0 and 1 just inside its ends,
-    /// [`family::beta_at`]): the guaranteed mode.
+    /// [`crate::model::tipping::family::beta_at`]): the guaranteed mode.
     Beta(f64),
     /// The two joysticks: this palm acceleration, m/s², clipped to the palm's box.
     Palm(DVec2),
@@ -166,13 +152,21 @@ pub struct Finish {
 #[derive(Clone, Debug)]
 pub struct Live {
     scenario: Scenario,
+    /// The controller's model: what β's interval is shown against.
     model: TippingModel,
     body: Body,
     plan: Arc<Plan>,
+    tracker: Tracker,
+    /// Body steps taken (the time is `steps × STEP_S`).
+    steps: u64,
+    /// When the β mode's next command is due, in steps.
+    next_command: u64,
     t: f64,
     state: BodyState,
     palm: PalmState,
     contact: Option<ContactForce>,
+    /// The corner that sticks and its offset from the palm's origin ([`hold_contact`]).
+    anchor: Option<(usize, f64)>,
     mode: ContactMode,
     control: Control,
     beta: f64,
@@ -182,25 +176,35 @@ pub struct Live {
     left_rolling: bool,
     /// When and how the contact first stopped rolling: `(t, mode, slip speed m/s)`.
     first_loss: Option<(f64, ContactMode, f64)>,
-    /// Steered by β alone so far (the windows keep the block on the plan).
-    pristine: bool,
+    /// Steered by β alone so far (no joysticks).
+    steered: bool,
     finished: Option<Finish>,
 }
 
 impl Live {
-    /// A simulation of `scenario` along a plan of `duration` seconds, or `factor` times the
-    /// optimum, or the time-optimal plan ([`crate::jobs::plan::plan_only`], which checks them);
-    /// the block starts on the plan's start, the palm at the origin at rest, β at the middle.
+    /// A simulation of `scenario` with the robot's margins ([`Scenario::for_robot`]) along a plan
+    /// of `duration` seconds, or `factor` times the optimum, or the time-optimal plan
+    /// ([`crate::jobs::plan::plan_only`], which checks them); the block starts on the plan's
+    /// start, the palm at the origin at rest, β at the middle.
     pub fn start(scenario: &Scenario, duration: Option<f64>, factor: Option<f64>) -> Result<Live> {
+        let planned = scenario.for_robot();
         let plan =
-            crate::jobs::plan::plan_only(scenario, duration, factor, &Backend::Cpu, &Silent)?;
-        Ok(Live::on_plan(scenario, Arc::new(plan)))
+            crate::jobs::plan::plan_only(&planned, duration, factor, &Backend::Cpu, &Silent)?;
+        Ok(Live::on_plan(&planned, Arc::new(plan)))
     }
 
-    /// A simulation along `plan`, a plan of `scenario` ([`crate::jobs::plan::plan_only`]'s;
-    /// shared, as many simulations of one plan may run at once).
+    /// A simulation along `plan`, a plan of `scenario` (the scenario it was planned with,
+    /// margins and all; shared, as many simulations of one plan may run at once).
     pub fn on_plan(scenario: &Scenario, plan: Arc<Plan>) -> Live {
-        let model = TippingModel::new(scenario);
+        let control = TippingModel::new(&control_scenario(scenario, DEFAULT_ROOM));
+        let tracker = Tracker::new(
+            TippingModel::new(scenario),
+            control,
+            scenario.clone(),
+            Reference::new(&plan, scenario.goal.theta_dot),
+            Schedule::Constant(0.5),
+            ExecuteOptions::default(),
+        );
         let body = Body::new(scenario);
         let first = plan.points[0];
         let state = physics::on_pivot(
@@ -212,9 +216,12 @@ impl Live {
         );
         let mut live = Live {
             scenario: scenario.clone(),
-            model,
+            model: control,
             body,
             plan,
+            tracker,
+            steps: 0,
+            next_command: 0,
             t: 0.0,
             state,
             palm: PalmState {
@@ -223,6 +230,7 @@ impl Live {
                 accel: DVec2::ZERO,
             },
             contact: None,
+            anchor: None,
             mode: ContactMode::Rolling,
             control: Control::Beta(0.5),
             beta: f64::NAN,
@@ -231,10 +239,10 @@ impl Live {
             max_slip_speed: 0.0,
             left_rolling: false,
             first_loss: None,
-            pristine: true,
+            steered: true,
             finished: None,
         };
-        live.palm.accel = live.command();
+        live.command();
         live.contact = Some(physics::contact(&live.body, &live.state, &live.palm));
         live
     }
@@ -244,7 +252,13 @@ impl Live {
         &self.plan
     }
 
-    /// Steer β: `fraction` of its interval (0 to 1). Returns to β mode from the joysticks.
+    /// The scenario the plan keeps (its margins included).
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// Steer β: `fraction` of its interval (0 to 1), from the next control period on. Returns to
+    /// β mode (and its closed loop, from the block's state) from the joysticks at once.
     pub fn set_beta(&mut self, fraction: f64) -> Result<()> {
         if !(fraction.is_finite() && (0.0..=1.0).contains(&fraction)) {
             return Err(Error::option(
@@ -253,13 +267,18 @@ impl Live {
                 "must be a number from 0 to 1 (a fraction of β's allowed interval)",
             ));
         }
+        let from_palm = matches!(self.control, Control::Palm(_));
         self.control = Control::Beta(fraction);
-        self.palm.accel = self.command();
+        self.tracker.schedule = Schedule::Constant(fraction);
+        if from_palm {
+            self.tracker.reset();
+            self.command();
+        }
         Ok(())
     }
 
     /// Take the two joysticks: command the palm's acceleration `[ax, ay]`, m/s² (clipped to the
-    /// palm's box).
+    /// palm's box), at once.
     pub fn set_palm(&mut self, accel: [f64; 2]) -> Result<()> {
         if !accel.iter().all(|a| a.is_finite()) {
             return Err(Error::option(
@@ -269,7 +288,37 @@ impl Live {
             ));
         }
         self.control = Control::Palm(DVec2::from(accel));
-        self.palm.accel = self.command();
+        self.steered = false;
+        self.command();
+        Ok(())
+    }
+
+    /// The most a push may change θ̇, rad/s.
+    pub const MAX_PUSH: f64 = 5.0;
+
+    /// Pushes the block: its spin changes by `theta_dot` rad/s at once, the corner staying where
+    /// it is on the palm (a disturbance the plan did not know; in β mode the loop takes the
+    /// block back to the plan's curve, under the joysticks nothing does).
+    pub fn push(&mut self, theta_dot: f64) -> Result<()> {
+        if !(theta_dot.is_finite() && theta_dot.abs() <= Self::MAX_PUSH) {
+            return Err(Error::option(
+                "theta_dot",
+                theta_dot.to_string(),
+                format!(
+                    "must be a change of the block's spin from -{0} to {0} rad/s",
+                    Self::MAX_PUSH
+                ),
+            ));
+        }
+        let pivot = self.state.centre + rotate(self.state.angle, self.body.corners()[0]);
+        self.state = physics::on_pivot(
+            &self.body,
+            pivot,
+            self.palm.velocity,
+            self.state.angle,
+            self.state.spin + theta_dot,
+        );
+        self.anchor = None;
         Ok(())
     }
 
@@ -295,210 +344,105 @@ impl Live {
     /// once finished).
     pub fn advance(&mut self, seconds: f64) {
         let target = self.t + seconds.max(0.0);
-        while self.finished.is_none() && self.t < target {
+        while self.finished.is_none() && self.t < target - 1e-12 {
             self.step();
         }
     }
 
-    /// The plan's `(θ, θ̇, θ̈)` at `t`: from the sample before `t`, under its θ̈ (the plan's
-    /// piecewise-constant control), held at the last sample after the end. On a sample, that
-    /// sample (with the θ̈ of the one before, if it has none); where two samples share a time (a
-    /// jump of θ̈), `left` takes the first (the θ̈ arriving), else the last (the θ̈ leaving) —
-    /// a knot of [`family::member_with`] exactly.
-    fn reference_from(&self, t: f64, left: bool) -> (f64, f64, f64) {
+    /// The plan's `(θ, θ̇)` at `t`: from the sample before `t`, under its θ̈ (the plan's
+    /// piecewise-constant control), held at the last sample after the end.
+    fn reference(&self, t: f64) -> (f64, f64) {
         let points = &self.plan.points;
-        let first_at = points.partition_point(|p| p.t < t);
-        let k = if left && points.get(first_at).is_some_and(|p| p.t == t) {
-            first_at
-        } else {
-            points.partition_point(|p| p.t <= t).saturating_sub(1)
-        };
+        let k = points.partition_point(|p| p.t <= t).saturating_sub(1);
         let p = points[k];
+        if k + 1 == points.len() {
+            return (p.theta, p.theta_dot);
+        }
         let u = if p.theta_ddot.is_finite() {
             p.theta_ddot
-        } else if k > 0 {
-            points[k - 1].theta_ddot
         } else {
             0.0
         };
-        if k + 1 == points.len() {
-            return (p.theta, p.theta_dot, if t == p.t { u } else { 0.0 });
-        }
         let tau = t - p.t;
         (
             p.theta + tau * (p.theta_dot + 0.5 * tau * u),
             p.theta_dot + tau * u,
-            u,
         )
     }
 
-    fn reference(&self, t: f64) -> (f64, f64, f64) {
-        self.reference_from(t, false)
-    }
-
-    /// The palm acceleration of the plan at `t` with β at `fraction` of its interval at the
-    /// plan's state (a family member's knot, [`family::member_with`]), and `(β, β_min, β_max)`.
-    fn plan_accel(&self, t: f64, left: bool, fraction: f64) -> (DVec2, [f64; 3]) {
-        let (theta, theta_dot, theta_ddot) = self.reference_from(t, left);
-        let p = crate::model::tipping::plan::PlanPoint {
-            t,
-            theta,
-            theta_dot,
-            theta_ddot,
-        };
-        family::knot_accel(&self.model, &p, |lo, hi| family::beta_at(lo, hi, fraction))
-    }
-
-    /// The palm acceleration of the current control at the current state; sets β and its
-    /// interval for the snapshot.
-    fn command(&mut self) -> DVec2 {
+    /// Sets the palm's acceleration for the current control at the current state (β mode: the
+    /// tracking law's command for the next period, the last one held where none keeps rolling)
+    /// and β and its interval for the snapshot.
+    fn command(&mut self) {
         let (theta, theta_dot) = (self.state.angle, self.state.spin);
-        let frame = self.model.frame(theta);
-        let gain = self.model.accel_gain();
+        let max = self.model.max_accel;
         let accel = match self.control {
-            Control::Beta(fraction) if self.pristine => {
-                let (a, [beta, lo, hi]) = self.plan_accel(self.t, false, fraction);
-                self.beta = beta;
-                self.beta_interval = [lo, hi];
-                a
+            Control::Beta(_) => {
+                self.next_command = self.steps + SUBSTEPS as u64;
+                self.tracker
+                    .command(self.t, theta, theta_dot)
+                    .unwrap_or(self.palm.accel)
             }
-            Control::Beta(fraction) => {
-                let (p, v, u) = self.reference(self.t);
-                let Some(b) = self.model.bounds(theta, theta_dot) else {
-                    // Off the feasible region (only after the joysticks): nothing guarantees
-                    // contact; the palm holds its acceleration.
-                    self.beta_interval = [f64::NAN; 2];
-                    return self.palm.accel;
-                };
-                let wanted = u + GAIN_P * (p - theta) + GAIN_D * (v - theta_dot);
-                let alpha = wanted.clamp(b.lower, b.upper) / gain;
-                let Some((lo, hi)) = self.model.beta_interval(theta, theta_dot, alpha) else {
-                    self.beta_interval = [f64::NAN; 2];
-                    return self.palm.accel;
-                };
-                self.beta_interval = [lo, hi];
-                self.beta = family::beta_at(lo, hi, fraction);
-                let s = self.model.nullspace_point(&frame, alpha, self.beta);
-                self.model.palm_accel(&frame, theta_dot, s)
-            }
-            Control::Palm(a) => {
-                let a = a.clamp(-self.model.max_accel, self.model.max_accel);
-                // The β and interval this command amounts to, for the page to show.
-                let s = a - (theta_dot * theta_dot * self.model.half_diag) * frame.radial
-                    + DVec2::new(0.0, self.model.gravity);
-                self.beta = s.dot(frame.radial);
-                let alpha = -s.dot(frame.normal);
-                self.beta_interval = self
-                    .model
-                    .beta_interval(theta, theta_dot, alpha)
-                    .map_or([f64::NAN; 2], |(lo, hi)| [lo, hi]);
-                a
-            }
+            Control::Palm(a) => a.clamp(-max, max),
         };
-        // Rounding may put the sum a hair outside the palm's box.
-        accel.clamp(-self.model.max_accel, self.model.max_accel)
+        self.palm.accel = accel;
+        // The β and interval this command amounts to, for the page to show.
+        let frame = self.model.frame(theta);
+        let s = accel - (theta_dot * theta_dot * self.model.half_diag) * frame.radial
+            + DVec2::new(0.0, self.model.gravity);
+        self.beta = s.dot(frame.radial);
+        let alpha = -s.dot(frame.normal);
+        self.beta_interval = self
+            .model
+            .beta_interval(theta, theta_dot, alpha)
+            .map_or([f64::NAN; 2], |(lo, hi)| [lo, hi]);
     }
 
+    /// One step of the body under the held palm acceleration (a new command first where one is
+    /// due).
     fn step(&mut self) {
-        let (end, end_accel) = match self.control {
-            Control::Beta(fraction) if self.pristine => {
-                let end = self.end_on_plan(fraction);
-                (end, self.plan_accel(end, true, fraction).0)
-            }
-            _ => (self.t + STEP_S, self.palm.accel),
-        };
-        let h = end - self.t;
-        if let Control::Palm(_) = self.control {
-            self.pristine = false;
+        if matches!(self.control, Control::Beta(_)) && self.steps >= self.next_command {
+            self.command();
         }
-        let (a0, a1) = (self.palm.accel, end_accel);
-        let palm = self.palm;
-        let at = |tau: f64| {
-            let (position, velocity) = family::integrate_linear(
-                palm.position,
-                palm.velocity,
-                a0,
-                a0 + (a1 - a0) * (tau / h),
-                tau,
-            );
-            PalmState {
-                position,
-                velocity,
-                accel: a0 + (a1 - a0) * (tau / h),
-            }
+        let (p0, v0, a) = (self.palm.position, self.palm.velocity, self.palm.accel);
+        let at = |tau: f64| PalmState {
+            position: p0 + tau * v0 + (0.5 * tau * tau) * a,
+            velocity: v0 + tau * a,
+            accel: a,
         };
         let (next, contact) =
-            physics::step_with_palm(&self.body, h, at, &self.state, self.contact.as_ref());
-        let window = (self.t / physics::WINDOW_S).floor();
+            physics::step_with_palm(&self.body, STEP_S, at, &self.state, self.contact.as_ref());
         self.state = next;
-        self.palm = at(h);
-        self.t = end;
+        self.palm = at(STEP_S);
+        self.steps += 1;
+        self.t = self.steps as f64 * STEP_S;
+        self.anchor = if contact.mode == Mode::Separated {
+            None
+        } else {
+            hold_contact(
+                &self.body,
+                &mut self.state,
+                &self.palm,
+                &contact,
+                self.anchor,
+            )
+        };
         self.mode = ContactMode::of(&contact);
         self.contact = Some(contact);
         if self.mode != ContactMode::Rolling && !self.left_rolling {
             self.left_rolling = true;
-            self.first_loss = Some((self.t - h, self.mode, contact.slip_speed));
+            self.first_loss = Some((self.t - STEP_S, self.mode, contact.slip_speed));
         }
-        if matches!(self.control, Control::Beta(_)) && !self.left_rolling {
-            let (plan_theta, _, _) = self.reference(self.t);
+        if self.steered && !self.left_rolling {
+            let plan_theta = self.tracker.reference.theta_at(self.t);
             self.max_theta_error = self
                 .max_theta_error
                 .max((self.state.angle - plan_theta).abs());
         }
-        if self.pristine && matches!(self.control, Control::Beta(_)) {
+        if self.steered {
             self.max_slip_speed = self.max_slip_speed.max(contact.slip_speed.abs());
         }
-        if self.pristine && (self.t / physics::WINDOW_S).floor() > window {
-            self.put_on_plan();
-        }
         self.check_end();
-        if self.finished.is_none() {
-            self.palm.accel = self.command();
-        }
-    }
-
-    /// Where a step on the plan ends: on the last plan sample within [`STEP_S`] (so that the
-    /// palm's acceleration there is a family member's knot exactly), not past a jump of θ̈, and
-    /// halved while the acceleration at the sample nearest the step's middle is off the chord by
-    /// more than [`ACCEL_TOLERANCE`] (where the polygon's vertex that sets θ̈ changes, the
-    /// acceleration turns a corner). Where no sample lies within a step, a whole step.
-    fn end_on_plan(&self, fraction: f64) -> f64 {
-        let points = &self.plan.points;
-        let limit = self.t + STEP_S;
-        let first = points.partition_point(|p| p.t <= self.t);
-        if points.get(first).is_none_or(|p| p.t >= limit) {
-            return limit;
-        }
-        let mut last = first;
-        while last + 1 < points.len()
-            && points[last + 1].t <= limit
-            && points[last + 1].t > points[last].t
-        {
-            last += 1;
-        }
-        let a0 = self.palm.accel;
-        loop {
-            let mid = first + (last - first) / 2;
-            let (tm, tk) = (points[mid].t, points[last].t);
-            if mid == last {
-                return tk;
-            }
-            let a1 = self.plan_accel(tk, true, fraction).0;
-            let chord = a0 + (a1 - a0) * ((tm - self.t) / (tk - self.t));
-            if (self.plan_accel(tm, true, fraction).0 - chord).length() <= ACCEL_TOLERANCE {
-                return tk;
-            }
-            last = mid;
-        }
-    }
-
-    /// The block's angle and spin set to the plan's, its corner where it is on the palm and
-    /// moving with it (a window of the physics check).
-    fn put_on_plan(&mut self) {
-        let (theta, theta_dot, _) = self.reference(self.t);
-        let corner = self.state.centre + rotate(self.state.angle, self.body.corners()[0]);
-        let pivot = DVec2::new(corner.x, self.palm.position.y);
-        self.state = physics::on_pivot(&self.body, pivot, self.palm.velocity, theta, theta_dot);
     }
 
     fn in_goal(&self) -> bool {
@@ -526,22 +470,10 @@ impl Live {
             self.finish("the block left the palm".into());
         } else if self.state.angle > std::f64::consts::PI {
             self.finish("the block toppled over".into());
-        } else {
-            match self.control {
-                // Pristine steps end on the plan's end exactly; held steps within half of one.
-                Control::Beta(_)
-                    if self.t >= duration - if self.pristine { 1e-12 } else { 0.5 * STEP_S } =>
-                {
-                    self.finish("the plan ended".into())
-                }
-                Control::Palm(_) if self.in_goal() && self.mode == ContactMode::Rolling => {
-                    self.finish("the block reached the goal".into())
-                }
-                Control::Palm(_) if self.t >= duration + PALM_GRACE_S => {
-                    self.finish("time ran out".into())
-                }
-                _ => {}
-            }
+        } else if self.in_goal() && self.mode == ContactMode::Rolling {
+            self.finish("the block reached the goal".into());
+        } else if self.t >= duration + PALM_GRACE_S {
+            self.finish("time ran out".into());
         }
     }
 
@@ -562,7 +494,7 @@ impl Live {
 
     /// The state now.
     pub fn snapshot(&self) -> Snapshot {
-        let (plan_theta, plan_theta_dot, _) = self.reference(self.t);
+        let (plan_theta, plan_theta_dot) = self.reference(self.t);
         let corners = self
             .body
             .corners()

@@ -116,11 +116,20 @@ impl TippingModel {
         let at = format!(
             "the goal cannot be reached from the start: at rest at θ = {theta} rad the largest θ̈ is U = {upper:.3e} rad/s² ({size}), so the block cannot begin to tip"
         );
+        let m = &scenario.margin;
+        let mu_is = match m.friction {
+            0.0 => format!("μ = {mu}"),
+            f => format!("μ (1 − {f}) = {mu} with the friction margin"),
+        };
+        let a1_is = match m.palm_accel {
+            0.0 => format!("a1 = {a1} m/s²"),
+            f => format!("a1 (1 − {f}) = {a1} m/s² with the palm margin"),
+        };
         let why = if theta == 0.0 && mu <= ratio * (1.0 + 1e-9) {
-            format!(": tipping from lying flat needs μ > l/w, and μ = {mu} while l/w = {l}/{w} = {ratio:.6}")
+            format!(": tipping from lying flat needs μ > l/w, and {mu_is} while l/w = {l}/{w} = {ratio:.6}")
         } else if theta == 0.0 && a2 < g && a1 <= ratio * (g - a2) * (1.0 + 1e-9) {
             format!(
-                ": tipping from lying flat needs a1 > (l/w)(g − a2), and a1 = {a1} m/s² while (l/w)(g − a2) = {:.6} m/s²",
+                ": tipping from lying flat needs a1 > (l/w)(g − a2), and {a1_is} while (l/w)(g − a2) = {:.6} m/s²",
                 ratio * (g - a2)
             )
         } else {

@@ -216,6 +216,16 @@ impl Scenario {
         s
     }
 
+    /// What a robot should run: this scenario where it sets any margin, else a copy with the
+    /// recommended ones (the rule of `phasedp execute` and the page's simulation).
+    pub fn for_robot(&self) -> Scenario {
+        if self.margin.is_none() {
+            self.with_recommended_margins()
+        } else {
+            self.clone()
+        }
+    }
+
     /// A copy without margins: the physical limit.
     pub fn without_margins(&self) -> Scenario {
         Scenario {

@@ -409,6 +409,11 @@ function drawGauges() {
   const n = s.normal_force_n == null ? 0 : s.normal_force_n;
   $("normal-bar").style.width = Math.min(100, n / (3 * weight) * 100) + "%";
   $("normal-text").textContent = n.toFixed(2) + " N";
+  const margins = S.plan && S.plan.margins;
+  for (const [id, at] of [["normal-mark", margins && margins.normal_force / (3 * weight)], ["margin-mark", margins && margins.friction]]) {
+    $(id).style.display = at > 0 ? "block" : "none";
+    if (at > 0) $(id).style.left = Math.min(100, at * 100) + "%";
+  }
   const m = s.friction_margin;
   $("margin-bar").style.width = (m == null ? 0 : Math.max(0, Math.min(1, m)) * 100) + "%";
   $("margin-bar").style.background = m == null || m <= 0.02 ? "#c62828" : "#2a9d3a";
@@ -432,6 +437,7 @@ function setupInputs() {
   });
   $("pause").addEventListener("click", () => { if (S.running) { send({ type: "pause" }); S.paused = true; } });
   $("restart").addEventListener("click", startRun);
+  $("push").addEventListener("click", () => { if (S.running) send({ type: "push", theta_dot: 0.3 }); });
   $("speed").addEventListener("change", () => { if (S.running) send({ type: "speed", speed: Number($("speed").value) }); });
   $("beta").addEventListener("input", () => setBeta(Number($("beta").value)));
   $("joystick").addEventListener("click", () => setJoystick(!S.joystick));

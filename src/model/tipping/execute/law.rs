@@ -306,6 +306,11 @@ impl Tracker {
         }
     }
 
+    /// Forgets the law's integral (a new start, as after the joysticks).
+    pub fn reset(&mut self) {
+        self.integral = 0.0;
+    }
+
     /// The palm acceleration (m/s²) to hold for the next period, from the block's measured angle
     /// θ (rad) and rate θ̇ (rad/s) at time `t` (s); `None` where no command keeps rolling contact
     /// (hold the last one).

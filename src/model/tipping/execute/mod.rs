@@ -108,6 +108,18 @@ pub const MODEL_ERROR_KEYS: &[&str] = &[
     "world.gravity",
 ];
 
+/// The controller's scenario: `planned` with the fraction `room` of each margin given back for
+/// corrections ([`ExecuteOptions::room`]).
+pub fn control_scenario(planned: &Scenario, room: f64) -> Scenario {
+    let mut control = planned.clone();
+    control.margin = crate::model::tipping::scenario::Margin {
+        friction: planned.margin.friction * (1.0 - room),
+        normal_force: planned.margin.normal_force * (1.0 - room),
+        palm_accel: planned.margin.palm_accel * (1.0 - room),
+    };
+    control
+}
+
 /// The body's true scenario: `planned` with each `(key, rel)` of `errors` scaled by `1 + rel`.
 pub fn true_scenario(planned: &Scenario, errors: &[(String, f64)]) -> Scenario {
     let mut s = planned.clone();
@@ -414,7 +426,7 @@ pub fn execute(run: &Run, trial: usize, member: &str, start: [f64; 2]) -> RunRep
 /// (position and velocity along the palm), by moving the centre of mass; the corrections are of
 /// the integrator's size and change neither the angle nor the spin. Returns the sticking corner
 /// and its offset from the palm's origin (None while it slides).
-fn hold_contact(
+pub(crate) fn hold_contact(
     body: &Body,
     state: &mut BodyState,
     palm: &PalmState,
