@@ -9,6 +9,7 @@ use phasedp::solver::grid::{Axis, Grid};
 use phasedp::solver::rollout;
 
 mod common;
+use rand::Rng;
 
 /// The canonical T* of the solver issue, computed there independently.
 const T_STAR: f64 = 0.241947;
@@ -18,7 +19,7 @@ fn solve(backend: &Backend, scenario: &Scenario, method: Method) -> (Problem, So
     let grid = Grid::new(scenario);
     let field = backend.cone_field(&model, &grid).unwrap();
     let mut problem = Problem::tipping(scenario, &model, &field).unwrap();
-    problem.dp.dt = default_dt(&grid);
+    problem.dp.dt = default_dt(&grid, Some(scenario.goal.theta_dot));
     let max_passes = if method == Method::March { 50 } else { 100_000 };
     let options = SolveOptions {
         method,
@@ -236,7 +237,7 @@ fn double_integrator_matches_the_closed_form() {
         };
         for method in [Method::March, Method::ValueIteration] {
             let mut problem = Problem::double_integrator(grid, 1.0, 0.0, [0.0, 0.2], 10);
-            problem.dp.dt = default_dt(&grid);
+            problem.dp.dt = default_dt(&grid, Some(problem.dp.goal_theta_dot()));
             let max_passes = if method == Method::March { 50 } else { 100_000 };
             let sol = Backend::Cpu
                 .solve(
@@ -427,4 +428,41 @@ fn reachable_set_does_not_depend_on_the_grid() {
         .iter()
         .fold((1.0f64, 0.0f64), |(a, b), &f| (a.min(f), b.max(f)));
     assert!(hi / lo - 1.0 < 0.015, "{fractions:?}");
+}
+
+/// One rule for value iteration's dt: on every grid and goal the default is a step the options
+/// accept, a step below the least is refused, and the refusal's "the default is" is true.
+#[test]
+fn the_default_dt_obeys_the_least_dt_and_the_message_says_so() {
+    use phasedp::solver::dp::least_dt;
+    let mut rng = common::rng();
+    for n in [33, 65, 129, 257, 513, 1025] {
+        for _ in 0..8 {
+            let mut s = Scenario::default();
+            s.grid.size = [n, n];
+            let lo: f64 = rng.random_range(0.0..3.0);
+            s.goal.theta_dot = [lo, lo + rng.random_range(0.0..5.0)];
+            let grid = Grid::new(&s);
+            let goal = s.goal.theta_dot;
+            let dt = default_dt(&grid, Some(goal));
+            let least = least_dt(&grid, goal);
+            assert!(
+                dt as f64 >= least,
+                "{n}²: default {dt} below the least {least}"
+            );
+            let mut options = SolveOptions::for_method(Method::ValueIteration);
+            options.dt = Some(dt);
+            options.validate(&grid, Some(goal)).unwrap();
+            options.dt = Some((0.99 * least) as f32);
+            let e = options.validate(&grid, Some(goal)).unwrap_err().to_string();
+            let said: f64 = e
+                .split("the default is ")
+                .nth(1)
+                .and_then(|r| r.split(' ').next())
+                .and_then(|x| x.parse().ok())
+                .unwrap_or_else(|| panic!("no default in: {e}"));
+            // Printed to 4 digits.
+            assert!(said >= least * (1.0 - 1e-3), "{e}");
+        }
+    }
 }

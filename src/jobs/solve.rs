@@ -166,7 +166,7 @@ pub(crate) fn prepare(
     if options.method == Method::ValueIteration {
         let dt = options
             .dt
-            .unwrap_or_else(|| crate::solver::dp::default_dt(&grid));
+            .unwrap_or_else(|| crate::solver::dp::default_dt(&grid, Some(scenario.goal.theta_dot)));
         options.dt = Some(dt);
         problem.dp.dt = dt;
     }

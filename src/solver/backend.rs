@@ -315,7 +315,12 @@ impl Backend {
                     .dt
                     .filter(|&d| d > 0.0)
                     .or(Some(problem.dp.dt).filter(|&d| d > 0.0))
-                    .unwrap_or_else(|| crate::solver::dp::default_dt(&problem.grid));
+                    .unwrap_or_else(|| {
+                        crate::solver::dp::default_dt(
+                            &problem.grid,
+                            Some(problem.dp.goal_theta_dot()),
+                        )
+                    });
                 let dp = problem.value_iteration_dp();
                 if dt == problem.dp.dt && dp == problem.dp {
                     problem

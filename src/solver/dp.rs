@@ -548,7 +548,7 @@ impl SolveOptions {
                     format!("{dt} s"),
                     format!(
                         "must be at least {least:.3e} s on this grid, the time a state entering the goal at its fastest takes to cross one θ cell (the default is {:.3e} s)",
-                        default_dt(grid)
+                        default_dt(grid, goal_theta_dot)
                     ),
                 ));
             }
@@ -580,13 +580,17 @@ pub fn least_dt(grid: &Grid, goal_theta_dot: [f64; 2]) -> f64 {
     grid.theta.step() / speed.max(1e-9)
 }
 
-/// Value iteration's default time step for a grid: the step that moves the fastest state of the
-/// grid by `2 sqrt(NT)` cells of θ. Bilinear interpolation smears the value by a fraction of a
-/// cell at every step, so the step must span many cells, but holding a control for `dt` costs
-/// O(dt) at the switch; growing the step like the square root of the resolution lets both errors
-/// fall as the grid is refined (canonical scenario, V(0,0) − T*: +2.8% at 257², +1.6% at 513²,
-/// +0.96% at 1025²; with half this step +4.9%, +2.8%, +1.5%).
-pub fn default_dt(grid: &Grid) -> f32 {
+/// Value iteration's default time step for a grid whose goal enters at `goal_theta_dot` (rad/s;
+/// None: no goal to respect): the step that moves the fastest state of the grid by
+/// `2 sqrt(NT)` cells of θ, and never below [`least_dt`], the least step a user may ask for (one
+/// rule: the default is always a step [`SolveOptions::validate`] accepts). Bilinear interpolation
+/// smears the value by a fraction of a cell at every step, so the step must span many cells, but
+/// holding a control for `dt` costs O(dt) at the switch; growing the step like the square root of
+/// the resolution lets both errors fall as the grid is refined (canonical scenario, V(0,0) − T*:
+/// +2.8% at 257², +1.6% at 513², +0.96% at 1025²; with half this step +4.9%, +2.8%, +1.5%). On
+/// coarse grids with a fast goal the least step is the larger (canonical 65²: 2.454e-2 s against
+/// 1.979e-2 s).
+pub fn default_dt(grid: &Grid, goal_theta_dot: Option<[f64; 2]>) -> f32 {
     let speed = grid
         .theta_dot
         .min
@@ -594,5 +598,12 @@ pub fn default_dt(grid: &Grid) -> f32 {
         .max(grid.theta_dot.max.abs())
         .max(1e-9);
     let cells = 2.0 * (grid.nt() as f64).sqrt();
-    (cells * grid.theta.step() / speed) as f32
+    let least = goal_theta_dot.map_or(0.0, |goal| least_dt(grid, goal));
+    let dt = (cells * grid.theta.step() / speed).max(least) as f32;
+    // Rounded to f32 the least step may fall a hair below itself.
+    if (dt as f64) < least {
+        dt.next_up()
+    } else {
+        dt
+    }
 }

@@ -291,7 +291,7 @@ impl PointProblems {
         let (mut problem, feasible) = Problem::tipping_owned(&s, &model, field)?;
         problem.dp.dt = options
             .dt
-            .unwrap_or_else(|| crate::solver::dp::default_dt(&grid));
+            .unwrap_or_else(|| crate::solver::dp::default_dt(&grid, Some(s.goal.theta_dot)));
         let [a, b] = s.start.state;
         let come = match model.bounds(a, b) {
             Some(_) => Some(problem.time_to_come(s.start.state)?),

@@ -227,6 +227,13 @@ pub struct DpParams {
 }
 const _: () = assert!(std::mem::size_of::<DpParams>() == 32);
 
+impl DpParams {
+    /// The goal's θ̇ range `[lo, hi]`, rad/s.
+    pub fn goal_theta_dot(&self) -> [f64; 2] {
+        [self.goal_theta_dot_lo as f64, self.goal_theta_dot_hi as f64]
+    }
+}
+
 /// Where a stage under constant θ̈ ends: `dcol` columns over (−1, 0 for a reversal, +1), at
 /// velocity `v1` (rad/s), after `time` seconds (+inf when it never gets there).
 #[derive(Clone, Copy, Debug, PartialEq)]
