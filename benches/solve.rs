@@ -19,7 +19,7 @@ fn problem(n: usize) -> Problem {
     let grid = Grid::new(&scenario);
     let field = Backend::Cpu.cone_field(&model, &grid).unwrap();
     let mut p = Problem::tipping(&scenario, &model, &field).unwrap();
-    p.dp.dt = default_dt(&grid);
+    p.dp.dt = default_dt(&grid, Some(scenario.goal.theta_dot));
     p
 }
 

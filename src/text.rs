@@ -13,3 +13,14 @@ pub fn short(x: f64) -> String {
         s
     }
 }
+
+/// `s` cut to at most `max` characters for a message that echoes it (an ellipsis and the full
+/// length where cut).
+pub fn cut(s: &str, max: usize) -> String {
+    let n = s.chars().count();
+    if n <= max {
+        return s.to_string();
+    }
+    let head: String = s.chars().take(max).collect();
+    format!("{head}… ({n} characters)")
+}

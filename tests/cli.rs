@@ -430,3 +430,29 @@ fn reach_bad_input_exits_2() {
         None,
     );
 }
+
+/// A second run into an output directory keeps the directory's mode (and owner and group): a
+/// private 700 stays private, a shared 2775 keeps its setgid bit, where the swap of a staged
+/// directory used to reset both to 755.
+#[test]
+fn a_second_run_keeps_the_output_directorys_mode() {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    for mode in [0o700, 0o2775, 0o750] {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        std::fs::create_dir(&out).unwrap();
+        std::fs::set_permissions(&out, std::fs::Permissions::from_mode(mode)).unwrap();
+        let before = std::fs::metadata(&out).unwrap();
+        for _ in 0..2 {
+            let o = phasedp(
+                dir.path(),
+                &["cone", "--grid", "33x33", "--backend", "cpu", "--quiet"],
+            );
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        }
+        let after = std::fs::metadata(&out).unwrap();
+        assert_eq!(after.mode() & 0o7777, before.mode() & 0o7777, "{mode:o}");
+        assert_eq!((after.uid(), after.gid()), (before.uid(), before.gid()));
+        assert!(out.join("summary.json").is_file());
+    }
+}

@@ -283,6 +283,18 @@ async fn bad_messages_get_errors_and_the_connection_stays_open() {
     refused(&mut ws, "not json", "JSON").await;
     refused(&mut ws, "[1, 2]", "object").await;
     refused(&mut ws, r#"{"type": "jump"}"#, "jump").await;
+    refused(&mut ws, r#"{"type": 5}"#, "must be a string").await;
+    refused(&mut ws, r#"{"fraction": 0.5}"#, "needs a \"type\"").await;
+    // A misspelt key is refused, not ignored (a misspelt duration would play the optimum).
+    refused(&mut ws, r#"{"type": "start", "duraton": 2.5}"#, "duraton").await;
+    refused(&mut ws, r#"{"type": "stop", "now": true}"#, "now").await;
+    // Every job a client starts obeys --max-grid: a plan may fall back to the DP on its grid.
+    refused(
+        &mut ws,
+        r#"{"type": "start", "set": {"grid.size": [4097, 4097]}}"#,
+        "257x257",
+    )
+    .await;
     refused(
         &mut ws,
         r#"{"type": "start", "set": {"contact.friction": -1}}"#,
@@ -314,6 +326,20 @@ async fn bad_messages_get_errors_and_the_connection_stays_open() {
     refused(&mut ws, r#"{"type": "beta"}"#, "fraction").await;
     refused(&mut ws, r#"{"type": "palm", "accel": [1]}"#, "accel").await;
     refused(&mut ws, r#"{"type": "palm", "accel": "up"}"#, "accel").await;
+    refused(
+        &mut ws,
+        r#"{"type": "push", "theta_dot": 1e9}"#,
+        "theta_dot",
+    )
+    .await;
+    // Every input gets a reply: a speed, a push.
+    for text in [
+        r#"{"type": "speed", "speed": 0.5}"#,
+        r#"{"type": "push", "theta_dot": 0.1}"#,
+    ] {
+        send(&mut ws, &serde_json::from_str::<Value>(text).unwrap()).await;
+        until(&mut ws, "state").await;
+    }
     // Still running: a stop ends it with `done`.
     send(&mut ws, &json!({"type": "stop"})).await;
     let (done, _) = until(&mut ws, "done").await;
@@ -366,14 +392,24 @@ async fn bad_requests_get_one_sentence_and_400() {
             "{shown}: `{sentence}` does not name {word}"
         );
     }
+    let long = format!("/api/image/{}.png", "7".repeat(60_000));
     for path in [
         "/api/image/999.png",
         "/api/image/..%2F..%2Fetc%2Fpasswd",
         "/nothing",
+        long.as_str(),
     ] {
-        let (status, _) = http(server.addr, "GET", path, b"").await;
-        assert_eq!(status, 404, "{path}");
+        let (status, body) = http(server.addr, "GET", path, b"").await;
+        assert_eq!(status, 404, "{}", &path[..path.len().min(60)]);
+        // A JSON sentence that echoes at most a cut of what was asked.
+        let answer: Value = serde_json::from_slice(&body).expect("a JSON error");
+        assert!(answer["error"].as_str().unwrap().len() < 300);
     }
+    // A wrong method: 405 with a JSON sentence.
+    let (status, body) = http(server.addr, "DELETE", "/api/solve", b"").await;
+    assert_eq!(status, 405);
+    let answer: Value = serde_json::from_slice(&body).expect("a JSON error");
+    assert!(answer["error"].as_str().unwrap().contains("method"));
     let (status, body) = json(server.addr, "GET", "/api/health", &Value::Null).await;
     assert_eq!((status, &body["ok"]), (200, &json!(true)));
 }
@@ -494,4 +530,56 @@ fn the_command_line_refuses_bad_limits_and_serves_until_interrupted() {
     );
     assert!(String::from_utf8_lossy(&out.stderr).contains("stopped"));
     assert!(!dir.path().join("out").exists(), "serve wrote files");
+}
+
+/// The DNS-rebinding and cross-site doors: a request must name the server as its Host, and a
+/// page's Origin must be the server's own (or one it was told to allow).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn foreign_hosts_and_origins_are_refused_with_403() {
+    let server = TestServer::start(4, [65, 65]).await;
+    let addr = server.addr;
+    let port = addr.port();
+    let solve = br#"{"command": "cone", "grid": [33, 33]}"#;
+    let cases: Vec<(String, u16, &str)> = vec![
+        (format!("Host: {addr}"), 200, ""),
+        (format!("Host: localhost:{port}"), 200, ""),
+        ("Host: evil.example".into(), 403, "Host"),
+        (format!("Host: evil.example:{port}"), 403, "Host"),
+        (format!("Host: 127.0.0.1:{}", port ^ 1), 403, "Host"),
+        (format!("Host: {addr}\r\nOrigin: http://{addr}"), 200, ""),
+        (
+            format!("Host: {addr}\r\nOrigin: http://evil.example"),
+            403,
+            "--allow-origin",
+        ),
+        (
+            format!("Host: {addr}\r\nOrigin: null"),
+            403,
+            "--allow-origin",
+        ),
+        (
+            format!("Host: {addr}\r\nOrigin: http://allowed.example"),
+            200,
+            "",
+        ),
+    ];
+    for (headers, want, word) in cases {
+        // A cross-site form or fetch sends text/plain: refused by the same check.
+        for kind in ["application/json", "text/plain"] {
+            let headers = format!("{headers}\r\nContent-Type: {kind}");
+            let (status, body) = http_with(addr, "POST", "/api/solve", &headers, solve).await;
+            let text = String::from_utf8_lossy(&body);
+            assert_eq!(status, want, "{headers}: {text}");
+            if want == 403 {
+                let answer: Value = serde_json::from_slice(&body).expect("a JSON error");
+                assert!(answer["error"].as_str().unwrap().contains(word), "{text}");
+            }
+        }
+    }
+    // The WebSocket's upgrade from a foreign page.
+    let upgrade = format!(
+        "Host: {addr}\r\nOrigin: http://evil.example\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ=="
+    );
+    let (status, _) = http_with(addr, "GET", "/api/sim", &upgrade, b"").await;
+    assert_eq!(status, 403);
 }

@@ -74,6 +74,10 @@ pub struct ServeArgs {
     /// The most simulations (WebSocket connections) at once.
     #[arg(long, default_value_t = 16, value_name = "N")]
     pub max_clients: usize,
+    /// Let pages from this origin call the server too (once per origin), e.g.
+    /// --allow-origin http://localhost:3000; by default only the server's own page may.
+    #[arg(long, value_name = "ORIGIN")]
+    pub allow_origin: Vec<String>,
 }
 
 /// Options of `sweep`.
@@ -311,6 +315,7 @@ fn serve(common: &Common, args: &ServeArgs, cancel: &CancelFlag) -> Result<()> {
             scenario,
             max_grid,
             max_clients: args.max_clients,
+            allow_origins: args.allow_origin.clone(),
             backend,
         };
         let cancel = cancel.clone();

@@ -177,6 +177,15 @@ impl Staged {
                 return Ok(false);
             }
         }
+        // The swapped-in directory keeps the old one's owner, group and mode (a private 700
+        // stays private, a shared 2775 shared); where they cannot be copied, files are renamed
+        // into the directory in place instead.
+        if !same_owner_and_mode(&self.dir, &self.stage) {
+            for name in &keep {
+                let _ = std::fs::remove_file(self.stage.join(name));
+            }
+            return Ok(false);
+        }
         if !exchange(&self.stage, &self.dir) {
             for name in &keep {
                 let _ = std::fs::remove_file(self.stage.join(name));
@@ -196,6 +205,29 @@ impl Drop for Staged {
             let _ = std::fs::remove_dir_all(&self.stage);
         }
     }
+}
+
+/// Gives `to` the owner, group and mode of `from`; false where it cannot.
+#[cfg(unix)]
+fn same_owner_and_mode(from: &Path, to: &Path) -> bool {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let (Ok(a), Ok(b)) = (std::fs::metadata(from), std::fs::metadata(to)) else {
+        return false;
+    };
+    if (a.uid(), a.gid()) != (b.uid(), b.gid())
+        && std::os::unix::fs::chown(to, Some(a.uid()), Some(a.gid())).is_err()
+    {
+        return false;
+    }
+    let mode = a.mode() & 0o7777;
+    std::fs::set_permissions(to, std::fs::Permissions::from_mode(mode)).is_ok()
+        && std::fs::metadata(to).is_ok_and(|m| m.mode() & 0o7777 == mode)
+}
+
+/// Elsewhere the mode is left to the system.
+#[cfg(not(unix))]
+fn same_owner_and_mode(_from: &Path, _to: &Path) -> bool {
+    true
 }
 
 /// A number unique within this process.

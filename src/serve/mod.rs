@@ -19,7 +19,7 @@ use crate::jobs;
 use crate::jobs::Backend;
 use crate::jobs::Scenario;
 use crate::jobs::SolveOptions;
-use crate::progress::Silent;
+use crate::progress::CancelFlag;
 use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Path, State, WebSocketUpgrade};
 use axum::http::{header, StatusCode};
@@ -58,6 +58,29 @@ pub struct ServeOptions {
     pub max_clients: usize,
     /// Where the jobs run.
     pub backend: Backend,
+    /// Origins besides the server's own whose pages may call it (`--allow-origin`), e.g.
+    /// `http://localhost:3000`.
+    pub allow_origins: Vec<String>,
+}
+
+impl AppState {
+    /// Refuses a scenario whose grid is larger than `--max-grid` (every job a client starts,
+    /// HTTP or WebSocket, solves on the scenario's grid, a plan that falls back to the DP
+    /// included).
+    pub(crate) fn check_grid(&self, scenario: &Scenario) -> Result<()> {
+        let [nt, nd] = scenario.grid.size;
+        let [mt, md] = self.max_grid;
+        if nt > mt || nd > md {
+            return Err(Error::option(
+                "grid.size",
+                format!("[{nt}, {nd}]"),
+                format!(
+                    "this server takes grids of at most {mt}x{md} nodes (phasedp serve --max-grid)"
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// A plan being made, or made, for `start`.
@@ -80,6 +103,86 @@ pub(crate) struct AppState {
     /// cell, never across the work, so plans of other scenarios do not wait.
     pub(crate) plans: std::sync::Mutex<VecDeque<(String, PlanCell)>>,
     pub(crate) shutdown: watch::Receiver<bool>,
+    /// Who may call: the `Host` names and `Origin`s the server answers.
+    guard: Guard,
+    /// Set on shutdown: every running job (solves and plans) stops at its next check.
+    pub(crate) cancel: CancelFlag,
+}
+
+/// The `Host` and `Origin` a request must carry: the DNS-rebinding and cross-site door shut.
+/// A server on a loopback address answers only a `Host` of a loopback name (`localhost`,
+/// `127.0.0.1`, `[::1]`) with its port; elsewhere any `Host` with its port. An `Origin`, when a
+/// browser sends one, must be `http://` and the request's own `Host` (the page the server
+/// serves), or one of `--allow-origin`.
+#[derive(Clone, Debug)]
+struct Guard {
+    port: u16,
+    loopback: bool,
+    allow_origins: Vec<String>,
+}
+
+impl Guard {
+    /// Why the request is refused, if it is.
+    fn refuse(&self, host: Option<&str>, origin: Option<&str>) -> Option<String> {
+        let Some(host) = host else {
+            return Some("the request has no Host header".into());
+        };
+        let (name, port) = match host.rsplit_once(':') {
+            Some((n, p)) if !n.is_empty() && !p.contains(']') => (n, p.parse::<u16>().ok()),
+            _ => (host, None),
+        };
+        let port_ok = port.unwrap_or(80) == self.port;
+        let name_ok = !self.loopback
+            || matches!(
+                name.to_ascii_lowercase().as_str(),
+                "localhost" | "127.0.0.1" | "[::1]"
+            );
+        if !(port_ok && name_ok) {
+            return Some(format!(
+                "this server answers only requests to itself (Host `{}` is not {}:{})",
+                crate::text::cut(host, 80),
+                if self.loopback {
+                    "localhost"
+                } else {
+                    "this machine"
+                },
+                self.port
+            ));
+        }
+        match origin {
+            None => None,
+            Some(o) if o == format!("http://{host}") => None,
+            Some(o) if self.allow_origins.iter().any(|a| a == o) => None,
+            Some(o) => Some(format!(
+                "a page from `{}` may not call this server (only its own page at http://{}; phasedp serve --allow-origin ORIGIN lets another)",
+                crate::text::cut(o, 80),
+                crate::text::cut(host, 80)
+            )),
+        }
+    }
+}
+
+/// Refuses (403, with a sentence) a request whose `Host` or `Origin` [`Guard`] does not let in.
+async fn guard(
+    State(state): State<Arc<AppState>>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let refused = {
+        let header = |name: header::HeaderName| {
+            request
+                .headers()
+                .get(name)
+                .map(|v| v.to_str().unwrap_or("(not text)"))
+        };
+        state
+            .guard
+            .refuse(header(header::HOST), header(header::ORIGIN))
+    };
+    match refused {
+        Some(why) => failure(StatusCode::FORBIDDEN, why),
+        None => next.run(request).await,
+    }
 }
 
 /// Serves on `listener` until `shutdown` completes; then every simulation is closed and the
@@ -90,6 +193,17 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<()> {
     let (stop, stopped) = watch::channel(false);
+    let bound = listener.local_addr().map_err(|e| Error::Io {
+        action: "read the address of",
+        path: "the listening socket".into(),
+        source: e,
+    })?;
+    let guard = Guard {
+        port: bound.port(),
+        loopback: bound.ip().is_loopback(),
+        allow_origins: options.allow_origins,
+    };
+    let cancel = CancelFlag::new();
     let state = Arc::new(AppState {
         scenario: options.scenario,
         max_grid: options.max_grid,
@@ -102,10 +216,13 @@ pub async fn serve(
         next_image: AtomicU64::new(1),
         plans: std::sync::Mutex::new(VecDeque::new()),
         shutdown: stopped,
+        guard,
+        cancel: cancel.clone(),
     });
     let app = router(state);
     let signal = async move {
         shutdown.await;
+        cancel.cancel();
         let _ = stop.send(true);
     };
     // Small frames at 60 Hz: without TCP_NODELAY, Nagle's algorithm and delayed ACKs hold some
@@ -140,7 +257,14 @@ fn router(state: Arc<AppState>) -> Router {
         .route("/api/image/{file}", get(image))
         .route("/api/sim", get(sim_upgrade))
         .fallback(|| async { failure(StatusCode::NOT_FOUND, "no such page or endpoint") })
+        .method_not_allowed_fallback(|| async {
+            failure(
+                StatusCode::METHOD_NOT_ALLOWED,
+                "this endpoint does not take that method (the API: GET /api/health, POST /api/solve, GET /api/image/ID.png, WebSocket /api/sim)",
+            )
+        })
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .layer(axum::middleware::from_fn_with_state(state.clone(), guard))
         .with_state(state)
 }
 
@@ -287,17 +411,7 @@ impl SolveRequest {
             }
         }
         let scenario = scenario_with(&state.scenario, Some(&set))?;
-        let [nt, nd] = scenario.grid.size;
-        let [mt, md] = state.max_grid;
-        if nt > mt || nd > md {
-            return Err(Error::option(
-                "grid",
-                format!("[{nt}, {nd}]"),
-                format!(
-                    "this server takes grids of at most {mt}x{md} nodes (phasedp serve --max-grid)"
-                ),
-            ));
-        }
+        state.check_grid(&scenario)?;
         Ok(SolveRequest { command, scenario })
     }
 }
@@ -354,7 +468,7 @@ fn run_job(state: &AppState, request: &SolveRequest) -> Result<(Map<String, Valu
     let scenario = &request.scenario;
     let (summary, png, field) = match request.command.as_str() {
         "cone" => {
-            let r = jobs::cone::cone(scenario, &state.backend, &Silent)?;
+            let r = jobs::cone::cone(scenario, &state.backend, &state.cancel)?;
             let f = &r.field;
             let field = field_json(r.grid(), &[("lower", &f.lower), ("upper", &f.upper)]);
             (r.summary(), r.figure()?, field)
@@ -365,7 +479,7 @@ fn run_job(state: &AppState, request: &SolveRequest) -> Result<(Map<String, Valu
                 &options,
                 jobs::reach::Budget::default(),
                 &state.backend,
-                &Silent,
+                &state.cancel,
             )?;
             let funnel: Vec<f32> = (0..r.grid().len())
                 .map(|k| if r.in_funnel(k) { 1.0 } else { 0.0 })
@@ -381,7 +495,7 @@ fn run_job(state: &AppState, request: &SolveRequest) -> Result<(Map<String, Valu
             (r.summary(), r.figure()?, field)
         }
         _ => {
-            let r = jobs::solve::solve(scenario, &options, &state.backend, &Silent)?;
+            let r = jobs::solve::solve(scenario, &options, &state.backend, &state.cancel)?;
             let field = field_json(r.grid(), &[("value", r.value_column_major())]);
             (r.summary(), r.figure()?, field)
         }
@@ -461,7 +575,10 @@ async fn image(State(state): State<Arc<AppState>>, Path(file): Path<String>) -> 
         Some(png) => ([(header::CONTENT_TYPE, "image/png")], png).into_response(),
         None => failure(
             StatusCode::NOT_FOUND,
-            format!("no figure `{file}` here (the server keeps the last {KEPT_IMAGES})"),
+            format!(
+                "no figure `{}` here (the server keeps the last {KEPT_IMAGES})",
+                crate::text::cut(&file, 40)
+            ),
         ),
     }
 }

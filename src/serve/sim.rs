@@ -240,13 +240,14 @@ async fn plan_for(
     let plan = cell
         .get_or_try_init(|| async {
             let s = scenario.clone();
+            let cancel = state.cancel.clone();
             let plan = tokio::task::spawn_blocking(move || {
                 crate::jobs::plan::plan_only(
                     &s,
                     duration,
                     factor,
                     &crate::jobs::backend_for_plans(crate::jobs::BackendChoice::Auto)?,
-                    &crate::progress::Silent,
+                    &cancel,
                 )
             })
             .await
@@ -273,10 +274,52 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             "must be a JSON object with a \"type\"",
         ));
     };
-    let kind = map.get("type").and_then(Value::as_str).unwrap_or("");
+    const TYPES: &str = "start, beta, palm, push, pause, resume, speed and stop";
+    let kind = match map.get("type") {
+        Some(Value::String(k)) => k.as_str(),
+        Some(other) => {
+            return Err(Error::Request(format!(
+                "a message's \"type\" must be a string, not {}: the types are {TYPES}",
+                crate::text::cut(&other.to_string(), 40)
+            )))
+        }
+        None => {
+            return Err(Error::Request(format!(
+                "a message needs a \"type\": the types are {TYPES}"
+            )))
+        }
+    };
+    let keys: &[&str] = match kind {
+        "start" => &["set", "duration", "duration_factor", "speed"],
+        "beta" => &["fraction"],
+        "palm" => &["accel"],
+        "push" => &["theta_dot"],
+        "speed" => &["speed"],
+        _ => &[],
+    };
+    if let Some(key) = map
+        .keys()
+        .find(|k| *k != "type" && !keys.contains(&k.as_str()))
+    {
+        return Err(Error::Request(format!(
+            "unknown key `{}` in a `{}` message: {}",
+            crate::text::cut(key, 40),
+            crate::text::cut(kind, 40),
+            if keys.is_empty() {
+                "it takes none besides \"type\"".to_string()
+            } else {
+                format!("it takes {}", keys.join(", "))
+            }
+        )));
+    }
     match kind {
         "start" => {
             let scenario = super::scenario_with(&state.scenario, map.get("set"))?.for_robot();
+            // A plan may fall back to the DP on the scenario's grid: a client may not ask for
+            // one beyond --max-grid (the server's own scenario's grid is its operator's).
+            if scenario.grid.size != state.scenario.grid.size {
+                state.check_grid(&scenario)?;
+            }
             let duration = number(&map, "duration", "a number of seconds or null")?;
             let factor = number(&map, "duration_factor", "a multiple of T* (at least 1)")?;
             let speed = speed_of(&map)?.unwrap_or(1.0);
@@ -349,7 +392,8 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             Ok(vec![state_message(&r.live), done_message(&r.live, &finish)])
         }
         other => Err(Error::Request(format!(
-            "unknown message type `{other}`: the types are start, beta, palm, push, pause, resume, speed and stop"
+            "unknown message type `{}`: the types are {TYPES}",
+            crate::text::cut(other, 40)
         ))),
     }
 }

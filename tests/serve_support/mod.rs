@@ -32,6 +32,7 @@ impl TestServer {
             max_grid,
             max_clients,
             backend: Backend::Cpu,
+            allow_origins: vec!["http://allowed.example".into()],
         };
         let handle = tokio::spawn(serve(listener, options, async move {
             let _ = stopped.await;
@@ -63,9 +64,21 @@ impl Drop for TestServer {
 
 /// One HTTP/1.1 request: the status and the body.
 pub async fn http(addr: SocketAddr, method: &str, path: &str, body: &[u8]) -> (u16, Vec<u8>) {
+    let host = format!("Host: {addr}\r\nContent-Type: application/json");
+    http_with(addr, method, path, &host, body).await
+}
+
+/// [`http`] with the given header lines (`Host` included, CRLF between them).
+pub async fn http_with(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    headers: &str,
+    body: &[u8],
+) -> (u16, Vec<u8>) {
     let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
     let head = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
+        "{method} {path} HTTP/1.1\r\n{headers}\r\nContent-Length: {}\r\nConnection: close\r\n\r\n",
         body.len()
     );
     stream.write_all(head.as_bytes()).await.unwrap();

@@ -191,10 +191,8 @@ fn backup_lanes_with<const AVX2: bool>(
     let mirror = if reversal_leaves {
         [f32::INFINITY; LANES]
     } else {
-        // The mirror lies in the other half of the column being written. Every lane loads
-        // both nodes of its cell, so the node next to rest in the half being written is loaded
-        // too (and replaced by the rim's value at rest, never used): skipping that load would
-        // keep this sample from vectorising (+15% instructions), see MarchInputs::sample_column.
+        // The mirror lies in the other half of the column being written; `sample_lanes` never
+        // loads the node next to rest in the half being written (see MarchInputs::sample_column).
         sample_lanes(&rims[1], &axis, |j| state.value(i, j), &mirror_v)
     };
     let landing = Landing {
@@ -498,9 +496,16 @@ fn sample_lanes(rim: &Rim, axis: &Axis, load: impl Fn(u32) -> f32, v_in: &Lanes)
             b0
         };
         // j <= nd − 2 (j0 <= nd − 2, and `up` needs j0 + 2 < nd): rows j and j + 1 exist.
-        let (mut value_a, mut value_b) = (load(j), load(j + 1));
-        let (node_a, node_b) = (va, vb);
+        // A node across θ̇ = 0 from v is never loaded (the rim's value at rest replaces it below,
+        // `zero_a`, `zero_b`): a reversal samples the other half of the column being written,
+        // whose node next to rest lies in the half being written, maybe by another worker. The
+        // load moves to the cell's other node, which lies on v's side: a select of the row, so
+        // the sample stays branch-free.
         let positive = v >= 0.0;
+        let row_a = if positive && va < 0.0 { j + 1 } else { j };
+        let row_b = if !positive && vb >= 0.0 { j } else { j + 1 };
+        let (mut value_a, mut value_b) = (load(row_a), load(row_b));
+        let (node_a, node_b) = (va, vb);
         // v >= 0: the value at 0, the upper edge, the crease; v < 0: the value at 0, the lower edge.
         let zero_a = positive && va < 0.0;
         (va, value_a) = if zero_a {

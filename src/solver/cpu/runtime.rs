@@ -22,6 +22,8 @@ pub struct MarchOutput {
     pub passes: u32,
     /// Largest change of value in the last pass, s.
     pub residual: f32,
+    /// Whether the march went on with one worker after slow barrier waits ([`march_with`]).
+    pub went_solo: bool,
 }
 
 /// Raw views of the march's arrays shared by the worker threads.
@@ -54,14 +56,47 @@ impl MarchState for Shared {
     }
 }
 
-/// Runs the march to convergence on `threads` persistent workers with a barrier per column.
-///
-/// `value` comes in initialised (0 on goal nodes, +inf elsewhere) or warm from an earlier solve.
+/// A barrier wait this long means a worker had lost its core (a scheduler's quantum, where a
+/// column's work takes microseconds on a quiet machine).
+const SLOW_WAIT: std::time::Duration = std::time::Duration::from_micros(500);
+
+/// After this many slow waits ([`SLOW_WAIT`]) in one solve the march goes on with one worker
+/// ([`march_with`]).
+pub const SOLO_AFTER_SLOW_WAITS: usize = 8;
+
+/// Runs the march to convergence on `threads` persistent workers with a barrier per column
+/// ([`march_with`] with [`SOLO_AFTER_SLOW_WAITS`]).
 pub fn march(
     inputs: &MarchInputs,
     threads: usize,
     max_passes: u32,
     tolerance: f32,
+    on_pass: &mut dyn FnMut(u32, f32) -> bool,
+) -> MarchOutput {
+    march_with(
+        inputs,
+        threads,
+        max_passes,
+        tolerance,
+        SOLO_AFTER_SLOW_WAITS,
+        on_pass,
+    )
+}
+
+/// Runs the march to convergence on `threads` persistent workers with a barrier per column.
+///
+/// On a busy machine a worker that has lost its core holds every column up for a scheduler
+/// quantum, twice a column: once `solo_after` barrier waits have each taken longer than
+/// [`SLOW_WAIT`], the workers agree at the end of a column (the last to arrive decides) that
+/// worker 0 goes on alone with every row, the others return, and later passes run one worker
+/// with no barrier. The values do not depend on who computes a node: they are the same bit for
+/// bit (tested with `solo_after` 0 and with starved workers).
+pub fn march_with(
+    inputs: &MarchInputs,
+    threads: usize,
+    max_passes: u32,
+    tolerance: f32,
+    solo_after: usize,
     on_pass: &mut dyn FnMut(u32, f32) -> bool,
 ) -> MarchOutput {
     let nt = inputs.grid.nt;
@@ -77,17 +112,17 @@ pub fn march(
         rims: rims.as_mut_ptr(),
         nd: nd as usize,
     };
-    let barrier = SpinBarrier::new(threads);
+    let barrier = SpinBarrier::new(threads, solo_after);
     // The first row with θ̇ >= 0. Each half's rows are dealt to the workers in blocks of
     // ROW_BLOCK, round robin: the work per row varies (infeasible rows are cheap), blocks balance it.
     let first_positive = first_positive(inputs.grid);
-    let split = |half: u32, w: u32| {
+    let split = |half: u32, w: u32, workers: usize| {
         let (start, end) = if half == HALF_POSITIVE {
             (first_positive, nd)
         } else {
             (0, first_positive)
         };
-        let stride = (ROW_BLOCK * threads as u32) as usize;
+        let stride = (ROW_BLOCK * workers as u32) as usize;
         (start + w * ROW_BLOCK..end)
             .step_by(stride)
             .flat_map(move |block| block..(block + ROW_BLOCK).min(end))
@@ -110,14 +145,17 @@ pub fn march(
     while passes < max_passes && residual > tolerance {
         passes += 1;
         let first_pass = passes == 1;
+        // One worker from the start once the march went solo.
+        let workers = if barrier.is_solo() { 1 } else { threads };
         let residuals: Vec<f32> = std::thread::scope(|scope| {
-            let workers: Vec<_> = (0..threads)
+            let workers: Vec<_> = (0..workers)
                 .map(|w| {
                     let (shared, barrier, split, changes) = (&shared, &barrier, &split, &changes);
                     let (slot, union) = (&slot, &union);
                     scope.spawn(move || {
                         let _guard = AbandonOnPanic(barrier);
                         let mut residual = 0.0f32;
+                        let mut solo = barrier.is_solo();
                         for half in [HALF_POSITIVE, HALF_NEGATIVE] {
                             let other = 1 - half;
                             let columns: Box<dyn Iterator<Item = u32>> = if half == HALF_POSITIVE {
@@ -165,7 +203,9 @@ pub fn march(
                                     && !mirror_all
                                     && landing.is_empty()
                                     && mirror.is_empty();
-                                barrier.wait();
+                                if !solo {
+                                    barrier.wait(false);
+                                }
                                 let unchanged = |_j: u32, v0: f32, lower: f32, upper: f32| {
                                     if everything {
                                         return false;
@@ -202,7 +242,8 @@ pub fn march(
                                     shared,
                                     &step,
                                     &rim,
-                                    split(half, w as u32).take(if idle { 0 } else { usize::MAX }),
+                                    split(half, w as u32, if solo { 1 } else { threads })
+                                        .take(if idle { 0 } else { usize::MAX }),
                                     unchanged,
                                     |j, v, p, old| {
                                         let k = column_index(nd, column, j);
@@ -218,11 +259,22 @@ pub fn march(
                                     },
                                 );
                                 changes.set(slot(half, column, w), change);
+                                if solo {
+                                    // Every row's changes are worker 0's now.
+                                    for other in 1..threads {
+                                        changes.set(slot(half, column, other), Change::NONE);
+                                    }
+                                }
                                 if w == 0 {
                                     // SAFETY: no worker reads this rim until the next barrier.
                                     unsafe { *shared.rims.add(column as usize) = rim };
                                 }
-                                barrier.wait();
+                                if !solo {
+                                    solo = barrier.wait(true);
+                                    if solo && w != 0 {
+                                        return residual;
+                                    }
+                                }
                             }
                         }
                         residual
@@ -245,6 +297,7 @@ pub fn march(
         rims,
         passes,
         residual,
+        went_solo: threads > 1 && barrier.is_solo(),
     }
 }
 
@@ -309,15 +362,22 @@ impl SharedChanges {
 
 /// A barrier that spins (then yields) instead of sleeping: the march meets it twice per column,
 /// thousands of times per solve, and a futex sleep and wake-up costs as much as a column's work.
+/// It counts the waits that took longer than [`SLOW_WAIT`] and decides when the march goes solo.
 struct SpinBarrier {
     threads: usize,
     arrived: std::sync::atomic::AtomicUsize,
     generation: std::sync::atomic::AtomicUsize,
     /// Set when a worker panics, so the others stop waiting for it instead of spinning forever.
     abandoned: std::sync::atomic::AtomicBool,
+    /// Waits longer than [`SLOW_WAIT`] so far.
+    slow_waits: std::sync::atomic::AtomicUsize,
+    /// Go solo after this many slow waits.
+    solo_after: usize,
+    /// Set (by the last worker to arrive at a deciding wait) when the march goes on with worker
+    /// 0 alone.
+    solo: std::sync::atomic::AtomicBool,
 }
 
-/// Marks the barrier abandoned if its worker unwinds.
 struct AbandonOnPanic<'a>(&'a SpinBarrier);
 
 impl Drop for AbandonOnPanic<'_> {
@@ -331,24 +391,38 @@ impl Drop for AbandonOnPanic<'_> {
 }
 
 impl SpinBarrier {
-    fn new(threads: usize) -> Self {
+    fn new(threads: usize, solo_after: usize) -> Self {
         SpinBarrier {
             threads,
             arrived: 0.into(),
             generation: 0.into(),
             abandoned: false.into(),
+            slow_waits: 0.into(),
+            solo_after,
+            solo: (threads == 1).into(),
         }
     }
 
-    fn wait(&self) {
+    fn is_solo(&self) -> bool {
+        self.solo.load(std::sync::atomic::Ordering::Acquire)
+    }
+
+    /// Waits for every worker. Where `decide`, the last to arrive sets the march solo once
+    /// enough waits were slow, before it releases the others; returns whether the march is solo
+    /// (the same answer to every worker of one wait).
+    fn wait(&self, decide: bool) -> bool {
         use std::sync::atomic::Ordering::{AcqRel, Acquire, Release};
         let generation = self.generation.load(Acquire);
         if self.arrived.fetch_add(1, AcqRel) + 1 == self.threads {
+            if decide && self.slow_waits.load(Acquire) >= self.solo_after {
+                self.solo.store(true, Release);
+            }
             self.arrived.store(0, Release);
             self.generation.fetch_add(1, Release);
-            return;
+            return self.is_solo();
         }
         let mut spins = 0u32;
+        let mut yielding_since = None;
         while self.generation.load(Acquire) == generation {
             assert!(
                 !self.abandoned.load(Acquire),
@@ -358,8 +432,13 @@ impl SpinBarrier {
                 std::hint::spin_loop();
                 spins += 1;
             } else {
+                yielding_since.get_or_insert_with(std::time::Instant::now);
                 std::thread::yield_now();
             }
         }
+        if yielding_since.is_some_and(|t| t.elapsed() > SLOW_WAIT) {
+            self.slow_waits.fetch_add(1, AcqRel);
+        }
+        self.is_solo()
     }
 }
