@@ -53,6 +53,7 @@
 #[cfg(feature = "cli")]
 pub mod cli;
 pub mod error;
+pub mod input;
 pub mod jobs;
 pub mod model;
 pub mod output;

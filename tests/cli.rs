@@ -456,3 +456,29 @@ fn a_second_run_keeps_the_output_directorys_mode() {
         assert!(out.join("summary.json").is_file());
     }
 }
+
+/// Inputs are read through a bounded reader: a device or a FIFO is refused at once with a
+/// sentence (it used to read /dev/zero without end, and block on a FIFO with Ctrl-C ignored).
+#[test]
+fn devices_and_fifos_are_refused_as_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("fifo");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a valid C string.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    let fifo = fifo.to_str().unwrap();
+    for (args, word) in [
+        (vec!["plan", "--schedule", "/dev/zero"], "a device"),
+        (vec!["plan", "--schedule", fifo], "a FIFO"),
+        (vec!["cone", "--config", fifo], "a FIFO"),
+        (vec!["cone", "--config", "/dev/zero"], "a device"),
+    ] {
+        let o = phasedp(dir.path(), &args);
+        let said = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {said}");
+        assert!(
+            said.contains(word) && said.contains(args[1]),
+            "{args:?}: {said}"
+        );
+    }
+}

@@ -105,9 +105,10 @@ fn marched_in_bands() {
             summary["gpu"]
         );
     }
-    // Value iteration's step of dt reaches about 21 columns either way, so its bands hold 42
-    // columns beside the ones they own: 46 columns (11,960 bytes) a band, 4 of them owned.
-    std::env::set_var("PHASEDP_GPU_MAX_BINDING", "12000");
+    // Value iteration's default step at 65² (the least step, 2.454e-2 s) reaches 25 columns
+    // either way, so its bands hold 50 columns beside the ones they own: 54 columns (14,040
+    // bytes) a band, 4 of them owned.
+    std::env::set_var("PHASEDP_GPU_MAX_BINDING", "14100");
     let gpu = Backend::Gpu(Box::new(common::gpu().unwrap()));
     let banded = gpu.solve(&canonical, &vi, |_, _| {}).unwrap();
     println!(
@@ -119,7 +120,7 @@ fn marched_in_bands() {
     assert_eq!(bits(&banded.value), bits(&cpu_vi.value));
     assert_eq!(banded.policy, cpu_vi.policy);
     assert!(banded.value.iter().filter(|v| v.is_finite()).count() > 65 * 4);
-    // Below 43 columns it is refused with the reason.
+    // Below 51 columns it is refused with the reason.
     std::env::set_var("PHASEDP_GPU_MAX_BINDING", "8192");
     let refused = gpu
         .solve(&canonical, &vi, |_, _| {})

@@ -61,10 +61,6 @@ pub struct ExecuteArgs {
 }
 
 /// `--model_error` → `--model-error`.
-fn flag(name: &str) -> String {
-    format!("--{}", name.replace('_', "-"))
-}
-
 impl ExecuteArgs {
     /// The library's request.
     pub fn request(&self) -> Result<ExecuteRequest> {
@@ -106,10 +102,11 @@ impl ExecuteArgs {
 
 /// `phasedp execute`.
 pub fn execute(common: &Common, args: &ExecuteArgs, progress: &Bar) -> Result<()> {
-    let request = args.request().map_err(|e: Error| e.spelt(flag))?;
+    let request = args.request().map_err(|e: Error| e.spelt(super::flag))?;
     let scenario = common.scenario()?;
     let backend = plan_backend(common)?;
-    let r = execute::execute(&scenario, &request, &backend, progress).map_err(|e| e.spelt(flag))?;
+    let r = execute::execute(&scenario, &request, &backend, progress)
+        .map_err(|e| e.spelt(super::flag))?;
     let saved = r.save(&common.out)?;
     if !common.quiet {
         let (m, source) = &r.margins;

@@ -252,7 +252,7 @@ pub fn run(cli: Cli) -> Result<()> {
     let _ = ctrlc::set_handler(move || flag.cancel());
     #[cfg(feature = "serve")]
     if let Some(Command::Serve(args)) = &cli.command {
-        return serve(&cli.common, args, &cancel);
+        return serve(&cli.common, args, &cancel).map_err(|e| e.spelt(self::flag));
     }
     let progress = Bar::new(cli.common.quiet, cancel);
     let out = match cli.command {
@@ -268,7 +268,17 @@ pub fn run(cli: Cli) -> Result<()> {
         None => solve(&cli.common, &SolveArgs::default(), &progress),
     };
     progress.finish();
-    out
+    out.map_err(|e| e.spelt(self::flag))
+}
+
+/// A library option's name as the command line spells it: `model_error` → `--model-error`
+/// (scenario keys, `grid.size`, stay as they are).
+pub(crate) fn flag(name: &str) -> String {
+    if name.contains('.') {
+        name.to_string()
+    } else {
+        format!("--{}", name.replace('_', "-"))
+    }
 }
 
 /// `phasedp serve`: listens, prints the URL, serves until Ctrl-C (or SIGTERM) sets `cancel`.

@@ -61,19 +61,27 @@ impl Default for PlanOptions {
     }
 }
 
+/// The largest schedule file, bytes (a million rows of `t, fraction`).
+pub const MAX_SCHEDULE_BYTES: u64 = 32 << 20;
+
 /// Reads a schedule CSV: `t, fraction` rows, an optional header, times strictly increasing and
 /// fractions in [0, 1]. Quoted fields and `#` comment lines are fine.
 pub fn read_schedule(path: &Path) -> Result<Vec<(f64, f64)>> {
     let name = path.display().to_string();
-    let bad = |what: String, allowed: &str| {
-        Error::option("--schedule", format!("{name} {what}"), allowed)
-    };
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        bad(
-            "(unreadable)".into(),
-            &format!("must be a readable CSV file ({e})"),
+    let bad =
+        |what: String, allowed: &str| Error::option("schedule", format!("{name} {what}"), allowed);
+    let bytes = crate::input::read_bounded(path, MAX_SCHEDULE_BYTES).map_err(|r| {
+        Error::option(
+            "schedule",
+            crate::text::cut(&name, 200),
+            format!(
+                "must be a CSV file of `t, fraction` rows, at most {MAX_SCHEDULE_BYTES} bytes: it {}",
+                r.words()
+            ),
         )
     })?;
+    let text = String::from_utf8(bytes)
+        .map_err(|_| bad("(not text)".into(), "must be a UTF-8 CSV file"))?;
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
@@ -119,7 +127,7 @@ pub fn read_schedule(path: &Path) -> Result<Vec<(f64, f64)>> {
 /// Checks schedule rows: at least one, finite times >= 0 strictly increasing, fractions in [0, 1].
 pub fn check_schedule(rows: &[(f64, f64)], source: &str) -> Result<()> {
     let bad = |what: String, allowed: &str| {
-        Error::option("--schedule", format!("{source} {what}"), allowed)
+        Error::option("schedule", format!("{source} {what}"), allowed)
     };
     if rows.is_empty() {
         return Err(bad(

@@ -321,11 +321,14 @@ struct ShardDir {
 fn read_shard(dir: &Path) -> Result<ShardDir> {
     let refuse = |why: String| Error::option("--merge", dir.display(), why);
     let read = |name: &str| {
-        std::fs::read_to_string(dir.join(name)).map_err(|e| {
-            refuse(format!(
-                "each directory must hold the sweep.csv and summary.json written by phasedp sweep (cannot read {name}: {e})"
-            ))
-        })
+        crate::input::read_bounded(&dir.join(name), 1 << 30)
+            .map_err(|r| r.words())
+            .and_then(|b| String::from_utf8(b).map_err(|_| "is not UTF-8 text".to_string()))
+            .map_err(|why| {
+                refuse(format!(
+                    "each directory must hold the sweep.csv and summary.json written by phasedp sweep ({name} {why})"
+                ))
+            })
     };
     let summary: Value = serde_json::from_str(&read("summary.json")?)
         .map_err(|e| refuse(format!("its summary.json is not JSON ({e})")))?;

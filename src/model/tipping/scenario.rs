@@ -485,26 +485,24 @@ fn element_key(key: &str) -> Option<(&str, usize)> {
 
 /// Reads a scenario file of at most [`MAX_FILE_BYTES`].
 fn read_bounded(path: &Path) -> Result<String> {
-    use std::io::Read;
-    let file_error = |source| Error::ScenarioFile {
-        path: path.to_path_buf(),
-        source,
-    };
-    let file = std::fs::File::open(path).map_err(file_error)?;
-    let mut bytes = Vec::new();
-    file.take(MAX_FILE_BYTES + 1)
-        .read_to_end(&mut bytes)
-        .map_err(file_error)?;
-    if bytes.len() as u64 > MAX_FILE_BYTES {
-        return Err(Error::option(
-            "--config",
+    use crate::input::Refusal;
+    let bytes = crate::input::read_bounded(path, MAX_FILE_BYTES).map_err(|r| match r {
+        Refusal::Io(source) => Error::ScenarioFile {
+            path: path.to_path_buf(),
+            source,
+        },
+        r => Error::option(
+            "config",
             path.display(),
-            format!("a scenario file is at most {MAX_FILE_BYTES} bytes of TOML"),
-        ));
-    }
+            format!(
+                "must be a scenario file of at most {MAX_FILE_BYTES} bytes of TOML: it {}",
+                r.words()
+            ),
+        ),
+    })?;
     String::from_utf8(bytes).map_err(|_| {
         Error::option(
-            "--config",
+            "config",
             path.display(),
             "a scenario file must be UTF-8 text (TOML)",
         )
