@@ -109,32 +109,82 @@ fn backend(choice: &str) -> phasedp::Result<Backend> {
     Backend::open(choice.parse::<BackendChoice>()?)
 }
 
-/// A Python scalar or list as the TOML value `--set` would read.
+/// The most items of a list value (scenario arrays hold two).
+const MAX_LIST_ITEMS: usize = 16;
+
+/// A Python number or flat list of numbers as the TOML value `--set` would read, converted
+/// strictly: a bool (Python's or numpy's) is not a number; str, bytes, dict, set and iterators are
+/// not lists; a list holds at most [`MAX_LIST_ITEMS`] numbers and nothing nested (so nothing is
+/// walked deeper or longer than that).
 fn toml_value(key: &str, value: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
-    let wrong = || {
+    use pyo3::types::{PyFloat, PyInt, PyList, PyTuple};
+    let shown = || {
+        let r = value.repr().map(|r| r.to_string()).unwrap_or_default();
+        if r.chars().count() > 60 {
+            format!("{}…", r.chars().take(60).collect::<String>())
+        } else {
+            r
+        }
+    };
+    let wrong = |why: &str| {
         py_err(phasedp::Error::invalid(
             key,
-            value.repr().map(|r| r.to_string()).unwrap_or_default(),
-            "the value must be a number or a list of numbers, e.g. 1.3 or [2048, 2048]",
+            shown(),
+            format!("the value must be a number or a list of numbers, e.g. 1.3 or [2048, 2048] ({why})"),
         ))
     };
-    if value.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(wrong());
+    let kind = value.get_type().name().map(|n| n.to_string()).unwrap_or_default();
+    let module = value
+        .get_type()
+        .module()
+        .map(|m| m.to_string())
+        .unwrap_or_default();
+    let numpy = module == "numpy";
+    if value.is_instance_of::<pyo3::types::PyBool>() || (numpy && kind.starts_with("bool")) {
+        return Err(wrong("a bool is not a number"));
     }
-    if let Ok(i) = value.extract::<i64>() {
-        return Ok(toml::Value::Integer(i));
+    let number = value.is_instance_of::<PyInt>()
+        || value.is_instance_of::<PyFloat>()
+        || (numpy && (kind.starts_with("int") || kind.starts_with("uint") || kind.starts_with("float")));
+    if number {
+        if let Ok(i) = value.extract::<i64>() {
+            return Ok(toml::Value::Integer(i));
+        }
+        if let Ok(x) = value.extract::<f64>() {
+            return Ok(toml::Value::Float(x));
+        }
+        return Err(wrong("a number too large"));
     }
-    if let Ok(x) = value.extract::<f64>() {
-        return Ok(toml::Value::Float(x));
+    let items: Vec<Bound<'_, PyAny>> = if let Ok(list) = value.cast::<PyList>() {
+        if list.len() > MAX_LIST_ITEMS {
+            return Err(wrong(&format!("a list of {} items; at most {MAX_LIST_ITEMS}", list.len())));
+        }
+        list.iter().collect()
+    } else if let Ok(tuple) = value.cast::<PyTuple>() {
+        if tuple.len() > MAX_LIST_ITEMS {
+            return Err(wrong(&format!("a tuple of {} items; at most {MAX_LIST_ITEMS}", tuple.len())));
+        }
+        tuple.iter().collect()
+    } else if numpy && kind == "ndarray" {
+        let n: usize = value.getattr("size")?.extract()?;
+        let ndim: usize = value.getattr("ndim")?.extract()?;
+        if ndim != 1 || n > MAX_LIST_ITEMS {
+            return Err(wrong("an array must be one-dimensional and short"));
+        }
+        let list = value.call_method0("tolist")?;
+        return toml_value(key, &list);
+    } else {
+        return Err(wrong(&format!("a {kind} is neither")));
+    };
+    let mut out = Vec::with_capacity(items.len());
+    for item in &items {
+        let nested = item.is_instance_of::<PyList>() || item.is_instance_of::<PyTuple>();
+        if nested {
+            return Err(wrong("a list of lists"));
+        }
+        out.push(toml_value(key, item)?);
     }
-    if value.is_instance_of::<pyo3::types::PyString>() {
-        return Err(wrong());
-    }
-    if let Ok(items) = value.try_iter() {
-        let items: PyResult<Vec<toml::Value>> = items.map(|item| toml_value(key, &item?)).collect();
-        return Ok(toml::Value::Array(items.map_err(|_| wrong())?));
-    }
-    Err(wrong())
+    Ok(toml::Value::Array(out))
 }
 
 /// A scenario: every physical and numerical setting of a run (the canonical one by default).
@@ -166,7 +216,12 @@ impl Scenario {
     fn with_values(&self, values: &Bound<'_, PyDict>) -> PyResult<Self> {
         let mut inner = self.inner.clone();
         for (key, value) in values.iter() {
-            let key: String = key.extract()?;
+            let key: String = key.extract().map_err(|_| {
+                pyo3::exceptions::PyTypeError::new_err(format!(
+                    "values: the keys must be scenario keys as str, e.g. \"contact.friction\", not {}",
+                    key.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })?;
             let value = toml_value(&key, &value)?;
             inner.set(&key, &value).map_err(py_err)?;
         }

@@ -256,6 +256,52 @@ def test_bad_input_raises_value_error_naming_it(values, key):
     assert phasedp.solve(small(), backend="cpu").start_cost_s > 0.2
 
 
+def test_values_are_converted_strictly_and_bounded():
+    import itertools
+    import numpy as np
+
+    deep = [1.0]
+    for _ in range(10_000):
+        deep = [deep]
+    selfish = [1.0]
+    selfish.append(selfish)
+    for value in [
+        np.bool_(True),
+        True,
+        b"AA",
+        {"a": 1},
+        {1.0, 2.0},
+        frozenset([1.0]),
+        itertools.count(),
+        (x for x in [1.0, 2.0]),
+        deep,
+        selfish,
+        [[65, 65]],
+        list(range(1000)),
+        np.zeros((2, 2)),
+    ]:
+        with pytest.raises(ValueError, match=r"grid\.size"):
+            phasedp.Scenario().with_values({"grid.size": value})
+    with pytest.raises(TypeError, match="values"):
+        phasedp.Scenario().with_values({5: 1.0})
+    # What a user means still works: ints, floats, numpy scalars, tuples, 1-D arrays.
+    s = phasedp.Scenario().with_values(
+        {"grid.size": np.array([65, 33]), "contact.friction": np.float64(1.4), "dp.controls": np.int32(5)}
+    )
+    assert s.to_dict()["grid"]["size"] == [65, 33]
+    assert phasedp.Scenario().with_values({"grid.size": (33, 65)}).to_dict()["grid"]["size"] == [33, 65]
+
+
+def test_devices_and_fifos_are_refused_at_once(tmp_path):
+    import os
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for path, word in [(fifo, "FIFO"), ("/dev/zero", "device")]:
+        with pytest.raises(ValueError, match=word):
+            phasedp.Scenario.load(str(path))
+
+
 def test_bad_options_raise_value_error():
     for call, name in [
         (lambda: phasedp.solve(small(), method="newton"), "newton"),
