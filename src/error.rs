@@ -139,7 +139,7 @@ impl Error {
     pub fn invalid(key: &str, value: impl std::fmt::Display, allowed: impl Into<String>) -> Self {
         Error::InvalidValue {
             key: key.to_string(),
-            value: value.to_string(),
+            value: crate::text::tidy_value(&value.to_string()),
             allowed: allowed.into(),
         }
     }
@@ -148,7 +148,7 @@ impl Error {
     pub fn option(option: &str, value: impl std::fmt::Display, allowed: impl Into<String>) -> Self {
         Error::InvalidOption {
             option: option.to_string(),
-            value: value.to_string(),
+            value: crate::text::tidy_value(&value.to_string()),
             allowed: allowed.into(),
         }
     }

@@ -36,12 +36,16 @@ fn the_unreachable_reason_names_the_threshold_that_fails() {
             (
                 &low_mu,
                 "μ > l/w",
-                format!("μ = {}", low_mu.contact.friction),
+                // Printed to 6 significant digits.
+                format!("μ = {}", phasedp::text::sig6(low_mu.contact.friction)),
             ),
             (
                 &low_a1,
                 "a1 > (l/w)(g − a2)",
-                format!("a1 = {} m/s²", low_a1.palm.max_accel[0]),
+                format!(
+                    "a1 = {} m/s²",
+                    phasedp::text::sig6(low_a1.palm.max_accel[0])
+                ),
             ),
         ] {
             let r = solve(case);

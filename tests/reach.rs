@@ -82,7 +82,8 @@ fn least_total_time_is_the_exact_optimum_from_above() {
             })
             .map(|(i, j)| r.time_to_come[i * nd + j] as f64)
             .fold(f64::INFINITY, f64::min);
-        let v_start = rollout::start_cost(&p, &r.go, &s).unwrap_or(f64::INFINITY);
+        let v_start =
+            phasedp::model::tipping::problem::start_cost(&p, &r.go, &s).unwrap_or(f64::INFINITY);
         let (e_least, e_goal, e_start) = (
             least / t_star - 1.0,
             goal / t_star - 1.0,
@@ -193,7 +194,7 @@ fn wide_blocks_are_never_solved_below_the_exact_optimum() {
         let go = Backend::Cpu
             .solve(&p, &SolveOptions::default(), |_, _| {})
             .unwrap();
-        let Some(v) = rollout::start_cost(&p, &go, &s) else {
+        let Some(v) = phasedp::model::tipping::problem::start_cost(&p, &go, &s) else {
             continue;
         };
         checked += 1;

@@ -4,6 +4,7 @@
 use super::solve::{prepare, Prepared};
 use super::{base_summary, finite_or_null, on_backend, secs, with_total, Saved, Timings};
 use crate::error::{Error, Result};
+use crate::model::tipping::problem::start_cost;
 use crate::model::tipping::scenario::Scenario;
 use crate::output::{write_field_with, Staged};
 use crate::progress::Progress;
@@ -11,7 +12,6 @@ use crate::solver::backend::{Backend, BackendInfo};
 use crate::solver::dp::{Problem, SolveOptions};
 use crate::solver::grid::Grid;
 use crate::solver::reach::{Areas, Reach};
-use crate::solver::rollout::start_cost;
 use crate::solver::rollout::Rollout;
 use serde_json::{json, Map, Value};
 use std::path::Path;
@@ -126,7 +126,7 @@ pub fn reach(
                 let (r, _) = on_backend(backend, progress, |b| {
                     Reach::solve_with(b, &p.problem, s.start.state, &p.options, progress)
                 })?;
-                let start = crate::solver::rollout::start_cost(&p.problem, &r.go, s);
+                let start = crate::model::tipping::problem::start_cost(&p.problem, &r.go, s);
                 let value = r.time_to_go.clone();
                 // The nested grid's (the first call; the second is the check's third grid).
                 if coarse_fields.borrow().is_none() {

@@ -208,7 +208,7 @@ pub fn solve(
     })?;
     let t_solve = secs(t);
     let t = Instant::now();
-    let start_cost_s = crate::solver::rollout::start_cost(&problem, &solution, scenario);
+    let start_cost_s = crate::model::tipping::problem::start_cost(&problem, &solution, scenario);
     let rollout =
         crate::solver::rollout::rollout_solution(&problem, &solution, scenario.start.state);
     let t_rollout = secs(t);
@@ -227,7 +227,7 @@ pub fn solve(
                 let (sol, _) = on_backend(backend, progress, |b| {
                     b.solve_with(&p.problem, &p.options, progress)
                 })?;
-                let start = crate::solver::rollout::start_cost(&p.problem, &sol, s);
+                let start = crate::model::tipping::problem::start_cost(&p.problem, &sol, s);
                 Ok((sol.value, start))
             },
         )?)

@@ -1,9 +1,8 @@
 //! One interface over the two backends: the rest of the program does not know which ran.
 
 use crate::error::{Error, Result};
-use crate::model::TippingModel;
-use crate::solver::cone::{check_host_memory, ConeField, HOST_BYTES_PER_NODE};
-use crate::solver::cone::{cone_params, grid_params, radial_table};
+use crate::solver::cone::{check_host_memory, ConeField, ConeModel, HOST_BYTES_PER_NODE};
+use crate::solver::cone::{grid_params, radial_table};
 use crate::solver::cpu;
 use crate::solver::gpu::{self, context::AdapterChoice, GpuContext};
 use crate::solver::grid::Grid;
@@ -131,7 +130,7 @@ impl Backend {
     }
 
     /// The cone field `[L, U]` and feasibility at every node of `grid`.
-    pub fn cone_field(&self, model: &TippingModel, grid: &Grid) -> Result<ConeField> {
+    pub fn cone_field(&self, model: &dyn ConeModel, grid: &Grid) -> Result<ConeField> {
         check_host_memory(grid, HOST_BYTES_PER_NODE, "the cone field")?;
         let n = grid.len();
         let mut lower = vec![0.0f32; n];
@@ -139,7 +138,7 @@ impl Backend {
         let mut flags = vec![0u32; n];
         match self {
             Backend::Cpu => cpu::cone::cone_field(
-                &cone_params(model),
+                &model.cone_params(),
                 &grid_params(grid, 0, grid.nd()),
                 &radial_table(model, grid),
                 &mut lower,

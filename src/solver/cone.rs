@@ -1,7 +1,6 @@
 //! The cone field: `L`, `U` and feasibility at every grid node, and the inputs both backends share.
 
 use crate::error::{Error, Result};
-use crate::model::TippingModel;
 use crate::solver::cpu::common::{ConeParams, GridParams};
 use crate::solver::grid::Grid;
 
@@ -29,27 +28,33 @@ impl ConeField {
 /// Bytes of host memory per node while the field is built: L, U, the u32 flags and the u8 flags.
 pub const HOST_BYTES_PER_NODE: usize = 4 + 4 + 4 + 1;
 
-/// The scenario constants in the layout the shader reads.
-pub fn cone_params(model: &TippingModel) -> ConeParams {
-    ConeParams {
-        friction: model.friction as f32,
-        gravity: model.gravity as f32,
-        accel_x: model.max_accel.x as f32,
-        accel_y: model.max_accel.y as f32,
-        half_diag: model.half_diag as f32,
-        accel_gain: model.accel_gain() as f32,
-        model: crate::solver::cpu::common::MODEL_TIPPING,
-        mirror: 0,
-    }
+/// What the solver needs from a model of the phase plane, and all it knows of one: the
+/// constants of its cone clip in the layout the shader (`shaders/cone.wgsl`, `common.wgsl`) and
+/// its CPU twin ([`crate::solver::cpu::common::cone_clip`]) read, with the clip selected by
+/// [`ConeParams::model`], and the angle by which its per-column table is offset. The goal comes
+/// as [`crate::solver::cpu::common::DpParams`]. The block implements it in
+/// `model/tipping`; a second model implements it, and adds its clip beside the block's in the
+/// shader and the twin.
+pub trait ConeModel {
+    /// The cone clip's constants.
+    fn cone_params(&self) -> ConeParams;
+    /// `φ` of the per-column table `(cos(θ_i + φ), sin(θ_i + φ))` ([`radial_table`]), rad.
+    fn radial_offset(&self) -> f64;
 }
 
-/// `(cos(θ_i+β), sin(θ_i+β))` for every column, in f64 then rounded, so neither backend needs
+/// The model's constants in the layout the shader reads.
+pub fn cone_params(model: &dyn ConeModel) -> ConeParams {
+    model.cone_params()
+}
+
+/// `(cos(θ_i+φ), sin(θ_i+φ))` for every column, in f64 then rounded, so neither backend needs
 /// a transcendental function (WGSL allows sin/cos an absolute error of 2⁻¹¹).
-pub fn radial_table(model: &TippingModel, grid: &Grid) -> Vec<[f32; 2]> {
+pub fn radial_table(model: &dyn ConeModel, grid: &Grid) -> Vec<[f32; 2]> {
+    let offset = model.radial_offset();
     (0..grid.nt())
         .map(|i| {
-            let r = model.frame(grid.theta.coord(i)).radial;
-            [r.x as f32, r.y as f32]
+            let (sin, cos) = (grid.theta.coord(i) + offset).sin_cos();
+            [cos as f32, sin as f32]
         })
         .collect()
 }

@@ -2,9 +2,7 @@
 //! solution.
 
 use crate::error::{Error, Result};
-use crate::model::tipping::scenario::Scenario;
-use crate::model::TippingModel;
-use crate::solver::cone::{cone_params, grid_params, radial_table, ConeField};
+use crate::solver::cone::{grid_params, radial_table, ConeField, ConeModel};
 use crate::solver::cpu::common::{ConeParams, DpParams, GridParams, MODEL_DOUBLE_INTEGRATOR};
 use crate::solver::cpu::march::{MarchInputs, MarchState, Rim, NO_CONTROL};
 use crate::solver::grid::Grid;
@@ -51,11 +49,11 @@ impl std::str::FromStr for Method {
     }
 }
 
-/// Everything a Bellman stage reads: scenario constants, grid, goal, and the cone field stored
+/// Everything a Bellman stage reads: the model's constants, grid, goal, and the cone field stored
 /// column-major (`k = i · ND + j`), so that a column is contiguous.
 #[derive(Clone, Debug)]
 pub struct Problem {
-    /// Scenario constants (or the double integrator's bound).
+    /// The model's constants (or the double integrator's bound).
     pub cone: ConeParams,
     /// The grid.
     pub grid: Grid,
@@ -69,13 +67,14 @@ pub struct Problem {
     pub lower: Vec<f32>,
     /// `U` per node, column-major.
     pub upper: Vec<f32>,
-    /// The geometric β₀ of docs/model.md (rad), to evaluate the cone between columns (0 for other models).
+    /// The model's [`ConeModel::radial_offset`] (the block's geometric β₀ of docs/model.md),
+    /// rad, to evaluate the cone between columns (0 for the double integrator).
     pub corner_angle: f64,
     /// For time-to-come's mirrored problem, `θmin + θmax`: its state θ is the original's
     /// `θmin + θmax − θ`.
     pub reflect: Option<f64>,
     /// Whether `lower` and `upper` are exactly `cone_clip(cone, radial[i], θ̇_j)` at every node
-    /// (as [`Problem::tipping`], [`Problem::double_integrator`] and [`Problem::time_to_come`]
+    /// (as [`Problem::of_model`], [`Problem::double_integrator`] and [`Problem::time_to_come`]
     /// make them): then the GPU march builds them on the device (stage `march_init`) instead of
     /// uploading them. Set it false after changing them.
     pub bounds_from_cone: bool,
@@ -124,20 +123,13 @@ pub fn to_row_major<T: Copy + Send + Sync, U: Copy + Default + Send>(
 }
 
 impl Problem {
-    /// The tipping problem of a scenario over its cone field (copied; see [`Problem::tipping_owned`]).
-    pub fn tipping(
-        scenario: &Scenario,
-        model: &TippingModel,
-        field: &ConeField,
-    ) -> Result<Problem> {
-        Self::tipping_owned(scenario, model, field.clone()).map(|(problem, _)| problem)
-    }
-
-    /// [`Problem::tipping`], consuming the field so its row-major bounds are freed as soon as
-    /// they are transposed; returns the feasibility flags (row-major) with the problem.
-    pub fn tipping_owned(
-        scenario: &Scenario,
-        model: &TippingModel,
+    /// The problem of a model with goal and controls `dp` over its cone field, consuming the
+    /// field so its row-major bounds are freed as soon as they are transposed; returns the
+    /// feasibility flags (row-major) with the problem. (The block's: `Problem::tipping` in
+    /// `model/tipping/problem.rs`.)
+    pub fn of_model(
+        model: &dyn ConeModel,
+        dp: DpParams,
         field: ConeField,
     ) -> Result<(Problem, Vec<u8>)> {
         let ConeField {
@@ -151,14 +143,14 @@ impl Problem {
         let upper_cm = to_column_major(&grid, &upper);
         drop(upper);
         let problem = Problem {
-            cone: cone_params(model),
+            cone: model.cone_params(),
             grid,
             grid_params: grid_params(&grid, 0, grid.nd()),
-            dp: dp_params(scenario),
+            dp,
             radial: radial_table(model, &grid),
             lower: lower_cm,
             upper: upper_cm,
-            corner_angle: model.corner_angle,
+            corner_angle: model.radial_offset(),
             reflect: None,
             bounds_from_cone: true,
         };
@@ -328,18 +320,6 @@ impl Problem {
                 "the goal set must contain at least one grid node; widen goal.theta_dot or refine grid.size",
             ))
         }
-    }
-}
-
-/// The goal and control settings of a scenario.
-pub fn dp_params(scenario: &Scenario) -> DpParams {
-    DpParams {
-        goal_theta: scenario.goal.theta_min as f32,
-        goal_theta_dot_lo: scenario.goal.theta_dot[0] as f32,
-        goal_theta_dot_hi: scenario.goal.theta_dot[1] as f32,
-        dt: 0.0,
-        controls: scenario.dp.controls as u32,
-        ..Default::default()
     }
 }
 

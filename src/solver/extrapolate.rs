@@ -125,11 +125,20 @@ mod tests {
     /// A field with an exactly first-order error is recovered exactly at every node.
     #[test]
     fn a_first_order_error_cancels() {
-        let mut s = crate::model::tipping::scenario::Scenario::default();
-        s.grid.size = [9, 7];
-        let fine_grid = Grid::new(&s);
-        s.grid.size = coarse_size([9, 7]).unwrap();
-        let coarse_grid = Grid::new(&s);
+        let grid = |[nt, nd]: [usize; 2]| Grid {
+            theta: crate::solver::grid::Axis {
+                min: 0.0,
+                max: 1.5,
+                n: nt,
+            },
+            theta_dot: crate::solver::grid::Axis {
+                min: -20.0,
+                max: 20.0,
+                n: nd,
+            },
+        };
+        let fine_grid = grid([9, 7]);
+        let coarse_grid = grid(coarse_size([9, 7]).unwrap());
         let exact = |g: &Grid, i: usize, j: usize| {
             let (x, y) = (g.theta.coord(i), g.theta_dot.coord(j));
             1.0 + x * x + 0.1 * y

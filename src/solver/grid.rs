@@ -4,7 +4,6 @@
 //! row `j` = `θ̇_j` (shape `(ND, NT)`), so node `(i, j)` is element `j · NT + i`
 //! ([`Grid::index`]; the WGSL twin is `node_index` in `shaders/common.wgsl`).
 
-use crate::model::tipping::scenario::Scenario;
 use serde::Serialize;
 
 /// One axis of the grid: `n` nodes from `min` to `max` inclusive.
@@ -51,23 +50,6 @@ pub struct Grid {
 }
 
 impl Grid {
-    /// The grid a scenario asks for.
-    pub fn new(scenario: &Scenario) -> Self {
-        let g = &scenario.grid;
-        Grid {
-            theta: Axis {
-                min: g.theta[0],
-                max: g.theta[1],
-                n: g.size[0],
-            },
-            theta_dot: Axis {
-                min: g.theta_dot[0],
-                max: g.theta_dot[1],
-                n: g.size[1],
-            },
-        }
-    }
-
     /// Number of nodes along θ.
     pub fn nt(&self) -> usize {
         self.theta.n

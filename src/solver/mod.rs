@@ -1,6 +1,7 @@
 //! The solver layer: a phase-plane problem (a grid, the cone `[L, U]` of allowed accelerations
 //! at every state, a goal, a start) and everything computed from it, on a GPU ([`gpu`]) or its CPU
-//! twin ([`cpu`]) behind one [`backend::Backend`].
+//! twin ([`cpu`]) behind one [`backend::Backend`]. It knows a model only through
+//! [`cone::ConeModel`] (the constants of its cone clip) and [`cpu::common::DpParams`] (its goal).
 //!
 //! | module | what it holds |
 //! | --- | --- |

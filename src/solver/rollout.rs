@@ -345,21 +345,10 @@ pub fn rollout_solution(problem: &Problem, solution: &Solution, start: [f64; 2])
     rollout(start, steps, |theta, v| choice(problem, solution, theta, v))
 }
 
-/// V(start) by the controller's own interpolation, where finite, and None where the start
-/// cannot be left at rest ([`crate::model::TippingModel::start_blocked`]): whatever the grid's interpolation
-/// or a curve crawling at θ̈ = 1e-14 makes of an equilibrium, the block does not tip from it.
-pub fn start_cost(
-    problem: &Problem,
-    solution: &Solution,
-    scenario: &crate::model::tipping::scenario::Scenario,
-) -> Option<f64> {
-    if crate::model::TippingModel::new(scenario)
-        .start_blocked(scenario)
-        .is_some()
-    {
-        return None;
-    }
-    let [a, b] = scenario.start.state;
+/// V(start) by the controller's own interpolation, where finite (the block's, which knows
+/// when its start cannot be left at rest: `model::tipping::problem::start_cost`).
+pub fn start_cost_at(problem: &Problem, solution: &Solution, start: [f64; 2]) -> Option<f64> {
+    let [a, b] = start;
     choice(problem, solution, a as f32, b as f32)
         .map(|c| c.cost as f64)
         .filter(|c| c.is_finite())

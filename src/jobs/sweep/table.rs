@@ -320,7 +320,9 @@ impl PointProblems {
             }
         };
         let start_cost = match self.come {
-            Some(_) => crate::solver::rollout::start_cost(&self.problem, go, &self.scenario),
+            Some(_) => {
+                crate::model::tipping::problem::start_cost(&self.problem, go, &self.scenario)
+            }
             None => None,
         };
         let backward = area(&go.value);

@@ -15,6 +15,7 @@ pub mod family;
 pub mod live;
 pub mod physics;
 pub mod plan;
+pub mod problem;
 pub mod scenario;
 
 use crate::model::tipping::scenario::Scenario;
@@ -117,13 +118,15 @@ impl TippingModel {
             "the goal cannot be reached from the start: at rest at θ = {theta} rad the largest θ̈ is U = {upper:.3e} rad/s² ({size}), so the block cannot begin to tip"
         );
         let m = &scenario.margin;
+        let n = crate::text::sig6;
+        let (l, w) = (n(l), n(w));
         let mu_is = match m.friction {
-            0.0 => format!("μ = {mu}"),
-            f => format!("μ (1 − {f}) = {mu} with the friction margin"),
+            0.0 => format!("μ = {}", n(mu)),
+            f => format!("μ (1 − {f}) = {} with the friction margin", n(mu)),
         };
         let a1_is = match m.palm_accel {
-            0.0 => format!("a1 = {a1} m/s²"),
-            f => format!("a1 (1 − {f}) = {a1} m/s² with the palm margin"),
+            0.0 => format!("a1 = {} m/s²", n(a1)),
+            f => format!("a1 (1 − {f}) = {} m/s² with the palm margin", n(a1)),
         };
         let why = if theta == 0.0 && mu <= ratio * (1.0 + 1e-9) {
             format!(": tipping from lying flat needs μ > l/w, and {mu_is} while l/w = {l}/{w} = {ratio:.6}")

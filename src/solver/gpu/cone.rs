@@ -2,8 +2,7 @@
 
 use super::context::GpuContext;
 use crate::error::{Error, Result};
-use crate::model::TippingModel;
-use crate::solver::cone::{cone_params, grid_params, radial_table, too_large};
+use crate::solver::cone::{grid_params, radial_table, too_large, ConeModel};
 use crate::solver::grid::Grid;
 use crate::solver::stages::CONE_FIELD;
 use wgpu::util::DeviceExt;
@@ -43,7 +42,7 @@ pub fn band_rows(gpu: &GpuContext, grid: &Grid) -> Result<usize> {
 /// Evaluates `[L, U]` and feasibility on the GPU; outputs are row-major over the whole grid.
 pub fn cone_field(
     gpu: &GpuContext,
-    model: &TippingModel,
+    model: &dyn ConeModel,
     grid: &Grid,
     lower: &mut [f32],
     upper: &mut [f32],
@@ -58,7 +57,7 @@ pub fn cone_field(
 /// [`cone_field`] in bands of `rows_per_band` rows (at most what [`band_rows`] allows).
 pub fn cone_field_in_bands(
     gpu: &GpuContext,
-    model: &TippingModel,
+    model: &dyn ConeModel,
     grid: &Grid,
     rows_per_band: usize,
     lower: &mut [f32],
@@ -79,7 +78,7 @@ pub fn cone_field_in_bands(
     super::work::banded(grid.nd().div_ceil(rows_per_band) as u64);
     let cone = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some("cone"),
-        contents: bytemuck::bytes_of(&cone_params(model)),
+        contents: bytemuck::bytes_of(&model.cone_params()),
         usage: wgpu::BufferUsages::UNIFORM,
     });
     let grid_buf = device.create_buffer(&wgpu::BufferDescriptor {
