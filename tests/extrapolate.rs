@@ -89,7 +89,7 @@ fn extrapolate_needs_odd_sizes_and_is_refused_by_sweep() {
         &["solve", "--extrapolate", "--grid", "64x65", "--quiet"],
     );
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--grid 65x65"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("a grid of 65x65"));
     let o = common::phasedp(
         dir.path(),
         &[

@@ -277,7 +277,7 @@ fn wrong_results_are_now_refused_or_right() {
         ),
         (
             &["solve", "--dt", "0.01"],
-            "applies only to --method value-iteration",
+            "applies only to value iteration (method value-iteration",
         ),
         (&["solve", "--out", "keep/summary.json"], "is a file"),
         (&["animate", "--slowdown", "1001"], "--slowdown"),

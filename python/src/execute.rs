@@ -35,10 +35,6 @@ impl ExecuteResult {
     }
 }
 
-/// `model_error=` and the pairs: Python's spelling of the library's option names.
-fn keyword(name: &str) -> String {
-    format!("{name}=")
-}
 
 /// Executes a plan's family in closed loop on the independent rigid body (`phasedp execute`):
 /// `controller` "track" or "policy", the control `period` (s), measurement `delay` (s), `trials`
@@ -91,7 +87,6 @@ pub(crate) fn execute(
     let choice = backend.to_string();
     let inner = run(py, progress, |p| {
         jobs::execute::execute(&scenario.inner, &request, &super::backend(&choice)?, p)
-            .map_err(|e| e.spelt(keyword))
     })?;
     let summary = inner.summary();
     let runs = PyList::empty(py);
@@ -177,7 +172,7 @@ pub(crate) fn tracker(
     };
     let request = jobs::execute::ExecuteRequest::new(duration, family, execute, limit);
     let (inner, plan) = run(py, None, |p| {
-        jobs::execute::tracker(&scenario.inner, &request, member, p).map_err(|e| e.spelt(keyword))
+        jobs::execute::tracker(&scenario.inner, &request, member, p)
     })?;
     let points = PyDict::new(py);
     let column = |f: fn(&phasedp::jobs::PlanPoint) -> f64| {

@@ -19,6 +19,15 @@ mod execute;
 
 /// The engine's error as a Python exception.
 fn py_err(e: phasedp::Error) -> PyErr {
+    // The library names an option by its own name (`budget_factor`); Python spells it as the
+    // keyword it is (`budget_factor=`). Scenario keys (`grid.size`) stay as they are.
+    let e = e.spelt(|name| {
+        if name.contains('.') {
+            name.to_string()
+        } else {
+            format!("{name}=")
+        }
+    });
     match e {
         phasedp::Error::Cancelled => PyKeyboardInterrupt::new_err(e.to_string()),
         e if e.is_invalid_input() => PyValueError::new_err(e.to_string()),

@@ -145,7 +145,7 @@ def test_a_slide_of_a_given_distance():
     assert abs(abs(p.summary["slide"]["distance_m"]) - 0.01) < 1e-9
     sliding = p.summary["physics_check"]["per_member"][-1]
     assert sliding["passed"] and abs(abs(sliding["simulated_slide_m"]) - 0.01) < 1e-4
-    with pytest.raises(ValueError, match="--slide-distance"):
+    with pytest.raises(ValueError, match="slide_distance="):
         phasedp.plan(phasedp.Scenario(), slide_distance=-1.0)
 
 
@@ -156,7 +156,7 @@ def test_extrapolation_is_closer_to_the_exact_optimum():
     exact = phasedp.optimum(phasedp.Scenario())
     assert e["grids"] == [[513, 513], [257, 257]]
     assert abs(s.start_cost_s / exact - 1) < 0.25 * abs(e["fine_start_cost_s"] / exact - 1)
-    with pytest.raises(ValueError, match="--extrapolate"):
+    with pytest.raises(ValueError, match="extrapolate="):
         phasedp.solve(phasedp.Scenario().with_values({"grid.size": [64, 64]}), extrapolate=True)
 
 
@@ -306,14 +306,16 @@ def test_bad_options_raise_value_error():
     for call, name in [
         (lambda: phasedp.solve(small(), method="newton"), "newton"),
         (lambda: phasedp.solve(small(), backend="tpu"), "tpu"),
-        (lambda: phasedp.solve(small(), dt=0.01), "--dt"),
-        (lambda: phasedp.reach(small(), budget=-1.0, backend="cpu"), "--budget"),
-        (lambda: phasedp.plan(phasedp.Scenario(), duration=1e9), "--duration"),
+        (lambda: phasedp.solve(small(), dt=0.01), "dt="),
+        (lambda: phasedp.reach(small(), budget=-1.0, backend="cpu"), "budget="),
+        (lambda: phasedp.plan(phasedp.Scenario(), duration=1e9), "duration="),
         (lambda: phasedp.sweep(small(), vary={"contact.friction": (1, 2, 10**10)}), "COUNT"),
         (lambda: phasedp.Scenario.load("/nonexistent.toml"), "nonexistent"),
     ]:
-        with pytest.raises(ValueError, match=name):
+        with pytest.raises(ValueError, match=name) as e:
             call()
+        # The keyword as Python spells it, never a command-line flag.
+        assert " --" not in str(e.value) and "`--" not in str(e.value), str(e.value)
 
 
 def test_progress_is_called_and_its_exception_stops_the_solve():

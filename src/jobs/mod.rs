@@ -150,7 +150,7 @@ pub(crate) fn on_backend<'b, T>(
     static CPU: Backend = Backend::Cpu;
     match f(backend) {
         Err(e @ (Error::GridTooLarge { .. } | Error::Gpu(_))) if backend.falls_back() => {
-            progress.notice(&format!("{e}; running on the CPU instead (--backend auto)"));
+            progress.notice(&format!("{e}; running on the CPU instead (backend auto)"));
             Ok((f(&CPU)?, &CPU))
         }
         other => other.map(|t| (t, backend)),

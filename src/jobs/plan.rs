@@ -232,7 +232,7 @@ fn make_plan(
     default_factor: Option<f64>,
 ) -> Result<PlanResult> {
     let bad_duration = |d: f64, allowed: String| Error::InvalidOption {
-        option: "--duration".into(),
+        option: "duration".into(),
         value: format!("{d} s"),
         allowed,
     };
@@ -246,7 +246,7 @@ fn make_plan(
     }
     if args.family == 0 || args.family > 64 {
         return Err(Error::InvalidOption {
-            option: "--family".into(),
+            option: "family".into(),
             value: args.family.to_string(),
             allowed: "must be between 1 and 64 members".into(),
         });
@@ -254,7 +254,7 @@ fn make_plan(
     if let Some(d) = args.slide_distance {
         if !(d.is_finite() && d > 0.0 && d <= family::MAX_SLIDE_DISTANCE) {
             return Err(Error::option(
-                "--slide-distance",
+                "slide_distance",
                 format!("{d} m"),
                 format!(
                     "must be a positive distance in metres, at most {} m",
@@ -264,9 +264,9 @@ fn make_plan(
         }
         if args.slide || args.duration.is_some() {
             return Err(Error::option(
-                "--slide-distance",
+                "slide_distance",
                 format!("{d} m"),
-                "brings its own plan (the time-optimal one, or one along the friction cone's edge): give it without --slide and --duration",
+                "brings its own plan (the time-optimal one, or one along the friction cone's edge): give it without slide and duration",
             ));
         }
     }
@@ -305,7 +305,7 @@ fn make_plan(
             family::slide_by_distance(&model, &scenario, d, |m| {
                 physics::check_member(&model, &physics::Body::new(&scenario), m).passed
             })
-            .map_err(|why| Error::option("--slide-distance", format!("{d} m"), why))?,
+            .map_err(|why| Error::option("slide_distance", format!("{d} m"), why))?,
         ),
         _ => None,
     };
@@ -892,21 +892,21 @@ impl AnimateOptions {
     pub fn validate(&self) -> Result<()> {
         if self.panels == 0 || self.panels > 6 {
             return Err(Error::option(
-                "--panels",
+                "panels",
                 self.panels,
                 "must be between 1 and 6",
             ));
         }
         if !(self.slowdown.is_finite() && self.slowdown > 0.0 && self.slowdown <= 1000.0) {
             return Err(Error::option(
-                "--slowdown",
+                "slowdown",
                 self.slowdown,
                 "must be a number in (0, 1000]",
             ));
         }
         if self.fps == 0 || self.fps > 50 {
             return Err(Error::option(
-                "--fps",
+                "fps",
                 self.fps,
                 "must be between 1 and 50 frames per second",
             ));

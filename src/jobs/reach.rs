@@ -36,8 +36,8 @@ impl Budget {
     /// Checks that the budget is a positive, finite number.
     pub fn validate(&self) -> Result<()> {
         let (option, x) = match *self {
-            Budget::Seconds(b) => ("--budget", b),
-            Budget::Factor(k) => ("--budget-factor", k),
+            Budget::Seconds(b) => ("budget", b),
+            Budget::Factor(k) => ("budget_factor", k),
         };
         if x.is_finite() && x > 0.0 {
             Ok(())

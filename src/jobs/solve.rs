@@ -94,7 +94,7 @@ pub(crate) fn extrapolate_field(
     let t = Instant::now();
     let size = scenario.grid.size;
     let coarse_size = crate::solver::extrapolate::coarse_size(size).ok_or_else(|| {
-        crate::error::Error::option("--extrapolate", "(grid)", "needs odd grid sizes")
+        crate::error::Error::option("extrapolate", "(grid)", "needs odd grid sizes")
     })?;
     let mut coarse = scenario.clone();
     coarse.grid.size = coarse_size;
@@ -102,14 +102,14 @@ pub(crate) fn extrapolate_field(
         extrapolate: false,
         ..*options
     };
-    let prepared = prepare(&coarse, &options, backend, progress, 1, "--extrapolate")?;
+    let prepared = prepare(&coarse, &options, backend, progress, 1, "extrapolate")?;
     let (coarse_value, coarse_start) = solve(&prepared, &coarse)?;
     // The third grid, for the check of first order at the start.
     let quarter_start_cost_s = match crate::solver::extrapolate::coarse_size(coarse_size) {
         Some(quarter_size) => {
             let mut quarter = scenario.clone();
             quarter.grid.size = quarter_size;
-            let prepared = prepare(&quarter, &options, backend, progress, 1, "--extrapolate")?;
+            let prepared = prepare(&quarter, &options, backend, progress, 1, "extrapolate")?;
             Some(solve(&prepared, &quarter)?.1)
         }
         None => None,

@@ -32,7 +32,7 @@ const STAGE_TAG: &str = ".phasedp-staging-";
 pub fn check_out_dir(dir: &Path) -> Result<()> {
     match std::fs::metadata(dir) {
         Ok(m) if !m.is_dir() => Err(Error::option(
-            "--out",
+            "out",
             dir.display(),
             "is a file, not a directory: name a directory (it is created if missing)",
         )),

@@ -48,7 +48,7 @@ impl std::str::FromStr for BackendChoice {
         BackendChoice::ALL
             .into_iter()
             .find(|b| b.name() == text.trim())
-            .ok_or_else(|| Error::option("--backend", text, "must be `auto`, `gpu` or `cpu`"))
+            .ok_or_else(|| Error::option("backend", text, "must be `auto`, `gpu` or `cpu`"))
     }
 }
 

@@ -45,7 +45,7 @@ impl std::str::FromStr for Method {
         Method::ALL
             .into_iter()
             .find(|m| m.name() == text.trim())
-            .ok_or_else(|| Error::option("--method", text, "must be `march` or `value-iteration`"))
+            .ok_or_else(|| Error::option("method", text, "must be `march` or `value-iteration`"))
     }
 }
 
@@ -483,10 +483,10 @@ impl SolveOptions {
             && crate::solver::extrapolate::coarse_size([grid.nt(), grid.nd()]).is_none()
         {
             return Err(Error::option(
-                "--extrapolate",
+                "extrapolate",
                 format!("on a {}x{} grid", grid.nt(), grid.nd()),
                 format!(
-                    "needs an odd number of nodes, at least 5, along both axes, so that the grid of (N + 1)/2 nodes shares every other node: try --grid {}x{}",
+                    "needs an odd number of nodes, at least 5, along both axes, so that the grid of (N + 1)/2 nodes shares every other node: try a grid of {}x{}",
                     (grid.nt() | 1).max(5),
                     (grid.nd() | 1).max(5)
                 ),
@@ -494,14 +494,14 @@ impl SolveOptions {
         }
         if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
             return Err(Error::option(
-                "--tolerance",
+                "tolerance",
                 self.tolerance,
                 "must be a positive number of seconds",
             ));
         }
         if !(1..=MAX_PASSES).contains(&self.max_passes) {
             return Err(Error::option(
-                "--max-passes",
+                "max_passes",
                 self.max_passes,
                 format!("must be a whole number from 1 to {MAX_PASSES}"),
             ));
@@ -509,14 +509,14 @@ impl SolveOptions {
         if let Some(dt) = self.dt {
             if self.method == Method::March {
                 return Err(Error::option(
-                    "--dt",
+                    "dt",
                     format!("{dt} s"),
-                    "applies only to --method value-iteration (the march has no time step)",
+                    "applies only to value iteration (method value-iteration; the march has no time step)",
                 ));
             }
             if !(dt.is_finite() && dt > 0.0) {
                 return Err(Error::option(
-                    "--dt",
+                    "dt",
                     format!("{dt} s"),
                     "must be a positive number of seconds",
                 ));
@@ -524,7 +524,7 @@ impl SolveOptions {
             let least = goal_theta_dot.map_or(0.0, |goal| least_dt(grid, goal));
             if (dt as f64) < least {
                 return Err(Error::option(
-                    "--dt",
+                    "dt",
                     format!("{dt} s"),
                     format!(
                         "must be at least {least:.3e} s on this grid, the time a state entering the goal at its fastest takes to cross one θ cell (the default is {:.3e} s)",

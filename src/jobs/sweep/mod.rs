@@ -86,7 +86,7 @@ pub fn sweep(
     let grid = Grid::new(scenario);
     if options.solve.extrapolate {
         return Err(Error::option(
-            "--extrapolate",
+            "extrapolate",
             "in a sweep",
             "applies to solve and reach (a sweep reports each point's grid value)",
         ));
@@ -97,7 +97,7 @@ pub fn sweep(
     let shard = options.shard.unwrap_or(Shard { index: 0, count: 1 });
     if shard.index >= total {
         return Err(Error::option(
-            "--shard",
+            "shard",
             format!("{}/{}", shard.index, shard.count),
             format!(
                 "selects no point: the sweep has {total} point{}, so a shard index must be below {total}",
@@ -319,7 +319,7 @@ struct ShardDir {
 }
 
 fn read_shard(dir: &Path) -> Result<ShardDir> {
-    let refuse = |why: String| Error::option("--merge", dir.display(), why);
+    let refuse = |why: String| Error::option("merge", dir.display(), why);
     let read = |name: &str| {
         crate::input::read_bounded(&dir.join(name), 1 << 30)
             .map_err(|r| r.words())
@@ -358,7 +358,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
     let t = Instant::now();
     if dirs.is_empty() {
         return Err(Error::option(
-            "--merge",
+            "merge",
             "(no directory)",
             "name the shard directories to join",
         ));
@@ -369,7 +369,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
     for s in &shards[1..] {
         if let Some(key) = same.iter().find(|k| s.summary[**k] != first.summary[**k]) {
             return Err(Error::option(
-                "--merge",
+                "merge",
                 s.dir.display(),
                 format!(
                     "is not a shard of the same sweep as {}: its {key} differs",
@@ -380,7 +380,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
     }
     let vary: Vec<Vary> = serde_json::from_value(first.summary["vary"].clone()).map_err(|e| {
         Error::option(
-            "--merge",
+            "merge",
             first.dir.display(),
             format!("its summary.json has a bad `vary` ({e})"),
         )
@@ -391,7 +391,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
             Value::Null => Ok(Shard { index: 0, count: 1 }),
             v => serde_json::from_value(v.clone()).map_err(|e| {
                 Error::option(
-                    "--merge",
+                    "merge",
                     s.dir.display(),
                     format!("its summary.json has a bad `shard` ({e})"),
                 )
@@ -404,10 +404,10 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
     for (s, id) in shards.iter().zip(&ids) {
         if id.count != count || seen[id.index] {
             return Err(Error::option(
-                "--merge",
+                "merge",
                 s.dir.display(),
                 format!(
-                    "is shard {}/{}, which does not fit: give each shard of one --shard I/{count} sweep once",
+                    "is shard {}/{}, which does not fit: give each shard I/{count} of one sweep once",
                     id.index, id.count
                 ),
             ));
@@ -416,7 +416,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
     }
     if let Some(missing) = seen.iter().position(|s| !s) {
         return Err(Error::option(
-            "--merge",
+            "merge",
             dirs.iter()
                 .map(|d| d.display().to_string())
                 .collect::<Vec<_>>()
@@ -430,7 +430,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
     let complete = points.len() == total && points.iter().enumerate().all(|(k, p)| p.index == k);
     if !complete || first.keys != vary.iter().map(|v| v.key.clone()).collect::<Vec<_>>() {
         return Err(Error::option(
-            "--merge",
+            "merge",
             first.dir.display(),
             format!(
                 "the shards hold {} of the sweep's {total} points: a table was cut short or edited",
@@ -440,7 +440,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
     }
     let scenario = scenario_of(&first.summary["scenario"]).map_err(|e| {
         Error::option(
-            "--merge",
+            "merge",
             first.dir.display(),
             format!("its scenario cannot be read ({e})"),
         )
@@ -475,7 +475,7 @@ pub fn merge(dirs: &[PathBuf], progress: &dyn Progress) -> Result<SweepResult> {
 fn scenario_of(value: &Value) -> Result<Scenario> {
     let text = toml::to_string(value).map_err(|e| {
         Error::option(
-            "--merge",
+            "merge",
             "summary.json",
             format!("its scenario is not a table ({e})"),
         )

@@ -30,11 +30,9 @@ impl Vary {
     pub fn parse(text: &str) -> Result<Vary> {
         let bad = |why: &str| {
             Error::option(
-                "--vary",
+                "vary",
                 format!("`{text}`"),
-                format!(
-                    "{why}; write KEY=START:STOP:COUNT, e.g. --vary contact.friction=1.2:2.0:17"
-                ),
+                format!("{why}; write KEY=START:STOP:COUNT, e.g. contact.friction=1.2:2.0:17"),
             )
         };
         let (key, range) = text.split_once('=').ok_or_else(|| bad("there is no `=`"))?;
@@ -71,7 +69,7 @@ impl Vary {
     pub fn check(&self) -> Result<()> {
         if !(1..=MAX_POINTS).contains(&self.count) {
             return Err(Error::option(
-                "--vary",
+                "vary",
                 format!("{} with COUNT {}", self.key, self.count),
                 format!("COUNT must be a whole number from 1 to {MAX_POINTS}"),
             ));
@@ -83,7 +81,7 @@ impl Vary {
         if Scenario::is_count_key(&self.key) {
             if let Some(k) = (0..self.count).find(|&k| self.value(k).fract() != 0.0) {
                 return Err(Error::option(
-                    "--vary",
+                    "vary",
                     format!("{}={}:{}:{}", self.key, self.start, self.stop, self.count),
                     format!(
                         "{} takes whole numbers, and value {k} of the range is {}; choose START, STOP and COUNT so that every step is whole",
@@ -120,9 +118,9 @@ impl Shard {
     pub fn parse(text: &str) -> Result<Shard> {
         let bad = || {
             Error::option(
-                "--shard",
+                "shard",
                 format!("`{text}`"),
-                "write I/N with whole numbers 0 <= I < N, e.g. --shard 0/4",
+                "write I/N with whole numbers 0 <= I < N, e.g. 0/4",
             )
         };
         let (i, n) = text.split_once('/').ok_or_else(bad)?;
@@ -147,9 +145,9 @@ impl Shard {
 pub fn check_varies(varies: &[Vary]) -> Result<usize> {
     if varies.is_empty() || varies.len() > 2 {
         return Err(Error::option(
-            "--vary",
+            "vary",
             format!("given {} times", varies.len()),
-            "give one or two --vary KEY=START:STOP:COUNT (or --merge DIR...)",
+            "give one or two KEY=START:STOP:COUNT to vary (or shard directories to merge)",
         ));
     }
     for v in varies {
@@ -167,7 +165,7 @@ pub fn check_varies(varies: &[Vary]) -> Result<usize> {
             || base(b).as_deref() == Some(a.as_str());
         if overlap {
             return Err(Error::option(
-                "--vary",
+                "vary",
                 b,
                 format!("is swept twice (with `{a}`): sweep two different keys"),
             ));
@@ -179,7 +177,7 @@ pub fn check_varies(varies: &[Vary]) -> Result<usize> {
         .filter(|&n| n <= MAX_POINTS);
     total.ok_or_else(|| {
         Error::option(
-            "--vary",
+            "vary",
             varies
                 .iter()
                 .map(|v| format!("{} ({} values)", v.key, v.count))
@@ -402,7 +400,7 @@ pub fn csv_row(p: &SweepPoint) -> String {
 pub fn read_csv(text: &str, source: &str) -> Result<(Vec<String>, Vec<SweepPoint>)> {
     let bad = |line: u64, why: &str| {
         Error::option(
-            "--merge",
+            "merge",
             format!("{source} line {line}"),
             format!("{why}: expected a sweep.csv written by phasedp sweep"),
         )

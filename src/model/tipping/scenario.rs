@@ -286,9 +286,9 @@ impl Scenario {
     pub fn apply_override(&mut self, assignment: &str) -> Result<()> {
         let Some((key, text)) = assignment.split_once('=') else {
             return Err(Error::InvalidOption {
-                option: "--set".into(),
+                option: "set".into(),
                 value: format!("`{assignment}`"),
-                allowed: "write KEY=VALUE, e.g. --set contact.friction=1.3".into(),
+                allowed: "write KEY=VALUE, e.g. contact.friction=1.3".into(),
             });
         };
         let key = key.trim();

@@ -63,7 +63,7 @@ pub fn check_fits(
         return Err(crate::solver::cone::too_large(
             grid,
             format!(
-                "{what} needs a {bytes}-byte buffer but the GPU binds at most {} bytes; use --backend cpu or a smaller grid",
+                "{what} needs a {bytes}-byte buffer but the GPU binds at most {} bytes; use the CPU backend or a smaller grid",
                 gpu.max_binding_bytes()
             ),
         ));

@@ -74,7 +74,7 @@ impl ViBands {
                 format!(
                     "value iteration needs {} columns of {column_bytes} bytes in one buffer (one \
                      step of dt = {} s reaches {reach} columns) but the GPU binds at most {max_binding} bytes; \
-                     use --method march, --backend cpu or a smaller grid",
+                     use the march, the CPU backend or a smaller grid",
                     2 * reach + 1,
                     problem.dp.dt
                 ),
