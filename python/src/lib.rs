@@ -56,6 +56,8 @@ fn field<'py, T: numpy::Element>(
 struct PyProgress {
     callback: Option<Py<PyAny>>,
     interrupted: AtomicBool,
+    /// Whether the job reported any progress (a job with no passes gets one call at its end).
+    called: AtomicBool,
     error: std::sync::Mutex<Option<PyErr>>,
 }
 
@@ -64,6 +66,7 @@ impl PyProgress {
         PyProgress {
             callback,
             interrupted: AtomicBool::new(false),
+            called: AtomicBool::new(false),
             error: std::sync::Mutex::new(None),
         }
     }
@@ -76,6 +79,7 @@ impl PyProgress {
 
 impl Progress for PyProgress {
     fn update(&self, _what: &str, done: u64, total: u64, _detail: &str) {
+        self.called.store(true, Ordering::SeqCst);
         Python::attach(|py| {
             if let Some(callback) = &self.callback {
                 if let Err(e) = callback.call1(py, (done, total)) {
@@ -106,8 +110,24 @@ fn run<T: Send>(
     progress: Option<Py<PyAny>>,
     job: impl FnOnce(&PyProgress) -> phasedp::Result<T> + Send,
 ) -> PyResult<T> {
+    if let Some(callback) = &progress {
+        if !callback.bind(py).is_callable() {
+            return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+                "progress: must be a callable progress(done, total) or None, not {}",
+                callback
+                    .bind(py)
+                    .repr()
+                    .map(|r| r.to_string())
+                    .unwrap_or_default()
+            )));
+        }
+    }
     let watcher = PyProgress::new(progress);
     let out = py.detach(|| job(&watcher));
+    // A job without passes (a cone field, an exact plan) still reports that it is done.
+    if out.is_ok() && !watcher.called.load(Ordering::SeqCst) {
+        watcher.update("done", 1, 1, "");
+    }
     if let Some(e) = watcher.take_error() {
         return Err(e);
     }
@@ -715,6 +735,10 @@ fn sweep(
 /// The engine of `phasedp` for Python.
 #[pymodule]
 fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // NumPy's C API is imported now, at `import phasedp`: imported lazily by the first array a
+    // job returns, a Ctrl-C during that import panicked ("Failed to access NumPy array API
+    // capsule") instead of raising KeyboardInterrupt.
+    let _ = numpy::PyArray1::<f32>::zeros(m.py(), 0, false);
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<Scenario>()?;
     m.add_class::<ConeResult>()?;

@@ -302,6 +302,19 @@ def test_devices_and_fifos_are_refused_at_once(tmp_path):
             phasedp.Scenario.load(str(path))
 
 
+def test_progress_is_checked_and_called_by_every_job():
+    for job in [
+        lambda p: phasedp.cone(small(), backend="cpu", progress=p),
+        lambda p: phasedp.plan(phasedp.Scenario(), family=1, progress=p),
+        lambda p: phasedp.solve(small(), backend="cpu", progress=p),
+    ]:
+        with pytest.raises(TypeError, match="progress"):
+            job(5)
+        calls = []
+        job(lambda done, total: calls.append((done, total)))
+        assert calls, "progress was never called"
+
+
 def test_bad_options_raise_value_error():
     for call, name in [
         (lambda: phasedp.solve(small(), method="newton"), "newton"),

@@ -127,7 +127,7 @@ pub fn read<T: bytemuck::Pod>(gpu: &GpuContext, buffer: &wgpu::Buffer) -> Result
     gpu.queue.submit([encoder.finish()]);
     let mut out: Vec<T> = Vec::new();
     super::work::read_back(size);
-    super::cone::read_back(gpu, &staging, size, size, |_, data| {
+    read_back(gpu, &staging, size, size, |_, data| {
         out = bytemuck::pod_collect_to_vec(data);
     })?;
     Ok(out)
@@ -139,4 +139,35 @@ pub fn residual(gpu: &GpuContext, buffer: &wgpu::Buffer) -> Result<f32> {
     bits.first()
         .map(|b| f32::from_bits(*b))
         .ok_or_else(|| Error::Gpu("empty residual buffer".into()))
+}
+
+/// Maps `readback`, hands each of its regions `k` (of `bytes` bytes, `stride` apart) to `sink`.
+pub(crate) fn read_back(
+    gpu: &GpuContext,
+    readback: &wgpu::Buffer,
+    stride: u64,
+    bytes: u64,
+    mut sink: impl FnMut(usize, &[u8]),
+) -> Result<()> {
+    let regions = (readback.size() / stride) as usize;
+    let slice = readback.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    gpu.wait()?;
+    rx.recv()
+        .map_err(|_| Error::Gpu("the readback was dropped".into()))?
+        .map_err(|e| Error::Gpu(format!("cannot map the readback buffer: {e}")))?;
+    {
+        let view = slice
+            .get_mapped_range()
+            .map_err(|e| Error::Gpu(format!("cannot read the mapped buffer: {e}")))?;
+        for k in 0..regions {
+            let start = k as u64 * stride;
+            sink(k, &view[start as usize..(start + bytes) as usize]);
+        }
+    }
+    readback.unmap();
+    Ok(())
 }

@@ -1,7 +1,7 @@
 //! Dispatch of stage `cone_field` (shaders/cone.wgsl), in bands of rows that fit the device.
 
 use super::context::GpuContext;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::solver::cone::{grid_params, radial_table, too_large, ConeModel};
 use crate::solver::grid::Grid;
 use crate::solver::stages::CONE_FIELD;
@@ -143,43 +143,12 @@ pub fn cone_field_in_bands(
         gpu.queue.submit([encoder.finish()]);
 
         let range = row_offset * nt..(row_offset + rows) * nt;
-        read_back(gpu, &readback, band_bytes, bytes, |k, data| match k {
+        super::buffers::read_back(gpu, &readback, band_bytes, bytes, |k, data| match k {
             0 => lower[range.clone()].copy_from_slice(bytemuck::cast_slice(data)),
             1 => upper[range.clone()].copy_from_slice(bytemuck::cast_slice(data)),
             _ => feasible[range.clone()].copy_from_slice(bytemuck::cast_slice(data)),
         })?;
         row_offset += rows;
     }
-    Ok(())
-}
-
-/// Maps `readback`, hands each of its regions `k` (of `bytes` bytes, `stride` apart) to `sink`.
-pub(crate) fn read_back(
-    gpu: &GpuContext,
-    readback: &wgpu::Buffer,
-    stride: u64,
-    bytes: u64,
-    mut sink: impl FnMut(usize, &[u8]),
-) -> Result<()> {
-    let regions = (readback.size() / stride) as usize;
-    let slice = readback.slice(..);
-    let (tx, rx) = std::sync::mpsc::channel();
-    slice.map_async(wgpu::MapMode::Read, move |r| {
-        let _ = tx.send(r);
-    });
-    gpu.wait()?;
-    rx.recv()
-        .map_err(|_| Error::Gpu("the readback was dropped".into()))?
-        .map_err(|e| Error::Gpu(format!("cannot map the readback buffer: {e}")))?;
-    {
-        let view = slice
-            .get_mapped_range()
-            .map_err(|e| Error::Gpu(format!("cannot read the mapped buffer: {e}")))?;
-        for k in 0..regions {
-            let start = k as u64 * stride;
-            sink(k, &view[start as usize..(start + bytes) as usize]);
-        }
-    }
-    readback.unmap();
     Ok(())
 }

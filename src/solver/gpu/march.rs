@@ -342,7 +342,7 @@ fn march_batch(
         encoder.copy_buffer_to_buffer(&residual, 0, &staging, 0, residual_bytes);
         gpu.queue.submit([encoder.finish()]);
         let mut bits = vec![0u32; count];
-        super::cone::read_back(gpu, &staging, residual_bytes, residual_bytes, |_, data| {
+        super::buffers::read_back(gpu, &staging, residual_bytes, residual_bytes, |_, data| {
             bits.copy_from_slice(bytemuck::cast_slice(data));
         })?;
         if bits.contains(&CUT_SHORT) {
