@@ -50,6 +50,7 @@ pub fn backend_for_plans(choice: BackendChoice) -> Result<Backend> {
         choice => Backend::open(choice),
     }
 }
+pub mod animate;
 pub mod plan;
 pub mod reach;
 pub mod solve;
