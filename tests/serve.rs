@@ -344,7 +344,25 @@ async fn bad_messages_get_errors_and_the_connection_stays_open() {
     send(&mut ws, &json!({"type": "stop"})).await;
     let (done, _) = until(&mut ws, "done").await;
     assert_eq!(done["reason"], "stopped");
-    // An oversized message closes that connection (the WebSocket's own limit); the server
+    // A message over the limit closes the connection with 1009 and a reason.
+    {
+        use futures_util::{SinkExt, StreamExt};
+        use tokio_tungstenite::tungstenite::Message;
+        let mut other = connect(server.addr).await;
+        let big = format!(r#"{{"type": "stop", "pad": "{}"}}"#, "x".repeat(20 * 1024));
+        other.send(Message::Text(big.into())).await.unwrap();
+        let frame = loop {
+            match tokio::time::timeout(Duration::from_secs(10), other.next()).await {
+                Ok(Some(Ok(Message::Close(frame)))) => break frame,
+                Ok(Some(Ok(_))) => continue,
+                other => panic!("no close frame: {other:?}"),
+            }
+        };
+        let frame = frame.expect("a close frame with a code");
+        assert_eq!(u16::from(frame.code), 1009);
+        assert!(frame.reason.contains("16384 bytes"), "{}", frame.reason);
+    }
+    // A far larger one closes that connection too (the WebSocket's own limit); the server
     // stays up.
     let big = format!(
         r#"{{"type": "beta", "fraction": 0.5, "pad": "{}"}}"#,

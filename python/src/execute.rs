@@ -47,12 +47,12 @@ pub(crate) fn execute(
     py: Python<'_>,
     scenario: &Scenario,
     duration: Option<f64>,
-    family: usize,
+    family: i64,
     controller: &str,
     period: f64,
     delay: f64,
-    trials: usize,
-    seed: u64,
+    trials: i64,
+    seed: i64,
     start_error: (f64, f64),
     noise: (f64, f64),
     model_error: Option<std::collections::BTreeMap<String, f64>>,
@@ -61,12 +61,14 @@ pub(crate) fn execute(
     progress: Option<Py<PyAny>>,
 ) -> PyResult<ExecuteResult> {
     use phasedp::jobs::execute::{Controller, ExecuteOptions};
+    let (family, trials) = (super::whole("family", family)?, super::whole("trials", trials)?);
+    let seed: u64 = super::whole("seed", seed)?;
     let controller = match controller {
         "track" => Controller::Track,
         "policy" => Controller::Policy,
         other => {
             return Err(py_err(phasedp::Error::option(
-                "controller=",
+                "controller",
                 other,
                 "must be \"track\" or \"policy\"",
             )))
@@ -161,11 +163,12 @@ pub(crate) fn tracker(
     py: Python<'_>,
     scenario: &Scenario,
     duration: Option<f64>,
-    member: usize,
-    family: usize,
+    member: i64,
+    family: i64,
     period: f64,
     limit: bool,
 ) -> PyResult<Tracker> {
+    let (member, family) = (super::whole("member", member)?, super::whole("family", family)?);
     let execute = jobs::execute::ExecuteOptions {
         period,
         ..Default::default()

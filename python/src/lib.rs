@@ -134,6 +134,16 @@ fn run<T: Send>(
     out.map_err(py_err)
 }
 
+/// A whole-number argument as the type the library takes, or a ValueError naming the keyword
+/// (not the binding's "can't convert negative int to unsigned").
+fn whole<T: TryFrom<i64>>(name: &str, value: i64) -> PyResult<T> {
+    T::try_from(value).map_err(|_| {
+        PyValueError::new_err(format!(
+            "option `{name}=` = {value} is not allowed: must be a whole number from 0 up"
+        ))
+    })
+}
+
 fn backend(choice: &str) -> phasedp::Result<Backend> {
     Backend::open(choice.parse::<BackendChoice>()?)
 }
@@ -431,10 +441,11 @@ fn solve(
     backend: &str,
     extrapolate: bool,
     tolerance: f64,
-    max_passes: Option<u32>,
+    max_passes: Option<i64>,
     dt: Option<f64>,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<SolveResult> {
+    let max_passes = max_passes.map(|n| whole("max_passes", n)).transpose()?;
     let options = SolveOptions {
         extrapolate,
         ..solve_options(method, tolerance, max_passes, dt).map_err(py_err)?
@@ -577,13 +588,14 @@ fn plan(
     py: Python<'_>,
     scenario: &Scenario,
     duration: Option<f64>,
-    family: usize,
+    family: i64,
     slide: bool,
     schedule: Option<Vec<(f64, f64)>>,
     backend: &str,
     progress: Option<Py<PyAny>>,
     slide_distance: Option<f64>,
 ) -> PyResult<PlanResult> {
+    let family = whole("family", family)?;
     let options = jobs::plan::PlanOptions {
         duration,
         family,

@@ -324,6 +324,10 @@ def test_bad_options_raise_value_error():
         (lambda: phasedp.plan(phasedp.Scenario(), duration=1e9), "duration="),
         (lambda: phasedp.sweep(small(), vary={"contact.friction": (1, 2, 10**10)}), "COUNT"),
         (lambda: phasedp.Scenario.load("/nonexistent.toml"), "nonexistent"),
+        # A negative whole number: a ValueError naming the keyword, not an OverflowError.
+        (lambda: phasedp.plan(phasedp.Scenario(), family=-1), "family="),
+        (lambda: phasedp.solve(small(), max_passes=-1), "max_passes="),
+        (lambda: phasedp.execute(phasedp.Scenario(), trials=-3), "trials="),
     ]:
         with pytest.raises(ValueError, match=name) as e:
             call()

@@ -584,7 +584,9 @@ async fn image(State(state): State<Arc<AppState>>, Path(file): Path<String>) -> 
 }
 
 async fn sim_upgrade(State(state): State<Arc<AppState>>, ws: WebSocketUpgrade) -> Response {
-    ws.max_message_size(MAX_MESSAGE_BYTES)
-        .max_frame_size(MAX_MESSAGE_BYTES)
+    // The protocol takes up to four times the limit, so that a message over it is answered with
+    // a close frame that says why (1009) rather than a dropped connection.
+    ws.max_message_size(4 * MAX_MESSAGE_BYTES)
+        .max_frame_size(4 * MAX_MESSAGE_BYTES)
         .on_upgrade(move |socket| sim::session(socket, state))
 }

@@ -71,6 +71,15 @@ async fn send(socket: &mut WebSocket, value: Value) -> bool {
         .is_ok()
 }
 
+/// A close frame with its code and reason (RFC 6455 §7.4: 1000 normal, 1001 going away, 1009
+/// too big, 1013 try again later).
+fn close(code: u16, reason: &str) -> Message {
+    Message::Close(Some(axum::extract::ws::CloseFrame {
+        code,
+        reason: reason.to_string().into(),
+    }))
+}
+
 fn error_message(sentence: impl std::fmt::Display) -> Value {
     json!({"type": "error", "message": sentence.to_string()})
 }
@@ -84,7 +93,9 @@ pub(crate) async fn session(mut socket: WebSocket, state: Arc<AppState>) {
         );
         send(&mut socket, error_message(sentence)).await;
         // (A closing handshake, and the client sees the connection end.)
-        let _ = socket.send(Message::Close(None)).await;
+        let _ = socket
+            .send(close(1013, "too many simulations at once; try again later"))
+            .await;
         return;
     };
     state.simulations.fetch_add(1, Ordering::SeqCst);
@@ -93,10 +104,19 @@ pub(crate) async fn session(mut socket: WebSocket, state: Arc<AppState>) {
     let mut run: Option<Run> = None;
     let mut tick = tokio::time::interval(Duration::from_micros(1_000_000 / STREAM_HZ));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut closing = close(1000, "the simulation is closed");
     loop {
         let replies = tokio::select! {
             message = socket.recv() => match message {
-                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                None | Some(Ok(Message::Close(_))) => break,
+                Some(Err(e)) => {
+                    closing = close(1009, &format!("the message could not be taken ({e}); messages are at most {} bytes", super::MAX_MESSAGE_BYTES));
+                    break;
+                }
+                Some(Ok(Message::Text(text))) if text.len() > super::MAX_MESSAGE_BYTES => {
+                    closing = close(1009, &format!("a message is at most {} bytes", super::MAX_MESSAGE_BYTES));
+                    break;
+                }
                 Some(Ok(Message::Text(text))) => match handle(&state, &mut run, text.as_str()).await {
                     Ok(replies) => replies,
                     Err(e) => vec![error_message(e)],
@@ -107,7 +127,10 @@ pub(crate) async fn session(mut socket: WebSocket, state: Arc<AppState>) {
                 Some(Ok(_)) => Vec::new(),
             },
             _ = tick.tick() => advance(&mut run),
-            _ = shutdown.changed() => break,
+            _ = shutdown.changed() => {
+                closing = close(1001, "the server is shutting down");
+                break;
+            }
         };
         for reply in replies {
             if !send(&mut socket, reply).await {
@@ -115,7 +138,7 @@ pub(crate) async fn session(mut socket: WebSocket, state: Arc<AppState>) {
             }
         }
     }
-    let _ = socket.send(Message::Close(None)).await;
+    let _ = socket.send(closing).await;
 }
 
 /// Plays a tick of the run: its state, and `done` when it ends.
