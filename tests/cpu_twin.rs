@@ -142,7 +142,8 @@ fn twin_cone_clip_exact_on_a_tiny_case() {
 #[test]
 fn march_init_rebuilds_every_problems_fields_from_its_cone() {
     use phasedp::solver::cpu::common::goal_values;
-    use phasedp::solver::cpu::march::{march_init, MarchStep};
+    use phasedp::solver::cpu::march::MarchStep;
+    use phasedp::solver::cpu::march_init::march_init;
     use phasedp::solver::dp::Problem;
     let mut problems = Vec::new();
     for s in [

@@ -8,5 +8,6 @@ pub mod common;
 pub mod cone;
 pub mod lanes;
 pub mod march;
+pub mod march_init;
 pub mod runtime;
 pub mod value_iteration;
