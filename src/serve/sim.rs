@@ -282,6 +282,8 @@ async fn plan_for(
 }
 
 /// Takes one message; the replies to send.
+///
+/// Long for a reason: one arm per message type, as the API lists them.
 async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<Vec<Value>> {
     let message: Value = serde_json::from_str(text).map_err(|e| {
         Error::option(

@@ -51,6 +51,9 @@ pub struct Choice {
 }
 
 /// The march's backup at a continuous state `(θ, v0)`.
+///
+/// Long for a reason: the march's backup at any state, step by step as the twin kernel does it, so
+/// the two can be read side by side.
 pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32) -> Option<Choice> {
     let inputs = problem.march_inputs();
     let g = &problem.grid_params;

@@ -61,6 +61,51 @@ impl Default for PlanOptions {
     }
 }
 
+impl PlanOptions {
+    /// Checks every option, naming it (the scenario and the start are checked by the job).
+    pub fn validate(&self) -> Result<()> {
+        if let Some(d) = self.duration {
+            if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
+                return Err(Error::option(
+                    "duration",
+                    format!("{d} s"),
+                    format!("must be a positive number of seconds, at most {MAX_DURATION_S} s (the plan's work and memory grow with its duration)"),
+                ));
+            }
+        }
+        if self.family == 0 || self.family > 64 {
+            return Err(Error::InvalidOption {
+                option: "family".into(),
+                value: self.family.to_string(),
+                allowed: "must be between 1 and 64 members".into(),
+            });
+        }
+        if let Some(d) = self.slide_distance {
+            if !(d.is_finite() && d > 0.0 && d <= family::MAX_SLIDE_DISTANCE) {
+                return Err(Error::option(
+                    "slide_distance",
+                    format!("{d} m"),
+                    format!(
+                        "must be a positive distance in metres, at most {} m",
+                        family::MAX_SLIDE_DISTANCE
+                    ),
+                ));
+            }
+            if self.slide || self.duration.is_some() {
+                return Err(Error::option(
+                    "slide_distance",
+                    format!("{d} m"),
+                    "brings its own plan (the time-optimal one, or one along the friction cone's edge): give it without slide and duration",
+                ));
+            }
+        }
+        if let Some(rows) = &self.schedule {
+            check_schedule(rows, "(given)")?;
+        }
+        Ok(())
+    }
+}
+
 /// The largest schedule file, bytes (a million rows of `t, fraction`).
 pub const MAX_SCHEDULE_BYTES: u64 = 32 << 20;
 
@@ -223,6 +268,10 @@ pub const NEAR_HOME: &str = "palm near home";
 
 /// Plans, builds the family and checks it. `default_factor`: the duration (as a multiple of
 /// T*) used when `--duration` is not given (None: the time-optimal plan).
+///
+/// Long for a reason: the plan, its family and their checks in the order a reader follows them (the
+/// choice of plan, the members, the slide, the checks, the background field); its option checks are
+/// `PlanOptions::validate`.
 pub(super) fn make_plan(
     scenario: &Scenario,
     args: &PlanOptions,
@@ -231,49 +280,13 @@ pub(super) fn make_plan(
     command: &str,
     default_factor: Option<f64>,
 ) -> Result<PlanResult> {
+    args.validate()?;
     let bad_duration = |d: f64, allowed: String| Error::InvalidOption {
         option: "duration".into(),
         value: format!("{d} s"),
         allowed,
     };
-    if let Some(d) = args.duration {
-        if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
-            return Err(bad_duration(
-                d,
-                format!("must be a positive number of seconds, at most {MAX_DURATION_S} s (the plan's work and memory grow with its duration)"),
-            ));
-        }
-    }
-    if args.family == 0 || args.family > 64 {
-        return Err(Error::InvalidOption {
-            option: "family".into(),
-            value: args.family.to_string(),
-            allowed: "must be between 1 and 64 members".into(),
-        });
-    }
-    if let Some(d) = args.slide_distance {
-        if !(d.is_finite() && d > 0.0 && d <= family::MAX_SLIDE_DISTANCE) {
-            return Err(Error::option(
-                "slide_distance",
-                format!("{d} m"),
-                format!(
-                    "must be a positive distance in metres, at most {} m",
-                    family::MAX_SLIDE_DISTANCE
-                ),
-            ));
-        }
-        if args.slide || args.duration.is_some() {
-            return Err(Error::option(
-                "slide_distance",
-                format!("{d} m"),
-                "brings its own plan (the time-optimal one, or one along the friction cone's edge): give it without slide and duration",
-            ));
-        }
-    }
     let table = args.schedule.clone();
-    if let Some(rows) = &table {
-        check_schedule(rows, "(given)")?;
-    }
     scenario.validate()?;
     let scenario = scenario.clone();
     let model = TippingModel::new(&scenario);

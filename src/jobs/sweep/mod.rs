@@ -73,6 +73,9 @@ const GPU_BATCH_HOST_BYTES: u64 = 1 << 30;
 const GPU_BATCH_BYTES_PER_NODE: u64 = 32;
 
 /// Runs the sweep's points (or its shard's), every point's scenario checked before any is solved.
+///
+/// Long for a reason: the points side by side on one thread each, their rows written as they
+/// finish: one loop whose order is the table's.
 pub fn sweep(
     scenario: &Scenario,
     options: &SweepOptions,

@@ -503,6 +503,9 @@ pub struct MemberCheck {
 /// Replays `member` in windows of [`WINDOW_S`] and checks it against its plan: θ within
 /// [`THETA_TOLERANCE`], the planned mode (stick, or slip where the member's `slip_vel` says so),
 /// a non-negative normal force, the friction cone, and the palm's acceleration bounds.
+///
+/// Long for a reason: the windowed replay of one member and every verdict it records, in one pass
+/// over the windows.
 pub fn check_member(model: &TippingModel, body: &Body, member: &Member) -> MemberCheck {
     let knots = &member.knots;
     let mut check = MemberCheck {

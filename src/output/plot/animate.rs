@@ -199,6 +199,8 @@ fn no_plan() -> Result<Gif> {
     })
 }
 
+///
+/// Long for a reason: a panel is drawn top to bottom in one place, so its layout reads in order.
 fn draw_panel(
     a: &Animation,
     panel: &super::Area,

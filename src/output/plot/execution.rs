@@ -43,6 +43,8 @@ pub fn render(f: &ExecutionFigure) -> Result<Vec<u8>> {
     render_png(WHAT, SIZE.0, SIZE.1, |root| draw(root, f))
 }
 
+///
+/// Long for a reason: a figure is drawn top to bottom in one place, so its layout reads in order.
 fn draw(root: &Area, f: &ExecutionFigure) -> Result<()> {
     let err = |e| plot_error(WHAT, e);
     root.fill(&WHITE).map_err(err)?;

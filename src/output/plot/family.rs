@@ -132,6 +132,8 @@ pub fn equal_ranges(
     )
 }
 
+///
+/// Long for a reason: a figure is drawn top to bottom in one place, so its layout reads in order.
 fn draw(whole: &Area, f: &FamilyFigure) -> Result<()> {
     let what = "palm_family.png";
     if f.members.is_empty() {

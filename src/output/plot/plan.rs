@@ -44,6 +44,8 @@ const PLAN: RGBColor = RGBColor(255, 120, 0);
 const FRICTION: RGBColor = RGBColor(0, 170, 90);
 const SLIDE: RGBColor = RGBColor(220, 0, 0);
 
+///
+/// Long for a reason: a figure is drawn top to bottom in one place, so its layout reads in order.
 fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
     let what = "plan.png";
     let err = |e| plot_error(what, e);

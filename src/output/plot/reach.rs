@@ -44,6 +44,8 @@ pub fn render(figure: &ReachFigure) -> Result<Vec<u8>> {
     render_png("reach.png", SIZE.0, SIZE.1, |root| draw(root, figure))
 }
 
+///
+/// Long for a reason: a figure is drawn top to bottom in one place, so its layout reads in order.
 fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
     const WHAT: &str = "reach.png";
     let err = |e| plot_error(WHAT, e);

@@ -33,6 +33,8 @@ pub fn render(figure: &SlideFigure) -> Result<Vec<u8>> {
     render_png(WHAT, SIZE.0, SIZE.1, |root| draw(root, figure))
 }
 
+///
+/// Long for a reason: a figure is drawn top to bottom in one place, so its layout reads in order.
 fn draw(root: &Area, f: &SlideFigure) -> Result<()> {
     let err = |e| plot_error(WHAT, e);
     let knots = &f.member.knots;

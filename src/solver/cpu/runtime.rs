@@ -91,6 +91,10 @@ pub fn march(
 /// worker 0 goes on alone with every row, the others return, and later passes run one worker
 /// with no barrier. The values do not depend on who computes a node: they are the same bit for
 /// bit (tested with `solo_after` 0 and with starved workers).
+///
+/// Long for a reason: the workers' whole protocol (two barrier waits a column, the shortcut's
+/// bookkeeping, the solo decision) in one scoped closure, so the order of reads, writes and waits
+/// can be checked in one place.
 pub fn march_with(
     inputs: &MarchInputs,
     threads: usize,

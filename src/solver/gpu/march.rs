@@ -154,6 +154,9 @@ pub fn march_many(
 }
 
 /// One batch: problems on one grid, their fields concatenated instance by instance.
+///
+/// Long for a reason: one batch's uploads, bind groups, passes and readback in submission order,
+/// which is the order the device runs them.
 fn march_batch(
     gpu: &GpuContext,
     problems: &[&Problem],

@@ -131,6 +131,8 @@ impl ViBands {
     }
 }
 
+///
+/// Long for a reason: the bands' uploads, sweeps and readbacks in submission order.
 fn value_iteration_scoped(
     gpu: &GpuContext,
     problem: &Problem,

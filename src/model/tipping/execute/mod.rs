@@ -267,6 +267,9 @@ pub fn trial_start(scenario: &Scenario, options: &ExecuteOptions, trial: usize) 
 }
 
 /// Executes one member in closed loop from `start`; `trial` picks the noise stream.
+///
+/// Long for a reason: one control period after another (measure, command, hold, step, record): the
+/// run loop reads as the robot runs.
 pub fn execute(run: &Run, trial: usize, member: &str, start: [f64; 2]) -> RunReport {
     let o = run.options;
     let goal = &run.scenario.goal;

@@ -224,6 +224,9 @@ pub const RESERVES: [f64; 6] = [0.05, 0.1, 0.2, 0.3, 0.45, 0.6];
 /// direction friction opposes. The smallest reserve of [`RESERVES`] that fits the slide and
 /// whose sliding member (and a member that rolls) `accept` confirms (the physics check) is
 /// taken; where none does, the sentence says how far a slide can go, or that none held.
+///
+/// Long for a reason: the search over palm reserves and the one slide it keeps, in the order they
+/// are tried.
 pub fn slide_by_distance(
     model: &TippingModel,
     scenario: &crate::model::tipping::scenario::Scenario,

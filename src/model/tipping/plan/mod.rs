@@ -420,6 +420,9 @@ type Backward = (Vec<[f64; 4]>, Option<CurveFailure>);
 
 /// [`connect_with`] onto a backward curve already integrated (with `steps.turn` and `t_max`):
 /// the curve does not depend on the forward rule or the cap, so a search over caps makes it once.
+///
+/// Long for a reason: the forward curve, the backward curve and the switch between them, integrated
+/// together: split, each piece would carry the other's state.
 fn connect_to(
     model: &TippingModel,
     s: &Scenario,
