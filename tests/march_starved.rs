@@ -28,6 +28,7 @@ fn run(problem: &Problem, threads: usize, solo_after: usize) -> MarchOutput {
         1e-7,
         solo_after,
         &mut |_, _| true,
+        &|| false,
     )
 }
 
@@ -84,5 +85,33 @@ fn going_solo_and_starved_workers_give_the_same_values_bit_for_bit() {
             }
             stop.store(true, Ordering::Relaxed);
         });
+    }
+}
+
+/// A caller's stop is asked within a pass, every STOP_POLL_COLUMNS columns, and ends the march
+/// at once, solo or not (Ctrl-C during a long first pass).
+#[test]
+fn a_stop_asked_within_the_first_pass_ends_it_there() {
+    use phasedp::solver::cpu::runtime::STOP_POLL_COLUMNS;
+    use std::sync::atomic::AtomicUsize;
+    let mut s = Scenario::default();
+    s.grid.size = [1025, 257];
+    let p = problem(&s);
+    for (threads, solo_after) in [(2, usize::MAX), (3, 0), (1, usize::MAX)] {
+        let asked = AtomicUsize::new(0);
+        let out = march_with(
+            &p.march_inputs(),
+            threads,
+            50,
+            1e-7,
+            solo_after,
+            &mut |_, _| panic!("no pass ends"),
+            &|| asked.fetch_add(1, Ordering::SeqCst) + 1 >= 3,
+        );
+        assert!(out.stopped, "{threads} workers");
+        assert_eq!(out.passes, 1);
+        // Asked three times: at three columns STOP_POLL_COLUMNS apart, not at every column.
+        assert_eq!(asked.load(Ordering::SeqCst), 3, "{threads} workers");
+        const { assert!(1025 / STOP_POLL_COLUMNS > 3) };
     }
 }

@@ -185,10 +185,15 @@ impl Backend {
         options: &crate::solver::dp::SolveOptions,
         mut on_pass: impl FnMut(u32, f32),
     ) -> Result<crate::solver::dp::Solution> {
-        self.solve_until(problem, options, &mut |p, r| {
-            on_pass(p, r);
-            true
-        })
+        self.solve_until(
+            problem,
+            options,
+            &mut |p, r| {
+                on_pass(p, r);
+                true
+            },
+            &|| false,
+        )
     }
 
     /// [`Backend::solve`] reporting to `progress` and stopping with [`Error::Cancelled`] at the
@@ -203,11 +208,16 @@ impl Backend {
             return Err(Error::Cancelled);
         }
         let mut cancelled = false;
-        let solution = self.solve_until(problem, options, &mut |passes, residual| {
-            cancelled = !report_pass(progress, options, passes, residual, "");
-            !cancelled
-        })?;
-        if cancelled {
+        let solution = self.solve_until(
+            problem,
+            options,
+            &mut |passes, residual| {
+                cancelled = !report_pass(progress, options, passes, residual, "");
+                !cancelled
+            },
+            &|| progress.cancelled(),
+        )?;
+        if cancelled || progress.cancelled() {
             return Err(Error::Cancelled);
         }
         Ok(solution)
@@ -292,12 +302,15 @@ impl Backend {
         })
     }
 
-    /// The solvers, with `on_pass` returning whether to go on.
+    /// The solvers, with `on_pass` returning whether to go on; the CPU march also asks `stop`
+    /// within a pass, every [`cpu::runtime::STOP_POLL_COLUMNS`] columns (a first pass at 4097²
+    /// takes over a second).
     fn solve_until(
         &self,
         problem: &crate::solver::dp::Problem,
         options: &crate::solver::dp::SolveOptions,
         on_pass: &mut dyn FnMut(u32, f32) -> bool,
+        stop: &(dyn Fn() -> bool + Sync),
     ) -> Result<crate::solver::dp::Solution> {
         use crate::solver::dp::{Method, Solution};
         options.validate(&problem.grid, None)?;
@@ -338,12 +351,14 @@ impl Backend {
                 let threads = options
                     .threads
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-                let out = cpu::march::march(
+                let out = cpu::runtime::march_with(
                     &problem.march_inputs(),
                     threads,
                     options.max_passes,
                     options.tolerance,
+                    cpu::runtime::SOLO_AFTER_SLOW_WAITS,
                     on_pass,
+                    stop,
                 );
                 Ok(Solution {
                     method: Method::March,

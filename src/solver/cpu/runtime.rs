@@ -24,6 +24,8 @@ pub struct MarchOutput {
     pub residual: f32,
     /// Whether the march went on with one worker after slow barrier waits ([`march_with`]).
     pub went_solo: bool,
+    /// Whether `stop` ended it within a pass ([`march_with`]).
+    pub stopped: bool,
 }
 
 /// Raw views of the march's arrays shared by the worker threads.
@@ -64,6 +66,10 @@ const SLOW_WAIT: std::time::Duration = std::time::Duration::from_micros(500);
 /// ([`march_with`]).
 pub const SOLO_AFTER_SLOW_WAITS: usize = 8;
 
+/// Within a pass the march asks whether to stop once every this many columns (a column takes
+/// microseconds to a tenth of a millisecond; the question may take a lock, Python's GIL).
+pub const STOP_POLL_COLUMNS: u32 = 64;
+
 /// Runs the march to convergence on `threads` persistent workers with a barrier per column
 /// ([`march_with`] with [`SOLO_AFTER_SLOW_WAITS`]).
 pub fn march(
@@ -80,6 +86,7 @@ pub fn march(
         tolerance,
         SOLO_AFTER_SLOW_WAITS,
         on_pass,
+        &|| false,
     )
 }
 
@@ -92,6 +99,10 @@ pub fn march(
 /// with no barrier. The values do not depend on who computes a node: they are the same bit for
 /// bit (tested with `solo_after` 0 and with starved workers).
 ///
+/// `stop` is asked by worker 0 every [`STOP_POLL_COLUMNS`] columns; when it says yes the workers
+/// agree at that column's end to return, and the output says `stopped` (its values are a pass's
+/// partial work: the caller discards them).
+///
 /// Long for a reason: the workers' whole protocol (two barrier waits a column, the shortcut's
 /// bookkeeping, the solo decision) in one scoped closure, so the order of reads, writes and waits
 /// can be checked in one place.
@@ -102,6 +113,7 @@ pub fn march_with(
     tolerance: f32,
     solo_after: usize,
     on_pass: &mut dyn FnMut(u32, f32) -> bool,
+    stop: &(dyn Fn() -> bool + Sync),
 ) -> MarchOutput {
     let nt = inputs.grid.nt;
     let nd = inputs.grid.nd;
@@ -146,7 +158,7 @@ pub fn march_with(
     let cell = inputs.grid.theta_dot_step;
     let mut passes = 0;
     let mut residual = f32::INFINITY;
-    while passes < max_passes && residual > tolerance {
+    while passes < max_passes && residual > tolerance && !barrier.is_stopped() {
         passes += 1;
         let first_pass = passes == 1;
         // One worker from the start once the march went solo.
@@ -272,10 +284,16 @@ pub fn march_with(
                                 if w == 0 {
                                     // SAFETY: no worker reads this rim until the next barrier.
                                     unsafe { *shared.rims.add(column as usize) = rim };
+                                    if column % STOP_POLL_COLUMNS == 0 && stop() {
+                                        barrier.ask_to_stop();
+                                    }
+                                }
+                                if solo && barrier.is_stopped() {
+                                    return residual;
                                 }
                                 if !solo {
                                     solo = barrier.wait(true);
-                                    if solo && w != 0 {
+                                    if barrier.is_stopped() || (solo && w != 0) {
                                         return residual;
                                     }
                                 }
@@ -291,7 +309,7 @@ pub fn march_with(
                 .collect()
         });
         residual = residuals.into_iter().fold(0.0, f32::max);
-        if !on_pass(passes, residual) {
+        if barrier.is_stopped() || !on_pass(passes, residual) {
             break;
         }
     }
@@ -302,6 +320,7 @@ pub fn march_with(
         passes,
         residual,
         went_solo: threads > 1 && barrier.is_solo(),
+        stopped: barrier.is_stopped(),
     }
 }
 
@@ -380,6 +399,10 @@ struct SpinBarrier {
     /// Set (by the last worker to arrive at a deciding wait) when the march goes on with worker
     /// 0 alone.
     solo: std::sync::atomic::AtomicBool,
+    /// Set by worker 0 when its caller asks to stop.
+    stop_asked: std::sync::atomic::AtomicBool,
+    /// Set (as `solo`) when the workers agree to stop.
+    stopped: std::sync::atomic::AtomicBool,
 }
 
 struct AbandonOnPanic<'a>(&'a SpinBarrier);
@@ -404,7 +427,22 @@ impl SpinBarrier {
             slow_waits: 0.into(),
             solo_after,
             solo: (threads == 1).into(),
+            stop_asked: false.into(),
+            stopped: false.into(),
         }
+    }
+
+    /// Worker 0's request to stop, decided at the next deciding wait (at once when solo).
+    fn ask_to_stop(&self) {
+        use std::sync::atomic::Ordering::Release;
+        self.stop_asked.store(true, Release);
+        if self.is_solo() {
+            self.stopped.store(true, Release);
+        }
+    }
+
+    fn is_stopped(&self) -> bool {
+        self.stopped.load(std::sync::atomic::Ordering::Acquire)
     }
 
     fn is_solo(&self) -> bool {
@@ -420,6 +458,9 @@ impl SpinBarrier {
         if self.arrived.fetch_add(1, AcqRel) + 1 == self.threads {
             if decide && self.slow_waits.load(Acquire) >= self.solo_after {
                 self.solo.store(true, Release);
+            }
+            if decide && self.stop_asked.load(Acquire) {
+                self.stopped.store(true, Release);
             }
             self.arrived.store(0, Release);
             self.generation.fetch_add(1, Release);
