@@ -35,7 +35,6 @@ impl ExecuteResult {
     }
 }
 
-
 /// Executes a plan's family in closed loop on the independent rigid body (`phasedp execute`):
 /// `controller` "track" or "policy", the control `period` (s), measurement `delay` (s), `trials`
 /// with `seed`, `start_error` and `noise` as (rad, rad/s) pairs, `model_error` as {key: rel};
@@ -61,7 +60,10 @@ pub(crate) fn execute(
     progress: Option<Py<PyAny>>,
 ) -> PyResult<ExecuteResult> {
     use phasedp::jobs::execute::{Controller, ExecuteOptions};
-    let (family, trials) = (super::whole("family", family)?, super::whole("trials", trials)?);
+    let (family, trials) = (
+        super::whole("family", family)?,
+        super::whole("trials", trials)?,
+    );
     let seed: u64 = super::whole("seed", seed)?;
     let controller = match controller {
         "track" => Controller::Track,
@@ -168,7 +170,10 @@ pub(crate) fn tracker(
     period: f64,
     limit: bool,
 ) -> PyResult<Tracker> {
-    let (member, family) = (super::whole("member", member)?, super::whole("family", family)?);
+    let (member, family) = (
+        super::whole("member", member)?,
+        super::whole("family", family)?,
+    );
     let execute = jobs::execute::ExecuteOptions {
         period,
         ..Default::default()

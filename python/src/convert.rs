@@ -1,0 +1,123 @@
+//! Conversions between Python and the library: arguments in (strictly, bounded), results out.
+
+use super::py_err;
+use numpy::{IntoPyArray, PyArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+/// A JSON value as the Python object `json.loads` makes of it.
+pub(crate) fn to_python(py: Python<'_>, value: &serde_json::Value) -> PyResult<Py<PyAny>> {
+    let json = py.import("json")?;
+    Ok(json.call_method1("loads", (value.to_string(),))?.unbind())
+}
+
+/// An `(ND, NT)` float32 array from a row-major vector, without a copy.
+pub(crate) fn field<'py, T: numpy::Element>(
+    py: Python<'py>,
+    data: Vec<T>,
+    grid: &phasedp::jobs::Grid,
+) -> PyResult<Py<PyAny>> {
+    let array = data.into_pyarray(py);
+    Ok(array.reshape([grid.nd(), grid.nt()])?.into_any().unbind())
+}
+
+/// A whole-number argument as the type the library takes, or a ValueError naming the keyword
+/// (not the binding's "can't convert negative int to unsigned").
+pub(crate) fn whole<T: TryFrom<i64>>(name: &str, value: i64) -> PyResult<T> {
+    T::try_from(value).map_err(|_| {
+        PyValueError::new_err(format!(
+            "option `{name}=` = {value} is not allowed: must be a whole number from 0 up"
+        ))
+    })
+}
+
+/// The most items of a list value (scenario arrays hold two).
+const MAX_LIST_ITEMS: usize = 16;
+
+/// A Python number or flat list of numbers as the TOML value `--set` would read, converted
+/// strictly: a bool (Python's or numpy's) is not a number; str, bytes, dict, set and iterators are
+/// not lists; a list holds at most [`MAX_LIST_ITEMS`] numbers and nothing nested (so nothing is
+/// walked deeper or longer than that).
+pub(crate) fn toml_value(key: &str, value: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
+    use pyo3::types::{PyFloat, PyInt, PyList, PyTuple};
+    let shown = || {
+        let r = value.repr().map(|r| r.to_string()).unwrap_or_default();
+        if r.chars().count() > 60 {
+            format!("{}…", r.chars().take(60).collect::<String>())
+        } else {
+            r
+        }
+    };
+    let wrong = |why: &str| {
+        py_err(phasedp::Error::invalid(
+            key,
+            shown(),
+            format!(
+                "the value must be a number or a list of numbers, e.g. 1.3 or [2048, 2048] ({why})"
+            ),
+        ))
+    };
+    let kind = value
+        .get_type()
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_default();
+    let module = value
+        .get_type()
+        .module()
+        .map(|m| m.to_string())
+        .unwrap_or_default();
+    let numpy = module == "numpy";
+    if value.is_instance_of::<pyo3::types::PyBool>() || (numpy && kind.starts_with("bool")) {
+        return Err(wrong("a bool is not a number"));
+    }
+    let number = value.is_instance_of::<PyInt>()
+        || value.is_instance_of::<PyFloat>()
+        || (numpy
+            && (kind.starts_with("int") || kind.starts_with("uint") || kind.starts_with("float")));
+    if number {
+        if let Ok(i) = value.extract::<i64>() {
+            return Ok(toml::Value::Integer(i));
+        }
+        if let Ok(x) = value.extract::<f64>() {
+            return Ok(toml::Value::Float(x));
+        }
+        return Err(wrong("a number too large"));
+    }
+    let items: Vec<Bound<'_, PyAny>> = if let Ok(list) = value.cast::<PyList>() {
+        if list.len() > MAX_LIST_ITEMS {
+            return Err(wrong(&format!(
+                "a list of {} items; at most {MAX_LIST_ITEMS}",
+                list.len()
+            )));
+        }
+        list.iter().collect()
+    } else if let Ok(tuple) = value.cast::<PyTuple>() {
+        if tuple.len() > MAX_LIST_ITEMS {
+            return Err(wrong(&format!(
+                "a tuple of {} items; at most {MAX_LIST_ITEMS}",
+                tuple.len()
+            )));
+        }
+        tuple.iter().collect()
+    } else if numpy && kind == "ndarray" {
+        let n: usize = value.getattr("size")?.extract()?;
+        let ndim: usize = value.getattr("ndim")?.extract()?;
+        if ndim != 1 || n > MAX_LIST_ITEMS {
+            return Err(wrong("an array must be one-dimensional and short"));
+        }
+        let list = value.call_method0("tolist")?;
+        return toml_value(key, &list);
+    } else {
+        return Err(wrong(&format!("a {kind} is neither")));
+    };
+    let mut out = Vec::with_capacity(items.len());
+    for item in &items {
+        let nested = item.is_instance_of::<PyList>() || item.is_instance_of::<PyTuple>();
+        if nested {
+            return Err(wrong("a list of lists"));
+        }
+        out.push(toml_value(key, item)?);
+    }
+    Ok(toml::Value::Array(out))
+}
