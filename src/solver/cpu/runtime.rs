@@ -405,6 +405,7 @@ struct SpinBarrier {
     stopped: std::sync::atomic::AtomicBool,
 }
 
+/// Marks the barrier abandoned if its worker unwinds.
 struct AbandonOnPanic<'a>(&'a SpinBarrier);
 
 impl Drop for AbandonOnPanic<'_> {
