@@ -60,7 +60,7 @@ impl MarchState for Shared {
 
 /// A barrier wait this long means a worker had lost its core (a scheduler's quantum, where a
 /// column's work takes microseconds on a quiet machine).
-const SLOW_WAIT: std::time::Duration = std::time::Duration::from_micros(500);
+pub const SLOW_WAIT: std::time::Duration = std::time::Duration::from_micros(500);
 
 /// After this many slow waits ([`SLOW_WAIT`]) in one solve the march goes on with one worker
 /// ([`march_with`]).
