@@ -13,7 +13,7 @@
 //! - `{"type": "stop"}`.
 //!
 //! Server to client: `{"type": "plan", ...}` once a run starts (its samples, for the phase
-//! plane, and the margins it keeps), `{"type": "state", ...}` ([`crate::model::tipping::live::Snapshot`]) on every tick and at once after
+//! plane, and the margins it keeps), `{"type": "state", ...}` ([`crate::jobs::Snapshot`]) on every tick and at once after
 //! every input, `{"type": "done", "reached_goal", "t", "reason", "max_theta_error"}`, and
 //! `{"type": "error", "message"}` for a message it cannot take (the connection stays open).
 

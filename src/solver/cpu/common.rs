@@ -4,7 +4,7 @@
 use bytemuck::{Pod, Zeroable};
 use glam::Vec2;
 
-/// Scenario constants of the cone clip.
+/// The model's constants of the cone clip.
 /// Keep in sync with shaders/common.wgsl: ConeParams.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]

@@ -112,7 +112,7 @@ pub fn rim_speed(s_max: f32, m: u32) -> f32 {
 /// The read-only inputs of the march, in the shader's binding order.
 #[derive(Clone, Copy, Debug)]
 pub struct MarchInputs<'a> {
-    /// Scenario constants.
+    /// The model's constants of the cone clip.
     pub cone: &'a ConeParams,
     /// The grid.
     pub grid: &'a GridParams,

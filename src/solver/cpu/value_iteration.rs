@@ -112,7 +112,7 @@ pub fn vi_sweep(
 /// The read-only inputs of value iteration, in the shader's binding order.
 #[derive(Clone, Copy, Debug)]
 pub struct ViInputs<'a> {
-    /// Scenario constants.
+    /// The model's constants of the cone clip.
     pub cone: &'a ConeParams,
     /// The grid.
     pub grid: &'a GridParams,
