@@ -449,3 +449,32 @@ def test_execute_names_bad_keywords_in_python_words():
         phasedp.execute(sc, duration=1.0, model_error={"contact.frction": -0.05})
     with pytest.raises(ValueError, match="controller="):
         phasedp.execute(sc, controller="pid")
+
+
+def test_ctrl_c_in_the_first_long_call_of_a_process_is_a_keyboard_interrupt():
+    # The first call of a fresh process, interrupted while it runs: a KeyboardInterrupt (it was
+    # a PanicException from NumPy's capsule import), and the process goes on.
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = (
+        "import phasedp\n"
+        "sc = phasedp.Scenario().with_values({'grid.size': [2049, 2049]})\n"
+        "print('ready', flush=True)\n"
+        "try:\n"
+        "    phasedp.reach(sc, backend='cpu')\n"
+        "    print('finished', flush=True)\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', flush=True)\n"
+        "print('alive', flush=True)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "ready"
+    time.sleep(0.3)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    # A fast machine may finish first; what it must never do is panic.
+    assert "PanicException" not in err, err
+    assert out.split() in (["interrupted", "alive"], ["finished", "alive"]), (out, err)
