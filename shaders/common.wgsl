@@ -10,12 +10,17 @@ struct ConeParams {
     accel_y: f32,       // a2, m/s²
     half_diag: f32,     // d, m
     accel_gain: f32,    // 3 / (4d), 1/m
-    model: u32,         // MODEL_TIPPING or MODEL_DOUBLE_INTEGRATOR
+    model: u32,         // MODEL_TIPPING, MODEL_DOUBLE_INTEGRATOR or MODEL_ROWS
     mirror: u32,        // 1: time-to-come's mirrored problem, bounds [−U, −L]
+    row_count: u32,     // MODEL_ROWS: rows per column of the row table
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 const MODEL_TIPPING: u32 = 0u;
 const MODEL_DOUBLE_INTEGRATOR: u32 = 1u;
+const MODEL_ROWS: u32 = 2u;
 
 // Keep in sync with src/solver/cpu/common.rs: GridParams.
 struct GridParams {
@@ -146,6 +151,35 @@ fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds 
     let lower = range.lower;
     let upper = range.upper;
     if (!(lower <= upper)) {
+        return ConeBounds(nan_f32(), nan_f32(), 0u);
+    }
+    if (cone.mirror == 1u) {
+        return ConeBounds(-upper, -lower, 1u);
+    }
+    return ConeBounds(lower, upper, 1u);
+}
+
+// range narrowed by one row a·θ̈ + b·θ̇² + d·θ̇ + c <= 0 (row = (a, b, d, c)) at theta_dot: a > 0
+// bounds θ̈ from above, a < 0 from below, a failing row with a = 0 empties the range.
+fn include_row(range: ClipRange, row: vec4<f32>, theta_dot: f32) -> ClipRange {
+    let a = row.x;
+    let rest = (row.y * theta_dot + row.z) * theta_dot + row.w;
+    var out = range;
+    if (a > 0.0) {
+        out.upper = min(out.upper, -rest / a);
+    } else if (a < 0.0) {
+        out.lower = max(out.lower, -rest / a);
+    } else if (rest > 0.0) {
+        out.lower = inf_f32();
+    }
+    return out;
+}
+
+// The bounds of a range of θ̈: infeasible unless lower <= upper, both finite; [−U, −L] mirrored.
+fn finish_range(cone: ConeParams, range: ClipRange) -> ConeBounds {
+    let lower = range.lower;
+    let upper = range.upper;
+    if (!(lower <= upper) || lower == -inf_f32() || upper == inf_f32()) {
         return ConeBounds(nan_f32(), nan_f32(), 0u);
     }
     if (cone.mirror == 1u) {

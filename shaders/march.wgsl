@@ -38,12 +38,13 @@ struct Rim {
 @group(0) @binding(3) var<storage, read> dps: array<DpParams>;
 @group(0) @binding(4) var<storage, read> instances: array<u32>;
 @group(0) @binding(5) var<storage, read> radial: array<vec2<f32>>;
-@group(0) @binding(6) var<storage, read> lower: array<f32>;
-@group(0) @binding(7) var<storage, read> upper: array<f32>;
-@group(0) @binding(8) var<storage, read_write> value: array<f32>;
-@group(0) @binding(9) var<storage, read_write> policy: array<u32>;
-@group(0) @binding(10) var<storage, read_write> rim: array<Rim>;
-@group(0) @binding(11) var<storage, read_write> residual: array<atomic<u32>>;
+@group(0) @binding(6) var<storage, read> rows: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read> lower: array<f32>;
+@group(0) @binding(8) var<storage, read> upper: array<f32>;
+@group(0) @binding(9) var<storage, read_write> value: array<f32>;
+@group(0) @binding(10) var<storage, read_write> policy: array<u32>;
+@group(0) @binding(11) var<storage, read_write> rim: array<Rim>;
+@group(0) @binding(12) var<storage, read_write> residual: array<atomic<u32>>;
 
 // The instance this workgroup marches (instances[workgroup_id.z]): its cone and goal, and where
 // its fields start in the concatenated buffers (field_base: nodes, rim_base: columns). A field
@@ -365,7 +366,7 @@ fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
     if (half == HALF_NEGATIVE) {
         v = -speed;
     }
-    let b = cone_clip(cone, radial[rim_base + i], v);
+    let b = column_cone(cone, rim_base + i, v);
     if (b.feasible == 0u) {
         return false;
     }
@@ -400,7 +401,7 @@ fn point_value(i: u32, r: Rim, v: f32) -> f32 {
     if (in_goal(dp, theta, v)) {
         return 0.0;
     }
-    let b = cone_clip(cone, radial[rim_base + i], v);
+    let b = column_cone(cone, rim_base + i, v);
     if (b.feasible == 0u) {
         return inf_f32();
     }
@@ -425,7 +426,7 @@ fn crease_speed(i: u32, top: f32, edge: f32) -> f32 {
         return nan_f32();
     }
     let crease = largest_speed(i, HALF_POSITIVE, top, limit, reach);
-    let b = cone_clip(cone, radial[rim_base + i], crease);
+    let b = column_cone(cone, rim_base + i, crease);
     let land = march_stage(crease, stage_cone(i, crease, b.lower, b.upper).x, reach);
     if (crease < top && crease < edge && land.dcol == 1 && abs(land.v1 - limit) <= 1e-3 * (1.0 + limit)) {
         return crease;

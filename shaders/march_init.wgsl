@@ -12,10 +12,11 @@
 @group(0) @binding(2) var<storage, read> cones: array<ConeParams>;
 @group(0) @binding(3) var<storage, read> dps: array<DpParams>;
 @group(0) @binding(4) var<storage, read> radial: array<vec2<f32>>;
-@group(0) @binding(5) var<storage, read_write> lower: array<f32>;
-@group(0) @binding(6) var<storage, read_write> upper: array<f32>;
-@group(0) @binding(7) var<storage, read_write> value: array<f32>;
-@group(0) @binding(8) var<storage, read_write> policy: array<u32>;
+@group(0) @binding(5) var<storage, read> rows: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> lower: array<f32>;
+@group(0) @binding(7) var<storage, read_write> upper: array<f32>;
+@group(0) @binding(8) var<storage, read_write> value: array<f32>;
+@group(0) @binding(9) var<storage, read_write> policy: array<u32>;
 
 override WG_SIZE: u32 = 64u;
 
@@ -30,7 +31,7 @@ fn march_init(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = step.band_column + c;
     let theta = grid_coord(grid.theta_min, grid.theta_step, i);
     let theta_dot = grid_coord(grid.theta_dot_min, grid.theta_dot_step, j);
-    let bounds = cone_clip(cones[instance], radial[instance * grid.nt + i], theta_dot);
+    let bounds = column_cone(cones[instance], instance * grid.nt + i, theta_dot);
     let k = instance * step.band_columns * grid.nd + column_index(grid.nd, c, j);
     lower[k] = bounds.lower;
     upper[k] = bounds.upper;

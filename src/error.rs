@@ -67,6 +67,15 @@ pub enum Error {
     /// `--backend gpu` was asked for but no wgpu adapter was found.
     #[error("no GPU adapter found (asked for with --backend gpu); install a Vulkan driver (for a software one: apt-get install mesa-vulkan-drivers) or use --backend cpu")]
     NoAdapter,
+    /// A phase-plane problem (`--problem FILE.npz`, `phasedp.Problem`) that cannot be solved as
+    /// given, in one sentence naming the array or value and what is allowed.
+    #[error("problem {source_name}: {message}")]
+    Problem {
+        /// The file name, or `arrays` for a problem given in memory.
+        source_name: String,
+        /// What is wrong and what is allowed.
+        message: String,
+    },
     /// The GPU device failed (request, validation, mapping).
     #[error("GPU error: {0}")]
     Gpu(String),
@@ -131,6 +140,7 @@ impl Error {
                 | Error::InvalidOption { .. }
                 | Error::ScenarioFile { .. }
                 | Error::GridTooLarge { .. }
+                | Error::Problem { .. }
                 | Error::Request(_)
         )
     }

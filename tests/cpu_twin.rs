@@ -31,6 +31,7 @@ fn compare(scenario: &Scenario) -> f64 {
         &cone_params(&model),
         &grid_params(&grid, 0, grid.nd()),
         &radial_table(&model, &grid),
+        &[],
         &mut lower,
         &mut upper,
         &mut flags,
@@ -116,7 +117,7 @@ fn twin_cone_clip_exact_on_a_tiny_case() {
         half_diag: 0.75,
         accel_gain: 1.0,
         model: 0,
-        mirror: 0,
+        ..Default::default()
     };
     let b = cpu::common::cone_clip(&params, glam::Vec2::new(0.0, 1.0), 0.0);
     assert_eq!((b.lower, b.upper, b.feasible), (-2.0, 2.0, 1));
@@ -138,7 +139,8 @@ fn twin_cone_clip_exact_on_a_tiny_case() {
 /// Stage `march_init`'s twin builds, from a problem's cone, goal and radial table alone, the
 /// fields the march reads: exactly the problem's bounds (NaN where infeasible) and the goal's
 /// start values, wherever the problem says its bounds are its cone's (`bounds_from_cone`): the
-/// canonical scenario, a random one, their time-to-come mirrors, and the double integrator.
+/// canonical scenario, a random one, their time-to-come mirrors, the double integrator, and a
+/// random problem of rows with its mirror.
 #[test]
 fn march_init_rebuilds_every_problems_fields_from_its_cone() {
     use phasedp::solver::cpu::common::goal_values;
@@ -169,7 +171,13 @@ fn march_init_rebuilds_every_problems_fields_from_its_cone() {
         [0.0, 0.5],
         10,
     ));
-    assert!(problems.len() >= 4);
+    let rows = common::random_rows(&mut common::rng());
+    let grid = rows.grid_of(Some([97, 81]));
+    let field = Backend::Cpu.cone_field(&rows, &grid).unwrap();
+    let (problem, _) = Problem::of_model(&rows, rows.dp_params(10), field).unwrap();
+    problems.push(problem.time_to_come(rows.start).unwrap());
+    problems.push(problem);
+    assert!(problems.len() >= 6);
     let same = |a: &[f32], b: &[f32]| {
         a.iter()
             .zip(b)
@@ -192,6 +200,7 @@ fn march_init_rebuilds_every_problems_fields_from_its_cone() {
             &[p.cone],
             &[p.dp],
             &p.radial,
+            &p.rows,
             &mut lower,
             &mut upper,
             &mut value,
@@ -228,7 +237,15 @@ fn the_cone_field_is_cone_clip_at_every_node() {
             };
             let n = grid.len();
             let (mut lower, mut upper, mut feasible) = (vec![0.0; n], vec![0.0; n], vec![0; n]);
-            cpu::cone::cone_field(&params, &g, &radial, &mut lower, &mut upper, &mut feasible);
+            cpu::cone::cone_field(
+                &params,
+                &g,
+                &radial,
+                &[],
+                &mut lower,
+                &mut upper,
+                &mut feasible,
+            );
             for j in 0..g.nd {
                 let theta_dot = cpu::common::grid_coord(g.theta_dot_min, g.theta_dot_step, j);
                 for i in 0..g.nt {

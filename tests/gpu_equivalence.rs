@@ -115,7 +115,7 @@ fn bind_groups_are_made_by_name_from_the_stage_description() {
     };
     let stage = gpu.pipeline(&phasedp::solver::stages::CONE_FIELD);
     let buf = phasedp::solver::gpu::buffers::storage(&gpu, "x", &[0f32; 64]);
-    let names = ["cone", "grid", "radial", "lower", "upper"];
+    let names = ["cone", "grid", "radial", "rows", "lower", "upper"];
     let missing: Vec<_> = names
         .iter()
         .map(|n| (*n, buf.as_entire_binding()))

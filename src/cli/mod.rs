@@ -191,6 +191,10 @@ pub struct Common {
     /// Override one scenario key, e.g. --set contact.friction=1.3 (repeatable).
     #[arg(long = "set", global = true, value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// A phase-plane problem of constraint rows (numpy .npz: s, a, b, c, optional d, start, goal,
+    /// sdot_range, optional grid) in place of the block's scenario (`cone` and `solve`).
+    #[arg(long, global = true, value_name = "FILE.npz")]
+    pub problem: Option<PathBuf>,
     /// Grid size NTxND (nodes along θ, along θ̇): shorthand for `--set grid.size=[NT,ND]`.
     #[arg(long, global = true, value_name = "NTxND")]
     pub grid: Option<String>,
@@ -206,6 +210,46 @@ pub struct Common {
 }
 
 impl Common {
+    /// The problem of `--problem`, loaded, if given; mixing it with `--config` or `--set` is an
+    /// error naming both.
+    pub fn problem(&self) -> Result<Option<jobs::problem::ProblemInput>> {
+        let Some(path) = &self.problem else {
+            return Ok(None);
+        };
+        let mixed = if self.config.is_some() {
+            Some("--config")
+        } else if !self.set.is_empty() {
+            Some("--set")
+        } else {
+            None
+        };
+        if let Some(other) = mixed {
+            return Err(Error::option(
+                "--problem",
+                path.display(),
+                format!("cannot be combined with {other}: a problem file replaces the block's scenario (give one or the other)"),
+            ));
+        }
+        jobs::problem::ProblemInput::load(path).map(Some)
+    }
+
+    /// The grid size of `--grid`, if given.
+    pub fn grid_size(&self) -> Result<Option<[usize; 2]>> {
+        self.grid.as_deref().map(parse_grid).transpose()
+    }
+
+    /// Refuses `--problem` for a command that works on the block alone.
+    pub fn block_only(&self, command: &str) -> Result<()> {
+        match &self.problem {
+            Some(path) => Err(Error::option(
+                "--problem",
+                path.display(),
+                format!("is not taken by `{command}`, which works on the block's scenario (a problem file works with cone and solve)"),
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// The scenario: canonical defaults, then `--config`, then `--set`, then `--grid`, validated.
     pub fn scenario(&self) -> Result<Scenario> {
         let mut overrides = self.set.clone();
@@ -252,9 +296,21 @@ pub fn run(cli: Cli) -> Result<()> {
     let _ = ctrlc::set_handler(move || flag.cancel());
     #[cfg(feature = "serve")]
     if let Some(Command::Serve(args)) = &cli.command {
+        cli.common.block_only("serve")?;
         return serve(&cli.common, args, &cancel).map_err(|e| e.spelt(self::flag));
     }
     let progress = Bar::new(cli.common.quiet, cancel);
+    let block_only = match &cli.command {
+        Some(Command::Reach(_)) => Some("reach"),
+        Some(Command::Sweep(_)) => Some("sweep"),
+        Some(Command::Plan(_)) => Some("plan"),
+        Some(Command::Animate(_)) => Some("animate"),
+        Some(Command::Execute(_)) => Some("execute"),
+        _ => None,
+    };
+    if let Some(command) = block_only {
+        cli.common.block_only(command)?;
+    }
     let out = match cli.command {
         Some(Command::Cone) => cone(&cli.common, &progress),
         Some(Command::Solve(args)) => solve(&cli.common, &args, &progress),
@@ -438,8 +494,98 @@ fn wrote(common: &Common, files: &[PathBuf]) -> String {
     format!("wrote {} files to {}", files.len(), common.out.display())
 }
 
+/// `phasedp cone --problem FILE.npz`.
+fn cone_problem(
+    common: &Common,
+    input: &jobs::problem::ProblemInput,
+    progress: &Bar,
+) -> Result<()> {
+    let backend = open(common)?;
+    let grid = input.grid(common.grid_size()?)?;
+    common.say(&format!(
+        "phasedp cone: problem {} ({} rows at {} stage points), grid {}x{} on {}",
+        input.file,
+        input.problem.rows,
+        input.problem.stages(),
+        grid.nt(),
+        grid.nd(),
+        describe(&backend.info())
+    ));
+    let result = jobs::problem::cone(input, common.grid_size()?, &backend, progress)?;
+    let saved = result.save(&common.out)?;
+    common.say(&format!(
+        "feasible fraction {:.4}; at the start L = {}, U = {}",
+        result.field.feasible_fraction(),
+        result
+            .at_start
+            .map_or("-".into(), |b| format!("{:.6}", b.0)),
+        result
+            .at_start
+            .map_or("-".into(), |b| format!("{:.6}", b.1)),
+    ));
+    common.say(&format!(
+        "{}; {}",
+        phases(&saved.timings),
+        wrote(common, &saved.files)
+    ));
+    Ok(())
+}
+
+/// `phasedp solve --problem FILE.npz`.
+fn solve_problem(
+    common: &Common,
+    args: &SolveArgs,
+    input: &jobs::problem::ProblemInput,
+    progress: &Bar,
+) -> Result<()> {
+    let options = args.options()?;
+    let backend = open(common)?;
+    let grid = input.grid(common.grid_size()?)?;
+    common.say(&format!(
+        "phasedp solve: problem {} ({} rows at {} stage points), grid {}x{}, {:?} on {}",
+        input.file,
+        input.problem.rows,
+        input.problem.stages(),
+        grid.nt(),
+        grid.nd(),
+        options.method,
+        describe(&backend.info())
+    ));
+    let result = jobs::problem::solve(input, common.grid_size()?, &options, &backend, progress)?;
+    progress.finish();
+    let saved = result.save(&common.out)?;
+    match result.start_cost_s {
+        Some(c) => common.say(&format!(
+            "V(start) = {c:.6} s; rollout {:.6} s, {}",
+            result.rollout.duration(),
+            if result.rollout.reached_goal {
+                "reached the goal"
+            } else {
+                "did NOT reach the goal"
+            }
+        )),
+        None => common.say(&format!(
+            "{} (start_cost_s: null)",
+            result.unreachable_reason().unwrap_or_default()
+        )),
+    }
+    let s = &result.solution;
+    common.say(&format!(
+        "{} ({} passes, residual {:.2e} s{}); {}",
+        phases(&saved.timings),
+        s.passes,
+        s.residual,
+        if s.converged { "" } else { ", NOT converged" },
+        wrote(common, &saved.files)
+    ));
+    Ok(())
+}
+
 /// `phasedp cone`.
 pub fn cone(common: &Common, progress: &Bar) -> Result<()> {
+    if let Some(input) = common.problem()? {
+        return cone_problem(common, &input, progress);
+    }
     let scenario = common.scenario()?;
     let backend = open(common)?;
     let grid = crate::jobs::Grid::new(&scenario);
@@ -492,6 +638,9 @@ fn header(common: &Common, command: &str, scenario: &Scenario, method: Method, b
 
 /// `phasedp solve` (and `phasedp` with no command).
 pub fn solve(common: &Common, args: &SolveArgs, progress: &Bar) -> Result<()> {
+    if let Some(input) = common.problem()? {
+        return solve_problem(common, args, &input, progress);
+    }
     let scenario = common.scenario()?;
     let options = args.options()?;
     let backend = open(common)?;

@@ -94,7 +94,10 @@ impl ConeResult {
 
     /// cone.png, as bytes.
     pub fn figure(&self) -> Result<Vec<u8>> {
-        crate::output::plot::cone::render(&self.field, &self.scenario)
+        crate::output::plot::cone::render(
+            &self.field,
+            &crate::output::plot::Plane::of_scenario(&self.scenario),
+        )
     }
 
     /// Writes lower.npy, upper.npy, feasible.npy, cone.png and summary.json into `dir`.

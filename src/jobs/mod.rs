@@ -52,6 +52,7 @@ pub fn backend_for_plans(choice: BackendChoice) -> Result<Backend> {
 }
 pub mod animate;
 pub mod plan;
+pub mod problem;
 pub mod reach;
 pub mod solve;
 pub mod sweep;

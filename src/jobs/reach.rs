@@ -300,7 +300,7 @@ impl ReachResult {
             reach: &self.reach,
             feasible: &self.feasible,
             rollout: &self.rollout,
-            scenario: &self.scenario,
+            plane: &crate::output::plot::Plane::of_scenario(&self.scenario),
             budget: self.budget,
             funnel_budget: self.funnel_budget(),
             subtitle: self.subtitle(),

@@ -412,7 +412,7 @@ impl SolveResult {
             value: self.value_column_major(),
             feasible: &self.feasible,
             rollout: &self.rollout,
-            scenario: &self.scenario,
+            plane: &crate::output::plot::Plane::of_scenario(&self.scenario),
             subtitle: self.subtitle(),
             reason: self.unreachable_reason.as_deref(),
         })

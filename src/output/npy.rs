@@ -20,15 +20,17 @@ impl NpyElement for i32 {
 
 /// The header of a C-ordered array of `shape`, padded so the data starts at a multiple of 64.
 pub fn header<T: NpyElement>(shape: &[usize]) -> Vec<u8> {
+    header_with_descr(T::DESCR, shape)
+}
+
+/// [`header`] for the dtype string `descr` (e.g. `<f8`).
+pub fn header_with_descr(descr: &str, shape: &[usize]) -> Vec<u8> {
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     let shape = match dims.len() {
         1 => format!("({},)", dims[0]),
         _ => format!("({})", dims.join(", ")),
     };
-    let mut dict = format!(
-        "{{'descr': '{}', 'fortran_order': False, 'shape': {shape}, }}",
-        T::DESCR
-    );
+    let mut dict = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
     let unpadded = 10 + dict.len() + 1;
     dict.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
     dict.push('\n');

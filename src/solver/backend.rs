@@ -141,6 +141,7 @@ impl Backend {
                 &model.cone_params(),
                 &grid_params(grid, 0, grid.nd()),
                 &radial_table(model, grid),
+                &model.row_table(grid),
                 &mut lower,
                 &mut upper,
                 &mut flags,

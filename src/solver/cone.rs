@@ -40,6 +40,13 @@ pub trait ConeModel {
     fn cone_params(&self) -> ConeParams;
     /// `φ` of the per-column table `(cos(θ_i + φ), sin(θ_i + φ))` ([`radial_table`]), rad.
     fn radial_offset(&self) -> f64;
+    /// The row table of a model of rows ([`crate::solver::cpu::common::MODEL_ROWS`]):
+    /// [`ConeParams::row_count`] rows `[a, b, d, c]` at each column of `grid`, column by column;
+    /// empty for a model that clips otherwise.
+    fn row_table(&self, grid: &Grid) -> Vec<[f32; 4]> {
+        let _ = grid;
+        Vec::new()
+    }
 }
 
 /// The model's constants in the layout the shader reads.

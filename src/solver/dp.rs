@@ -63,6 +63,8 @@ pub struct Problem {
     pub dp: DpParams,
     /// `(cos(θ_i+β), sin(θ_i+β))` per column.
     pub radial: Vec<[f32; 2]>,
+    /// The row table of a model of rows ([`ConeModel::row_table`]), empty for the others.
+    pub rows: Vec<[f32; 4]>,
     /// `L` per node, column-major, NaN where infeasible.
     pub lower: Vec<f32>,
     /// `U` per node, column-major.
@@ -148,6 +150,7 @@ impl Problem {
             grid_params: grid_params(&grid, 0, grid.nd()),
             dp,
             radial: radial_table(model, &grid),
+            rows: model.row_table(&grid),
             lower: lower_cm,
             upper: upper_cm,
             corner_angle: model.radial_offset(),
@@ -184,6 +187,7 @@ impl Problem {
                 ..Default::default()
             },
             radial: vec![[1.0, 0.0]; grid.nt()],
+            rows: Vec::new(),
             lower: vec![-accel; n],
             upper: vec![accel; n],
             corner_angle: 0.0,
@@ -193,7 +197,25 @@ impl Problem {
     }
 
     /// `[L, U]` at any state (between columns too), by the same f32 cone clip as the nodes.
+    /// For a model of rows the rows are interpolated linearly between the two columns around
+    /// `theta` (exact where no stage point of the problem lies between them).
     pub fn bounds_at(&self, theta: f32, theta_dot: f32) -> crate::solver::cpu::common::ConeBounds {
+        use crate::solver::cpu::common::{rows_clip, MODEL_ROWS};
+        if self.cone.model == MODEL_ROWS {
+            let m = self.cone.row_count as usize;
+            let x = ((theta as f64 - self.grid.theta.min) / self.grid.theta.step())
+                .clamp(0.0, (self.grid.nt() - 1) as f64);
+            let i = (x.floor() as usize).min(self.grid.nt().saturating_sub(2));
+            let w = (x - i as f64) as f32;
+            let row = |c: usize, k: usize| self.rows[c * m + k];
+            let between: Vec<[f32; 4]> = (0..m)
+                .map(|k| {
+                    let (r0, r1) = (row(i, k), row((i + 1).min(self.grid.nt() - 1), k));
+                    std::array::from_fn(|q| r0[q] + (r1[q] - r0[q]) * w)
+                })
+                .collect();
+            return rows_clip(&self.cone, &between, theta_dot);
+        }
         let theta = self.reflect.map_or(theta as f64, |r| r - theta as f64);
         let (sin, cos) = (theta + self.corner_angle).sin_cos();
         let radial = glam::Vec2::new(cos as f32, sin as f32);
@@ -242,6 +264,8 @@ impl Problem {
         }
         let mut radial = self.radial.clone();
         radial.reverse();
+        let m = (self.cone.row_count as usize).max(1);
+        let rows: Vec<[f32; 4]> = self.rows.chunks(m).rev().flatten().copied().collect();
         let mut cone = self.cone;
         cone.mirror = 1;
         // The start is a point, the mirrored problem's goal: the march enters it exactly (the
@@ -262,6 +286,7 @@ impl Problem {
             grid_params: self.grid_params,
             dp,
             radial,
+            rows,
             lower,
             upper,
             corner_angle: self.corner_angle,
@@ -296,6 +321,7 @@ impl Problem {
             grid: &self.grid_params,
             dp: &self.dp,
             radial: &self.radial,
+            rows: &self.rows,
             lower: &self.lower,
             upper: &self.upper,
         }

@@ -45,10 +45,18 @@ pub struct Stage {
 /// `shaders/common.wgsl`: prepended to every stage.
 pub const COMMON_WGSL: &str = include_str!("../../shaders/common.wgsl");
 
+/// `shaders/column_cone.wgsl`: the cone at a column of the radial and row tables, prepended
+/// (after [`COMMON_WGSL`]) to the stages that bind `rows`.
+pub const COLUMN_CONE_WGSL: &str = include_str!("../../shaders/column_cone.wgsl");
+
 impl Stage {
     /// The complete WGSL module: the shared prelude, then the stage.
     pub fn module_source(&self) -> String {
-        format!("{COMMON_WGSL}\n{}", self.source)
+        if self.bindings.iter().any(|b| b.name == "rows") {
+            format!("{COMMON_WGSL}\n{COLUMN_CONE_WGSL}\n{}", self.source)
+        } else {
+            format!("{COMMON_WGSL}\n{}", self.source)
+        }
     }
 }
 
@@ -65,6 +73,7 @@ pub const CONE_FIELD: Stage = Stage {
         binding("cone", Access::Uniform),
         binding("grid", Access::Uniform),
         binding("radial", Access::ReadOnly),
+        binding("rows", Access::ReadOnly),
         binding("lower", Access::ReadWrite),
         binding("upper", Access::ReadWrite),
         binding("feasible", Access::ReadWrite),
@@ -84,6 +93,7 @@ pub const MARCH_COLUMN: Stage = Stage {
         binding("dps", Access::ReadOnly),
         binding("instances", Access::ReadOnly),
         binding("radial", Access::ReadOnly),
+        binding("rows", Access::ReadOnly),
         binding("lower", Access::ReadOnly),
         binding("upper", Access::ReadOnly),
         binding("value", Access::ReadWrite),
@@ -105,6 +115,7 @@ pub const MARCH_INIT: Stage = Stage {
         binding("cones", Access::ReadOnly),
         binding("dps", Access::ReadOnly),
         binding("radial", Access::ReadOnly),
+        binding("rows", Access::ReadOnly),
         binding("lower", Access::ReadWrite),
         binding("upper", Access::ReadWrite),
         binding("value", Access::ReadWrite),

@@ -1,6 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+use phasedp::model::rows::{Array, Arrays, RowProblem};
 use phasedp::model::tipping::scenario::Scenario;
 use phasedp::model::TippingModel;
 use phasedp::solver::gpu::context::{AdapterChoice, GpuContext};
@@ -239,4 +240,58 @@ pub fn assert_bad_inputs(
             _ => assert!(!dir.join("out").exists(), "{args:?} wrote output"),
         }
     }
+}
+
+/// The arrays of a problem whose rows at every stage point are `rows(s)`.
+pub fn rows_arrays(
+    s: &[f64],
+    rows: impl Fn(f64) -> Vec<[f64; 4]>,
+    start: [f64; 2],
+    goal: [f64; 3],
+    sdot_range: [f64; 2],
+) -> Arrays {
+    let table: Vec<Vec<[f64; 4]>> = s.iter().map(|&x| rows(x)).collect();
+    let m = table[0].len();
+    let column = |q: usize| Array {
+        shape: vec![s.len(), m],
+        data: table.iter().flatten().map(|r| r[q]).collect(),
+    };
+    Arrays {
+        s: Array::vector(s.to_vec()),
+        a: column(0),
+        b: column(1),
+        d: Some(column(2)),
+        c: column(3),
+        start: Array::vector(start.to_vec()),
+        goal: Array::vector(goal.to_vec()),
+        sdot_range: Array::vector(sdot_range.to_vec()),
+        grid: None,
+    }
+}
+
+/// A random problem: 5 stage points, 6 rows with random coefficients, signs of `a` mixed so
+/// that most states are bounded.
+pub fn random_rows(rng: &mut impl Rng) -> RowProblem {
+    let s: Vec<f64> = (0..5).map(|i| i as f64 * 0.25).collect();
+    let coefficients: Vec<Vec<[f64; 4]>> = (0..5)
+        .map(|_| {
+            (0..6)
+                .map(|k| {
+                    let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                    [
+                        sign * rng.random_range(0.2..2.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        -rng.random_range(0.5..3.0),
+                    ]
+                })
+                .collect()
+        })
+        .collect();
+    let rows = |x: f64| coefficients[(x / 0.25).round() as usize].clone();
+    RowProblem::new(
+        rows_arrays(&s, rows, [0.0, 0.0], [1.0, 0.0, 0.5], [-1.0, 1.0]),
+        "arrays",
+    )
+    .unwrap()
 }

@@ -19,7 +19,7 @@ impl ConeModel for TippingModel {
             half_diag: self.half_diag as f32,
             accel_gain: self.accel_gain() as f32,
             model: MODEL_TIPPING,
-            mirror: 0,
+            ..Default::default()
         }
     }
 

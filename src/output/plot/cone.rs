@@ -1,9 +1,10 @@
 //! `cone.png`: the feasible region shaded by the cone's width `U − L`, the infeasible region
 //! hatched, and a lattice of wedges showing the allowed tangent directions (the paper's Fig. 1(ii)).
 
-use super::{colour_bar, infeasible_colour, plot_error, render_png, viridis, Area, PhasePixels};
+use super::{
+    colour_bar, infeasible_colour, plot_error, render_png, viridis, Area, PhasePixels, Plane,
+};
 use crate::error::Result;
-use crate::model::tipping::scenario::Scenario;
 use crate::solver::cone::ConeField;
 use plotters::prelude::*;
 
@@ -16,13 +17,11 @@ const WEDGES: (usize, usize) = (13, 14);
 const WEDGE_RADIUS: f64 = 13.0;
 
 /// Renders `cone.png`.
-pub fn render(field: &ConeField, scenario: &Scenario) -> Result<Vec<u8>> {
-    render_png("cone.png", SIZE.0, SIZE.1, |root| {
-        draw(root, field, scenario)
-    })
+pub fn render(field: &ConeField, plane: &Plane) -> Result<Vec<u8>> {
+    render_png("cone.png", SIZE.0, SIZE.1, |root| draw(root, field, plane))
 }
 
-fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
+fn draw(root: &Area, field: &ConeField, plane: &Plane) -> Result<()> {
     let err = |e| plot_error("cone.png", e);
     let grid = &field.grid;
     let (main, bar) = root.split_horizontally(SIZE.0 - 130);
@@ -36,8 +35,8 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
         .max(1e-6) as f64;
 
     let title = format!(
-        "Feasible tangent cone, θ'' ∈ [L, U]:  {}",
-        super::scenario_line(scenario)
+        "Feasible tangent cone, {} ∈ [L, U]:  {}",
+        plane.accel, plane.line
     );
     let (mut chart, pixels) = super::phase_chart(&main, grid, &title, "cone.png")?;
     pixels.raster(root, grid, |(i, j), px, py| {
@@ -48,14 +47,14 @@ fn draw(root: &Area, field: &ConeField, scenario: &Scenario) -> Result<()> {
             viridis((field.upper[k] - field.lower[k]) as f64 / width_max)
         }
     });
-    super::draw_phase_axes(&mut chart, "cone.png")?;
+    super::draw_phase_axes(&mut chart, plane, "cone.png")?;
 
     draw_wedges(root, field, &pixels, WEDGES, WEDGE_RADIUS, "cone.png")?;
 
-    super::draw_goal_and_start(&mut chart, scenario, grid, "cone.png")?;
+    super::draw_goal_and_start(&mut chart, plane, grid, "cone.png")?;
     super::legend_swatch(
         &mut chart,
-        super::INFEASIBLE_LABEL,
+        plane.infeasible,
         super::INFEASIBLE_SWATCH,
         "cone.png",
     )?;

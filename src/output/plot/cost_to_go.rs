@@ -2,9 +2,10 @@
 //! milliseconds, the optimal trajectory from the start, the goal set, and the unreachable and
 //! infeasible regions.
 
-use super::{contour, infeasible_colour, nice_step, plot_error, render_png, short, viridis, Area};
+use super::{
+    contour, infeasible_colour, nice_step, plot_error, render_png, short, viridis, Area, Plane,
+};
 use crate::error::Result;
-use crate::model::tipping::scenario::Scenario;
 use crate::solver::grid::Grid;
 use crate::solver::rollout::Rollout;
 use plotters::prelude::*;
@@ -25,8 +26,8 @@ pub struct CostToGoFigure<'a> {
     pub feasible: &'a [u8],
     /// The feedback rollout from the start.
     pub rollout: &'a Rollout,
-    /// The scenario.
-    pub scenario: &'a Scenario,
+    /// The problem's plane: title line, axes, start and goal.
+    pub plane: &'a Plane,
     /// A line saying which method ran and what it found at the start.
     pub subtitle: String,
     /// Why the goal cannot be reached, where it cannot.
@@ -41,7 +42,7 @@ pub fn render(figure: &CostToGoFigure) -> Result<Vec<u8>> {
 fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
     let err = |e| plot_error("cost_to_go.png", e);
     let grid = f.grid;
-    let s = f.scenario;
+    let s = f.plane;
     let (main, bar) = root.split_horizontally(SIZE.0 - 130);
 
     // Colour and contour range: up to the 95th percentile of the finite values, in ms.
@@ -55,7 +56,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
     };
     let step_ms = nice_step(cap_ms, 12.0);
 
-    let title = format!("Time-optimal cost-to-go (ms):  {}", super::scenario_line(s));
+    let title = format!("Time-optimal cost-to-go (ms):  {}", s.line);
     let (mut chart, pixels) = super::phase_chart(&main, grid, &title, "cost_to_go.png")?;
     let value = |i: usize, j: usize| f.value[i * grid.nd() + j];
     pixels.raster(root, grid, |(i, j), px, py| {
@@ -67,7 +68,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
             UNREACHABLE
         }
     });
-    super::draw_phase_axes(&mut chart, "cost_to_go.png")?;
+    super::draw_phase_axes(&mut chart, s, "cost_to_go.png")?;
 
     // Isocontours with labels.
     let stride = grid.nt().max(grid.nd()).div_ceil(600).max(1);
@@ -113,7 +114,7 @@ fn draw(root: &Area, f: &CostToGoFigure) -> Result<()> {
     )?;
     super::legend_swatch(
         &mut chart,
-        super::INFEASIBLE_LABEL,
+        s.infeasible,
         super::INFEASIBLE_SWATCH,
         "cost_to_go.png",
     )?;

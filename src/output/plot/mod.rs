@@ -356,6 +356,44 @@ pub fn scenario_line(s: &crate::model::tipping::scenario::Scenario) -> String {
     )
 }
 
+/// What a phase-plane figure says of its problem: a line for the title, the axes' names, the
+/// start and the goal. The block's ([`Plane::of_scenario`]) or a problem of rows'.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plane {
+    /// The problem in a title ([`scenario_line`] for the block).
+    pub line: String,
+    /// The horizontal axis' label ([`THETA_LABEL`]).
+    pub x_label: String,
+    /// The vertical axis' label ([`THETA_DOT_LABEL`]).
+    pub y_label: String,
+    /// The acceleration's name in titles: `θ''` or `s''`.
+    pub accel: &'static str,
+    /// The legend's label of the infeasible region ([`INFEASIBLE_LABEL`]).
+    pub infeasible: &'static str,
+    /// The start state.
+    pub start: [f64; 2],
+    /// The goal set: from this coordinate to the grid's right edge.
+    pub goal_min: f64,
+    /// The goal set's velocity range.
+    pub goal_dot: [f64; 2],
+}
+
+impl Plane {
+    /// The block's plane.
+    pub fn of_scenario(s: &crate::model::tipping::scenario::Scenario) -> Plane {
+        Plane {
+            line: scenario_line(s),
+            x_label: THETA_LABEL.into(),
+            y_label: THETA_DOT_LABEL.into(),
+            accel: "θ''",
+            infeasible: INFEASIBLE_LABEL,
+            start: s.start.state,
+            goal_min: s.goal.theta_min,
+            goal_dot: s.goal.theta_dot,
+        }
+    }
+}
+
 /// A chart over the (θ, θ̇) plane.
 pub type PhaseChart<'a, 'b> = ChartContext<
     'a,
@@ -367,15 +405,15 @@ pub type PhaseChart<'a, 'b> = ChartContext<
 /// legend entries.
 pub fn draw_goal_and_start(
     chart: &mut PhaseChart,
-    scenario: &crate::model::tipping::scenario::Scenario,
+    plane: &Plane,
     grid: &Grid,
     what: &str,
 ) -> Result<()> {
     let err = |e| plot_error(what, e);
-    let [g0, g1] = scenario.goal.theta_dot;
+    let [g0, g1] = plane.goal_dot;
     chart
         .draw_series(std::iter::once(Rectangle::new(
-            [(scenario.goal.theta_min, g0), (grid.theta.max, g1)],
+            [(plane.goal_min, g0), (grid.theta.max, g1)],
             ShapeStyle::from(&RED).stroke_width(3),
         )))
         .map_err(err)?
@@ -386,7 +424,7 @@ pub fn draw_goal_and_start(
                 ShapeStyle::from(&RED).stroke_width(3),
             )
         });
-    let [s0, s1] = scenario.start.state;
+    let [s0, s1] = plane.start;
     chart
         .draw_series(std::iter::once(Circle::new(
             (s0, s1),
@@ -463,13 +501,13 @@ pub fn phase_chart<'a, 'b>(
     Ok((chart, pixels))
 }
 
-/// Axes with ticks and the θ and θ̇ labels (drawn after the raster, which would cover them).
-pub fn draw_phase_axes(chart: &mut PhaseChart, what: &str) -> Result<()> {
+/// Axes with ticks and the plane's labels (drawn after the raster, which would cover them).
+pub fn draw_phase_axes(chart: &mut PhaseChart, plane: &Plane, what: &str) -> Result<()> {
     chart
         .configure_mesh()
         .disable_mesh()
-        .x_desc(THETA_LABEL)
-        .y_desc(THETA_DOT_LABEL)
+        .x_desc(plane.x_label.as_str())
+        .y_desc(plane.y_label.as_str())
         .label_style((FONT, 15))
         .axis_desc_style((FONT, 17))
         .draw()

@@ -86,7 +86,7 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
             washed((f.field.upper[k] - f.field.lower[k]) as f64 / width_max)
         }
     });
-    super::draw_phase_axes(&mut chart, what)?;
+    super::draw_phase_axes(&mut chart, &super::Plane::of_scenario(f.scenario), what)?;
     super::cone::draw_wedges(root, f.field, &pixels, (11, 12), 11.0, what)?;
 
     let path =
@@ -184,7 +184,12 @@ fn draw(root: &Area, f: &PlanFigure) -> Result<()> {
             .label(format!("switch ({} rad, {} rad/s)", short(a), short(b)))
             .legend(|(x, y)| Cross::new((x + 8, y), 6, BLACK.stroke_width(3)));
     }
-    super::draw_goal_and_start(&mut chart, f.scenario, grid, what)?;
+    super::draw_goal_and_start(
+        &mut chart,
+        &super::Plane::of_scenario(f.scenario),
+        grid,
+        what,
+    )?;
     super::legend_swatch(
         &mut chart,
         super::INFEASIBLE_LABEL,

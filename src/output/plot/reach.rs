@@ -3,7 +3,6 @@
 
 use super::{contour, infeasible_colour, nice_step, plot_error, render_png, short, Area};
 use crate::error::Result;
-use crate::model::tipping::scenario::Scenario;
 use crate::solver::reach::Reach;
 use crate::solver::rollout::Rollout;
 use plotters::prelude::*;
@@ -26,8 +25,8 @@ pub struct ReachFigure<'a> {
     pub feasible: &'a [u8],
     /// The time-optimal rollout.
     pub rollout: &'a Rollout,
-    /// The scenario.
-    pub scenario: &'a Scenario,
+    /// The problem's plane: title line, axes, start and goal.
+    pub plane: &'a super::Plane,
     /// The funnel's budget, s (None where the goal cannot be reached).
     pub budget: Option<f64>,
     /// The budget the funnel is drawn with: `budget`, or −inf where the budget is below the
@@ -51,9 +50,9 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
     let err = |e| plot_error(WHAT, e);
     let r = f.reach;
     let grid = &r.grid;
-    let s = f.scenario;
+    let s = f.plane;
     let nd = grid.nd();
-    let scenario = super::scenario_line(s);
+    let scenario = &s.line;
     let title = match f.budget {
         Some(b) => format!(
             "Reachable sets and the funnel within {} ms:  {scenario}",
@@ -83,7 +82,7 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
             NEITHER
         }
     });
-    super::draw_phase_axes(&mut chart, "reach.png")?;
+    super::draw_phase_axes(&mut chart, s, "reach.png")?;
 
     // Isochrones of time-to-come, labelled in ms.
     let come = |i: usize, j: usize| r.time_to_come[i * nd + j];
@@ -153,12 +152,7 @@ fn draw(root: &Area, f: &ReachFigure) -> Result<()> {
         WHAT,
     )?;
     super::legend_swatch(&mut chart, "feasible, neither", NEITHER, WHAT)?;
-    super::legend_swatch(
-        &mut chart,
-        super::INFEASIBLE_LABEL,
-        super::INFEASIBLE_SWATCH,
-        WHAT,
-    )?;
+    super::legend_swatch(&mut chart, s.infeasible, super::INFEASIBLE_SWATCH, WHAT)?;
     chart
         .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())
         .map_err(err)?

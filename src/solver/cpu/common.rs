@@ -21,19 +21,26 @@ pub struct ConeParams {
     pub half_diag: f32,
     /// 3 / (4d), 1/m.
     pub accel_gain: f32,
-    /// [`MODEL_TIPPING`], or [`MODEL_DOUBLE_INTEGRATOR`] (`|u| <= accel_x` everywhere, for tests
-    /// of the solvers against closed forms).
+    /// [`MODEL_TIPPING`], [`MODEL_DOUBLE_INTEGRATOR`] (`|u| <= accel_x` everywhere, for tests
+    /// of the solvers against closed forms) or [`MODEL_ROWS`] (a problem's constraint rows).
     pub model: u32,
     /// 1: the time-reversed, θ-mirrored problem of time-to-come: the bounds at column `i` are
     /// `[−U, −L]` of the original problem (whose column `NT − 1 − i` the radial table holds).
     pub mirror: u32,
+    /// [`MODEL_ROWS`]: the rows per column of the row table (0 for the other models).
+    pub row_count: u32,
+    /// Padding to 16-byte multiples.
+    pub pad: [u32; 3],
 }
-const _: () = assert!(std::mem::size_of::<ConeParams>() == 32);
+const _: () = assert!(std::mem::size_of::<ConeParams>() == 48);
 
 /// [`ConeParams::model`]: the block-tipping problem.
 pub const MODEL_TIPPING: u32 = 0;
 /// [`ConeParams::model`]: the double integrator `θ̈ = u`, `|u| <= accel_x`.
 pub const MODEL_DOUBLE_INTEGRATOR: u32 = 1;
+/// [`ConeParams::model`]: rows `a·θ̈ + b·θ̇² + d·θ̇ + c <= 0`, [`ConeParams::row_count`] of
+/// them per column, `[a, b, d, c]` each, in the row table ([`rows_clip`]).
+pub const MODEL_ROWS: u32 = 2;
 
 /// The grid, or the band of rows of it that one dispatch covers.
 /// Keep in sync with shaders/common.wgsl: GridParams.
@@ -136,6 +143,81 @@ pub fn clip_edge(
         }
     }
     out
+}
+
+/// `range` narrowed by one row `a·θ̈ + b·θ̇² + d·θ̇ + c <= 0` at velocity `theta_dot`: `a > 0`
+/// bounds θ̈ from above, `a < 0` from below, and a row with `a = 0` that fails empties the range
+/// (`lower = +inf`).
+pub fn include_row(range: ClipRange, row: [f32; 4], theta_dot: f32) -> ClipRange {
+    let [a, b, d, c] = row;
+    let rest = (b * theta_dot + d) * theta_dot + c;
+    let mut out = range;
+    if a > 0.0 {
+        out.upper = out.upper.min(-rest / a);
+    } else if a < 0.0 {
+        out.lower = out.lower.max(-rest / a);
+    } else if rest > 0.0 {
+        out.lower = f32::INFINITY;
+    }
+    out
+}
+
+/// `[L, U]` of [`MODEL_ROWS`] at velocity `theta_dot` from one column's rows: the interval
+/// every row allows, infeasible where it is empty or unbounded on either side (a state where no
+/// row bounds θ̈ has no time-optimal control), mirrored as [`cone_clip`] for time-to-come.
+pub fn rows_clip(cone: &ConeParams, rows: &[[f32; 4]], theta_dot: f32) -> ConeBounds {
+    let mut range = ClipRange {
+        lower: f32::NEG_INFINITY,
+        upper: f32::INFINITY,
+    };
+    for &row in rows {
+        range = include_row(range, row, theta_dot);
+    }
+    finish_range(cone, range)
+}
+
+/// The bounds of a range of θ̈: infeasible (NaN) unless `lower <= upper`, both finite; `[−U, −L]`
+/// in time-to-come's mirrored problem.
+fn finish_range(cone: &ConeParams, range: ClipRange) -> ConeBounds {
+    let (lower, upper) = (range.lower, range.upper);
+    // `lower > upper` or a NaN bound, as the shader's `!(lower <= upper)`.
+    let ordered = lower <= upper;
+    if !ordered || lower == f32::NEG_INFINITY || upper == f32::INFINITY {
+        return ConeBounds {
+            lower: f32::NAN,
+            upper: f32::NAN,
+            feasible: 0,
+        };
+    }
+    if cone.mirror == 1 {
+        return ConeBounds {
+            lower: -upper,
+            upper: -lower,
+            feasible: 1,
+        };
+    }
+    ConeBounds {
+        lower,
+        upper,
+        feasible: 1,
+    }
+}
+
+/// `[L, U]` at column `column` (of the radial and row tables, instance by instance) and velocity
+/// `theta_dot`, by the model's clip: [`rows_clip`] over the column's rows for [`MODEL_ROWS`],
+/// else [`cone_clip`] of the column's radial direction.
+pub fn column_cone(
+    cone: &ConeParams,
+    radial: &[[f32; 2]],
+    rows: &[[f32; 4]],
+    column: usize,
+    theta_dot: f32,
+) -> ConeBounds {
+    if cone.model == MODEL_ROWS {
+        let m = cone.row_count as usize;
+        return rows_clip(cone, &rows[column * m..(column + 1) * m], theta_dot);
+    }
+    cone_clip(cone, Vec2::from(radial[column]), theta_dot)
 }
 
 /// `[L, U]` at a state: the shifted palm box clipped by the pulled-back friction cone.

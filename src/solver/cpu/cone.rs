@@ -1,7 +1,6 @@
 //! Twin of `shaders/cone.wgsl`: stage `cone_field`, the same bindings in the same order.
 
-use super::common::{cone_clip, grid_coord, ConeParams, GridParams, MODEL_TIPPING};
-use glam::Vec2;
+use super::common::{column_cone, grid_coord, ConeParams, GridParams, MODEL_TIPPING};
 use rayon::prelude::*;
 
 /// `[L, U]` (NaN where infeasible) and the feasibility flag at every node of a band of rows.
@@ -12,6 +11,7 @@ pub fn cone_field(
     cone: &ConeParams,
     grid: &GridParams,
     radial: &[[f32; 2]],
+    rows: &[[f32; 4]],
     lower: &mut [f32],
     upper: &mut [f32],
     feasible: &mut [u32],
@@ -28,19 +28,20 @@ pub fn cone_field(
                 grid.theta_dot_step,
                 grid.row_offset + band_row as u32,
             );
-            cone_row(cone, radial, theta_dot, lower, upper, feasible);
+            cone_row(cone, radial, rows, theta_dot, lower, upper, feasible);
         });
 }
 
 /// Columns per batch of [`cone_row`].
 const LANES: usize = 8;
 
-/// One row of the field at velocity `theta_dot`: [`cone_clip`] at every column, [`LANES`]
+/// One row of the field at velocity `theta_dot`: [`column_cone`] at every column, [`LANES`]
 /// columns at a time ([`cone_clip_lane`], which the compiler vectorises; compiled a second
 /// time for AVX2 and chosen at run time on x86-64), the rest one by one.
 fn cone_row(
     cone: &ConeParams,
     radial: &[[f32; 2]],
+    rows: &[[f32; 4]],
     theta_dot: f32,
     lower: &mut [f32],
     upper: &mut [f32],
@@ -50,10 +51,10 @@ fn cone_row(
     {
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2 (checked just above).
-            return unsafe { cone_row_avx2(cone, radial, theta_dot, lower, upper, feasible) };
+            return unsafe { cone_row_avx2(cone, radial, rows, theta_dot, lower, upper, feasible) };
         }
     }
-    cone_row_portable(cone, radial, theta_dot, lower, upper, feasible)
+    cone_row_portable(cone, radial, rows, theta_dot, lower, upper, feasible)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -61,18 +62,20 @@ fn cone_row(
 fn cone_row_avx2(
     cone: &ConeParams,
     radial: &[[f32; 2]],
+    rows: &[[f32; 4]],
     theta_dot: f32,
     lower: &mut [f32],
     upper: &mut [f32],
     feasible: &mut [u32],
 ) {
-    cone_row_portable(cone, radial, theta_dot, lower, upper, feasible)
+    cone_row_portable(cone, radial, rows, theta_dot, lower, upper, feasible)
 }
 
 #[inline(always)]
 fn cone_row_portable(
     cone: &ConeParams,
     radial: &[[f32; 2]],
+    rows: &[[f32; 4]],
     theta_dot: f32,
     lower: &mut [f32],
     upper: &mut [f32],
@@ -94,14 +97,14 @@ fn cone_row_portable(
         }
     }
     for i in batched..nt {
-        let bounds = cone_clip(cone, Vec2::from(radial[i]), theta_dot);
+        let bounds = column_cone(cone, radial, rows, i, theta_dot);
         lower[i] = bounds.lower;
         upper[i] = bounds.upper;
         feasible[i] = bounds.feasible;
     }
 }
 
-/// [`cone_clip`] of the tipping model, written without branches (every `if` a select, the
+/// [`super::common::cone_clip`] of the tipping model, written without branches (every `if` a select, the
 /// same f32 operations in the same order), so that a loop over lanes vectorises: `(L, U,
 /// feasible)`, bit for bit `cone_clip`'s.
 #[inline(always)]

@@ -17,12 +17,11 @@
 //! Values are stored column-major (`value[i · ND + j]`), so a column is contiguous.
 
 use super::common::{
-    column_index, cone_clip, control, goal_entry, grid_coord, in_goal, march_stage, point_entry,
+    column_cone, column_index, control, goal_entry, grid_coord, in_goal, march_stage, point_entry,
     ConeParams, DpParams, GridParams, Landing,
 };
 use super::lanes::LANES;
 use bytemuck::{Pod, Zeroable};
-use glam::Vec2;
 
 /// Which half-columns one call (one dispatch on the GPU) updates: `columns` consecutive columns
 /// from `column` on, in the half's direction of march (the CPU driver always asks for one).
@@ -120,6 +119,9 @@ pub struct MarchInputs<'a> {
     pub dp: &'a DpParams,
     /// `(cos(θ_i+β), sin(θ_i+β))` per column.
     pub radial: &'a [[f32; 2]],
+    /// The row table ([`crate::solver::cpu::common::MODEL_ROWS`]): `cone.row_count` rows
+    /// `[a, b, d, c]` per column; empty for the other models.
+    pub rows: &'a [[f32; 4]],
     /// `L` per node, column-major, NaN where infeasible.
     pub lower: &'a [f32],
     /// `U` per node, column-major.
@@ -145,6 +147,11 @@ impl MarchInputs<'_> {
     /// θ̇ of row `j`, rad/s.
     pub fn theta_dot(&self, j: u32) -> f32 {
         grid_coord(self.grid.theta_dot_min, self.grid.theta_dot_step, j)
+    }
+
+    /// `[L, U]` at column `i` and velocity `v`, by the model's clip ([`column_cone`]).
+    pub fn cone_at(&self, i: u32, v: f32) -> crate::solver::cpu::common::ConeBounds {
+        column_cone(self.cone, self.radial, self.rows, i as usize, v)
     }
 
     fn theta_dot_max(&self) -> f32 {
@@ -419,9 +426,8 @@ impl MarchInputs<'_> {
     /// (u = L rightward, u = U leftward) over `dtheta` to a velocity no faster than `limit`
     /// (a signed θ̇). A motion that reverses first does not bound the edge and counts as braking.
     pub fn brakes_into(&self, i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
-        let radial = Vec2::from(self.radial[i as usize]);
         let v = if half == HALF_POSITIVE { speed } else { -speed };
-        let b = cone_clip(self.cone, radial, v);
+        let b = self.cone_at(i, v);
         if b.feasible == 0 {
             return false;
         }
@@ -543,7 +549,7 @@ impl MarchInputs<'_> {
             return f32::NAN;
         }
         let crease = self.largest_speed(i, HALF_POSITIVE, top, limit, reach);
-        let b = cone_clip(self.cone, Vec2::from(self.radial[i as usize]), crease);
+        let b = self.cone_at(i, crease);
         let (brake, _) = self.stage_cone(i, crease, b.lower, b.upper);
         let land = march_stage(crease, brake, reach);
         // A crease that ends at the feasibility boundary or above the edge is no crease.
@@ -564,7 +570,7 @@ impl MarchInputs<'_> {
         if in_goal(self.dp, theta, v) {
             return 0.0;
         }
-        let b = cone_clip(self.cone, Vec2::from(self.radial[i as usize]), v);
+        let b = self.cone_at(i, v);
         if b.feasible == 0 {
             return f32::INFINITY;
         }

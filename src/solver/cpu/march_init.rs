@@ -2,14 +2,13 @@
 //! radial table alone.
 
 use super::common::{
-    column_index, cone_clip, grid_coord, in_goal, ConeParams, DpParams, GridParams, NO_CONTROL,
+    column_cone, column_index, grid_coord, in_goal, ConeParams, DpParams, GridParams, NO_CONTROL,
 };
 use super::march::MarchStep;
-use glam::Vec2;
 
 /// Twin of stage `march_init` (shaders/march_init.wgsl), the same bindings in the same order:
 /// the march's inputs at every node of `step`'s band of columns of every instance, `[L, U]` by
-/// [`cone_clip`] (NaN where infeasible), the start value (0 in the goal, +inf elsewhere) and no
+/// [`column_cone`] (NaN where infeasible), the start value (0 in the goal, +inf elsewhere) and no
 /// control; instance by instance, the band's columns, column-major. The CPU march reads a
 /// problem's own fields; this is what the GPU stage is checked against.
 #[allow(clippy::too_many_arguments)]
@@ -19,6 +18,7 @@ pub fn march_init(
     cones: &[ConeParams],
     dps: &[DpParams],
     radial: &[[f32; 2]],
+    rows: &[[f32; 4]],
     lower: &mut [f32],
     upper: &mut [f32],
     value: &mut [f32],
@@ -29,10 +29,10 @@ pub fn march_init(
         for c in 0..step.band_columns {
             let i = step.band_column + c;
             let theta = grid_coord(grid.theta_min, grid.theta_step, i);
-            let r = radial[instance * grid.nt as usize + i as usize];
+            let column = instance * grid.nt as usize + i as usize;
             for j in 0..grid.nd {
                 let theta_dot = grid_coord(grid.theta_dot_min, grid.theta_dot_step, j);
-                let bounds = cone_clip(cone, Vec2::new(r[0], r[1]), theta_dot);
+                let bounds = column_cone(cone, radial, rows, column, theta_dot);
                 let k = instance * band + column_index(grid.nd, c, j);
                 lower[k] = bounds.lower;
                 upper[k] = bounds.upper;

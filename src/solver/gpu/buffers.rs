@@ -171,3 +171,12 @@ pub(crate) fn read_back(
     readback.unmap();
     Ok(())
 }
+
+/// `table`, or one zeroed element where it is empty (a binding cannot be empty): the row table
+/// of a model that has none.
+pub fn non_empty(mut table: Vec<[f32; 4]>) -> Vec<[f32; 4]> {
+    if table.is_empty() {
+        table.push([0.0; 4]);
+    }
+    table
+}

@@ -71,9 +71,11 @@ pub fn cone_field_in_bands(
     let band_bytes = (rows_per_band * nt * 4) as u64;
 
     let radial_table = radial_table(model, grid);
+    let row_table = super::buffers::non_empty(model.row_table(grid));
     super::work::uploaded(
         (std::mem::size_of::<crate::solver::cpu::common::ConeParams>()
-            + std::mem::size_of_val(radial_table.as_slice())) as u64,
+            + std::mem::size_of_val(radial_table.as_slice())
+            + std::mem::size_of_val(row_table.as_slice())) as u64,
     );
     super::work::banded(grid.nd().div_ceil(rows_per_band) as u64);
     let cone = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -90,6 +92,11 @@ pub fn cone_field_in_bands(
     let radial = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some("radial"),
         contents: bytemuck::cast_slice(&radial_table),
+        usage: wgpu::BufferUsages::STORAGE,
+    });
+    let rows = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("rows"),
+        contents: bytemuck::cast_slice(&row_table),
         usage: wgpu::BufferUsages::STORAGE,
     });
     let output = |label| {
@@ -114,6 +121,7 @@ pub fn cone_field_in_bands(
             ("cone", cone.as_entire_binding()),
             ("grid", grid_buf.as_entire_binding()),
             ("radial", radial.as_entire_binding()),
+            ("rows", rows.as_entire_binding()),
             ("lower", outputs[0].as_entire_binding()),
             ("upper", outputs[1].as_entire_binding()),
             ("feasible", outputs[2].as_entire_binding()),

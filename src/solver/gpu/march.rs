@@ -171,6 +171,7 @@ fn march_batch(
     super::work::banded(bands.count() as u64);
 
     let radial: Vec<[f32; 2]> = problems.iter().flat_map(|p| p.radial.clone()).collect();
+    let row_table = buffers::non_empty(problems.iter().flat_map(|p| p.rows.clone()).collect());
     let cones: Vec<_> = problems.iter().map(|p| p.cone).collect();
     let dps: Vec<_> = problems.iter().map(|p| p.dp).collect();
     let first_positive = first_positive(g);
@@ -215,6 +216,7 @@ fn march_batch(
     let all: Vec<u32> = (0..count as u32).collect();
     let instances = buffers::storage(gpu, "instances", &all);
     let radial_buf = buffers::storage(gpu, "radial", &radial);
+    let rows_buf = buffers::storage(gpu, "rows", &row_table);
     let rim_buf = buffers::storage(gpu, "rim", &vec![Rim::UNREACHED; nt as usize * count]);
     let residual = buffers::storage(gpu, "residual", &vec![0u32; count]);
     let residual_bytes = 4 * count as u64;
@@ -254,6 +256,7 @@ fn march_batch(
             ("dps", dps_buf.as_entire_binding()),
             ("instances", instances.as_entire_binding()),
             ("radial", radial_buf.as_entire_binding()),
+            ("rows", rows_buf.as_entire_binding()),
             ("lower", f.lower.as_entire_binding()),
             ("upper", f.upper.as_entire_binding()),
             ("value", f.value.as_entire_binding()),

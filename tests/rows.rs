@@ -1,0 +1,178 @@
+//! Problems given by constraint rows (`model::rows`): the cone against a brute-force search,
+//! the solve against closed forms, GPU against CPU, and the file's refusals.
+
+mod common;
+
+use common::{random_rows as random_problem, rows_arrays as arrays};
+use phasedp::model::rows::{npz, RowProblem};
+use phasedp::solver::backend::Backend;
+use phasedp::solver::cone::ConeModel;
+use phasedp::solver::dp::{Problem, SolveOptions};
+use phasedp::solver::rollout::start_cost_at;
+use rand::SeedableRng;
+
+/// `|s̈| <= accel` and `ṡ <= cap`, as rows `[a, b, d, c]`.
+fn capped_integrator(accel: f64, cap: f64) -> impl Fn(f64) -> Vec<[f64; 4]> {
+    move |_| {
+        vec![
+            [1.0, 0.0, 0.0, -accel],
+            [-1.0, 0.0, 0.0, -accel],
+            [0.0, 1.0, 0.0, -cap * cap],
+        ]
+    }
+}
+
+/// The least time from rest to rest over `length` with `|s̈| <= accel`, `ṡ <= cap`.
+fn capped_rest_to_rest(length: f64, accel: f64, cap: f64) -> f64 {
+    if length >= cap * cap / accel {
+        length / cap + cap / accel
+    } else {
+        2.0 * (length / accel).sqrt()
+    }
+}
+
+/// `[L, U]` by brute force: every row's boundary `s̈ = −(b ṡ² + d ṡ + c)/a` is a candidate, and
+/// the least and greatest candidates that satisfy every row (to a relative 1e-12) are the bounds.
+fn brute_force(rows: &[[f64; 4]], sdot: f64) -> Option<(f64, f64)> {
+    let holds = |u: f64| {
+        rows.iter().all(|&[a, b, d, c]| {
+            let value = a * u + b * sdot * sdot + d * sdot + c;
+            value
+                <= 1e-12
+                    * (a.abs() * u.abs() + (b * sdot * sdot).abs() + (d * sdot).abs() + c.abs())
+        })
+    };
+    let candidates: Vec<f64> = rows
+        .iter()
+        .filter(|r| r[0] != 0.0)
+        .map(|&[a, b, d, c]| -(b * sdot * sdot + d * sdot + c) / a)
+        .filter(|&u| holds(u))
+        .collect();
+    let lower = candidates.iter().cloned().fold(f64::INFINITY, f64::min);
+    let upper = candidates.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    // Unbounded on a side: some direction from a candidate stays feasible forever.
+    let bounded =
+        lower.is_finite() && !holds(lower - 1.0 - lower.abs()) && !holds(upper + 1.0 + upper.abs());
+    (bounded && lower <= upper).then_some((lower, upper))
+}
+
+#[test]
+fn the_cone_of_rows_matches_a_brute_force_search_at_every_node() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let (mut nodes, mut feasible) = (0, 0);
+    for _ in 0..20 {
+        let problem = random_problem(&mut rng);
+        let grid = problem.grid_of(Some([33, 41]));
+        let field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
+        for i in 0..grid.nt() {
+            let rows = problem.rows_at(grid.theta.coord(i));
+            for j in 0..grid.nd() {
+                let sdot = grid.theta_dot.coord(j);
+                let k = grid.index(i, j);
+                nodes += 1;
+                match brute_force(&rows, sdot) {
+                    Some((lower, upper)) => {
+                        feasible += 1;
+                        assert_eq!(field.feasible[k], 1, "node ({i}, {j})");
+                        let tol = 1e-5 * (1.0 + lower.abs().max(upper.abs()));
+                        assert!(
+                            (field.lower[k] as f64 - lower).abs() <= tol,
+                            "L at ({i}, {j}): {} vs {lower}",
+                            field.lower[k]
+                        );
+                        assert!(
+                            (field.upper[k] as f64 - upper).abs() <= tol,
+                            "U at ({i}, {j}): {} vs {upper}",
+                            field.upper[k]
+                        );
+                    }
+                    // f32 rounding may open or close a cone that is empty or a point to 1e-6.
+                    None => {
+                        let f64_bounds = problem.bounds(grid.theta.coord(i), sdot);
+                        assert!(
+                            field.feasible[k] == 0
+                                || f64_bounds
+                                    .is_some_and(|(l, u)| (u - l).abs() < 1e-5 * (1.0 + u.abs())),
+                            "node ({i}, {j}) feasible in the field, not by brute force"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    println!("{feasible} of {nodes} nodes feasible");
+    assert!(
+        feasible > nodes / 4 && feasible < nodes,
+        "{feasible} of {nodes}"
+    );
+}
+
+#[test]
+fn the_capped_double_integrator_solves_to_its_closed_form_from_above() {
+    let (length, accel, cap) = (1.0, 1.0, 0.5);
+    let exact = capped_rest_to_rest(length, accel, cap);
+    for (n, tolerance) in [(513, 0.02), (1025, 0.005)] {
+        let problem = RowProblem::new(
+            arrays(
+                &[0.0, length],
+                capped_integrator(accel, cap),
+                [0.0, 0.0],
+                [length, 0.0, 0.0],
+                [0.0, 0.6],
+            ),
+            "arrays",
+        )
+        .unwrap();
+        let grid = problem.grid_of(Some([n, n]));
+        let field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
+        let (dp_problem, _) = Problem::of_model(&problem, problem.dp_params(10), field).unwrap();
+        let solution = Backend::Cpu
+            .solve(&dp_problem, &SolveOptions::default(), |_, _| {})
+            .unwrap();
+        let v = start_cost_at(&dp_problem, &solution, problem.start).unwrap();
+        let error = v / exact - 1.0;
+        println!("{n}²: V(start) {v:.6} s against {exact:.6} s ({error:+.3e})");
+        assert!(error >= -1e-6, "{n}²: below the optimum");
+        assert!(error <= tolerance, "{n}²: {error:+.3e}");
+    }
+}
+
+#[test]
+fn gpu_and_cpu_agree_to_the_bit_on_rows() {
+    let Some(gpu) = common::gpu() else { return };
+    let gpu = Backend::Gpu(Box::new(gpu));
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    for _ in 0..3 {
+        let problem = random_problem(&mut rng);
+        let grid = problem.grid_of(Some([65, 49]));
+        let cpu_field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
+        let gpu_field = gpu.cone_field(&problem, &grid).unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&cpu_field.lower), bits(&gpu_field.lower));
+        assert_eq!(bits(&cpu_field.upper), bits(&gpu_field.upper));
+        let (dp_problem, _) =
+            Problem::of_model(&problem, problem.dp_params(10), cpu_field).unwrap();
+        let options = SolveOptions::default();
+        let cpu = Backend::Cpu
+            .solve(&dp_problem, &options, |_, _| {})
+            .unwrap();
+        let on_gpu = gpu.solve(&dp_problem, &options, |_, _| {}).unwrap();
+        assert_eq!(bits(&cpu.value), bits(&on_gpu.value));
+        assert_eq!(cpu.policy, on_gpu.policy);
+        assert!(cpu.value.iter().any(|v| v.is_finite() && *v > 0.0));
+    }
+}
+
+#[test]
+fn a_problem_survives_a_round_trip_through_its_file() {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let mut problem = random_problem(&mut rng);
+    problem.grid = Some([65, 33]);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("p.npz");
+    npz::save(&problem, &path).unwrap();
+    let loaded = npz::load(&path).unwrap();
+    assert_eq!(loaded.problem, problem);
+    assert_eq!(loaded.sha256.len(), 64);
+    assert_eq!(problem.cone_params().row_count, 6);
+}
