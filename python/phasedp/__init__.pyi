@@ -33,6 +33,42 @@ class Scenario:
     def to_dict(self) -> Dict[str, Any]:
         """Every resolved value, nested as in the TOML file (summary["scenario"])."""
 
+class Problem:
+    """A phase-plane problem of constraint rows a·s̈ + b·ṡ² + d·ṡ + c <= 0 (k = 1..m), tabulated
+    at the stage points s and linear in s between them; cone and solve take it in place of a
+    Scenario. At most 64 rows and 100000 stage points."""
+
+    def __init__(
+        self,
+        s: npt.ArrayLike,
+        a: npt.ArrayLike,
+        b: npt.ArrayLike,
+        c: npt.ArrayLike,
+        d: Optional[npt.ArrayLike] = None,
+        *,
+        start: Sequence[float],
+        goal: Sequence[float],
+        sdot_range: Sequence[float],
+        grid: Optional[Sequence[int]] = None,
+    ) -> None:
+        """s (N,) strictly increasing; a, b, c, d (N, m); start (s0, ṡ0) with s0 = s[0]; goal
+        (s_goal, ṡ_lo, ṡ_hi); sdot_range the grid's ṡ axis; grid (NT, ND), default 1025 x 1025.
+        ValueError naming the array where one is wrong."""
+    @staticmethod
+    def load(path: PathLike) -> "Problem":
+        """The problem in an .npz file (the CLI's --problem)."""
+    def save(self, path: PathLike) -> None:
+        """Writes an .npz that Problem.load, --problem and numpy.load read."""
+    def bounds(self, s: float, sdot: float) -> Optional[Tuple[float, float]]:
+        """(L, U) of s̈ at (s, ṡ), or None outside the cone."""
+    s: npt.NDArray[np.float64]
+    rows: Dict[str, npt.NDArray[np.float64]]
+    """a, b, c, d, each (N, m)."""
+    start: Tuple[float, float]
+    goal: Tuple[float, float, float]
+    sdot_range: Tuple[float, float]
+    grid: Optional[Tuple[int, int]]
+
 def grid_axes(scenario: Scenario) -> Tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """(theta, theta_dot): the coordinates of the nodes, rad and rad/s."""
 
@@ -49,7 +85,7 @@ class ConeResult:
     def save(self, dir: PathLike) -> List[pathlib.Path]:
         """Writes lower.npy, upper.npy, feasible.npy, cone.png, summary.json."""
 
-def cone(scenario: Scenario, backend: str = "auto", progress: Optional[Progress] = None) -> ConeResult:
+def cone(scenario: Union[Scenario, Problem], backend: str = "auto", progress: Optional[Progress] = None) -> ConeResult:
     """The feasible cone [L, U] of θ̈ at every node; backend "auto" | "gpu" | "cpu"."""
 
 class SolveResult:
@@ -57,8 +93,9 @@ class SolveResult:
     """The cost-to-go V, s; inf where the goal cannot be reached."""
     policy: npt.NDArray[np.float32]
     """The chosen θ̈, rad/s²; NaN where there is no control."""
-    policy_palm: npt.NDArray[np.float32]
-    """(ND, NT, 2): the palm acceleration (q̈1, q̈2), m/s², for the policy's θ̈ (β of least |q̈|)."""
+    policy_palm: Optional[npt.NDArray[np.float32]]
+    """(ND, NT, 2): the palm acceleration (q̈1, q̈2), m/s², for the policy's θ̈ (β of least |q̈|);
+    None for a Problem."""
     start_cost_s: Optional[float]
     """V(start), s: the grid's value."""
     t_star_s: Optional[float]
@@ -66,13 +103,14 @@ class SolveResult:
     unreachable_reason: Optional[str]
     """Why the goal cannot be reached, or None."""
     trajectory: Dict[str, npt.NDArray[np.float64]]
-    """The feedback rollout from the start: t, theta, theta_dot, theta_ddot."""
+    """The feedback rollout from the start: t, theta, theta_dot, theta_ddot (a Problem's: t, s,
+    s_dot, s_ddot)."""
     summary: Dict[str, Any]
     def save(self, dir: PathLike) -> List[pathlib.Path]:
         """Writes cost_to_go.npy, policy.npy, policy_palm.npy, trajectory.csv, cost_to_go.png, summary.json."""
 
 def solve(
-    scenario: Scenario,
+    scenario: Union[Scenario, Problem],
     method: str = "march",
     backend: str = "auto",
     extrapolate: bool = False,

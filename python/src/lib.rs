@@ -17,6 +17,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 mod convert;
 mod execute;
+mod problem;
 
 use convert::{field, to_python, toml_value, whole};
 
@@ -204,7 +205,7 @@ fn optimum(scenario: &Scenario) -> Option<f64> {
 /// The feasible cone at every node.
 #[pyclass(module = "phasedp", frozen)]
 struct ConeResult {
-    inner: jobs::cone::ConeResult,
+    inner: ConeInner,
     /// L, rad/s², float32 (ND, NT), NaN where infeasible.
     #[pyo3(get)]
     lower: Py<PyAny>,
@@ -223,31 +224,71 @@ struct ConeResult {
 impl ConeResult {
     /// Writes lower.npy, upper.npy, feasible.npy, cone.png and summary.json into `dir`.
     fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
-        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
+        let saved = run(py, None, |_| match &self.inner {
+            ConeInner::Block(r) => r.save(&dir),
+            ConeInner::Problem(r) => r.save(&dir),
+        })?;
+        Ok(saved.files)
     }
 }
 
-/// `[L, U]` and feasibility at every node of the scenario's grid.
+/// A cone field of the block or of a problem of rows.
+enum ConeInner {
+    Block(jobs::cone::ConeResult),
+    Problem(jobs::problem::ProblemConeResult),
+}
+
+/// What a job is run on: the block's scenario, or a problem of rows.
+enum Subject {
+    Block(phasedp::jobs::Scenario),
+    Problem(phasedp::jobs::problem::ProblemInput),
+}
+
+/// A `Scenario` or a `Problem` argument, or a TypeError saying which it must be.
+fn subject(value: &Bound<'_, PyAny>) -> PyResult<Subject> {
+    if let Ok(s) = value.cast::<Scenario>() {
+        return Ok(Subject::Block(s.get().inner.clone()));
+    }
+    if let Ok(p) = value.cast::<problem::Problem>() {
+        return Ok(Subject::Problem(p.get().input.clone()));
+    }
+    Err(pyo3::exceptions::PyTypeError::new_err(format!(
+        "scenario: must be a phasedp.Scenario or a phasedp.Problem, not {}",
+        value.repr().map(|r| r.to_string()).unwrap_or_default()
+    )))
+}
+
+/// `[L, U]` and feasibility at every node of the grid of a scenario or a problem.
 #[pyfunction]
 #[pyo3(signature = (scenario, backend = "auto", progress = None))]
 fn cone(
     py: Python<'_>,
-    scenario: &Scenario,
+    scenario: &Bound<'_, PyAny>,
     backend: &str,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<ConeResult> {
     let choice = backend.to_string();
+    let subject = subject(scenario)?;
     let inner = run(py, progress, |p| {
-        jobs::cone::cone(&scenario.inner, &self::backend(&choice)?, p)
+        let backend = self::backend(&choice)?;
+        Ok(match &subject {
+            Subject::Block(s) => ConeInner::Block(jobs::cone::cone(s, &backend, p)?),
+            Subject::Problem(input) => {
+                ConeInner::Problem(jobs::problem::cone(input, None, &backend, p)?)
+            }
+        })
     })?;
-    let grid = *inner.grid();
-    let f = &inner.field;
+    let (f, summary) = match &inner {
+        ConeInner::Block(r) => (&r.field, r.summary()),
+        ConeInner::Problem(r) => (&r.field, r.summary()),
+    };
+    let grid = f.grid;
     let feasible: Vec<bool> = f.feasible.iter().map(|&x| x != 0).collect();
     Ok(ConeResult {
         lower: field(py, f.lower.clone(), &grid)?,
         upper: field(py, f.upper.clone(), &grid)?,
         feasible: field(py, feasible, &grid)?,
-        summary: to_python(py, &inner.summary())?,
+        summary: to_python(py, &summary)?,
         inner,
     })
 }
@@ -261,13 +302,22 @@ fn trajectory(py: Python<'_>, columns: &[(&str, Vec<f64>)]) -> PyResult<Py<PyAny
     Ok(dict.into_any().unbind())
 }
 
-fn rollout_columns(rollout: &phasedp::jobs::Rollout) -> Vec<(&'static str, Vec<f64>)> {
+/// The rollout's columns, named for the block (`theta`, ...) or for a problem (`s`, ...).
+fn rollout_columns(
+    rollout: &phasedp::jobs::Rollout,
+    of_problem: bool,
+) -> Vec<(&'static str, Vec<f64>)> {
     let s = &rollout.samples;
+    let names = if of_problem {
+        ["s", "s_dot", "s_ddot"]
+    } else {
+        ["theta", "theta_dot", "theta_ddot"]
+    };
     vec![
         ("t", s.iter().map(|p| p.t).collect()),
-        ("theta", s.iter().map(|p| p.theta).collect()),
-        ("theta_dot", s.iter().map(|p| p.theta_dot).collect()),
-        ("theta_ddot", s.iter().map(|p| p.theta_ddot).collect()),
+        (names[0], s.iter().map(|p| p.theta).collect()),
+        (names[1], s.iter().map(|p| p.theta_dot).collect()),
+        (names[2], s.iter().map(|p| p.theta_ddot).collect()),
     ]
 }
 
@@ -292,7 +342,7 @@ fn solve_options(
 /// A solved cost-to-go.
 #[pyclass(module = "phasedp", frozen)]
 struct SolveResult {
-    inner: jobs::solve::SolveResult,
+    inner: SolveInner,
     /// The cost-to-go V, s, float32 (ND, NT), inf where the goal cannot be reached.
     #[pyo3(get)]
     value: Py<PyAny>,
@@ -300,9 +350,9 @@ struct SolveResult {
     #[pyo3(get)]
     policy: Py<PyAny>,
     /// The palm acceleration (q̈1, q̈2), m/s², float32 (ND, NT, 2), for the policy's θ̈ with the
-    /// β of least |q̈|; NaN where there is no control.
+    /// β of least |q̈|; NaN where there is no control. None for a problem of rows.
     #[pyo3(get)]
-    policy_palm: Py<PyAny>,
+    policy_palm: Option<Py<PyAny>>,
     /// V at the start, s (the grid's value), or None where the goal cannot be reached.
     #[pyo3(get)]
     start_cost_s: Option<f64>,
@@ -312,7 +362,8 @@ struct SolveResult {
     /// Why the goal cannot be reached, or None.
     #[pyo3(get)]
     unreachable_reason: Option<String>,
-    /// The feedback rollout from the start: t, theta, theta_dot, theta_ddot.
+    /// The feedback rollout from the start: t, theta, theta_dot, theta_ddot (for a problem:
+    /// t, s, s_dot, s_ddot).
     #[pyo3(get)]
     trajectory: Py<PyAny>,
     /// summary.json for the same inputs.
@@ -325,17 +376,28 @@ impl SolveResult {
     /// Writes cost_to_go.npy, policy.npy, policy_palm.npy, trajectory.csv, cost_to_go.png and
     /// summary.json.
     fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
-        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
+        let saved = run(py, None, |_| match &self.inner {
+            SolveInner::Block(r) => r.save(&dir),
+            SolveInner::Problem(r) => r.save(&dir),
+        })?;
+        Ok(saved.files)
     }
 }
 
-/// The time-optimal cost-to-go and feedback controller, and the rollout from the start.
+/// A solve of the block or of a problem of rows.
+enum SolveInner {
+    Block(Box<jobs::solve::SolveResult>),
+    Problem(Box<jobs::problem::ProblemSolveResult>),
+}
+
+/// The time-optimal cost-to-go and feedback controller, and the rollout from the start, of a
+/// scenario or a problem.
 #[pyfunction]
 #[pyo3(signature = (scenario, method = "march", backend = "auto", extrapolate = false, tolerance = 1e-7, max_passes = None, dt = None, progress = None))]
 #[allow(clippy::too_many_arguments)]
 fn solve(
     py: Python<'_>,
-    scenario: &Scenario,
+    scenario: &Bound<'_, PyAny>,
     method: &str,
     backend: &str,
     extrapolate: bool,
@@ -350,26 +412,55 @@ fn solve(
         ..solve_options(method, tolerance, max_passes, dt).map_err(py_err)?
     };
     let choice = backend.to_string();
+    let subject = subject(scenario)?;
     let inner = run(py, progress, |p| {
-        jobs::solve::solve(&scenario.inner, &options, &self::backend(&choice)?, p)
+        let backend = self::backend(&choice)?;
+        Ok(match &subject {
+            Subject::Block(s) => {
+                SolveInner::Block(Box::new(jobs::solve::solve(s, &options, &backend, p)?))
+            }
+            Subject::Problem(input) => SolveInner::Problem(Box::new(jobs::problem::solve(
+                input, None, &options, &backend, p,
+            )?)),
+        })
     })?;
-    let grid = *inner.grid();
-    Ok(SolveResult {
-        value: field(py, inner.value(), &grid)?,
-        policy: field(py, inner.policy(), &grid)?,
-        policy_palm: inner
-            .policy_palm()
-            .into_pyarray(py)
-            .reshape([grid.nd(), grid.nt(), 2])?
-            .into_any()
-            .unbind(),
-        start_cost_s: inner.start_cost_s,
-        t_star_s: inner.t_star_s,
-        unreachable_reason: inner.unreachable_reason.clone(),
-        trajectory: trajectory(py, &rollout_columns(&inner.rollout))?,
-        summary: to_python(py, &inner.summary())?,
-        inner,
-    })
+    let out = match inner {
+        SolveInner::Block(r) => {
+            let grid = *r.grid();
+            SolveResult {
+                value: field(py, r.value(), &grid)?,
+                policy: field(py, r.policy(), &grid)?,
+                policy_palm: Some(
+                    r.policy_palm()
+                        .into_pyarray(py)
+                        .reshape([grid.nd(), grid.nt(), 2])?
+                        .into_any()
+                        .unbind(),
+                ),
+                start_cost_s: r.start_cost_s,
+                t_star_s: r.t_star_s,
+                unreachable_reason: r.unreachable_reason.clone(),
+                trajectory: trajectory(py, &rollout_columns(&r.rollout, false))?,
+                summary: to_python(py, &r.summary())?,
+                inner: SolveInner::Block(r),
+            }
+        }
+        SolveInner::Problem(r) => {
+            let grid = *r.grid();
+            SolveResult {
+                value: field(py, r.value(), &grid)?,
+                policy: field(py, r.policy(), &grid)?,
+                policy_palm: None,
+                start_cost_s: r.start_cost_s,
+                t_star_s: None,
+                unreachable_reason: r.unreachable_reason(),
+                trajectory: trajectory(py, &rollout_columns(&r.rollout, true))?,
+                summary: to_python(py, &r.summary())?,
+                inner: SolveInner::Problem(r),
+            }
+        }
+    };
+    Ok(out)
 }
 
 /// Time-to-go, time-to-come and the funnel.
@@ -652,6 +743,7 @@ fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let _ = numpy::PyArray1::<f32>::zeros(m.py(), 0, false);
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<Scenario>()?;
+    m.add_class::<problem::Problem>()?;
     m.add_class::<ConeResult>()?;
     m.add_class::<SolveResult>()?;
     m.add_class::<ReachResult>()?;

@@ -478,3 +478,64 @@ def test_ctrl_c_in_the_first_long_call_of_a_process_is_a_keyboard_interrupt():
     # A fast machine may finish first; what it must never do is panic.
     assert "PanicException" not in err, err
     assert out.split() in (["interrupted", "alive"], ["finished", "alive"]), (out, err)
+
+
+def capped_integrator(**changes):
+    """|s̈| <= 1 and ṡ <= 0.5 over s in [0, 1], rest to rest: T = 1/0.5 + 0.5/1 = 2.5 s."""
+    arrays = dict(
+        s=[0.0, 1.0],
+        a=[[1.0, -1.0, 0.0]] * 2,
+        b=[[0.0, 0.0, 1.0]] * 2,
+        c=[[-1.0, -1.0, -0.25]] * 2,
+        start=(0.0, 0.0),
+        goal=(1.0, 0.0, 0.0),
+        sdot_range=(0.0, 0.6),
+        grid=(257, 129),
+    )
+    arrays.update(changes)
+    s, a, b, c = (arrays.pop(k) for k in ("s", "a", "b", "c"))
+    return phasedp.Problem(s, a, b, c, **arrays)
+
+
+def test_a_problem_of_rows_solves_to_its_closed_form_and_equals_the_cli(tmp_path):
+    problem = capped_integrator()
+    assert problem.bounds(0.5, 0.0) == (-1.0, 1.0)
+    assert problem.bounds(0.5, 0.55) is None
+    r = phasedp.solve(problem, backend="cpu")
+    assert 2.5 - 1e-5 <= r.start_cost_s <= 2.5 * 1.02
+    assert r.policy_palm is None and r.t_star_s is None
+    assert set(r.trajectory) == {"t", "s", "s_dot", "s_ddot"}
+    assert r.summary["problem"]["rows"] == 3
+    cone = phasedp.cone(problem, backend="cpu")
+    assert cone.lower.shape == (129, 257)
+    # The file round trip, and the CLI on the saved file writes the same cost-to-go.
+    path = tmp_path / "capped.npz"
+    problem.save(path)
+    assert phasedp.Problem.load(path) == problem
+    saved = np.load(path)
+    assert saved["a"].shape == (2, 3) and list(saved["grid"]) == [257, 129]
+    run_cli(tmp_path, "solve", "--problem", str(path), "--backend", "cpu", "--out", "cli")
+    assert_same(np.load(tmp_path / "cli" / "cost_to_go.npy"), r.value)
+    assert untimed(summary(tmp_path / "cli"))["start_cost_s"] == untimed(r.summary)["start_cost_s"]
+
+
+@pytest.mark.parametrize(
+    "changes, words",
+    [
+        (dict(s=[0.0, 0.0]), "array `s` must be strictly increasing"),
+        (dict(b=[[0.0, 1.0]] * 2), "array `b` has shape (2, 2)"),
+        (dict(start=(0.0, 0.55)), "outside the cone"),
+        (dict(c=[[-1.0, float("nan"), -0.25]] * 2), "array `c` holds NaN"),
+        (dict(a="abc"), "a: must be an array of numbers"),
+        (dict(grid=(1.5, 3)), "array `grid`"),
+    ],
+)
+def test_a_bad_problem_raises_value_error_naming_the_array(changes, words):
+    with pytest.raises(ValueError) as e:
+        capped_integrator(**changes)
+    assert words in str(e.value)
+
+
+def test_cone_and_solve_say_what_they_take():
+    with pytest.raises(TypeError, match="phasedp.Scenario or a phasedp.Problem"):
+        phasedp.solve("canonical")

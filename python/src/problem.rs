@@ -1,0 +1,172 @@
+//! `phasedp.Problem`: a phase-plane problem of constraint rows, made from arrays or loaded from
+//! an `.npz` file, and taken by `cone` and `solve` wherever they take a `Scenario`.
+
+use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArrayDyn};
+use phasedp::jobs::problem::ProblemInput;
+use phasedp::model::rows::{npz, Array, Arrays, RowProblem};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::PathBuf;
+
+/// A phase-plane problem: a state `(s, ṡ)`, the control `s̈`, and `m` rows
+/// `a·s̈ + b·ṡ² + d·ṡ + c <= 0` tabulated at the stage points `s` (linear in `s` between them).
+#[pyclass(module = "phasedp", frozen)]
+#[derive(Clone)]
+pub(crate) struct Problem {
+    pub(crate) input: ProblemInput,
+}
+
+/// `value` as a float64 array (anything `numpy.asarray` takes), or a ValueError naming `name`.
+fn array_arg(py: Python<'_>, name: &str, value: &Bound<'_, PyAny>) -> PyResult<Array> {
+    let numpy = py.import("numpy")?;
+    let kwargs = PyDict::new(py);
+    kwargs.set_item("dtype", "float64")?;
+    let converted = numpy
+        .getattr("asarray")?
+        .call((value,), Some(&kwargs))
+        .map_err(|e| {
+            PyValueError::new_err(format!(
+                "{name}: must be an array of numbers ({})",
+                e.value(py)
+            ))
+        })?;
+    let array: PyReadonlyArrayDyn<'_, f64> = converted.extract()?;
+    let view = array.as_array();
+    Ok(Array {
+        shape: view.shape().to_vec(),
+        data: view.iter().copied().collect(),
+    })
+}
+
+fn problem_value(input: ProblemInput) -> Problem {
+    Problem { input }
+}
+
+#[pymethods]
+impl Problem {
+    /// A problem from its arrays: `s` (N,), `a`, `b`, `c` and optionally `d` (N, m), `start`
+    /// (s0, ṡ0), `goal` (s_goal, ṡ_lo, ṡ_hi), `sdot_range` (the grid's ṡ axis), optionally
+    /// `grid` (NT, ND). Validated: a bad one raises ValueError naming the array.
+    #[new]
+    #[pyo3(signature = (s, a, b, c, d = None, *, start, goal, sdot_range, grid = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        s: &Bound<'_, PyAny>,
+        a: &Bound<'_, PyAny>,
+        b: &Bound<'_, PyAny>,
+        c: &Bound<'_, PyAny>,
+        d: Option<&Bound<'_, PyAny>>,
+        start: &Bound<'_, PyAny>,
+        goal: &Bound<'_, PyAny>,
+        sdot_range: &Bound<'_, PyAny>,
+        grid: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let arrays = Arrays {
+            s: array_arg(py, "s", s)?,
+            a: array_arg(py, "a", a)?,
+            b: array_arg(py, "b", b)?,
+            c: array_arg(py, "c", c)?,
+            d: d.map(|d| array_arg(py, "d", d)).transpose()?,
+            start: array_arg(py, "start", start)?,
+            goal: array_arg(py, "goal", goal)?,
+            sdot_range: array_arg(py, "sdot_range", sdot_range)?,
+            grid: grid.map(|g| array_arg(py, "grid", g)).transpose()?,
+        };
+        let problem = RowProblem::new(arrays, "arrays").map_err(crate::py_err)?;
+        Ok(problem_value(ProblemInput::in_memory(problem)))
+    }
+
+    /// The problem in an `.npz` file (the CLI's `--problem`).
+    #[staticmethod]
+    fn load(path: PathBuf) -> PyResult<Self> {
+        ProblemInput::load(&path)
+            .map(problem_value)
+            .map_err(crate::py_err)
+    }
+
+    /// Writes the problem to an `.npz` file that `Problem.load`, `--problem` and `numpy.load`
+    /// read (float64 arrays, `d` always, `grid` where set); an earlier file stays whole until the
+    /// new one is.
+    fn save(&self, path: PathBuf) -> PyResult<()> {
+        npz::save(&self.input.problem, &path).map_err(crate::py_err)
+    }
+
+    /// `(L, U)` of `s̈` at `(s, ṡ)` (float64, the rows' own definition), or None outside the cone.
+    fn bounds(&self, s: f64, sdot: f64) -> Option<(f64, f64)> {
+        self.input.problem.bounds(s, sdot)
+    }
+
+    /// Stage points, float64 (N,).
+    #[getter]
+    fn s(&self, py: Python<'_>) -> Py<PyAny> {
+        self.input
+            .problem
+            .s
+            .clone()
+            .into_pyarray(py)
+            .into_any()
+            .unbind()
+    }
+
+    /// `a`, `b`, `c`, `d` as float64 (N, m) arrays, in a dict.
+    #[getter]
+    fn rows(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        let p = &self.input.problem;
+        let dict = PyDict::new(py);
+        for (name, table) in [("a", &p.a), ("b", &p.b), ("c", &p.c), ("d", &p.d)] {
+            let array = table
+                .clone()
+                .into_pyarray(py)
+                .reshape([p.stages(), p.rows])?;
+            dict.set_item(name, array)?;
+        }
+        Ok(dict.into_any().unbind())
+    }
+
+    /// `(s0, ṡ0)`.
+    #[getter]
+    fn start(&self) -> (f64, f64) {
+        let [s, v] = self.input.problem.start;
+        (s, v)
+    }
+
+    /// `(s_goal, ṡ_lo, ṡ_hi)`.
+    #[getter]
+    fn goal(&self) -> (f64, f64, f64) {
+        let [s, lo, hi] = self.input.problem.goal;
+        (s, lo, hi)
+    }
+
+    /// The grid's ṡ axis `(lo, hi)`.
+    #[getter]
+    fn sdot_range(&self) -> (f64, f64) {
+        let [lo, hi] = self.input.problem.sdot_range;
+        (lo, hi)
+    }
+
+    /// `(NT, ND)` where the problem names a grid, else None (the default 1025 × 1025).
+    #[getter]
+    fn grid(&self) -> Option<(usize, usize)> {
+        self.input.problem.grid.map(|[nt, nd]| (nt, nd))
+    }
+
+    fn __repr__(&self) -> String {
+        let p = &self.input.problem;
+        format!(
+            "phasedp.Problem({} rows at {} stage points over s in [{}, {}], start {:?}, goal {:?}, from {})",
+            p.rows,
+            p.stages(),
+            p.s[0],
+            p.s[p.stages() - 1],
+            p.start,
+            p.goal,
+            self.input.file
+        )
+    }
+
+    fn __eq__(&self, other: &Problem) -> bool {
+        self.input.problem == other.input.problem
+    }
+}
