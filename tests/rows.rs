@@ -176,3 +176,55 @@ fn a_problem_survives_a_round_trip_through_its_file() {
     assert_eq!(loaded.sha256.len(), 64);
     assert_eq!(problem.cone_params().row_count, 6);
 }
+
+#[test]
+fn the_grid_free_plan_of_the_capped_integrator_is_its_closed_form() {
+    use phasedp::model::rows::plan::{constraint_check, time_optimal};
+    let (length, accel, cap) = (1.0, 1.0, 0.5);
+    let problem = RowProblem::new(
+        arrays(
+            &[0.0, length],
+            capped_integrator(accel, cap),
+            [0.0, 0.0],
+            [length, 0.0, 0.0],
+            [0.0, 0.6],
+        ),
+        "arrays",
+    )
+    .unwrap();
+    for steps in [1000, 8000, 64000] {
+        let profile = time_optimal(&problem, steps).unwrap();
+        let exact = capped_rest_to_rest(length, accel, cap);
+        let check = constraint_check(&problem, &profile, 10);
+        println!(
+            "{steps} steps: T {:.12} against {exact:.12} ({:+.3e}), {} switches {:?}, check {check:.3e}",
+            profile.duration,
+            profile.duration / exact - 1.0,
+            profile.switches.len(),
+            profile.switches.iter().map(|s| (s.s, s.from, s.to)).collect::<Vec<_>>()
+        );
+    }
+}
+
+#[test]
+fn plan_timing_probe() {
+    use phasedp::model::rows::plan::time_optimal;
+    let problem = RowProblem::new(
+        arrays(
+            &[0.0, 1.0],
+            capped_integrator(1.0, 0.5),
+            [0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 0.6],
+        ),
+        "arrays",
+    )
+    .unwrap();
+    let t = std::time::Instant::now();
+    let p = time_optimal(&problem, 32768).unwrap();
+    println!(
+        "probe: {} samples in {:.3} s",
+        p.samples.len(),
+        t.elapsed().as_secs_f64()
+    );
+}

@@ -8,6 +8,7 @@
 //! `rows_clip` (`shaders/common.wgsl`, `column_cone.wgsl` and their CPU twin).
 
 pub mod npz;
+pub mod plan;
 
 use crate::error::{Error, Result};
 use crate::solver::cone::ConeModel;
@@ -273,41 +274,56 @@ impl RowProblem {
         self.s.len()
     }
 
-    /// The rows `[a, b, d, c]` at `s` (clamped to the stage points), linear between them, f64.
-    pub fn rows_at(&self, s: f64) -> Vec<[f64; 4]> {
+    /// Calls `f` with each row `[a, b, d, c]` at `s` (clamped to the stage points), linear
+    /// between them, f64; stops where `f` returns false.
+    fn each_row_at(&self, s: f64, mut f: impl FnMut([f64; 4]) -> bool) {
         let n = self.s.len();
         // The stage interval [s_i, s_i+1] that holds s.
         let i = self.s.partition_point(|&x| x <= s).clamp(1, n - 1) - 1;
         let w = ((s - self.s[i]) / (self.s[i + 1] - self.s[i])).clamp(0.0, 1.0);
         let m = self.rows;
         let lerp = |t: &[f64], k: usize| t[i * m + k] + (t[(i + 1) * m + k] - t[i * m + k]) * w;
-        (0..m)
-            .map(|k| {
-                [
-                    lerp(&self.a, k),
-                    lerp(&self.b, k),
-                    lerp(&self.d, k),
-                    lerp(&self.c, k),
-                ]
-            })
-            .collect()
+        for k in 0..m {
+            let row = [
+                lerp(&self.a, k),
+                lerp(&self.b, k),
+                lerp(&self.d, k),
+                lerp(&self.c, k),
+            ];
+            if !f(row) {
+                return;
+            }
+        }
+    }
+
+    /// The rows `[a, b, d, c]` at `s` (clamped to the stage points), linear between them, f64.
+    pub fn rows_at(&self, s: f64) -> Vec<[f64; 4]> {
+        let mut rows = Vec::with_capacity(self.rows);
+        self.each_row_at(s, |row| {
+            rows.push(row);
+            true
+        });
+        rows
     }
 
     /// `[L, U]` of `s̈` at `(s, ṡ)` in f64: the interval every row allows, None where it is
     /// empty or unbounded (the solver's rule, `rows_clip`).
     pub fn bounds(&self, s: f64, sdot: f64) -> Option<(f64, f64)> {
         let (mut lower, mut upper) = (f64::NEG_INFINITY, f64::INFINITY);
-        for [a, b, d, c] in self.rows_at(s) {
+        let mut empty = false;
+        self.each_row_at(s, |[a, b, d, c]| {
             let rest = (b * sdot + d) * sdot + c;
             if a > 0.0 {
                 upper = upper.min(-rest / a);
             } else if a < 0.0 {
                 lower = lower.max(-rest / a);
             } else if rest > 0.0 {
-                return None;
+                empty = true;
             }
-        }
-        (lower <= upper && lower.is_finite() && upper.is_finite()).then_some((lower, upper))
+            !empty
+        });
+        (!empty && lower <= upper && lower.is_finite() && upper.is_finite())
+            .then_some((lower, upper))
     }
 
     /// The first row with `a = 0` that fails at `(s, ṡ)`, if any: no `s̈` can satisfy it.

@@ -1,0 +1,492 @@
+//! The time-optimal profile of a problem of rows, grid-free: the greatest velocity reachable
+//! from the start and the greatest from which the goal can still be reached, each integrated
+//! along `s` in `x = ṡ²`, and the profile their pointwise minimum.
+//!
+//! Why the minimum is the optimum: a profile `ṡ(s)` is feasible where `ṡ ṡ' = s̈` stays in the
+//! cone; the pointwise maximum of two feasible profiles is feasible (it follows one or the
+//! other, and at a crossing both are allowed), and a faster profile takes less time
+//! (`T = ∫ ds / ṡ`). So the optimum is the greatest feasible profile: the least of `R(s)`, the
+//! greatest `ṡ` reachable from the start (pushing at `U`, held down at the maximum velocity
+//! curve where the cone closes), and `C(s)`, the greatest from which the goal can be reached
+//! (braking at `L` backwards from the goal, held down at the same curve). Both are integrated
+//! by RK4 with step doubling (a step is halved until its two estimates agree), so tangent,
+//! discontinuous, singular and zero-inertia points of the maximum velocity curve need no
+//! special case: the profile touches or follows the curve where `R` or `C` is held there, and
+//! every place where the profile changes which of them it follows is a switch point.
+
+use super::RowProblem;
+
+/// The default number of equal steps from the start to the goal (stage points are added).
+pub const DEFAULT_STEPS: usize = 1 << 12;
+/// The most steps a plan may take.
+pub const MAX_STEPS: usize = 1 << 22;
+
+/// Halvings of a step at most (a step of `h / 2^MAX_DEPTH`).
+const MAX_DEPTH: u32 = 24;
+/// Step doubling's tolerance on `x = ṡ²`, relative to `1 + x`.
+const STEP_TOLERANCE: f64 = 1e-12;
+
+/// One sample of the profile.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProfileSample {
+    /// Time from the start, s.
+    pub t: f64,
+    /// Path coordinate.
+    pub s: f64,
+    /// Path velocity.
+    pub sdot: f64,
+    /// Path acceleration at this sample (the cone's edge the profile follows).
+    pub sddot: f64,
+    /// What the profile follows from here: [`Arc::Accelerate`], [`Arc::Brake`] or
+    /// [`Arc::Limit`] (the maximum velocity curve).
+    pub arc: Arc,
+}
+
+/// Which envelope the profile follows on a step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Arc {
+    /// `s̈ = U`: the greatest velocity reachable from the start.
+    Accelerate,
+    /// `s̈ = L`: the greatest velocity from which the goal is reached.
+    Brake,
+    /// On the maximum velocity curve, where the cone closes.
+    Limit,
+}
+
+/// A switch point: where the profile changes arc.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Switch {
+    /// Path coordinate.
+    pub s: f64,
+    /// Path velocity.
+    pub sdot: f64,
+    /// The arc before.
+    pub from: Arc,
+    /// The arc after.
+    pub to: Arc,
+}
+
+/// The time-optimal profile.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Profile {
+    /// Samples from the start to the goal.
+    pub samples: Vec<ProfileSample>,
+    /// The duration, s.
+    pub duration: f64,
+    /// The switch points, in order.
+    pub switches: Vec<Switch>,
+    /// `R` and `C` at the samples' `s` (`ṡ`; `C` NaN where no state is controllable).
+    pub envelopes: [Vec<f64>; 2],
+}
+
+impl RowProblem {
+    /// `[L, U]` at `(s, x = ṡ²)`.
+    fn bounds_x(&self, s: f64, x: f64) -> Option<(f64, f64)> {
+        self.bounds(s, x.max(0.0).sqrt())
+    }
+
+    /// The maximum velocity curve in `x = ṡ²` at `s`: the greatest `x` up to the ṡ axis' top
+    /// whose cone is not empty (None where rest itself is infeasible).
+    pub fn limit_x(&self, s: f64) -> Option<f64> {
+        let top = self.sdot_range[1].max(0.0).powi(2);
+        if self.bounds_x(s, top).is_some() {
+            return Some(top);
+        }
+        self.bounds_x(s, 0.0)?;
+        self.limit_below(s, top)
+    }
+
+    /// `s̈` of the profile on `arc` at `(s, x)`: the cone's edge (on the maximum velocity curve
+    /// a placeholder, replaced by [`limit_slopes`]).
+    fn sddot_on(&self, arc: Arc, s: f64, x: f64) -> f64 {
+        let bounds = self.bounds_x(s, x);
+        match (arc, bounds) {
+            (Arc::Accelerate, Some((_, upper))) => upper,
+            (Arc::Brake, Some((lower, _))) => lower,
+            // On the curve: the slope of the curve, set from the samples beside it.
+            _ => bounds.map_or(0.0, |(l, u)| 0.0f64.clamp(l, u)),
+        }
+    }
+
+    /// `x` held within `[0, limit]` at `s`, with the cone there.
+    fn held_with(&self, s: f64, x: f64) -> Option<(f64, (f64, f64))> {
+        let x = x.max(0.0);
+        if let Some(bounds) = self.bounds_x(s, x) {
+            return Some((x, bounds));
+        }
+        let limit = self.limit_below(s, x)?;
+        Some((limit, self.bounds_x(s, limit)?))
+    }
+
+    /// `x` held within `[0, limit]` at `s`.
+    fn held(&self, s: f64, x: f64) -> Option<f64> {
+        self.held_with(s, x).map(|(x, _)| x)
+    }
+
+    /// How far inside the cone `(s, x)` is: the least of `U − L` and every `a = 0` row's slack
+    /// (negative outside; the maximum velocity curve is where it crosses zero), or None where
+    /// a side of the cone is unbounded.
+    fn margin(&self, s: f64, x: f64) -> Option<f64> {
+        let sdot = x.max(0.0).sqrt();
+        let (mut lower, mut upper, mut slack) = (f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY);
+        self.each_row_at(s, |[a, b, d, c]| {
+            let rest = (b * sdot + d) * sdot + c;
+            if a > 0.0 {
+                upper = upper.min(-rest / a);
+            } else if a < 0.0 {
+                lower = lower.max(-rest / a);
+            } else {
+                slack = slack.min(-rest);
+            }
+            true
+        });
+        (lower.is_finite() && upper.is_finite()).then_some((upper - lower).min(slack))
+    }
+
+    /// The maximum velocity curve below an infeasible `x` at `s`: bracketed from `x` down
+    /// (the state is most often just above it), then narrowed by regula falsi on
+    /// [`RowProblem::margin`] (the Illinois rule), bisection where the margin is undefined.
+    fn limit_below(&self, s: f64, x: f64) -> Option<f64> {
+        let mut hi = x;
+        let mut gap = 1e-9 * (1.0 + x);
+        let mut lo = loop {
+            let below = hi - gap;
+            if below <= 0.0 {
+                self.bounds_x(s, 0.0)?;
+                break 0.0;
+            }
+            if self.bounds_x(s, below).is_some() {
+                break below;
+            }
+            hi = below;
+            gap *= 16.0;
+        };
+        let (mut g_lo, mut g_hi) = (self.margin(s, lo), self.margin(s, hi));
+        let mut side = 0i32;
+        for _ in 0..100 {
+            if hi - lo <= 1e-15 * (1.0 + hi) {
+                break;
+            }
+            let mid = match (g_lo, g_hi) {
+                (Some(a), Some(b)) if a > 0.0 && b < 0.0 => (lo + (hi - lo) * a / (a - b))
+                    .clamp(lo + 0.01 * (hi - lo), hi - 0.01 * (hi - lo)),
+                _ => 0.5 * (lo + hi),
+            };
+            if mid <= lo || mid >= hi {
+                break;
+            }
+            if self.bounds_x(s, mid).is_some() {
+                lo = mid;
+                g_lo = self.margin(s, mid);
+                if side == 1 {
+                    g_hi = g_hi.map(|g| g / 2.0);
+                }
+                side = 1;
+            } else {
+                hi = mid;
+                g_hi = self.margin(s, mid);
+                if side == -1 {
+                    g_lo = g_lo.map(|g| g / 2.0);
+                }
+                side = -1;
+            }
+        }
+        Some(lo)
+    }
+
+    /// `dx/ds = 2 s̈` on the envelope `edge` (`U` forward, `L` backward), the state held.
+    fn slope(&self, s: f64, x: f64, edge: Arc) -> Option<f64> {
+        let (_, (lower, upper)) = self.held_with(s, x)?;
+        Some(
+            2.0 * if edge == Arc::Accelerate {
+                upper
+            } else {
+                lower
+            },
+        )
+    }
+
+    /// `dx/ds` on `edge` at a state inside the cone, None outside it.
+    fn free_slope(&self, s: f64, x: f64, edge: Arc) -> Option<f64> {
+        let (lower, upper) = self.bounds_x(s, x)?;
+        Some(
+            2.0 * if edge == Arc::Accelerate {
+                upper
+            } else {
+                lower
+            },
+        )
+    }
+
+    /// One RK4 step of `h` (negative: backwards) from `(s, x)` on `edge`, every stage inside
+    /// the cone (None where one is not).
+    fn rk4(&self, s: f64, x: f64, h: f64, edge: Arc) -> Option<f64> {
+        let k1 = self.free_slope(s, x, edge)?;
+        let k2 = self.free_slope(s + h / 2.0, x + h / 2.0 * k1, edge)?;
+        let k3 = self.free_slope(s + h / 2.0, x + h / 2.0 * k2, edge)?;
+        let k4 = self.free_slope(s + h, x + h * k3, edge)?;
+        Some(x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
+    }
+
+    /// A step of `h` on `edge`, held at the maximum velocity curve after: by RK4 with step
+    /// doubling (halved until one step and two half steps agree to [`STEP_TOLERANCE`], at most
+    /// [`MAX_DEPTH`] times) where its stages stay inside the cone; where they leave it (the
+    /// state is at the curve, or crosses it within the step), by one Euler step from the held
+    /// state, held: on the curve that is the curve itself, exactly.
+    fn step(&self, s: f64, x: f64, h: f64, edge: Arc, depth: u32) -> Option<f64> {
+        let whole = self.rk4(s, x, h, edge);
+        let half = self.rk4(s, x, h / 2.0, edge);
+        let halves = half.and_then(|m| self.rk4(s + h / 2.0, m, h / 2.0, edge));
+        match (whole, halves) {
+            (Some(a), Some(b)) if (a - b).abs() <= STEP_TOLERANCE * (1.0 + b.abs()) => {
+                self.held(s + h, b)
+            }
+            _ if depth < MAX_DEPTH && whole.is_some() && halves.is_some() => {
+                let m = self.step(s, x, h / 2.0, edge, depth + 1)?;
+                self.step(s + h / 2.0, m, h / 2.0, edge, depth + 1)
+            }
+            (_, Some(b)) => self.held(s + h, b),
+            _ => {
+                let (held, _) = self.held_with(s, x)?;
+                self.held(s + h, held + h * self.slope(s, held, edge)?)
+            }
+        }
+    }
+
+    /// The envelope from `x0` at `points[0]` along `points` (forward on `U`, or backward on `L`
+    /// over the points reversed); NaN from where no state is left (a velocity fallen to zero
+    /// with the cone pushing it lower, or a state outside the cone at rest).
+    fn envelope(&self, points: &[f64], x0: f64, edge: Arc) -> Vec<f64> {
+        let mut out = vec![f64::NAN; points.len()];
+        let Some(mut x) = self.held(points[0], x0) else {
+            return out;
+        };
+        out[0] = x;
+        for q in 1..points.len() {
+            let h = points[q] - points[q - 1];
+            match self.step(points[q - 1], x, h, edge, 0) {
+                Some(next) => x = next,
+                None => return out,
+            }
+            out[q] = x;
+        }
+        out
+    }
+}
+
+/// Why no profile was found, in words (the plan falls back to the DP's rollout).
+pub type NoProfile = String;
+
+/// The time-optimal profile from the start to the goal over `steps` equal steps (with every
+/// stage point between them added).
+pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoProfile> {
+    let [s0, v0] = problem.start;
+    let [s_goal, lo, hi] = problem.goal;
+    if v0 < 0.0 || hi < 0.0 {
+        return Err(format!(
+            "the grid-free plan moves forward only, and the start's ṡ0 = {v0} or the goal's ṡ_hi = {hi} is negative"
+        ));
+    }
+    let points = step_points(problem, s0, s_goal, steps);
+    let reversed: Vec<f64> = points.iter().rev().copied().collect();
+    let (reach, mut control) = rayon::join(
+        || problem.envelope(&points, v0 * v0, Arc::Accelerate),
+        || problem.envelope(&reversed, hi * hi, Arc::Brake),
+    );
+    control.reverse();
+    let n = points.len();
+    // The start must be controllable and the goal's least speed reachable.
+    let controllable = control[0] >= v0 * v0 * (1.0 - 1e-12);
+    if !controllable {
+        return Err(format!(
+            "the goal cannot be reached from the start (s, ṡ) = ({s0}, {v0}): braking at L backwards from the goal {} below it",
+            if control[0].is_nan() {
+                "leaves no controllable state".to_string()
+            } else {
+                format!("arrives at ṡ = {:.6} at s0", control[0].sqrt())
+            }
+        ));
+    }
+    let arrives = reach[n - 1] >= lo * lo * (1.0 - 1e-12);
+    if !arrives {
+        return Err(format!(
+            "the start cannot reach the goal's least speed ṡ_lo = {lo} at s = {s_goal}: pushing at U it arrives at ṡ = {:.6}",
+            reach[n - 1].max(0.0).sqrt()
+        ));
+    }
+    let x: Vec<f64> = (0..n).map(|q| reach[q].min(control[q])).collect();
+    if let Some(q) = (1..n - 1).find(|&q| x[q].is_nan() || x[q] <= 0.0) {
+        return Err(format!(
+            "the profile comes to rest at s = {} before the goal (ṡ = 0 there: the cone does not let it move on)",
+            points[q]
+        ));
+    }
+    // On the curve where a state a little faster is outside the cone.
+    let arc_of = |s: f64, x: f64, reach: f64, control: f64| {
+        if problem.bounds_x(s, x + 1e-9 * (1.0 + x)).is_none() {
+            Arc::Limit
+        } else if reach <= control {
+            Arc::Accelerate
+        } else {
+            Arc::Brake
+        }
+    };
+    let mut samples: Vec<ProfileSample> = Vec::with_capacity(n);
+    let mut switches = Vec::new();
+    let mut t = 0.0;
+    let mut push = |samples: &mut Vec<ProfileSample>, s: f64, x: f64, arc: Arc| {
+        let sdot = x.max(0.0).sqrt();
+        if let Some(last) = samples.last() {
+            if s > last.s {
+                t += 2.0 * (s - last.s) / (last.sdot + sdot);
+            }
+        }
+        samples.push(ProfileSample {
+            t,
+            s,
+            sdot,
+            sddot: problem.sddot_on(arc, s, x),
+            arc,
+        });
+    };
+    for q in 0..n {
+        let arc = arc_of(points[q], x[q], reach[q], control[q]);
+        if let Some(before) = samples.last().map(|p| p.arc).filter(|&b| b != arc) {
+            // The switch inside the step, by bisection on the arc the envelopes give there;
+            // a sample on either side of it, so that s̈ is never interpolated across it.
+            let (s_a, s_b) = (points[q - 1], points[q]);
+            let at = |s: f64| {
+                let r = problem.step(s_a, reach[q - 1], s - s_a, Arc::Accelerate, 0)?;
+                let c = problem.step(s_b, control[q], s - s_b, Arc::Brake, 0)?;
+                let x = r.min(c);
+                Some((arc_of(s, x, r, c), x))
+            };
+            let (mut lo, mut hi) = (s_a, s_b);
+            for _ in 0..48 {
+                let mid = 0.5 * (lo + hi);
+                match at(mid) {
+                    Some((a, _)) if a == before => lo = mid,
+                    _ => hi = mid,
+                }
+            }
+            if let Some((_, x_switch)) = at(hi) {
+                push(&mut samples, hi, x_switch, before);
+                push(&mut samples, hi, x_switch, arc);
+                switches.push(Switch {
+                    s: hi,
+                    sdot: x_switch.sqrt(),
+                    from: before,
+                    to: arc,
+                });
+            }
+        }
+        push(&mut samples, points[q], x[q], arc);
+    }
+    limit_slopes(problem, &mut samples);
+    let envelopes = {
+        // R and C at the samples: the step points' values, the switch samples' own.
+        let at_points = |values: &[f64]| -> Vec<f64> {
+            samples
+                .iter()
+                .map(|p| {
+                    let q = points.partition_point(|&s| s < p.s).min(n - 1);
+                    if points[q] == p.s {
+                        values[q].max(0.0).sqrt()
+                    } else {
+                        p.sdot
+                    }
+                })
+                .collect()
+        };
+        [at_points(&reach), at_points(&control)]
+    };
+    Ok(Profile {
+        duration: samples.last().map_or(0.0, |p| p.t),
+        samples,
+        switches,
+        envelopes,
+    })
+}
+
+/// `steps` equal steps from `s0` to `s_goal` with the stage points between them added.
+fn step_points(problem: &RowProblem, s0: f64, s_goal: f64, steps: usize) -> Vec<f64> {
+    let steps = steps.max(1);
+    let h = (s_goal - s0) / steps as f64;
+    let mut points: Vec<f64> = (0..=steps).map(|k| s0 + k as f64 * h).collect();
+    points[steps] = s_goal;
+    points.extend(problem.s.iter().copied().filter(|&s| s > s0 && s < s_goal));
+    points.sort_by(f64::total_cmp);
+    points.dedup_by(|a, b| (*a - *b).abs() <= 1e-12 * (1.0 + b.abs()));
+    points
+}
+
+/// The constraint check of a profile: the largest row value, relative to the row's scale,
+/// along the profile at `per_step` points in each step (the velocity by the cubic through the
+/// samples' `x` and slopes `2 s̈`, the acceleration linear between them). ≤ 0 where every row
+/// holds.
+pub fn constraint_check(problem: &RowProblem, profile: &Profile, per_step: usize) -> f64 {
+    let mut worst = f64::NEG_INFINITY;
+    for pair in profile.samples.windows(2) {
+        let (p, q) = (pair[0], pair[1]);
+        let h = q.s - p.s;
+        let (x0, x1) = (p.sdot * p.sdot, q.sdot * q.sdot);
+        let (m0, m1) = (2.0 * p.sddot * h, 2.0 * q.sddot * h);
+        for k in 0..per_step {
+            let w = k as f64 / per_step as f64;
+            // Cubic Hermite of x on [0, 1].
+            let (w2, w3) = (w * w, w * w * w);
+            let x = (2.0 * w3 - 3.0 * w2 + 1.0) * x0
+                + (w3 - 2.0 * w2 + w) * m0
+                + (-2.0 * w3 + 3.0 * w2) * x1
+                + (w3 - w2) * m1;
+            let sddot = p.sddot + (q.sddot - p.sddot) * w;
+            worst = worst.max(problem.worst_row(p.s + w * h, x.max(0.0).sqrt(), sddot));
+        }
+    }
+    if let Some(last) = profile.samples.last() {
+        worst = worst.max(problem.worst_row(last.s, last.sdot, last.sddot));
+    }
+    worst
+}
+
+/// The maximum velocity curve (`ṡ`, capped at the ṡ axis' top; 0 where rest is outside the
+/// cone) at `count` equal steps over the problem's stage points, for figures: `(s, ṡ)`.
+pub fn limit_curve(problem: &RowProblem, count: usize) -> Vec<(f64, f64)> {
+    use rayon::prelude::*;
+    let (s0, s1) = (problem.s[0], problem.s[problem.stages() - 1]);
+    (0..=count)
+        .into_par_iter()
+        .map(|k| {
+            let s = s0 + (s1 - s0) * k as f64 / count as f64;
+            (s, problem.limit_x(s).unwrap_or(0.0).sqrt())
+        })
+        .collect()
+}
+
+/// `s̈` of the samples on the maximum velocity curve: its slope `Δx / 2Δs` between the samples
+/// beside each, kept inside the cone.
+fn limit_slopes(problem: &RowProblem, samples: &mut [ProfileSample]) {
+    let n = samples.len();
+    let x = |p: &ProfileSample| p.sdot * p.sdot;
+    for q in 0..n {
+        if samples[q].arc != Arc::Limit {
+            continue;
+        }
+        let (mut a, mut b) = (q, q);
+        while a > 0 && samples[a].s >= samples[q].s {
+            a -= 1;
+        }
+        while b + 1 < n && samples[b].s <= samples[q].s {
+            b += 1;
+        }
+        if samples[b].s <= samples[a].s {
+            continue;
+        }
+        let slope = (x(&samples[b]) - x(&samples[a])) / (2.0 * (samples[b].s - samples[a].s));
+        let p = &mut samples[q];
+        p.sddot = problem
+            .bounds(p.s, p.sdot)
+            .map_or(slope, |(l, u)| slope.clamp(l, u));
+    }
+}
