@@ -192,7 +192,7 @@ pub struct Common {
     #[arg(long = "set", global = true, value_name = "KEY=VALUE")]
     pub set: Vec<String>,
     /// A phase-plane problem of constraint rows (numpy .npz: s, a, b, c, optional d, start, goal,
-    /// sdot_range, optional grid) in place of the block's scenario (`cone` and `solve`).
+    /// sdot_range, optional grid) in place of the block's scenario (`cone`, `solve`, `plan`).
     #[arg(long, global = true, value_name = "FILE.npz")]
     pub problem: Option<PathBuf>,
     /// Grid size NTxND (nodes along θ, along θ̇): shorthand for `--set grid.size=[NT,ND]`.
@@ -244,7 +244,7 @@ impl Common {
             Some(path) => Err(Error::option(
                 "--problem",
                 path.display(),
-                format!("is not taken by `{command}`, which works on the block's scenario (a problem file works with cone and solve)"),
+                format!("is not taken by `{command}`, which works on the block's scenario (a problem file works with cone, solve and plan)"),
             )),
             None => Ok(()),
         }
@@ -303,7 +303,6 @@ pub fn run(cli: Cli) -> Result<()> {
     let block_only = match &cli.command {
         Some(Command::Reach(_)) => Some("reach"),
         Some(Command::Sweep(_)) => Some("sweep"),
-        Some(Command::Plan(_)) => Some("plan"),
         Some(Command::Animate(_)) => Some("animate"),
         Some(Command::Execute(_)) => Some("execute"),
         _ => None,

@@ -15,9 +15,9 @@ pub struct PlanArgs {
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// How many palm motions (nullspace schedules) to generate: constant β fractions spread over
-    /// [0, 1], then smooth sweeps across the interval.
-    #[arg(long, default_value_t = 5, value_name = "N")]
-    pub family: usize,
+    /// [0, 1], then smooth sweeps across the interval (default 5).
+    #[arg(long, value_name = "N")]
+    pub family: Option<usize>,
     /// One more member whose β fraction follows a CSV of `t, fraction` rows (seconds, [0, 1];
     /// times increasing; an optional header row).
     #[arg(long, value_name = "FILE")]
@@ -36,6 +36,10 @@ pub struct PlanArgs {
         conflicts_with_all = ["slide", "duration"]
     )]
     pub slide_distance: Option<f64>,
+    /// A problem's plan (`--problem`): equal integration steps from the start to the goal
+    /// (default 4096; the stage points are added).
+    #[arg(long, value_name = "N")]
+    pub steps: Option<usize>,
 }
 
 /// Options of `animate`.
@@ -61,7 +65,7 @@ impl PlanArgs {
     pub fn options(&self) -> Result<PlanOptions> {
         Ok(PlanOptions {
             duration: self.duration,
-            family: self.family,
+            family: self.family.unwrap_or(5),
             schedule: self
                 .schedule
                 .as_deref()
@@ -111,6 +115,16 @@ fn report(common: &Common, p: &PlanResult, command: &str) {
 
 /// `phasedp plan`.
 pub fn plan(common: &Common, args: &PlanArgs, progress: &Bar) -> Result<()> {
+    if let Some(input) = common.problem()? {
+        return plan_problem(common, args, &input, progress);
+    }
+    if let Some(steps) = args.steps {
+        return Err(crate::error::Error::option(
+            "--steps",
+            steps,
+            "is for a problem's plan (--problem FILE.npz); the block's plan is exact",
+        ));
+    }
     let options = args.options()?;
     let scenario = common.scenario()?;
     let backend = plan_backend(common)?;
@@ -162,4 +176,59 @@ pub fn animate(common: &Common, args: &AnimateArgs, progress: &Bar) -> Result<()
         common.out.display()
     ));
     a.plan.physics_error().map_or(Ok(()), Err)
+}
+
+/// `phasedp plan --problem FILE.npz`: the grid-free time-optimal profile.
+fn plan_problem(
+    common: &Common,
+    args: &PlanArgs,
+    input: &crate::jobs::problem::ProblemInput,
+    progress: &Bar,
+) -> Result<()> {
+    let block_only = [
+        ("--duration", args.duration.is_some()),
+        ("--family", args.family.is_some()),
+        ("--schedule", args.schedule.is_some()),
+        ("--slide", args.slide),
+        ("--slide-distance", args.slide_distance.is_some()),
+    ];
+    if let Some((flag, _)) = block_only.iter().find(|(_, given)| *given) {
+        return Err(crate::error::Error::option(
+            flag,
+            "(given)",
+            "is for the block's plan; a problem's plan is the time-optimal profile (--duration for problems is not built yet)",
+        ));
+    }
+    let backend = plan_backend(common)?;
+    let p = crate::jobs::problem::plan(input, args.steps, common.grid_size()?, &backend, progress)?;
+    let saved = p.save(&common.out)?;
+    if let Some(reason) = &p.no_profile {
+        common.say(&format!(
+            "no grid-free plan: {reason}; the DP's rollout instead"
+        ));
+    }
+    match (&p.profile, p.constraint_check) {
+        (Some(profile), Some(check)) => common.say(&format!(
+            "time-optimal T = {:.9} s, {} switch points; constraint check {:.2e} ({})",
+            profile.duration,
+            profile.switches.len(),
+            check,
+            if check <= crate::jobs::problem::CHECK_TOLERANCE {
+                "passed"
+            } else {
+                "FAILED"
+            }
+        )),
+        _ => common.say(&format!(
+            "the DP's rollout: {}",
+            p.duration()
+                .map_or("does not reach the goal".into(), |d| format!("{d:.6} s"))
+        )),
+    }
+    common.say(&format!(
+        "wrote plan.csv, plan.png, summary.json to {} ({} files)",
+        common.out.display(),
+        saved.files.len()
+    ));
+    Ok(())
 }

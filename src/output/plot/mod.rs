@@ -7,6 +7,7 @@ pub mod cost_to_go;
 pub mod execution;
 pub mod family;
 pub mod plan;
+pub mod profile;
 pub mod reach;
 pub mod slide;
 pub mod sweep;
