@@ -206,25 +206,50 @@ fn the_grid_free_plan_of_the_capped_integrator_is_its_closed_form() {
     }
 }
 
+/// The grid-free plan against the grid DP on problems whose rows vary along `s` (an
+/// acceleration limit that narrows and widens, a velocity cap that dips): the DP's V(start) is
+/// an upper bound of the optimum, so the plan is at most it, and within 1% of it at 513².
 #[test]
-fn plan_timing_probe() {
+fn the_grid_free_plan_is_below_the_dp_and_close_to_it() {
     use phasedp::model::rows::plan::time_optimal;
-    let problem = RowProblem::new(
-        arrays(
-            &[0.0, 1.0],
-            capped_integrator(1.0, 0.5),
-            [0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [0.0, 0.6],
-        ),
-        "arrays",
-    )
-    .unwrap();
-    let t = std::time::Instant::now();
-    let p = time_optimal(&problem, 32768).unwrap();
-    println!(
-        "probe: {} samples in {:.3} s",
-        p.samples.len(),
-        t.elapsed().as_secs_f64()
-    );
+    let stages: Vec<f64> = (0..=40).map(|i| i as f64 / 40.0).collect();
+    for (k, (wave, dip)) in [(0.5, 0.2), (0.3, 0.6), (0.7, 0.4)].into_iter().enumerate() {
+        let rows = move |s: f64| {
+            let accel = 1.0 + wave * (7.0 * s).sin();
+            let cap = 0.6 - dip * 0.5 * (1.0 + (9.0 * s).cos()) * 0.5;
+            vec![
+                [1.0, 0.0, 0.0, -accel],
+                [-1.0, 0.1, 0.0, -accel],
+                [0.0, 1.0, 0.0, -cap * cap],
+            ]
+        };
+        let problem = RowProblem::new(
+            arrays(&stages, rows, [0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.7]),
+            "arrays",
+        )
+        .unwrap();
+        let profile = time_optimal(&problem, 4096).unwrap();
+        let grid = problem.grid_of(Some([513, 513]));
+        let field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
+        let (dp_problem, _) = Problem::of_model(&problem, problem.dp_params(10), field).unwrap();
+        let solution = Backend::Cpu
+            .solve(&dp_problem, &SolveOptions::default(), |_, _| {})
+            .unwrap();
+        let v = start_cost_at(&dp_problem, &solution, problem.start).unwrap();
+        println!(
+            "problem {k}: plan {:.6} s, DP at 513² {v:.6} s ({:+.3e}), {} switch points",
+            profile.duration,
+            v / profile.duration - 1.0,
+            profile.switches.len()
+        );
+        assert!(
+            profile.duration <= v * (1.0 + 1e-6),
+            "the plan is above the DP's bound"
+        );
+        assert!(
+            v <= profile.duration * 1.01,
+            "DP {v} against the plan {}",
+            profile.duration
+        );
+    }
 }

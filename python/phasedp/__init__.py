@@ -42,6 +42,8 @@ from ._phasedp import (  # noqa: E402
     tracker,
 )
 
+
+
 __all__ = [
     "ConeResult",
     "ExecuteResult",

@@ -572,11 +572,11 @@ impl PlanResult {
 /// `schedule` of `(t, fraction)` rows, sliding with `slide` (or by `slide_distance` metres, as
 /// `--slide-distance`); every member checked by the independent physics simulation.
 #[pyfunction]
-#[pyo3(signature = (scenario, duration = None, family = 5, slide = false, schedule = None, backend = "cpu", progress = None, slide_distance = None))]
+#[pyo3(signature = (scenario, duration = None, family = 5, slide = false, schedule = None, backend = "cpu", progress = None, slide_distance = None, steps = None))]
 #[allow(clippy::too_many_arguments)]
 fn plan(
     py: Python<'_>,
-    scenario: &Scenario,
+    scenario: &Bound<'_, PyAny>,
     duration: Option<f64>,
     family: i64,
     slide: bool,
@@ -584,7 +584,32 @@ fn plan(
     backend: &str,
     progress: Option<Py<PyAny>>,
     slide_distance: Option<f64>,
-) -> PyResult<PlanResult> {
+    steps: Option<i64>,
+) -> PyResult<Py<PyAny>> {
+    let scenario = match subject(scenario)? {
+        Subject::Block(s) => s,
+        Subject::Problem(input) => {
+            let given = [
+                ("duration", duration.is_some()),
+                ("family", family != 5),
+                ("slide", slide),
+                ("schedule", schedule.is_some()),
+                ("slide_distance", slide_distance.is_some()),
+            ];
+            if let Some((name, _)) = given.iter().find(|(_, g)| *g) {
+                return Err(PyValueError::new_err(format!(
+                    "{name}= is for the block's plan; a Problem's plan is the time-optimal profile ({name}= for problems is not built yet)"
+                )));
+            }
+            let steps = steps.map(|n| whole("steps", n)).transpose()?;
+            return problem::plan(py, input, steps, backend, progress);
+        }
+    };
+    if steps.is_some() {
+        return Err(PyValueError::new_err(
+            "steps= is for a Problem's plan; the block's plan is exact",
+        ));
+    }
     let family = whole("family", family)?;
     let options = jobs::plan::PlanOptions {
         duration,
@@ -595,7 +620,7 @@ fn plan(
     };
     let choice = backend.to_string();
     let inner = run(py, progress, |p| {
-        jobs::plan::plan(&scenario.inner, &options, &self::backend(&choice)?, p)
+        jobs::plan::plan(&scenario, &options, &self::backend(&choice)?, p)
     })?;
     let summary = inner.summary();
     let table = inner.plan_table();
@@ -624,7 +649,7 @@ fn plan(
         }
         members.append(member)?;
     }
-    Ok(PlanResult {
+    let result = PlanResult {
         duration_s: summary["duration_s"].as_f64(),
         switch: inner.plan.switch.map(|[a, b]| (a, b)),
         trajectory: traj.into_any().unbind(),
@@ -632,7 +657,8 @@ fn plan(
         physics_check: to_python(py, &summary["physics_check"])?,
         summary: to_python(py, &summary)?,
         inner,
-    })
+    };
+    Ok(Py::new(py, result)?.into_any())
 }
 
 /// A sweep's table.
@@ -744,6 +770,7 @@ fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<Scenario>()?;
     m.add_class::<problem::Problem>()?;
+    m.add_class::<problem::ProblemPlanResult>()?;
     m.add_class::<ConeResult>()?;
     m.add_class::<SolveResult>()?;
     m.add_class::<ReachResult>()?;

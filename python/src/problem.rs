@@ -78,6 +78,21 @@ impl Problem {
         Ok(problem_value(ProblemInput::in_memory(problem)))
     }
 
+    /// A problem from a toppra path and constraint objects through toppra's canonical linear
+    /// form, at `stages` equal stage points (`phasedp/_toppra.py`; needs toppra).
+    #[staticmethod]
+    #[pyo3(signature = (path, constraints, stages = 1001, **kwargs))]
+    fn from_toppra(
+        py: Python<'_>,
+        path: &Bound<'_, PyAny>,
+        constraints: &Bound<'_, PyAny>,
+        stages: usize,
+        kwargs: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Py<PyAny>> {
+        let convert = py.import("phasedp._toppra")?.getattr("from_toppra")?;
+        Ok(convert.call((path, constraints, stages), kwargs)?.unbind())
+    }
+
     /// The problem in an `.npz` file (the CLI's `--problem`).
     #[staticmethod]
     fn load(path: PathBuf) -> PyResult<Self> {
@@ -169,4 +184,68 @@ impl Problem {
     fn __eq__(&self, other: &Problem) -> bool {
         self.input.problem == other.input.problem
     }
+}
+
+/// A Problem's plan: the grid-free time-optimal profile, or the DP's rollout where there is none.
+#[pyclass(module = "phasedp", frozen)]
+pub(crate) struct ProblemPlanResult {
+    inner: phasedp::jobs::problem::ProblemPlanResult,
+    /// The duration, s (None where no plan reaches the goal).
+    #[pyo3(get)]
+    duration_s: Option<f64>,
+    /// t, s, s_dot, s_ddot: float64 arrays of the plan's samples.
+    #[pyo3(get)]
+    trajectory: Py<PyAny>,
+    /// The switch points: dicts of s, sdot, from, to.
+    #[pyo3(get)]
+    switch_points: Py<PyAny>,
+    /// The largest relative row value along the plan (<= 1e-9 passes), or None.
+    #[pyo3(get)]
+    constraint_check: Option<f64>,
+    /// Why there is no grid-free plan, or None.
+    #[pyo3(get)]
+    no_plan_reason: Option<String>,
+    /// summary.json for the same inputs.
+    #[pyo3(get)]
+    summary: Py<PyAny>,
+}
+
+#[pymethods]
+impl ProblemPlanResult {
+    /// Writes plan.csv, plan.png and summary.json into `dir`.
+    fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
+        Ok(crate::run(py, None, |_| self.inner.save(&dir))?.files)
+    }
+}
+
+/// `plan(problem)`.
+pub(crate) fn plan(
+    py: Python<'_>,
+    input: ProblemInput,
+    steps: Option<usize>,
+    backend: &str,
+    progress: Option<Py<PyAny>>,
+) -> PyResult<Py<PyAny>> {
+    let choice = backend.to_string();
+    let inner = crate::run(py, progress, |p| {
+        let backend = phasedp::jobs::backend_for_plans(choice.parse()?)?;
+        phasedp::jobs::problem::plan(&input, steps, None, &backend, p)
+    })?;
+    let rows = inner.rows();
+    let trajectory = PyDict::new(py);
+    for (k, name) in ["t", "s", "s_dot", "s_ddot"].iter().enumerate() {
+        let column: Vec<f64> = rows.iter().map(|r| r[k]).collect();
+        trajectory.set_item(*name, column.into_pyarray(py))?;
+    }
+    let summary = inner.summary();
+    let result = ProblemPlanResult {
+        duration_s: inner.duration(),
+        trajectory: trajectory.into_any().unbind(),
+        switch_points: crate::convert::to_python(py, &summary["plan"]["switch_points"])?,
+        constraint_check: inner.constraint_check,
+        no_plan_reason: inner.no_profile.clone(),
+        summary: crate::convert::to_python(py, &summary)?,
+        inner,
+    };
+    Ok(Py::new(py, result)?.into_any())
 }

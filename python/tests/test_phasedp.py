@@ -539,3 +539,15 @@ def test_a_bad_problem_raises_value_error_naming_the_array(changes, words):
 def test_cone_and_solve_say_what_they_take():
     with pytest.raises(TypeError, match="phasedp.Scenario or a phasedp.Problem"):
         phasedp.solve("canonical")
+
+
+def test_the_plan_of_a_problem_is_grid_free_and_checked(tmp_path):
+    plan = phasedp.plan(capped_integrator())
+    assert abs(plan.duration_s - 2.5) < 1e-9
+    assert [round(p["s"], 6) for p in plan.switch_points] == [0.125, 0.875]
+    assert plan.constraint_check <= 1e-9
+    assert set(plan.trajectory) == {"t", "s", "s_dot", "s_ddot"}
+    files = {p.name for p in plan.save(tmp_path / "plan")}
+    assert {"plan.csv", "plan.png", "summary.json"} <= files
+    with pytest.raises(ValueError, match="duration="):
+        phasedp.plan(capped_integrator(), duration=3.0)

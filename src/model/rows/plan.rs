@@ -464,29 +464,40 @@ pub fn limit_curve(problem: &RowProblem, count: usize) -> Vec<(f64, f64)> {
         .collect()
 }
 
-/// `s̈` of the samples on the maximum velocity curve: its slope `Δx / 2Δs` between the samples
-/// beside each, kept inside the cone.
-fn limit_slopes(problem: &RowProblem, samples: &mut [ProfileSample]) {
+/// `s̈` of the samples on the maximum velocity curve: the chord's slope `Δx / 2Δs` to the
+/// sample on either side, kept inside the cone, so that each step on the curve holds one
+/// acceleration; where the two chords differ (a kink of the curve at a stage point) the sample
+/// is doubled, one with each.
+fn limit_slopes(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
     let n = samples.len();
     let x = |p: &ProfileSample| p.sdot * p.sdot;
+    let chord = |p: &ProfileSample, q: &ProfileSample| (x(q) - x(p)) / (2.0 * (q.s - p.s));
+    let mut out = Vec::with_capacity(n);
     for q in 0..n {
-        if samples[q].arc != Arc::Limit {
+        let p = samples[q];
+        if p.arc != Arc::Limit {
+            out.push(p);
             continue;
         }
-        let (mut a, mut b) = (q, q);
-        while a > 0 && samples[a].s >= samples[q].s {
-            a -= 1;
+        let before = (0..q).rev().find(|&a| samples[a].s < p.s);
+        let after = (q + 1..n).find(|&b| samples[b].s > p.s);
+        let inside = |slope: f64| {
+            problem
+                .bounds(p.s, p.sdot)
+                .map_or(slope, |(l, u)| slope.clamp(l, u))
+        };
+        let left = before.map(|a| inside(chord(&samples[a], &p)));
+        let right = after.map(|b| inside(chord(&p, &samples[b])));
+        match (left, right) {
+            (Some(l), Some(r)) if (l - r).abs() > 1e-9 * (1.0 + l.abs() + r.abs()) => {
+                out.push(ProfileSample { sddot: l, ..p });
+                out.push(ProfileSample { sddot: r, ..p });
+            }
+            (l, r) => out.push(ProfileSample {
+                sddot: r.or(l).unwrap_or(p.sddot),
+                ..p
+            }),
         }
-        while b + 1 < n && samples[b].s <= samples[q].s {
-            b += 1;
-        }
-        if samples[b].s <= samples[a].s {
-            continue;
-        }
-        let slope = (x(&samples[b]) - x(&samples[a])) / (2.0 * (samples[b].s - samples[a].s));
-        let p = &mut samples[q];
-        p.sddot = problem
-            .bounds(p.s, p.sdot)
-            .map_or(slope, |(l, u)| slope.clamp(l, u));
     }
+    *samples = out;
 }

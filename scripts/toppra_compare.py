@@ -1,0 +1,88 @@
+"""phasedp against TOPP-RA on TOPP-RA's own problems: durations, errors, wall times.
+
+Random 6-DOF spline paths (seeded) with joint velocity and acceleration limits, built with
+toppra and converted through toppra's canonical linear form (`phasedp.Problem.from_toppra`). For
+each path: toppra's TOPPRA (Seidel LP, its default) at 100, 1000 and 10000 stages; phasedp's
+grid-free `plan` on the rows at 1000 and 10000 stage points; and, as the converged reference,
+phasedp's plan on 100000 stage points (the rows are linear in s between stage points, so the
+reference is the smooth path's optimum to second order in the stage spacing). Prints a markdown
+table; `--paths N --quick` for CI.
+
+Usage: python scripts/toppra_compare.py [--paths 5] [--seed 1] [--quick]
+"""
+
+import argparse
+import time
+
+import numpy as np
+import toppra
+import toppra.algorithm as algo
+import toppra.constraint as constraint
+
+import phasedp
+
+
+def random_path(rng, dof=6, waypoints=6):
+    ss = np.linspace(0, 1, waypoints)
+    q = rng.uniform(-1.0, 1.0, size=(waypoints, dof))
+    path = toppra.SplineInterpolator(ss, q)
+    vlim = rng.uniform(0.5, 2.0, size=dof)
+    alim = rng.uniform(1.0, 4.0, size=dof)
+    return path, [
+        constraint.JointVelocityConstraint(np.vstack([-vlim, vlim]).T),
+        constraint.JointAccelerationConstraint(np.vstack([-alim, alim]).T),
+    ]
+
+
+def toppra_duration(path, constraints, stages):
+    grid = np.linspace(path.path_interval[0], path.path_interval[1], stages + 1)
+    instance = algo.TOPPRA(constraints, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+    t = time.perf_counter()
+    trajectory = instance.compute_trajectory(0, 0)
+    wall = time.perf_counter() - t
+    return (trajectory.duration if trajectory is not None else float("nan")), wall
+
+
+def phasedp_duration(path, constraints, stages):
+    problem = phasedp.Problem.from_toppra(path, constraints, stages + 1)
+    t = time.perf_counter()
+    plan = phasedp.plan(problem)
+    wall = time.perf_counter() - t
+    return plan.duration_s, wall, plan.constraint_check
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--paths", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--quick", action="store_true", help="100 and 1000 stages only")
+    args = parser.parse_args()
+    rng = np.random.default_rng(args.seed)
+    stage_counts = [100, 1000] if args.quick else [100, 1000, 10000]
+    reference_stages = 10000 if args.quick else 100000
+    print("| path | reference T (s) | solver | stages | T (s) | error vs reference | wall (s) |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    worst = 0.0
+    for k in range(args.paths):
+        path, constraints = random_path(rng)
+        reference, _, _ = phasedp_duration(path, constraints, reference_stages)
+        rows = []
+        for n in stage_counts:
+            t, wall = toppra_duration(path, constraints, n)
+            rows.append(("toppra (TOPPRA, Seidel)", n, t, wall))
+        for n in stage_counts[1:]:
+            t, wall, check = phasedp_duration(path, constraints, n)
+            rows.append((f"phasedp plan (check {check:.0e})", n, t, wall))
+            if n == stage_counts[-1]:
+                worst = max(worst, abs(t / reference - 1))
+        for solver, n, t, wall in rows:
+            print(
+                f"| {k} | {reference:.9f} | {solver} | {n} | {t:.9f} | {t / reference - 1:+.2e} | {wall:.4f} |"
+            )
+    print(f"\nworst relative difference of phasedp at {stage_counts[-1]} stages: {worst:.2e}")
+    if not worst < 1e-3:
+        raise SystemExit("phasedp's plan is off the converged reference by more than 1e-3")
+
+
+if __name__ == "__main__":
+    main()
