@@ -59,7 +59,7 @@ def main():
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     stage_counts = [100, 1000] if args.quick else [100, 1000, 10000]
-    reference_stages = 10000 if args.quick else 100000
+    reference_stages = 10000 if args.quick else 99999
     print("| path | reference T (s) | solver | stages | T (s) | error vs reference | wall (s) |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     worst = 0.0
