@@ -208,9 +208,9 @@ fn bad_problem_files_are_refused_with_a_sentence_naming_the_array() {
         ],
         Some(&out),
     );
-    let o = phasedp(dir.path(), &["plan", "--problem", "good.npz", "--quiet"]);
+    let o = phasedp(dir.path(), &["reach", "--problem", "good.npz", "--quiet"]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("`plan`"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("`reach`"));
 }
 
 #[test]

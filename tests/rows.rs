@@ -253,3 +253,43 @@ fn the_grid_free_plan_is_below_the_dp_and_close_to_it() {
         );
     }
 }
+
+/// The plan converges in its integration steps on fixed rows: the duration moves by less than
+/// 1e-8 relative from 1024 to 16384 steps, and the constraint check falls at second order
+/// (measured 4.8e-8, 3.0e-9, 1.9e-10 at 1024, 4096, 16384 steps).
+#[test]
+fn the_plan_converges_in_its_steps() {
+    use phasedp::model::rows::plan::{constraint_check, time_optimal};
+    let stages: Vec<f64> = (0..=40).map(|i| i as f64 / 40.0).collect();
+    let rows = |s: f64| {
+        let accel = 1.0 + 0.5 * (7.0 * s).sin();
+        let cap = 0.6 - 0.1 * (1.0 + (9.0 * s).cos()) * 0.5;
+        vec![
+            [1.0, 0.0, 0.0, -accel],
+            [-1.0, 0.1, 0.0, -accel],
+            [0.0, 1.0, 0.0, -cap * cap],
+        ]
+    };
+    let problem = RowProblem::new(
+        arrays(&stages, rows, [0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.7]),
+        "arrays",
+    )
+    .unwrap();
+    let plans: Vec<_> = [1024, 4096, 16384]
+        .iter()
+        .map(|&steps| time_optimal(&problem, steps).unwrap())
+        .collect();
+    let checks: Vec<f64> = plans
+        .iter()
+        .map(|p| constraint_check(&problem, p, 10))
+        .collect();
+    println!(
+        "durations {:?}, checks {checks:?}",
+        plans.iter().map(|p| p.duration).collect::<Vec<_>>()
+    );
+    assert!((plans[0].duration / plans[2].duration - 1.0).abs() < 1e-8);
+    assert!(
+        checks[1] < 1e-8 && checks[2] < checks[1] / 8.0,
+        "{checks:?}"
+    );
+}

@@ -22,7 +22,7 @@ pub const DEFAULT_STEPS: usize = 1 << 12;
 pub const MAX_STEPS: usize = 1 << 22;
 
 /// Halvings of a step at most (a step of `h / 2^MAX_DEPTH`).
-const MAX_DEPTH: u32 = 24;
+const MAX_DEPTH: u32 = 14;
 /// Step doubling's tolerance on `x = ṡ²`, relative to `1 + x`.
 const STEP_TOLERANCE: f64 = 1e-12;
 
@@ -109,6 +109,28 @@ impl RowProblem {
         }
     }
 
+    /// The row that sets `edge` (`U` for [`Arc::Accelerate`], `L` for [`Arc::Brake`]) at
+    /// `(s, x)`, if any.
+    fn binding_row(&self, s: f64, x: f64, edge: Arc) -> Option<usize> {
+        let sdot = x.max(0.0).sqrt();
+        let (mut best, mut at) = (f64::INFINITY, None);
+        let mut k = 0;
+        self.each_row_at(s, |[a, b, d, c]| {
+            let rest = (b * sdot + d) * sdot + c;
+            let bound = -rest / a;
+            let (wanted, value) = match edge {
+                Arc::Accelerate => (a > 0.0, bound),
+                _ => (a < 0.0, -bound),
+            };
+            if wanted && value < best {
+                (best, at) = (value, Some(k));
+            }
+            k += 1;
+            true
+        });
+        at
+    }
+
     /// `x` held within `[0, limit]` at `s`, with the cone there.
     fn held_with(&self, s: f64, x: f64) -> Option<(f64, (f64, f64))> {
         let x = x.max(0.0);
@@ -164,8 +186,8 @@ impl RowProblem {
         };
         let (mut g_lo, mut g_hi) = (self.margin(s, lo), self.margin(s, hi));
         let mut side = 0i32;
-        for _ in 0..100 {
-            if hi - lo <= 1e-15 * (1.0 + hi) {
+        for _ in 0..60 {
+            if hi - lo <= 1e-14 * (1.0 + hi) {
                 break;
             }
             let mid = match (g_lo, g_hi) {
@@ -176,16 +198,22 @@ impl RowProblem {
             if mid <= lo || mid >= hi {
                 break;
             }
-            if self.bounds_x(s, mid).is_some() {
+            // The margin's sign is the cone's test where it is defined.
+            let g = self.margin(s, mid);
+            let inside = match g {
+                Some(g) => g >= 0.0,
+                None => self.bounds_x(s, mid).is_some(),
+            };
+            if inside {
                 lo = mid;
-                g_lo = self.margin(s, mid);
+                g_lo = g;
                 if side == 1 {
                     g_hi = g_hi.map(|g| g / 2.0);
                 }
                 side = 1;
             } else {
                 hi = mid;
-                g_hi = self.margin(s, mid);
+                g_hi = g;
                 if side == -1 {
                     g_lo = g_lo.map(|g| g / 2.0);
                 }
@@ -219,39 +247,47 @@ impl RowProblem {
         )
     }
 
-    /// One RK4 step of `h` (negative: backwards) from `(s, x)` on `edge`, every stage inside
-    /// the cone (None where one is not).
-    fn rk4(&self, s: f64, x: f64, h: f64, edge: Arc) -> Option<f64> {
-        let k1 = self.free_slope(s, x, edge)?;
-        let k2 = self.free_slope(s + h / 2.0, x + h / 2.0 * k1, edge)?;
-        let k3 = self.free_slope(s + h / 2.0, x + h / 2.0 * k2, edge)?;
-        let k4 = self.free_slope(s + h, x + h * k3, edge)?;
+    /// One RK4 step of `h` (negative: backwards) from `(s, x)` on `edge`: with `held`, each
+    /// stage's state held at the maximum velocity curve (the slope defined, and continuous, up
+    /// to and along the curve); without, None where a stage leaves the cone.
+    fn rk4(&self, s: f64, x: f64, h: f64, edge: Arc, held: bool) -> Option<f64> {
+        let slope = |s: f64, x: f64| {
+            if held {
+                self.slope(s, x, edge)
+            } else {
+                self.free_slope(s, x, edge)
+            }
+        };
+        let k1 = slope(s, x)?;
+        let k2 = slope(s + h / 2.0, x + h / 2.0 * k1)?;
+        let k3 = slope(s + h / 2.0, x + h / 2.0 * k2)?;
+        let k4 = slope(s + h, x + h * k3)?;
         Some(x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
     }
 
-    /// A step of `h` on `edge`, held at the maximum velocity curve after: by RK4 with step
-    /// doubling (halved until one step and two half steps agree to [`STEP_TOLERANCE`], at most
-    /// [`MAX_DEPTH`] times) where its stages stay inside the cone; where they leave it (the
-    /// state is at the curve, or crosses it within the step), by one Euler step from the held
-    /// state, held: on the curve that is the curve itself, exactly.
+    /// A step of `h` on `edge`, held at the maximum velocity curve after, by RK4 with step
+    /// doubling: one step against two half steps, halved until they agree to
+    /// [`STEP_TOLERANCE`] (at most [`MAX_DEPTH`] times), its stages free while they stay
+    /// inside the cone; where one leaves it (the state at or across the curve) every stage is
+    /// held, so that a cone that changes fast along the step (near a zero-inertia point) is
+    /// seen by the step's own stages.
     fn step(&self, s: f64, x: f64, h: f64, edge: Arc, depth: u32) -> Option<f64> {
-        let whole = self.rk4(s, x, h, edge);
-        let half = self.rk4(s, x, h / 2.0, edge);
-        let halves = half.and_then(|m| self.rk4(s + h / 2.0, m, h / 2.0, edge));
-        match (whole, halves) {
-            (Some(a), Some(b)) if (a - b).abs() <= STEP_TOLERANCE * (1.0 + b.abs()) => {
-                self.held(s + h, b)
-            }
-            _ if depth < MAX_DEPTH && whole.is_some() && halves.is_some() => {
-                let m = self.step(s, x, h / 2.0, edge, depth + 1)?;
-                self.step(s + h / 2.0, m, h / 2.0, edge, depth + 1)
-            }
-            (_, Some(b)) => self.held(s + h, b),
-            _ => {
-                let (held, _) = self.held_with(s, x)?;
-                self.held(s + h, held + h * self.slope(s, held, edge)?)
-            }
+        // The two estimates, each held at the curve at the step's end.
+        let attempt = |held: bool| {
+            let whole = self.held(s + h, self.rk4(s, x, h, edge, held)?)?;
+            let half = self.held(s + h / 2.0, self.rk4(s, x, h / 2.0, edge, held)?)?;
+            let halves = self.rk4(s + h / 2.0, half, h / 2.0, edge, held)?;
+            Some((whole, self.held(s + h, halves)?))
+        };
+        let (whole, halves) = match attempt(false) {
+            Some(pair) => pair,
+            None => attempt(true)?,
+        };
+        if (whole - halves).abs() <= STEP_TOLERANCE * (1.0 + halves.abs()) || depth >= MAX_DEPTH {
+            return Some(halves);
         }
+        let m = self.step(s, x, h / 2.0, edge, depth + 1)?;
+        self.step(s + h / 2.0, m, h / 2.0, edge, depth + 1)
     }
 
     /// The envelope from `x0` at `points[0]` along `points` (forward on `U`, or backward on `L`
@@ -383,7 +419,9 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
         }
         push(&mut samples, points[q], x[q], arc);
     }
+    split_at_row_changes(problem, &mut samples);
     limit_slopes(problem, &mut samples);
+    set_times(&mut samples);
     let envelopes = {
         // R and C at the samples: the step points' values, the switch samples' own.
         let at_points = |values: &[f64]| -> Vec<f64> {
@@ -498,6 +536,111 @@ fn limit_slopes(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
                 ..p
             }),
         }
+    }
+    *samples = out;
+}
+
+/// Gauss–Legendre nodes and weights on [0, 1], four points.
+const GAUSS: [(f64, f64); 4] = [
+    (0.069_431_844_202_973_71, 0.173_927_422_568_726_93),
+    (0.330_009_478_207_571_87, 0.326_072_577_431_273_07),
+    (0.669_990_521_792_428_1, 0.326_072_577_431_273_07),
+    (0.930_568_155_797_026_3, 0.173_927_422_568_726_93),
+];
+
+/// The time of a step of length `h` from `x0 = ṡ²` to `x1` with accelerations `a0`, `a1` at its
+/// ends: `∫ ds / ṡ` over the cubic Hermite of `x` (slopes `2 s̈`), by four-point Gauss–Legendre;
+/// where one end is much slower the variable is `w = z²` from that end, so that the `1 / √x` of a
+/// start or stop at rest is integrated exactly (`x ≈ c·w` there).
+pub fn step_time(h: f64, x0: f64, x1: f64, a0: f64, a1: f64) -> f64 {
+    let (m0, m1) = (2.0 * a0 * h, 2.0 * a1 * h);
+    let x = |w: f64| {
+        let (w2, w3) = (w * w, w * w * w);
+        ((2.0 * w3 - 3.0 * w2 + 1.0) * x0
+            + (w3 - 2.0 * w2 + w) * m0
+            + (-2.0 * w3 + 3.0 * w2) * x1
+            + (w3 - w2) * m1)
+            .max(0.0)
+    };
+    let integral = if x0 < 0.25 * x1 {
+        GAUSS
+            .iter()
+            .map(|&(z, weight)| weight * 2.0 * z / x(z * z).sqrt())
+            .sum::<f64>()
+    } else if x1 < 0.25 * x0 {
+        GAUSS
+            .iter()
+            .map(|&(z, weight)| weight * 2.0 * z / x(1.0 - z * z).sqrt())
+            .sum::<f64>()
+    } else {
+        GAUSS
+            .iter()
+            .map(|&(w, weight)| weight / x(w).sqrt())
+            .sum::<f64>()
+    };
+    h * integral
+}
+
+/// Each sample's time from the start, by [`step_time`] over the steps before it.
+fn set_times(samples: &mut [ProfileSample]) {
+    let mut t = 0.0;
+    for q in 0..samples.len() {
+        if q > 0 {
+            let (p, r) = (samples[q - 1], samples[q]);
+            let h = r.s - p.s;
+            if h > 0.0 {
+                t += step_time(h, p.sdot * p.sdot, r.sdot * r.sdot, p.sddot, r.sddot);
+            }
+        }
+        samples[q].t = t;
+    }
+}
+
+/// Samples added where the row that sets the profile's acceleration changes inside a step (by
+/// bisection along the arc's envelope), so that between two samples `s̈` follows one row: the
+/// plan's samples, interpolated, keep to the cone (a row with a small `a` changes `U` or `L`
+/// steeply, and interpolating across its change would not).
+fn split_at_row_changes(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
+    let mut out = Vec::with_capacity(samples.len());
+    for &r in samples.iter() {
+        if let Some(&p) = out.last() {
+            let p: ProfileSample = p;
+            let same_arc = p.arc == r.arc && matches!(r.arc, Arc::Accelerate | Arc::Brake);
+            let x = |v: f64| v * v;
+            if same_arc && r.s > p.s {
+                let row = |s: f64, xs: f64| problem.binding_row(s, xs, r.arc);
+                let (row_p, row_r) = (row(p.s, x(p.sdot)), row(r.s, x(r.sdot)));
+                if row_p != row_r {
+                    // The state at s on the arc: forward from p on U, backward from r on L.
+                    let at = |s: f64| match r.arc {
+                        Arc::Accelerate => problem.step(p.s, x(p.sdot), s - p.s, r.arc, 0),
+                        _ => problem.step(r.s, x(r.sdot), s - r.s, r.arc, 0),
+                    };
+                    let (mut lo, mut hi) = (p.s, r.s);
+                    for _ in 0..40 {
+                        let mid = 0.5 * (lo + hi);
+                        match at(mid) {
+                            Some(xm) if row(mid, xm) == row_p => lo = mid,
+                            _ => hi = mid,
+                        }
+                    }
+                    for s in [lo, hi] {
+                        if s > p.s && s < r.s {
+                            if let Some(xs) = at(s) {
+                                out.push(ProfileSample {
+                                    t: 0.0,
+                                    s,
+                                    sdot: xs.sqrt(),
+                                    sddot: problem.sddot_on(r.arc, s, xs),
+                                    arc: r.arc,
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out.push(r);
     }
     *samples = out;
 }
