@@ -208,9 +208,9 @@ fn bad_problem_files_are_refused_with_a_sentence_naming_the_array() {
         ],
         Some(&out),
     );
-    let o = phasedp(dir.path(), &["reach", "--problem", "good.npz", "--quiet"]);
+    let o = phasedp(dir.path(), &["sweep", "--problem", "good.npz", "--quiet"]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("`reach`"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("`sweep`"));
 }
 
 #[test]
@@ -224,4 +224,59 @@ fn a_saved_problem_loads_back_and_solves_the_same() {
     let reread: RowProblem = npz::load(&again).unwrap().problem;
     assert_eq!(reread, loaded);
     assert_eq!(reread.d, vec![0.0; 6]);
+}
+
+#[test]
+fn reach_of_a_problem_gives_the_controllable_and_reachable_velocities_per_stage() {
+    let dir = tempfile::tempdir().unwrap();
+    write_npz(&dir.path().join("capped.npz"), &capped_arrays(|_, _, _| {}));
+    run_ok(
+        dir.path(),
+        &[
+            "reach",
+            "--problem",
+            "capped.npz",
+            "--grid",
+            "257x257",
+            "--backend",
+            "cpu",
+            "--quiet",
+        ],
+    );
+    let out = dir.path().join("out");
+    let s = summary_json(&out);
+    assert_eq!(s["command"], "reach");
+    assert_eq!(s["problem"]["rows"], 3);
+    let text = std::fs::read_to_string(out.join("stage_sets.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next(),
+        Some("s,controllable_lo,controllable_hi,reachable_lo,reachable_hi")
+    );
+    // |s̈| <= 1, ṡ <= 0.5, rest at s = 0 and s = 1: from s the goal is reached from every ṡ up to
+    // min(0.5, √(2(1 − s))), and from the start every ṡ up to min(0.5, √(2s)) is reached.
+    let dv = 0.6 / 256.0;
+    let mut checked = 0;
+    for line in lines {
+        let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        let s = v[0];
+        if !(0.02..=0.98).contains(&s) {
+            continue;
+        }
+        let control = 0.5f64.min((2.0 * (1.0 - s)).sqrt());
+        let reached = 0.5f64.min((2.0 * s).sqrt());
+        assert!(
+            (v[2] - control).abs() <= 2.0 * dv,
+            "s {s}: controllable up to {} vs {control}",
+            v[2]
+        );
+        assert!(
+            (v[4] - reached).abs() <= 2.0 * dv,
+            "s {s}: reachable up to {} vs {reached}",
+            v[4]
+        );
+        assert_eq!((v[1], v[3]), (0.0, 0.0), "s {s}");
+        checked += 1;
+    }
+    assert!(checked > 200);
 }

@@ -132,7 +132,7 @@ class ReachResult:
         """Writes time_to_go.npy, time_to_come.npy, funnel.npy, reach.png, summary.json."""
 
 def reach(
-    scenario: Scenario,
+    scenario: Union[Scenario, Problem],
     budget: Optional[float] = None,
     budget_factor: float = 1.25,
     method: str = "march",
@@ -157,7 +157,7 @@ class PlanResult:
         """Writes plan.csv, palm_family.csv, plan.png, palm_family.png, summary.json."""
 
 def plan(
-    scenario: Scenario,
+    scenario: Union[Scenario, Problem],
     duration: Optional[float] = None,
     family: int = 5,
     slide: bool = False,
@@ -165,10 +165,25 @@ def plan(
     backend: str = "cpu",
     progress: Optional[Progress] = None,
     slide_distance: Optional[float] = None,
-) -> PlanResult:
+    steps: Optional[int] = None,
+) -> Union[PlanResult, "ProblemPlanResult"]:
     """A phase-plane plan (time-optimal, or of duration seconds) and its palm family, each member
     checked by the independent physics simulation; slide_distance (m): a plan whose pivot slides
-    that far along the palm (as --slide-distance)."""
+    that far along the palm (as --slide-distance). For a Problem: the grid-free time-optimal
+    profile over `steps` equal steps (default 4096), a ProblemPlanResult."""
+
+class ProblemPlanResult:
+    duration_s: Optional[float]
+    trajectory: Dict[str, npt.NDArray[np.float64]]
+    """t, s, s_dot, s_ddot."""
+    switch_points: List[Dict[str, Any]]
+    """s, sdot, from, to (arcs: accelerate, brake, limit)."""
+    constraint_check: Optional[float]
+    """The largest row value between the samples, relative to the row's scale."""
+    no_plan_reason: Optional[str]
+    summary: Dict[str, Any]
+    def save(self, dir: PathLike) -> List[pathlib.Path]:
+        """Writes plan.csv, plan.png, summary.json."""
 
 class ExecuteResult:
     success_rate: float

@@ -496,7 +496,7 @@ impl ReachResult {
 #[allow(clippy::too_many_arguments)]
 fn reach(
     py: Python<'_>,
-    scenario: &Scenario,
+    scenario: &Bound<'_, PyAny>,
     budget: Option<f64>,
     budget_factor: f64,
     method: &str,
@@ -513,14 +513,15 @@ fn reach(
         None => jobs::reach::Budget::Factor(budget_factor),
     };
     let choice = backend.to_string();
+    let subject = subject(scenario)?;
     let inner = run(py, progress, |p| {
-        jobs::reach::reach(
-            &scenario.inner,
-            &options,
-            budget,
-            &self::backend(&choice)?,
-            p,
-        )
+        let backend = self::backend(&choice)?;
+        match &subject {
+            Subject::Block(s) => jobs::reach::reach(s, &options, budget, &backend, p),
+            Subject::Problem(input) => {
+                jobs::problem::reach(input, None, &options, budget, &backend, p)
+            }
+        }
     })?;
     let grid = *inner.grid();
     let funnel: Vec<bool> = inner.funnel().into_iter().map(|f| f != 0).collect();

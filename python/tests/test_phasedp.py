@@ -551,3 +551,10 @@ def test_the_plan_of_a_problem_is_grid_free_and_checked(tmp_path):
     assert {"plan.csv", "plan.png", "summary.json"} <= files
     with pytest.raises(ValueError, match="duration="):
         phasedp.plan(capped_integrator(), duration=3.0)
+
+
+def test_reach_of_a_problem_has_the_funnel_and_the_problem_in_its_summary():
+    r = phasedp.reach(capped_integrator(), backend="cpu")
+    assert r.summary["problem"]["rows"] == 3
+    assert 2.5 - 1e-5 <= r.summary["start_cost_s"] <= 2.5 * 1.02
+    assert r.funnel.any() and r.time_to_go.shape == (129, 257)

@@ -192,7 +192,8 @@ pub struct Common {
     #[arg(long = "set", global = true, value_name = "KEY=VALUE")]
     pub set: Vec<String>,
     /// A phase-plane problem of constraint rows (numpy .npz: s, a, b, c, optional d, start, goal,
-    /// sdot_range, optional grid) in place of the block's scenario (`cone`, `solve`, `plan`).
+    /// sdot_range, optional grid) in place of the block's scenario (`cone`, `solve`, `reach`,
+    /// `plan`).
     #[arg(long, global = true, value_name = "FILE.npz")]
     pub problem: Option<PathBuf>,
     /// Grid size NTxND (nodes along θ, along θ̇): shorthand for `--set grid.size=[NT,ND]`.
@@ -244,7 +245,7 @@ impl Common {
             Some(path) => Err(Error::option(
                 "--problem",
                 path.display(),
-                format!("is not taken by `{command}`, which works on the block's scenario (a problem file works with cone, solve and plan)"),
+                format!("is not taken by `{command}`, which works on the block's scenario (a problem file works with cone, solve, reach and plan)"),
             )),
             None => Ok(()),
         }
@@ -301,7 +302,6 @@ pub fn run(cli: Cli) -> Result<()> {
     }
     let progress = Bar::new(cli.common.quiet, cancel);
     let block_only = match &cli.command {
-        Some(Command::Reach(_)) => Some("reach"),
         Some(Command::Sweep(_)) => Some("sweep"),
         Some(Command::Animate(_)) => Some("animate"),
         Some(Command::Execute(_)) => Some("execute"),
@@ -686,11 +686,34 @@ pub fn reach(common: &Common, args: &ReachArgs, progress: &Bar) -> Result<()> {
         (None, None) => jobs::reach::Budget::default(),
     };
     budget.validate()?;
-    let scenario = common.scenario()?;
     let options = args.solve.options()?;
-    let backend = open(common)?;
-    header(common, "reach", &scenario, options.method, &backend);
-    let r = jobs::reach::reach(&scenario, &options, budget, &backend, progress)?;
+    let r = if let Some(input) = common.problem()? {
+        let backend = open(common)?;
+        let grid = input.grid(common.grid_size()?)?;
+        common.say(&format!(
+            "phasedp reach: problem {} ({} rows at {} stage points), grid {}x{}, {:?} on {}",
+            input.file,
+            input.problem.rows,
+            input.problem.stages(),
+            grid.nt(),
+            grid.nd(),
+            options.method,
+            describe(&backend.info())
+        ));
+        jobs::problem::reach(
+            &input,
+            common.grid_size()?,
+            &options,
+            budget,
+            &backend,
+            progress,
+        )?
+    } else {
+        let scenario = common.scenario()?;
+        let backend = open(common)?;
+        header(common, "reach", &scenario, options.method, &backend);
+        jobs::reach::reach(&scenario, &options, budget, &backend, progress)?
+    };
     progress.finish();
     let saved = r.save(&common.out)?;
     match (r.start_cost, r.budget) {

@@ -51,11 +51,20 @@ impl Budget {
     }
 }
 
+/// What a reach ran on: the block's scenario, or a problem of rows.
+#[derive(Clone, Debug)]
+pub enum Subject {
+    /// The block.
+    Block(Scenario),
+    /// A problem of rows.
+    Problem(super::problem::ProblemInput),
+}
+
 /// Both fields solved, the sets measured.
 #[derive(Clone, Debug)]
 pub struct ReachResult {
-    /// The scenario, resolved.
-    pub scenario: Scenario,
+    /// The scenario (resolved) or the problem.
+    pub subject: Subject,
     /// The solver options, resolved.
     pub options: SolveOptions,
     /// The time-to-go problem.
@@ -154,11 +163,7 @@ pub fn reach(
     }
     let rollout =
         crate::solver::rollout::rollout_solution(&problem, &reach.go, scenario.start.state);
-    let (budget, factor) = match (budget, start_cost) {
-        (Budget::Seconds(b), t) => (Some(b), t.map(|t| b / t)),
-        (Budget::Factor(k), Some(t)) => (Some(k * t), Some(k)),
-        (Budget::Factor(_), None) => (None, None),
-    };
+    let (budget, factor) = resolve_budget(budget, start_cost);
     let areas = reach.areas(&feasible, funnel_budget(budget, start_cost));
     let extra_seconds = extrapolation
         .as_ref()
@@ -167,7 +172,7 @@ pub fn reach(
     let (t_star, unreachable_reason) = super::solve::exact_optimum(scenario, start_cost.is_some());
     let t_exact = secs(t);
     Ok(ReachResult {
-        scenario: scenario.clone(),
+        subject: Subject::Block(scenario.clone()),
         options,
         problem,
         feasible,
@@ -192,10 +197,22 @@ pub fn reach(
     })
 }
 
+/// The budget in seconds and as a factor of V(start), where they exist.
+pub(crate) fn resolve_budget(
+    budget: Budget,
+    start_cost: Option<f64>,
+) -> (Option<f64>, Option<f64>) {
+    match (budget, start_cost) {
+        (Budget::Seconds(b), t) => (Some(b), t.map(|t| b / t)),
+        (Budget::Factor(k), Some(t)) => (Some(k * t), Some(k)),
+        (Budget::Factor(_), None) => (None, None),
+    }
+}
+
 /// The budget the funnel is measured with: no start-to-goal trajectory beats the optimum, so a
 /// budget below the grid's V(start) (or any budget, where the goal cannot be reached) gives an
 /// empty funnel, whatever the sum of the two fields says at single nodes.
-fn funnel_budget(budget: Option<f64>, start_cost: Option<f64>) -> f64 {
+pub(crate) fn funnel_budget(budget: Option<f64>, start_cost: Option<f64>) -> f64 {
     match (budget, start_cost) {
         (Some(b), Some(t)) if b >= t => b,
         _ => f64::NEG_INFINITY,
@@ -243,13 +260,21 @@ impl ReachResult {
     }
 
     fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
-        let mut map = base_summary("reach", &self.scenario, self.grid(), &self.backend, timings);
+        let mut map = match &self.subject {
+            Subject::Block(scenario) => {
+                base_summary("reach", scenario, self.grid(), &self.backend, timings)
+            }
+            Subject::Problem(input) => {
+                super::problem::base_summary("reach", input, self.grid(), &self.backend, timings)
+            }
+        };
         let opt = |x: Option<f64>| x.map_or(Value::Null, |t| json!(t));
         map.insert("t_star_s".into(), opt(self.t_star));
         map.insert("start_cost_s".into(), opt(self.start_cost));
         super::insert_reason(&mut map, self.unreachable_reason.as_deref());
         if let Some(e) = &self.extrapolation {
-            map.insert("extrapolation".into(), e.summary(self.scenario.grid.size));
+            let size = [self.grid().nt(), self.grid().nd()];
+            map.insert("extrapolation".into(), e.summary(size));
         }
         map.insert("budget_s".into(), opt(self.budget));
         map.insert(
@@ -282,9 +307,10 @@ impl ReachResult {
         let ms = |t: f64| format!("{:.2} ms", t * 1e3);
         match (self.start_cost, self.budget) {
             (Some(v), Some(b)) => format!(
-                "{nt}x{nd}: V(start) = {} on the grid (exact T* = {}); budget {}{}; funnel {:.2}% of the feasible area",
+                "{nt}x{nd}: V(start) = {} on the grid{}; budget {}{}; funnel {:.2}% of the feasible area",
                 ms(v),
-                self.t_star.map_or("n/a".into(), ms),
+                self.t_star
+                    .map_or(String::new(), |t| format!(" (exact T* = {})", ms(t))),
                 ms(b),
                 self.factor
                     .map_or(String::new(), |k| format!(" = {k:.3} V(start)")),
@@ -300,7 +326,10 @@ impl ReachResult {
             reach: &self.reach,
             feasible: &self.feasible,
             rollout: &self.rollout,
-            plane: &crate::output::plot::Plane::of_scenario(&self.scenario),
+            plane: &match &self.subject {
+                Subject::Block(scenario) => crate::output::plot::Plane::of_scenario(scenario),
+                Subject::Problem(input) => input.plane(),
+            },
             budget: self.budget,
             funnel_budget: self.funnel_budget(),
             subtitle: self.subtitle(),
@@ -308,7 +337,34 @@ impl ReachResult {
         })
     }
 
-    /// Writes time_to_go.npy, time_to_come.npy, funnel.npy, reach.png and summary.json.
+    /// Per column (stage) of the grid: `[s, controllable lo, hi, reachable lo, hi]`, the least
+    /// and greatest velocity of the nodes from which the goal can be reached (TOPP-RA's
+    /// controllable set) and of those reachable from the start (its admissible velocities), NaN
+    /// where there are none.
+    pub fn stage_sets(&self) -> Vec<[f64; 5]> {
+        let g = self.grid();
+        let nd = g.nd();
+        let span = |field: &[f32], i: usize| {
+            let finite: Vec<f64> = (0..nd)
+                .filter(|&j| field[i * nd + j].is_finite())
+                .map(|j| g.theta_dot.coord(j))
+                .collect();
+            match (finite.first(), finite.last()) {
+                (Some(&lo), Some(&hi)) => [lo, hi],
+                _ => [f64::NAN; 2],
+            }
+        };
+        (0..g.nt())
+            .map(|i| {
+                let [c0, c1] = span(&self.reach.time_to_go, i);
+                let [r0, r1] = span(&self.reach.time_to_come, i);
+                [g.theta.coord(i), c0, c1, r0, r1]
+            })
+            .collect()
+    }
+
+    /// Writes time_to_go.npy, time_to_come.npy, funnel.npy, reach.png and summary.json (and,
+    /// for a problem, stage_sets.csv: per stage `s`, the controllable and reachable `ṡ` ranges).
     pub fn save(&self, dir: &Path) -> Result<Saved> {
         let t = Instant::now();
         let png = self.figure()?;
@@ -327,6 +383,24 @@ impl ReachResult {
         write_field_with(&mut out, "funnel.npy", &grid, |i, j| {
             self.in_funnel(i * nd + j) as u8
         })?;
+        if matches!(self.subject, Subject::Problem(_)) {
+            let header = [
+                "s",
+                "controllable_lo",
+                "controllable_hi",
+                "reachable_lo",
+                "reachable_hi",
+            ]
+            .map(String::from);
+            crate::output::write_csv(
+                &mut out,
+                "stage_sets.csv",
+                &header,
+                self.stage_sets()
+                    .into_iter()
+                    .map(|r| r.into_iter().map(|x| x.to_string())),
+            )?;
+        }
         out.write_bytes("reach.png", &png)?;
         let t_write = secs(t);
         let timings = with_total(&self.timings, &[("render", t_render), ("write", t_write)]);
