@@ -76,7 +76,8 @@ pub struct Profile {
     pub duration: f64,
     /// The switch points, in order.
     pub switches: Vec<Switch>,
-    /// `R` and `C` at the samples' `s` (`ṡ`; `C` NaN where no state is controllable).
+    /// `R` and `C` at the samples' `s` (`ṡ`; NaN where no state is controllable, and at the
+    /// samples added between the steps).
     pub envelopes: [Vec<f64>; 2],
 }
 
@@ -423,7 +424,7 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
     limit_slopes(problem, &mut samples);
     set_times(&mut samples);
     let envelopes = {
-        // R and C at the samples: the step points' values, the switch samples' own.
+        // R and C at the samples: the step points' values (NaN at the samples added between).
         let at_points = |values: &[f64]| -> Vec<f64> {
             samples
                 .iter()
@@ -432,7 +433,7 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
                     if points[q] == p.s {
                         values[q].max(0.0).sqrt()
                     } else {
-                        p.sdot
+                        f64::NAN
                     }
                 })
                 .collect()

@@ -135,6 +135,6 @@ fn draw(root: &Area, f: &ProfileFigure) -> Result<()> {
         super::INFEASIBLE_SWATCH,
         WHAT,
     )?;
-    super::draw_legend(&mut chart, SeriesLabelPosition::LowerRight, WHAT)?;
+    super::draw_legend(&mut chart, SeriesLabelPosition::UpperRight, WHAT)?;
     super::draw_subtitle(root, &f.subtitle, f.reason, 110, WHAT)
 }
