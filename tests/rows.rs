@@ -293,3 +293,43 @@ fn the_plan_converges_in_its_steps() {
         "{checks:?}"
     );
 }
+
+/// A `d·ṡ` term (viscous drag: `|s̈ + k ṡ| <= A`), which TOPP's `x = ṡ²` form cannot hold: the
+/// grid-free plan against the march on a fine grid: the plan is at most the march's V(start)
+/// (an upper bound) and within 1% of it at 1025² (measured: 2.108 s against 2.111 s).
+#[test]
+fn a_drag_term_is_solved_alike_by_the_plan_and_the_march() {
+    use phasedp::model::rows::plan::time_optimal;
+    use phasedp::solver::dp::{default_dt, Method};
+    let (accel, drag) = (1.0, 0.8);
+    let rows = move |_: f64| vec![[1.0, 0.0, drag, -accel], [-1.0, 0.0, -drag, -accel]];
+    let problem = RowProblem::new(
+        arrays(&[0.0, 1.0], rows, [0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0]),
+        "arrays",
+    )
+    .unwrap();
+    let plan = time_optimal(&problem, 4096).unwrap().duration;
+    let solve = |n: usize, method: Method| {
+        let grid = problem.grid_of(Some([n, n]));
+        let field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
+        let (mut p, _) = Problem::of_model(&problem, problem.dp_params(10), field).unwrap();
+        p.dp.dt = default_dt(&grid, Some(p.dp.goal_theta_dot()));
+        let options = SolveOptions {
+            method,
+            max_passes: if method == Method::March { 50 } else { 100_000 },
+            ..Default::default()
+        };
+        let solution = Backend::Cpu.solve(&p, &options, |_, _| {}).unwrap();
+        start_cost_at(&p, &solution, problem.start).unwrap()
+    };
+    let march = solve(1025, Method::March);
+    println!("drag: plan {plan:.6} s, march 1025² {march:.6} s");
+    assert!(
+        plan <= march * (1.0 + 1e-6),
+        "plan {plan} above the march {march}"
+    );
+    assert!(
+        march <= plan * 1.01,
+        "march {march} against the plan {plan}"
+    );
+}
