@@ -203,6 +203,24 @@ fn the_grid_free_plan_of_the_capped_integrator_is_its_closed_form() {
             profile.switches.len(),
             profile.switches.iter().map(|s| (s.s, s.from, s.to)).collect::<Vec<_>>()
         );
+        // Full push to the cap at s = v²/2a, the cap, full brake from 1 − v²/2a.
+        let at = [
+            cap * cap / (2.0 * accel),
+            length - cap * cap / (2.0 * accel),
+        ];
+        assert!(
+            (profile.duration / exact - 1.0).abs() < 1e-8,
+            "{steps} steps"
+        );
+        assert_eq!(profile.switches.len(), 2);
+        for (switch, s) in profile.switches.iter().zip(at) {
+            assert!(
+                (switch.s - s).abs() < 1e-8,
+                "switch at {} against {s}",
+                switch.s
+            );
+        }
+        assert!(check <= 1e-9, "{steps} steps: check {check:e}");
     }
 }
 

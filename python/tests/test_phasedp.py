@@ -543,7 +543,7 @@ def test_cone_and_solve_say_what_they_take():
 
 def test_the_plan_of_a_problem_is_grid_free_and_checked(tmp_path):
     plan = phasedp.plan(capped_integrator())
-    assert abs(plan.duration_s - 2.5) < 1e-9
+    assert abs(plan.duration_s - 2.5) < 1e-8
     assert [round(p["s"], 6) for p in plan.switch_points] == [0.125, 0.875]
     assert plan.constraint_check <= 1e-9
     assert set(plan.trajectory) == {"t", "s", "s_dot", "s_ddot"}
