@@ -2,8 +2,7 @@
 //! an `.npz` file, and taken by `cone` and `solve` wherever they take a `Scenario`.
 
 use numpy::{IntoPyArray, PyArrayMethods, PyReadonlyArrayDyn};
-use phasedp::jobs::problem::ProblemInput;
-use phasedp::model::rows::{npz, Array, Arrays, RowProblem};
+use phasedp::jobs::problem::{npz, Array, Arrays, ProblemInput, RowProblem};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;

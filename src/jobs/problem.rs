@@ -1,10 +1,12 @@
 //! The jobs on a problem of rows ([`crate::model::rows`], `--problem FILE.npz`,
-//! `phasedp.Problem`): the cone field and the solve, with the block's output files (`θ` read
-//! as `s`) and summary.json's `"problem"` in place of `"scenario"`.
+//! `phasedp.Problem`): the cone field, the solve, reach and the grid-free plan, with the block's
+//! output files (`θ` read as `s`) and summary.json's `"problem"` in place of `"scenario"`.
+
+// What the front ends need of the model of rows, re-exported here (the front ends import `jobs`).
+pub use crate::model::rows::{npz, Array, Arrays, RowProblem};
 
 use super::{finite_or_null, on_backend, secs, with_total, Saved, Timings};
 use crate::error::{Error, Result};
-use crate::model::rows::RowProblem;
 use crate::output::plot::Plane;
 use crate::output::{write_field, write_field_with, Staged};
 use crate::progress::Progress;
