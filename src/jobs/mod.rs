@@ -77,10 +77,23 @@ pub(crate) fn base_summary(
     backend: &BackendInfo,
     timings: &[(String, f64)],
 ) -> Map<String, Value> {
+    summary_of("scenario", json!(scenario), command, grid, backend, timings)
+}
+
+/// [`base_summary`] with what the job ran on under `key` (`"scenario"`, or `"problem"` for a
+/// problem of rows).
+pub(crate) fn summary_of(
+    key: &str,
+    subject: Value,
+    command: &str,
+    grid: &Grid,
+    backend: &BackendInfo,
+    timings: &[(String, f64)],
+) -> Map<String, Value> {
     let mut map = Map::new();
     map.insert("command".into(), json!(command));
     map.insert("version".into(), json!(env!("CARGO_PKG_VERSION")));
-    map.insert("scenario".into(), json!(scenario));
+    map.insert(key.into(), subject);
     map.insert("grid".into(), grid.summary());
     map.insert("backend".into(), json!(backend));
     if let Some(work) = &backend.gpu_work {

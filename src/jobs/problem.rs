@@ -123,18 +123,7 @@ pub(crate) fn base_summary(
     backend: &BackendInfo,
     timings: &[(String, f64)],
 ) -> Map<String, Value> {
-    let mut map = Map::new();
-    map.insert("command".into(), json!(command));
-    map.insert("version".into(), json!(env!("CARGO_PKG_VERSION")));
-    map.insert("problem".into(), input.summary());
-    map.insert("grid".into(), grid.summary());
-    map.insert("backend".into(), json!(backend));
-    if let Some(work) = &backend.gpu_work {
-        map.insert("gpu".into(), json!(work));
-    }
-    let timings: Map<String, Value> = timings.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
-    map.insert("timings_s".into(), Value::Object(timings));
-    map
+    super::summary_of("problem", input.summary(), command, grid, backend, timings)
 }
 
 /// The cone field of a problem.
