@@ -13,9 +13,9 @@ struct ConeParams {
     model: u32,         // MODEL_TIPPING, MODEL_DOUBLE_INTEGRATOR or MODEL_ROWS
     mirror: u32,        // 1: time-to-come's mirrored problem, bounds [−U, −L]
     row_count: u32,     // MODEL_ROWS: rows per column of the row table
+    min_normal: f32,    // MODEL_TIPPING: least normal force per unit mass, m/s² (0: none)
     pad0: u32,
     pad1: u32,
-    pad2: u32,
 }
 
 const MODEL_TIPPING: u32 = 0u;
@@ -87,30 +87,65 @@ fn include_vertex(range: ClipRange, accel_gain: f32, normal: vec2<f32>, s: vec2<
     return ClipRange(min(range.lower, theta_ddot), max(range.upper, theta_ddot));
 }
 
+// The half-planes that cut the shifted palm box, h · s >= offset each: the friction cone's two
+// sides (through the origin) and the least normal force (h3 zero where min_normal is 0).
+// Keep in sync with src/solver/cpu/common.rs: Cuts.
+struct Cuts {
+    h1: vec2<f32>,
+    h2: vec2<f32>,
+    h3: vec2<f32>,
+    offset: f32,
+}
+
+fn cuts_hold(cuts: Cuts, d1: f32, d2: f32, d3: f32) -> bool {
+    return d1 >= 0.0 && d2 >= 0.0 && d3 >= cuts.offset;
+}
+
 // range widened by the feasible vertices on the box edge from corner a to corner b (a itself,
-// and where either half-plane's line h · s = 0 crosses the edge, if inside the other).
-fn clip_edge(range: ClipRange, accel_gain: f32, normal: vec2<f32>, h1: vec2<f32>, h2: vec2<f32>, a: vec2<f32>, b: vec2<f32>) -> ClipRange {
+// and where any cut's line crosses the edge, if inside the others).
+fn clip_edge(range: ClipRange, accel_gain: f32, normal: vec2<f32>, cuts: Cuts, a: vec2<f32>, b: vec2<f32>) -> ClipRange {
     var out = range;
+    let h1 = cuts.h1;
+    let h2 = cuts.h2;
+    let h3 = cuts.h3;
+    let c = cuts.offset;
     let d1a = dot(h1, a);
     let d1b = dot(h1, b);
     let d2a = dot(h2, a);
     let d2b = dot(h2, b);
-    if (d1a >= 0.0 && d2a >= 0.0) {
+    let d3a = dot(h3, a);
+    let d3b = dot(h3, b);
+    if (cuts_hold(cuts, d1a, d2a, d3a)) {
         out = include_vertex(out, accel_gain, normal, a);
     }
     if ((d1a >= 0.0) != (d1b >= 0.0)) {
         let s = a + (b - a) * (d1a / (d1a - d1b));
-        if (dot(h2, s) >= 0.0) {
+        if (dot(h2, s) >= 0.0 && dot(h3, s) >= c) {
             out = include_vertex(out, accel_gain, normal, s);
         }
     }
     if ((d2a >= 0.0) != (d2b >= 0.0)) {
         let s = a + (b - a) * (d2a / (d2a - d2b));
-        if (dot(h1, s) >= 0.0) {
+        if (dot(h1, s) >= 0.0 && dot(h3, s) >= c) {
+            out = include_vertex(out, accel_gain, normal, s);
+        }
+    }
+    if ((d3a >= c) != (d3b >= c)) {
+        let s = a + (b - a) * ((d3a - c) / (d3a - d3b));
+        if (dot(h1, s) >= 0.0 && dot(h2, s) >= 0.0) {
             out = include_vertex(out, accel_gain, normal, s);
         }
     }
     return out;
+}
+
+// M⁻¹ f = f + 3 (ν·f) ν: the point of s-space whose contact force per unit mass is f.
+fn inverse_contact_map(normal: vec2<f32>, f: vec2<f32>) -> vec2<f32> {
+    return f + (3.0 * dot(normal, f)) * normal;
+}
+
+fn in_box(lo: vec2<f32>, hi: vec2<f32>, s: vec2<f32>) -> bool {
+    return lo.x <= s.x && s.x <= hi.x && lo.y <= s.y && s.y <= hi.y;
 }
 
 // By the bits: a compiler may fold `x != x` to false.
@@ -122,10 +157,12 @@ fn nan_f32() -> f32 {
     return bitcast<f32>(0x7fc00000u);
 }
 
-// [L, U] at a state: the shifted palm box clipped by the pulled-back friction cone.
-// radial is (cos(θ+β), sin(θ+β)) of the node's column (computed once per column in f64).
-// The extremes of θ̈ over the box cut by two half-planes through the origin, at its vertices,
-// visited edge by edge with no polygon built (see the twin, src/solver/cpu/common.rs: cone_clip).
+// [L, U] at a state: the shifted palm box clipped by the pulled-back friction cone and, with a
+// margin, the least normal force. radial is (cos(θ+β), sin(θ+β)) of the node's column (computed
+// once per column in f64). The extremes of θ̈ over the box cut by the half-planes of Cuts, at its
+// vertices, visited edge by edge with no polygon built, then the cuts' own meeting points: the
+// cone's apex (the origin) without a floor, else f = (±μ fmin, fmin) (see the twin,
+// src/solver/cpu/common.rs: cone_clip).
 fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds {
     if (cone.model == MODEL_DOUBLE_INTEGRATOR) {
         return ConeBounds(-cone.accel_x, cone.accel_x, 1u);
@@ -133,30 +170,41 @@ fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds 
     let normal = vec2<f32>(-radial.y, radial.x);
     let centre = vec2<f32>(0.0, cone.gravity) - (theta_dot * theta_dot * cone.half_diag) * radial;
     let accel = vec2<f32>(cone.accel_x, cone.accel_y);
-    let h1 = contact_map(normal, vec2<f32>(-1.0, cone.friction));
-    let h2 = contact_map(normal, vec2<f32>(1.0, cone.friction));
+    let has_floor = cone.min_normal > 0.0;
+    var h3 = vec2<f32>(0.0, 0.0);
+    if (has_floor) {
+        h3 = contact_map(normal, vec2<f32>(0.0, 1.0));
+    }
+    let cuts = Cuts(
+        contact_map(normal, vec2<f32>(-1.0, cone.friction)),
+        contact_map(normal, vec2<f32>(1.0, cone.friction)),
+        h3,
+        cone.min_normal,
+    );
     let c0 = centre + vec2<f32>(-accel.x, -accel.y);
     let c1 = centre + vec2<f32>(accel.x, -accel.y);
     let c2 = centre + vec2<f32>(accel.x, accel.y);
     let c3 = centre + vec2<f32>(-accel.x, accel.y);
     let k = cone.accel_gain;
     var range = ClipRange(inf_f32(), -inf_f32());
-    range = clip_edge(range, k, normal, h1, h2, c0, c1);
-    range = clip_edge(range, k, normal, h1, h2, c1, c2);
-    range = clip_edge(range, k, normal, h1, h2, c2, c3);
-    range = clip_edge(range, k, normal, h1, h2, c3, c0);
-    if (c0.x <= 0.0 && c2.x >= 0.0 && c0.y <= 0.0 && c2.y >= 0.0) {
+    range = clip_edge(range, k, normal, cuts, c0, c1);
+    range = clip_edge(range, k, normal, cuts, c1, c2);
+    range = clip_edge(range, k, normal, cuts, c2, c3);
+    range = clip_edge(range, k, normal, cuts, c3, c0);
+    if (has_floor) {
+        let f = cone.min_normal;
+        let low_apex = inverse_contact_map(normal, vec2<f32>(-1.0 * cone.friction * f, f));
+        if (in_box(c0, c2, low_apex)) {
+            range = include_vertex(range, k, normal, low_apex);
+        }
+        let high_apex = inverse_contact_map(normal, vec2<f32>(1.0 * cone.friction * f, f));
+        if (in_box(c0, c2, high_apex)) {
+            range = include_vertex(range, k, normal, high_apex);
+        }
+    } else if (in_box(c0, c2, vec2<f32>(0.0, 0.0))) {
         range = include_vertex(range, k, normal, vec2<f32>(0.0, 0.0));
     }
-    let lower = range.lower;
-    let upper = range.upper;
-    if (!(lower <= upper)) {
-        return ConeBounds(nan_f32(), nan_f32(), 0u);
-    }
-    if (cone.mirror == 1u) {
-        return ConeBounds(-upper, -lower, 1u);
-    }
-    return ConeBounds(lower, upper, 1u);
+    return finish_range(cone, range);
 }
 
 // range narrowed by one row a·θ̈ + b·θ̇² + d·θ̇ + c <= 0 (row = (a, b, d, c)) at theta_dot: a > 0

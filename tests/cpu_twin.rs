@@ -17,6 +17,7 @@ use phasedp::solver::backend::Backend;
 use phasedp::solver::cone::{cone_params, grid_params, radial_table};
 use phasedp::solver::cpu;
 use phasedp::solver::grid::Grid;
+use rand::Rng;
 
 mod common;
 
@@ -96,10 +97,15 @@ fn twin_matches_reference_on_canonical_fine_grid() {
 #[test]
 fn twin_matches_reference_on_random_scenarios() {
     let mut rng = common::rng();
-    for _ in 0..4 {
+    for k in 0..6 {
         let mut s = common::random_scenario(&mut rng);
         s.grid.size = [513, 513];
         s.grid.theta_dot = [-30.0, 30.0];
+        if k % 2 == 1 {
+            // The least normal force cuts the polygon too: up to 40% of the block's weight.
+            s.margin.normal_force = rng.random_range(0.0..0.4) * s.block.mass * s.world.gravity;
+            s.margin.friction = rng.random_range(0.0..0.1);
+        }
         compare(&s);
     }
 }
@@ -223,6 +229,9 @@ fn the_cone_field_is_cone_clip_at_every_node() {
     let mut slippery = common::random_scenario(&mut rng);
     slippery.contact.friction *= 0.4;
     scenarios.push(slippery);
+    let mut floored = common::random_scenario(&mut rng).with_recommended_margins();
+    floored.margin.normal_force = 0.3 * floored.block.mass * floored.world.gravity;
+    scenarios.push(floored);
     let mut infeasible = 0;
     for mut s in scenarios {
         s.grid.size = [203, 157];

@@ -240,3 +240,70 @@ fn the_command_writes_its_files_and_refuses_bad_input() {
         Some(&out),
     );
 }
+
+/// The time-optimal policy (`controller policy`) on a solve of `grid`: every member.
+fn run_policy(s: &Scenario, grid: usize, extra: ExecuteOptions) -> ExecuteResult {
+    let mut s = s.clone();
+    s.grid.size = [grid, grid];
+    let options = ExecuteOptions {
+        controller: phasedp::model::tipping::execute::Controller::Policy,
+        ..extra
+    };
+    execute(&s, &request(None, options), &Backend::Cpu, &Silent).expect("executes")
+}
+
+#[test]
+fn the_time_optimal_policy_stands_the_block_up() {
+    // The canonical block, every member, and with start errors and μ 5% lower than planned.
+    let r = run_policy(&Scenario::default(), 513, ExecuteOptions::default());
+    for x in &r.runs {
+        assert!(x.succeeded, "canonical: {} failed: {}", x.member, x.ended);
+        assert!(
+            !x.lifted_off && x.max_slip_m <= 1e-5,
+            "canonical: {}",
+            x.member
+        );
+    }
+    // The policy is time-optimal: it stands the block up about as fast as the plan with the
+    // same margins (the grid's value is within a few 1e-3 s of it).
+    let slowest = r.runs.iter().map(|x| x.time_s).fold(0.0, f64::max);
+    let planned = r.plan.plan.duration();
+    println!("policy: slowest run {slowest:.4} s, plan {planned:.4} s");
+    assert!(
+        (slowest - planned).abs() <= 0.05 * planned,
+        "{slowest} s against {planned} s"
+    );
+    let options = ExecuteOptions {
+        trials: 20,
+        seed: 3,
+        start_error: [0.01, 0.1],
+        model_error: vec![("contact.friction".into(), -0.05)],
+        ..ExecuteOptions::default()
+    };
+    let r = run_policy(&Scenario::default(), 513, options);
+    let ok = r.runs.iter().filter(|x| x.succeeded).count();
+    println!("policy with errors: {ok} of {}", r.runs.len());
+    assert!(
+        ok * 100 >= 99 * r.runs.len(),
+        "{ok} of {} runs",
+        r.runs.len()
+    );
+    // Generated blocks whose plan with margins exists.
+    let mut rng = common::rng();
+    let mut tried = 0;
+    while tried < 3 {
+        let s = common::random_scenario(&mut rng);
+        let planned = s.with_recommended_margins();
+        let model = phasedp::model::TippingModel::new(&planned);
+        if phasedp::model::tipping::plan::time_optimal(&model, &planned).is_err() {
+            continue;
+        }
+        tried += 1;
+        let r = run_policy(&s, 513, ExecuteOptions::default());
+        let ok = r.runs.iter().filter(|x| x.succeeded).count();
+        println!("{s:?}: {ok} of {}", r.runs.len());
+        for x in &r.runs {
+            assert!(x.succeeded, "{s:?}: {} failed: {}", x.member, x.ended);
+        }
+    }
+}

@@ -71,10 +71,15 @@ fn cone_field_gpu_matches_cpu_canonical_and_random() {
     scenario.grid.size = [513, 257];
     run_both(&gpu, &scenario);
     let mut rng = common::rng();
-    for _ in 0..3 {
+    for k in 0..4 {
         let mut s = common::random_scenario(&mut rng);
         s.grid.size = [513, 257];
         s.grid.theta_dot = [-30.0, 30.0];
+        if k == 3 {
+            // The margins, the least normal force's cut among them.
+            s = s.with_recommended_margins();
+            s.margin.normal_force = 0.3 * s.block.mass * s.world.gravity;
+        }
         run_both(&gpu, &s);
     }
 }

@@ -12,8 +12,8 @@ use clap::{Args, ValueEnum};
 pub enum ControllerArg {
     /// Follow the plan's curve θ̇(θ) in the phase plane.
     Track,
-    /// The time-optimal feedback of `solve` (a solve of the planned scenario runs first).
-    /// Experimental: it does not yet keep rolling contact on the canonical block.
+    /// The time-optimal feedback of `solve` (a solve of the planned scenario runs first): each
+    /// period the θ̈ whose held motion lands where the cost-to-go is least.
     Policy,
 }
 

@@ -78,6 +78,13 @@ impl ExecuteRequest {
                 "execute runs rolling plans: a planned slide is not tracked in closed loop (run it with `plan --slide`)",
             ));
         }
+        if o.controller == Controller::Policy && self.plan.duration.is_some() {
+            return Err(Error::option(
+                "duration",
+                "given",
+                "the policy is the time-optimal feedback, whatever the plan's duration: a duration applies to the tracking controller (controller track)",
+            ));
+        }
         if !(o.period.is_finite() && (1e-5..=0.05).contains(&o.period)) {
             return Err(Error::option(
                 "period",
@@ -251,10 +258,9 @@ pub fn execute(
     let truth = run::true_scenario(&planned, &o.model_error);
     let body = Body::new(&truth);
     let reference = Reference::new(&plan.plan, planned.goal.theta_dot);
-    let policy = |theta: f64, theta_dot: f64| -> Option<f64> {
+    let policy = |state: [f64; 2], bounds: [f64; 2], period: f64| -> Option<f64> {
         let s = solved.as_ref()?;
-        crate::solver::rollout::choice(&s.problem, &s.solution, theta as f32, theta_dot as f32)
-            .map(|c| c.theta_ddot as f64)
+        crate::solver::rollout::period_choice(&s.problem, &s.solution, state, bounds, period)
     };
     let law = match o.controller {
         Controller::Track => Law::Track(&reference, o.gain),

@@ -339,6 +339,56 @@ pub fn choice(
     }
 }
 
+/// Controls a sampled-data [`period_choice`] tries, spread evenly over the bounds it is given.
+pub const PERIOD_CONTROLS: u32 = 33;
+
+/// The best θ̈ (rad/s²) to hold for a control period of `period` seconds from `(θ, θ̇)`, among
+/// [`PERIOD_CONTROLS`] spread over the solve's own cone there, narrowed to `[lower, upper]` (the
+/// caller's, which may be another model's: a controller with more room than the solve keeps
+/// that room for its corrections): the one that minimises the period plus the solution's value where
+/// the held motion lands (bilinear, +inf next to an unreachable node), or the time to the goal
+/// where the motion enters it within the period. `None` where every control lands outside the
+/// solve's reachable set.
+///
+/// A controller that holds its command for a period must choose by the period's outcome: the
+/// march's own choice ([`choice`]) looks one column ahead (a tenth of a millisecond at the
+/// block's top speed), and held for a millisecond its last full push carries the block past the
+/// braking curve, where no control is left.
+pub fn period_choice(
+    problem: &Problem,
+    solution: &Solution,
+    state: [f64; 2],
+    bounds: [f64; 2],
+    period: f64,
+) -> Option<f64> {
+    let dp = crate::solver::cpu::common::DpParams {
+        dt: period as f32,
+        ..problem.dp
+    };
+    let (theta, theta_dot) = (state[0] as f32, state[1] as f32);
+    let (mut lower, mut upper) = (bounds[0] as f32, bounds[1] as f32);
+    let own = problem.bounds_at(theta, theta_dot);
+    if own.feasible == 1 && own.lower.max(lower) <= own.upper.min(upper) {
+        (lower, upper) = (own.lower.max(lower), own.upper.min(upper));
+    }
+    let mut best: Option<(f32, f32)> = None;
+    for k in 0..PERIOD_CONTROLS {
+        let u = control(lower, upper, k, PERIOD_CONTROLS);
+        let (cost, _, _) = crate::solver::cpu::value_iteration::vi_stage_cost(
+            &problem.grid_params,
+            &dp,
+            &solution.value,
+            theta,
+            theta_dot,
+            u,
+        );
+        if cost.is_finite() && best.is_none_or(|(c, _)| cost < c) {
+            best = Some((cost, u));
+        }
+    }
+    best.map(|(_, u)| u as f64)
+}
+
 /// Rolls the solution's feedback controller out from `start`.
 pub fn rollout_solution(problem: &Problem, solution: &Solution, start: [f64; 2]) -> Rollout {
     let steps = match solution.method {

@@ -18,6 +18,7 @@ impl ConeModel for TippingModel {
             accel_y: self.max_accel.y as f32,
             half_diag: self.half_diag as f32,
             accel_gain: self.accel_gain() as f32,
+            min_normal: self.min_normal_accel as f32,
             model: MODEL_TIPPING,
             ..Default::default()
         }

@@ -29,8 +29,11 @@ pub struct ConeParams {
     pub mirror: u32,
     /// [`MODEL_ROWS`]: the rows per column of the row table (0 for the other models).
     pub row_count: u32,
+    /// [`MODEL_TIPPING`]: the least normal force per unit mass a state must allow, m/s² (the
+    /// margin `fy / m >= min_normal`; 0: none, the friction cone's own `fy >= 0`).
+    pub min_normal: f32,
     /// Padding to 16-byte multiples.
-    pub pad: [u32; 3],
+    pub pad: [u32; 2],
 }
 const _: () = assert!(std::mem::size_of::<ConeParams>() == 48);
 
@@ -110,39 +113,78 @@ fn include_vertex(range: ClipRange, accel_gain: f32, normal: Vec2, s: Vec2) -> C
     }
 }
 
+/// The half-planes that cut the shifted palm box, `h · s >= offset` each: the two sides of the
+/// pulled-back friction cone (through the origin) and the least normal force (`h` zero, so that
+/// every point passes, where [`ConeParams::min_normal`] is 0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Cuts {
+    /// `|fx| <= μ fy`, one side: `fx <= μ fy`.
+    pub h1: Vec2,
+    /// The other side: `−fx <= μ fy`.
+    pub h2: Vec2,
+    /// `fy >= min_normal`: `M ŷ`, or zero without a normal-force margin.
+    pub h3: Vec2,
+    /// `min_normal`, m/s².
+    pub offset: f32,
+}
+
+impl Cuts {
+    /// Whether `s` lies in all three half-planes, with the sides `d1 = h1 · s`, `d2 = h2 · s`,
+    /// `d3 = h3 · s` given.
+    fn holds(&self, d1: f32, d2: f32, d3: f32) -> bool {
+        d1 >= 0.0 && d2 >= 0.0 && d3 >= self.offset
+    }
+}
+
 /// `range` widened by the feasible vertices on the box edge from corner `a` to corner `b`
-/// (corner `a` itself, and where either half-plane's line `h · s = 0` crosses the edge): a
-/// point counts where it lies in both half-planes `h1 · s >= 0` and `h2 · s >= 0` (a point on
-/// one line is tested against the other only).
-#[allow(clippy::too_many_arguments)]
+/// (corner `a` itself, and where any cut's line crosses the edge): a point counts where it lies
+/// in every cut (a point on one cut's line is tested against the others only).
 pub fn clip_edge(
     range: ClipRange,
     accel_gain: f32,
     normal: Vec2,
-    h1: Vec2,
-    h2: Vec2,
+    cuts: &Cuts,
     a: Vec2,
     b: Vec2,
 ) -> ClipRange {
     let mut out = range;
+    let (h1, h2, h3, c) = (cuts.h1, cuts.h2, cuts.h3, cuts.offset);
     let (d1a, d1b) = (h1.dot(a), h1.dot(b));
     let (d2a, d2b) = (h2.dot(a), h2.dot(b));
-    if d1a >= 0.0 && d2a >= 0.0 {
+    let (d3a, d3b) = (h3.dot(a), h3.dot(b));
+    if cuts.holds(d1a, d2a, d3a) {
         out = include_vertex(out, accel_gain, normal, a);
     }
     if (d1a >= 0.0) != (d1b >= 0.0) {
         let s = a + (b - a) * (d1a / (d1a - d1b));
-        if h2.dot(s) >= 0.0 {
+        if h2.dot(s) >= 0.0 && h3.dot(s) >= c {
             out = include_vertex(out, accel_gain, normal, s);
         }
     }
     if (d2a >= 0.0) != (d2b >= 0.0) {
         let s = a + (b - a) * (d2a / (d2a - d2b));
-        if h1.dot(s) >= 0.0 {
+        if h1.dot(s) >= 0.0 && h3.dot(s) >= c {
+            out = include_vertex(out, accel_gain, normal, s);
+        }
+    }
+    if (d3a >= c) != (d3b >= c) {
+        let s = a + (b - a) * ((d3a - c) / (d3a - d3b));
+        if h1.dot(s) >= 0.0 && h2.dot(s) >= 0.0 {
             out = include_vertex(out, accel_gain, normal, s);
         }
     }
     out
+}
+
+/// The point of `s`-space whose contact force per unit mass is `f`: `M⁻¹ f = f + 3 (ν·f) ν`
+/// (`M` has eigenvalues 1 along r̂ and ¼ along ν).
+pub fn inverse_contact_map(normal: Vec2, f: Vec2) -> Vec2 {
+    f + (3.0 * normal.dot(f)) * normal
+}
+
+/// Whether `s` lies in the box with corners `lo` and `hi`.
+fn in_box(lo: Vec2, hi: Vec2, s: Vec2) -> bool {
+    lo.x <= s.x && s.x <= hi.x && lo.y <= s.y && s.y <= hi.y
 }
 
 /// `range` narrowed by one row `a·θ̈ + b·θ̇² + d·θ̇ + c <= 0` at velocity `theta_dot`: `a > 0`
@@ -220,15 +262,17 @@ pub fn column_cone(
     cone_clip(cone, Vec2::from(radial[column]), theta_dot)
 }
 
-/// `[L, U]` at a state: the shifted palm box clipped by the pulled-back friction cone.
+/// `[L, U]` at a state: the shifted palm box clipped by the pulled-back friction cone and, with
+/// a margin, the least normal force.
 ///
 /// `radial` is `(cos(θ+β), sin(θ+β))` of the node's column (computed once per column in f64).
-/// The feasible set is the box cut by two half-planes through the origin; θ̈ is linear in the
-/// point, so its extremes lie at the set's vertices: the corners inside both half-planes, the
-/// crossings of each half-plane's line with the box's edges inside the other, and the origin
-/// (where the lines meet) when the box holds it. They are visited edge by edge
-/// ([`clip_edge`]), with no polygon built: no array indexed at run time, which a GPU (and
-/// llvmpipe most of all) keeps in memory.
+/// The feasible set is the box cut by the half-planes of [`Cuts`]; θ̈ is linear in the point, so
+/// its extremes lie at the set's vertices: the corners inside every cut, the crossings of each
+/// cut's line with the box's edges inside the others, and where two cuts' lines meet inside the
+/// box and the third: the friction cone's apex (the origin) without a normal-force margin, else
+/// the two points where the floor `fy = min_normal` meets the cone's sides, `f = (±μ fmin,
+/// fmin)`. They are visited edge by edge ([`clip_edge`]), with no polygon built: no array indexed
+/// at run time, which a GPU (and llvmpipe most of all) keeps in memory.
 pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds {
     if cone.model == MODEL_DOUBLE_INTEGRATOR {
         return ConeBounds {
@@ -240,8 +284,17 @@ pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds 
     let normal = Vec2::new(-radial.y, radial.x);
     let centre = Vec2::new(0.0, cone.gravity) - (theta_dot * theta_dot * cone.half_diag) * radial;
     let accel = Vec2::new(cone.accel_x, cone.accel_y);
-    let h1 = contact_map(normal, Vec2::new(-1.0, cone.friction));
-    let h2 = contact_map(normal, Vec2::new(1.0, cone.friction));
+    let has_floor = cone.min_normal > 0.0;
+    let cuts = Cuts {
+        h1: contact_map(normal, Vec2::new(-1.0, cone.friction)),
+        h2: contact_map(normal, Vec2::new(1.0, cone.friction)),
+        h3: if has_floor {
+            contact_map(normal, Vec2::new(0.0, 1.0))
+        } else {
+            Vec2::ZERO
+        },
+        offset: cone.min_normal,
+    };
     let c0 = centre + Vec2::new(-accel.x, -accel.y);
     let c1 = centre + Vec2::new(accel.x, -accel.y);
     let c2 = centre + Vec2::new(accel.x, accel.y);
@@ -251,34 +304,22 @@ pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds 
         lower: f32::INFINITY,
         upper: f32::NEG_INFINITY,
     };
-    range = clip_edge(range, k, normal, h1, h2, c0, c1);
-    range = clip_edge(range, k, normal, h1, h2, c1, c2);
-    range = clip_edge(range, k, normal, h1, h2, c2, c3);
-    range = clip_edge(range, k, normal, h1, h2, c3, c0);
-    if c0.x <= 0.0 && c2.x >= 0.0 && c0.y <= 0.0 && c2.y >= 0.0 {
+    range = clip_edge(range, k, normal, &cuts, c0, c1);
+    range = clip_edge(range, k, normal, &cuts, c1, c2);
+    range = clip_edge(range, k, normal, &cuts, c2, c3);
+    range = clip_edge(range, k, normal, &cuts, c3, c0);
+    if has_floor {
+        let f = cone.min_normal;
+        for side in [-1.0, 1.0] {
+            let apex = inverse_contact_map(normal, Vec2::new(side * cone.friction * f, f));
+            if in_box(c0, c2, apex) {
+                range = include_vertex(range, k, normal, apex);
+            }
+        }
+    } else if in_box(c0, c2, Vec2::ZERO) {
         range = include_vertex(range, k, normal, Vec2::ZERO);
     }
-    let (lower, upper) = (range.lower, range.upper);
-    // No vertex met (or a NaN bound), as the shader's `!(lower <= upper)`.
-    if lower > upper || lower.is_nan() || upper.is_nan() {
-        return ConeBounds {
-            lower: f32::NAN,
-            upper: f32::NAN,
-            feasible: 0,
-        };
-    }
-    if cone.mirror == 1 {
-        return ConeBounds {
-            lower: -upper,
-            upper: -lower,
-            feasible: 1,
-        };
-    }
-    ConeBounds {
-        lower,
-        upper,
-        feasible: 1,
-    }
+    finish_range(cone, range)
 }
 
 /// The goal set and DP settings every Bellman stage reads.

@@ -122,6 +122,13 @@ fn cone_clip_lane(cone: &ConeParams, radial: [f32; 2], theta_dot: f32) -> (f32, 
     };
     let h1 = contact_map((-1.0, cone.friction));
     let h2 = contact_map((1.0, cone.friction));
+    let has_floor = cone.min_normal > 0.0;
+    let h3 = if has_floor {
+        contact_map((0.0, 1.0))
+    } else {
+        (0.0, 0.0)
+    };
+    let c = cone.min_normal;
     let (ax, ay) = (cone.accel_x, cone.accel_y);
     let corner = |dx: f32, dy: f32| (centre.0 + dx, centre.1 + dy);
     let (c0, c1, c2, c3) = (
@@ -151,30 +158,48 @@ fn cone_clip_lane(cone: &ConeParams, radial: [f32; 2], theta_dot: f32) -> (f32, 
     let edge = |range: V, a: V, b: V| {
         let (d1a, d1b) = (dot(h1, a), dot(h1, b));
         let (d2a, d2b) = (dot(h2, a), dot(h2, b));
-        let range = include(range, d1a >= 0.0 && d2a >= 0.0, a);
+        let (d3a, d3b) = (dot(h3, a), dot(h3, b));
+        let range = include(range, d1a >= 0.0 && d2a >= 0.0 && d3a >= c, a);
         let towards = (b.0 - a.0, b.1 - a.1);
         let along = |t: f32| (a.0 + towards.0 * t, a.1 + towards.1 * t);
         let s1 = along(d1a / (d1a - d1b));
         let range = include(
             range,
-            (d1a >= 0.0) != (d1b >= 0.0) && dot(h2, s1) >= 0.0,
+            (d1a >= 0.0) != (d1b >= 0.0) && dot(h2, s1) >= 0.0 && dot(h3, s1) >= c,
             s1,
         );
         let s2 = along(d2a / (d2a - d2b));
+        let range = include(
+            range,
+            (d2a >= 0.0) != (d2b >= 0.0) && dot(h1, s2) >= 0.0 && dot(h3, s2) >= c,
+            s2,
+        );
+        let s3 = along((d3a - c) / (d3a - d3b));
         include(
             range,
-            (d2a >= 0.0) != (d2b >= 0.0) && dot(h1, s2) >= 0.0,
-            s2,
+            (d3a >= c) != (d3b >= c) && dot(h1, s3) >= 0.0 && dot(h2, s3) >= 0.0,
+            s3,
         )
+    };
+    let in_box = |s: V| c0.0 <= s.0 && s.0 <= c2.0 && c0.1 <= s.1 && s.1 <= c2.1;
+    // inverse_contact_map(normal, f) = f + 3 (ν·f) ν
+    let apex = |side: f32| {
+        let f = (side * cone.friction * c, c);
+        let t = 3.0 * dot(normal, f);
+        (f.0 + t * normal.0, f.1 + t * normal.1)
     };
     let mut range = (f32::INFINITY, f32::NEG_INFINITY);
     range = edge(range, c0, c1);
     range = edge(range, c1, c2);
     range = edge(range, c2, c3);
     range = edge(range, c3, c0);
-    let origin = c0.0 <= 0.0 && c2.0 >= 0.0 && c0.1 <= 0.0 && c2.1 >= 0.0;
-    let (lower, upper) = include(range, origin, (0.0, 0.0));
-    let empty = lower > upper || lower.is_nan() || upper.is_nan();
+    let (low_apex, high_apex) = (apex(-1.0), apex(1.0));
+    range = include(range, has_floor && in_box(low_apex), low_apex);
+    range = include(range, has_floor && in_box(high_apex), high_apex);
+    let (lower, upper) = include(range, !has_floor && in_box((0.0, 0.0)), (0.0, 0.0));
+    // finish_range
+    let ordered = lower <= upper;
+    let empty = !ordered || lower == f32::NEG_INFINITY || upper == f32::INFINITY;
     let mirror = cone.mirror == 1;
     let (lower, upper) = if mirror {
         (-upper, -lower)

@@ -86,13 +86,18 @@ impl Reference {
     }
 }
 
+/// The time-optimal policy of [`Law::Policy`]: `f([θ, θ̇], [lo, hi], h)`.
+pub type PolicyFn<'a> = dyn Fn([f64; 2], [f64; 2], f64) -> Option<f64> + Sync + 'a;
+
 /// A feedback law: the θ̈ it chooses at a measured `(θ, θ̇)` within `[lo, hi]`, to be held for
 /// one period `h`.
 pub enum Law<'a> {
     /// [`super::Controller::Track`] with its gain, 1/s.
     Track(&'a Reference, f64),
-    /// [`super::Controller::Policy`]: θ̈ at a state, `None` where the solve has no control.
-    Policy(&'a (dyn Fn(f64, f64) -> Option<f64> + Sync)),
+    /// [`super::Controller::Policy`]: the θ̈ to hold for a period `h` from a state, within the
+    /// bounds given (`f(state, [lo, hi], h)`), `None` where the solve has no control that keeps
+    /// the block in its reachable set.
+    Policy(&'a PolicyFn<'a>),
 }
 
 impl Law<'_> {
@@ -147,7 +152,12 @@ impl Law<'_> {
                 }
                 Some(0.5 * (a + b))
             }
-            Law::Policy(f) => f(theta, theta_dot).map(|a| a.clamp(lo, hi)),
+            // Outside the solve's reachable set every control is lost to the solve; the way back
+            // towards it is the hardest brake (moving on) or push (falling back).
+            Law::Policy(f) => Some(
+                f(state, bounds, h)
+                    .map_or(if theta_dot > 0.0 { lo } else { hi }, |a| a.clamp(lo, hi)),
+            ),
         }
     }
 }
@@ -155,6 +165,10 @@ impl Law<'_> {
 /// How many steps a command may take from the law's θ̈ and the member's β towards the middle of
 /// the cone and of β's interval, to find a command that holds over the whole period.
 pub const STEPS_TO_SAFETY: usize = 8;
+
+/// Bisections of the last safety step (θ̈ from the plan's towards the middle of the cone): to
+/// 1/1024 of the way.
+const SAFETY_BISECTIONS: usize = 10;
 
 /// Whether the palm acceleration `accel` keeps the contact force of the block at `(θ, θ̇)` inside
 /// the model's friction cone and above its least normal force (the palm's own bounds are the
@@ -205,11 +219,14 @@ pub(super) fn command(
         Some(b) => theta_ddot.clamp(b.lower, b.upper),
         None => theta_ddot,
     };
-    // The plan's own θ̈ here: feasible with all the margins (the policy follows no plan: its
-    // safety steps go to the middle of the cone alone).
+    // The plan's own θ̈ here: feasible with all the margins (the policy follows no plan: its own
+    // θ̈ within the cone of all the margins, the solve's, exact in f64 where the grid's is not).
     let planned = match run.law {
         Law::Track(..) => run.reference.at_theta(theta).1,
-        Law::Policy(_) => theta_ddot,
+        Law::Policy(_) => run
+            .plan_model
+            .bounds(theta, theta_dot)
+            .map_or(theta_ddot, |b| theta_ddot.clamp(b.lower, b.upper)),
     };
     let planned = cone.map_or(planned, |b| planned.clamp(b.lower, b.upper));
     let middle = cone.map_or(planned, |b| 0.5 * (b.lower + b.upper));
@@ -223,21 +240,21 @@ pub(super) fn command(
     // Made for the middle of the period, the command must also hold at its two ends, where the
     // block has moved under it (near a friction edge the contact's load can change by a tenth of
     // μ in a millisecond). If it does not, β is moved towards the middle of its interval in
-    // eighths, then θ̈ towards the plan's own θ̈ there, then on towards the middle of the cone,
-    // until it does.
-    let mut accel = None;
-    for k in 0..=3 * STEPS_TO_SAFETY {
-        let n = STEPS_TO_SAFETY as f64;
-        let step = |from: usize| (k.saturating_sub(from).min(STEPS_TO_SAFETY) as f64) / n;
-        let (f, g, m) = (step(0), step(STEPS_TO_SAFETY), step(2 * STEPS_TO_SAFETY));
+    // eighths, then θ̈ towards the plan's own θ̈ there, then on towards the middle of the cone:
+    // tracking in eighths too (a tracked block that gives up an eighth while accelerating lags
+    // the plan, which its braking then has room for), the policy by as little as holds
+    // (bisection: it chooses again from the value every period, and an eighth of the cone given
+    // up while braking at the cone's edge leaves the block too fast to stop).
+    // The palm acceleration of a command at `(f, g, m)`, and whether it holds.
+    let candidate = |f: f64, g: f64, m: f64| -> Option<(DVec2, bool)> {
         let theta_ddot = wanted + g * (planned - wanted) + m * (middle - planned);
         let alpha = theta_ddot / run.control_model.accel_gain();
         let (model, (lo, hi)) = match run.plan_model.beta_interval(theta, theta_dot, alpha) {
             Some(i) => (run.plan_model, i),
-            None => match run.control_model.beta_interval(theta, theta_dot, alpha) {
-                Some(i) => (run.control_model, i),
-                None => continue,
-            },
+            None => run
+                .control_model
+                .beta_interval(theta, theta_dot, alpha)
+                .map(|i| (run.control_model, i))?,
         };
         let beta = match fraction {
             None => {
@@ -256,9 +273,50 @@ pub(super) fn command(
             start[0] + h * start[1] + 0.5 * h * h * theta_ddot,
             start[1] + h * theta_ddot,
         ];
-        accel = Some(a);
-        if holds(run.control_model, a, start) && holds(run.control_model, a, end) {
-            break;
+        Some((
+            a,
+            holds(run.control_model, a, start) && holds(run.control_model, a, end),
+        ))
+    };
+    let (mut accel, mut safe) = (None, false);
+    let n = STEPS_TO_SAFETY as f64;
+    let eighths = match run.law {
+        Law::Track(..) => 3,
+        Law::Policy(_) => 2,
+    };
+    for k in 0..=eighths * STEPS_TO_SAFETY {
+        let step = |from: usize| (k.saturating_sub(from).min(STEPS_TO_SAFETY) as f64) / n;
+        let (f, g, m) = (step(0), step(STEPS_TO_SAFETY), step(2 * STEPS_TO_SAFETY));
+        if let Some((a, ok)) = candidate(f, g, m) {
+            (accel, safe) = (Some(a), ok);
+            if ok {
+                break;
+            }
+        }
+    }
+    if !safe {
+        // The least step towards the middle that holds: m in (0, 1], by bisection.
+        let (mut fails, mut works) = (0.0, 1.0);
+        match candidate(1.0, 1.0, works) {
+            Some((a, true)) => accel = Some(a),
+            Some((a, false)) => {
+                accel = Some(a);
+                works = f64::NAN;
+            }
+            None => works = f64::NAN,
+        }
+        for _ in 0..SAFETY_BISECTIONS {
+            if works.is_nan() {
+                break;
+            }
+            let m = 0.5 * (fails + works);
+            match candidate(1.0, 1.0, m) {
+                Some((a, true)) => {
+                    accel = Some(a);
+                    works = m;
+                }
+                _ => fails = m,
+            }
         }
     }
     let accel = accel?;
