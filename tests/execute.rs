@@ -307,3 +307,35 @@ fn the_time_optimal_policy_stands_the_block_up() {
         }
     }
 }
+
+/// A measurement delay the controller knows is predicted over from its own commands: a period of
+/// delay with sensor noise on the time-optimal plan (without the prediction every run failed: 0 of 140 in `execute --trials 20 --seed 4 --delay 0.001 --noise 1e-4,1e-2`), ten
+/// periods with the block's length and width 3% off on the 1 s plan.
+#[test]
+fn a_known_measurement_delay_is_predicted_over() {
+    let options = ExecuteOptions {
+        trials: 10,
+        seed: 4,
+        noise: [1e-4, 1e-2],
+        delay: 1e-3,
+        ..ExecuteOptions::default()
+    };
+    let r = run(&Scenario::default(), None, options);
+    let ok = r.runs.iter().filter(|x| x.succeeded).count();
+    assert_eq!(ok, r.runs.len(), "time-optimal plan, 1 ms delay and noise");
+    let options = ExecuteOptions {
+        trials: 5,
+        seed: 4,
+        delay: 1e-2,
+        model_error: vec![("block.length".into(), 0.03), ("block.width".into(), -0.03)],
+        ..ExecuteOptions::default()
+    };
+    let r = run(&Scenario::default(), Some(1.0), options);
+    for x in &r.runs {
+        assert!(
+            x.succeeded,
+            "1 s plan, 10 ms delay: {} failed: {}",
+            x.member, x.ended
+        );
+    }
+}

@@ -29,7 +29,7 @@ pub struct ExecuteArgs {
     /// The control period, s (the palm's acceleration is held between commands).
     #[arg(long, default_value_t = 1e-3, value_name = "SECONDS")]
     pub period: f64,
-    /// Measurement delay, s (whole periods).
+    /// Measurement delay, s (whole periods; the controller knows it and predicts the state over it from its own commands).
     #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
     pub delay: f64,
     /// The tracking law's gain, 1/s (the velocity error decays as e^(−gain·t)).

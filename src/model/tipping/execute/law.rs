@@ -181,6 +181,44 @@ fn holds(model: &TippingModel, accel: DVec2, [theta, theta_dot]: [f64; 2]) -> bo
     force.y >= model.min_normal_accel && force.x.abs() <= model.friction * force.y
 }
 
+/// RK4 steps per period of [`predict`].
+const PREDICT_STEPS: usize = 4;
+
+/// The state `(θ, θ̇)` now, predicted from a delayed measurement by rolling the model's block
+/// forward under the palm accelerations held since (one per `period`, oldest first): a known
+/// measurement delay, compensated as a Smith predictor does. With none sent, the measurement.
+pub fn predict(
+    model: &TippingModel,
+    measured: [f64; 2],
+    held: impl Iterator<Item = DVec2>,
+    period: f64,
+) -> [f64; 2] {
+    // θ̈ of the rolling block under palm acceleration `a`: −k ν·s, s = a − θ̇² r + (0, g).
+    let theta_ddot = |a: DVec2, [theta, theta_dot]: [f64; 2]| {
+        let frame = model.frame(theta);
+        let s = a - (theta_dot * theta_dot * model.half_diag) * frame.radial
+            + DVec2::new(0.0, model.gravity);
+        model.theta_ddot(&frame, s)
+    };
+    let h = period / PREDICT_STEPS as f64;
+    let mut x = measured;
+    for a in held {
+        for _ in 0..PREDICT_STEPS {
+            let f = |y: [f64; 2]| [y[1], theta_ddot(a, y)];
+            let add = |y: [f64; 2], k: [f64; 2], c: f64| [y[0] + c * k[0], y[1] + c * k[1]];
+            let k1 = f(x);
+            let k2 = f(add(x, k1, 0.5 * h));
+            let k3 = f(add(x, k2, 0.5 * h));
+            let k4 = f(add(x, k3, h));
+            x = [
+                x[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+                x[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            ];
+        }
+    }
+    x
+}
+
 /// The palm acceleration (m/s²) the controller commands at a measured state at time `t`.
 /// The phase error `e = θ̇ − θ̇_p(θ)` is added to `integral` (times the period) when the chosen
 /// θ̈ is not on a bound of the cone.

@@ -3,7 +3,9 @@
 //! by a feedback law. Where the physics check replays a plan in windows that restart from it, this
 //! is what a robot does: it measures, commands, and lives with what follows.
 //!
-//! One control period, at the measured `(θ, θ̇)` (delayed and noisy as asked):
+//! One control period, at the measured `(θ, θ̇)` (delayed and noisy as asked; with a delay, the
+//! controller predicts the state now from the measurement and the commands it has held since,
+//! [`law::predict`]):
 //! 1. the law proposes θ̈: [`Law::Track`] follows the plan's curve `θ̇_p(θ)` in the phase plane,
 //!    `θ̈ = θ̈_p(θ) θ̇ / θ̇_p(θ) − k (θ̇ − θ̇_p(θ))`, which makes the velocity error `e = θ̇ − θ̇_p(θ)`
 //!    obey `ė = −k e` (docs/model.md, "Executing a plan"); [`Law::Policy`] takes the time-optimal
@@ -279,6 +281,8 @@ pub fn execute(run: &Run, trial: usize, member: &str, start: [f64; 2]) -> RunRep
     let mut noise = Draws::new(o.seed, 2 * trial as u64 + 1);
     let delay_periods = (o.delay / o.period).round() as usize;
     let mut history: std::collections::VecDeque<[f64; 2]> = Default::default();
+    // The commands held since the oldest state in `history` was measured.
+    let mut sent: std::collections::VecDeque<DVec2> = Default::default();
     let horizon = 2.0 * run.reference.duration() + 1.0;
     let h = o.period / SUBSTEPS as f64;
     let mut prev: Option<ContactForce> = None;
@@ -372,10 +376,20 @@ pub fn execute(run: &Run, trial: usize, member: &str, start: [f64; 2]) -> RunRep
             history.pop_front();
         }
         let measured = history[0];
-        let mt = measured[0] + o.noise[0] * noise.normal();
-        let mv = measured[1] + o.noise[1] * noise.normal();
+        let noisy = [
+            measured[0] + o.noise[0] * noise.normal(),
+            measured[1] + o.noise[1] * noise.normal(),
+        ];
+        // The controller knows its delay and the commands it has sent since the measurement.
+        let [mt, mv] = law::predict(run.control_model, noisy, sent.iter().copied(), o.period);
         if let Some(a) = law::command(run, t, mt, mv, &mut integral) {
             palm_accel = a;
+        }
+        if delay_periods > 0 {
+            sent.push_back(palm_accel);
+            if sent.len() > delay_periods {
+                sent.pop_front();
+            }
         }
         for _ in 0..SUBSTEPS {
             let (p0, v0, a) = (palm_pos, palm_vel, palm_accel);
