@@ -434,6 +434,16 @@ fn crease_speed(i: u32, top: f32, edge: f32) -> f32 {
     return nan_f32();
 }
 
+// In the column right before the goal: the fastest state that enters the goal at or below its
+// corner (θg, hi), a stage of θg − θ_i (see the twin, src/solver/cpu/march.rs: goal_corner_speed).
+fn goal_corner_speed(i: u32, top: f32) -> f32 {
+    if (dp.goal_theta_dot_hi < 0.0 || dp.goal_point == 1u) {
+        return 0.0;
+    }
+    let reach = dp.goal_theta - theta_of(i);
+    return largest_speed(i, HALF_POSITIVE, top, dp.goal_theta_dot_hi, reach);
+}
+
 // Only the other half's points are read from rim[i]: they are not written during this pass.
 // A half whose edge and crease are known (rim[i].geometry) takes them as they are.
 fn column_rim(i: u32, half: u32) -> Rim {
@@ -466,6 +476,9 @@ fn column_rim(i: u32, half: u32) -> Rim {
         } else {
             if (i < last) {
                 edge = largest_speed(i, half, top, rim[rim_base + i + 1u].edge_pos, dtheta);
+                if (theta_of(i + 1u) >= dp.goal_theta && !goal_column) {
+                    edge = max(edge, goal_corner_speed(i, top));
+                }
             }
             if (goal_column && dp.goal_theta_dot_hi >= 0.0) {
                 edge = max(edge, min(dp.goal_theta_dot_hi, top));

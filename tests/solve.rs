@@ -123,8 +123,8 @@ fn march_converges_to_bang_bang_on_random_scenarios() {
 
 /// Where the exact plan slows below the goal's speed on its way in (through a minimum of its L
 /// curve, [`common::dip_speed`]), the grid pays about a cell of θ̇ over the slow stretch, far more
-/// than elsewhere (a wide block, seed 5240208583310947279, θ̇min 0.44 rad/s: +11%, +6.2%, +1.4%,
-/// +0.73% at 257², 513², 1025², 2049²). Still never below T*, and falling: at 2049² at most half
+/// than elsewhere (a wide block, seed 5240208583310947279, θ̇min 0.44 rad/s: +2.8% at 513², +0.65%
+/// at 2049²; +6.2% and +0.74% before the goal's own stage). Still never below T*, and falling: at 2049² at most half
 /// the error at 513² (first order would be a quarter), and passable at 2049² where 513² may not
 /// pass at all. That scenario and random dipping ones.
 #[test]
@@ -148,7 +148,7 @@ fn march_converges_through_a_dip_from_above() {
         }
     }
     assert_eq!(cases.len(), 3, "too few random scenarios dip");
-    for mut s in cases {
+    for (case, mut s) in cases.into_iter().enumerate() {
         let least = common::dip_speed(&s).expect("a dip");
         let (t_star, _, _) = common::bang_bang_optimum(&s).unwrap();
         let mut errors = Vec::new();
@@ -169,6 +169,12 @@ fn march_converges_through_a_dip_from_above() {
         // seed 13: θ̇min 0.35 rad/s, +1.6% at 2049²); at 2049² it must.
         assert!(errors[1] < 0.05, "{errors:?}");
         assert!(errors[1] <= 0.5 * errors[0] + 1e-4, "{errors:?}");
+        // The wide block enters the goal pulled on by gravity (L > 0): the last column's edge
+        // into the goal's corner over θg − θ (goal_corner_speed) took it from +6.2% to +2.8% at
+        // 513² (+0.74% to +0.65% at 2049²).
+        if case == 0 {
+            assert!(errors[0] < 0.04, "wide block at 513²: {errors:?}");
+        }
     }
 }
 

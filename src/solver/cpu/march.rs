@@ -381,6 +381,14 @@ impl MarchInputs<'_> {
     /// braking is weaker (or pushes with a `U` that is gone by the landing), and the values come
     /// out below the exact optimum. A landing off the grid or next to an infeasible node, or a
     /// narrowing that would leave no control, keeps the start's bounds.
+    ///
+    /// What the narrowing costs: holding the end's bound throughout gives away `(L1 − L0) Δθ` of
+    /// `v²` per column where the bound changes along the stage, which adds up where the motion
+    /// is slow (docs/solver.md, "Slow passages"). Narrowing halfway (the mean of the two bounds,
+    /// the `∫ u dθ` of a control that follows the bound linearly) was measured: the dipping
+    /// block of issue 25 from +4.7% to +0.04% at 513², but the least time-to-come plus
+    /// time-to-go then fell up to 0.1% below T* (the constant control's stage time undercounts a
+    /// braking that weakens along the stage), so it is not used.
     pub fn stage_cone(&self, i: u32, v0: f32, lower: f32, upper: f32) -> (f32, f32) {
         let end_lower = self.stage_end_bounds(i, v0, lower).0;
         let end_upper = self.stage_end_bounds(i, v0, upper).1;
@@ -493,6 +501,9 @@ impl MarchInputs<'_> {
             } else {
                 if i < last {
                     edge = self.largest_speed(i, half, top, state.rim(i + 1).edge_pos, dtheta);
+                    if self.theta(i + 1) >= dp.goal_theta && !goal_column {
+                        edge = edge.max(self.goal_corner_speed(i, top));
+                    }
                 }
                 if goal_column && dp.goal_theta_dot_hi >= 0.0 {
                     edge = edge.max(dp.goal_theta_dot_hi.min(top));
@@ -529,6 +540,22 @@ impl MarchInputs<'_> {
             rim.edge_neg_value = self.point_value(state, i, &rim, edge);
         }
         rim
+    }
+
+    /// In the column right before the goal: the fastest state that enters the goal at or below
+    /// its corner `(θg, hi)`, a stage of `θg − θ_i` (0 where the goal has no θ̇ >= 0, or is a
+    /// point). Braking into
+    /// the next column's edge instead gives away the stretch from θg to that column, and every
+    /// column before it inherits the loss: where gravity pulls the block on into the goal (`L >
+    /// 0` there) that stretch was the largest error of the whole solve.
+    fn goal_corner_speed(&self, i: u32, top: f32) -> f32 {
+        let dp = self.dp;
+        // A point goal (time-to-come's) is entered exactly or not at all: its edge is the march's.
+        if dp.goal_theta_dot_hi < 0.0 || dp.goal_point == 1 {
+            return 0.0;
+        }
+        let reach = dp.goal_theta - self.theta(i);
+        self.largest_speed(i, HALF_POSITIVE, top, dp.goal_theta_dot_hi, reach)
     }
 
     /// Column `i`'s crease (the full-L arc that enters the goal exactly at its corner) below the
@@ -729,8 +756,8 @@ pub fn snap_to_edges(rim: &Rim, v: f32) -> f32 {
     }
 }
 
-/// `[lower, upper]` narrowed to `end_lower` and `end_upper` where they are numbers and leave a
-/// control; else `[lower, upper]`. See [`MarchInputs::stage_cone`].
+/// `[lower, upper]` narrowed halfway to `end_lower` and `end_upper` where they are numbers and
+/// narrower, and leave a control; else `[lower, upper]`. See [`MarchInputs::stage_cone`].
 pub fn narrow_cone(lower: f32, upper: f32, end_lower: f32, end_upper: f32) -> (f32, f32) {
     let lo = if end_lower > lower { end_lower } else { lower };
     let hi = if end_upper < upper { end_upper } else { upper };
