@@ -117,9 +117,11 @@ fn t_star_is_the_exact_optimum_and_start_cost_the_grid_value() {
         .unwrap();
         let planned = jobs::plan::plan(&s, &Default::default(), &Backend::Cpu, &Silent).unwrap();
         let reached_summary = reached.summary();
+        // One T* in every summary: solve's and reach's the optimum's plan of OPTIMUM_STEPS
+        // (within 6.4e-8 of the finer one, measured), plan's its own time-optimal plan.
         for summary in [&solved, &reached_summary, &planned.summary()] {
             let t = summary["t_star_s"].as_f64().unwrap();
-            assert!((t - exact).abs() <= 1e-9 * exact, "{t} vs {exact}");
+            assert!((t - exact).abs() <= 2e-7 * exact, "{t} vs {exact}");
         }
         for summary in [&solved, &reached_summary] {
             let v = summary["start_cost_s"].as_f64().unwrap();

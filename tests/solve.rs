@@ -54,6 +54,23 @@ fn bang_bang_reference_reproduces_the_issue_value() {
     println!("T* = {t:.7} s, switch at ({theta:.5}, {theta_dot:.4})");
     assert!((t - T_STAR).abs() < 2e-6, "T* = {t}");
     assert!((theta - 0.83758).abs() < 1e-4 && (theta_dot - 14.2894).abs() < 1e-3);
+    // The optimum's plan of OPTIMUM_STEPS against the time-optimal plan of five times as many
+    // steps (error-checked at ten times): within 2e-7 relative on random scenarios.
+    let mut rng = common::rng();
+    let mut checked = 0;
+    while checked < 8 {
+        let s = common::random_scenario(&mut rng);
+        let model = phasedp::model::TippingModel::new(&s);
+        let (Some(fast), Ok(fine)) = (
+            phasedp::model::tipping::bang_bang::optimum(&s),
+            phasedp::model::tipping::plan::time_optimal(&model, &s),
+        ) else {
+            continue;
+        };
+        let error = (fast.time / fine.duration() - 1.0).abs();
+        assert!(error <= 2e-7, "{s:?}: {} vs {}", fast.time, fine.duration());
+        checked += 1;
+    }
 }
 
 /// The march's error is first order in the grid spacing: measured +0.49%, +0.26%, +0.14%,

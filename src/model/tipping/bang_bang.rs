@@ -1,10 +1,20 @@
 //! The exact continuous-time optimum of the tipping problem where it is bang-bang with one
 //! switch: full U from the start, full L into the goal corner `(θg, θ̇max_goal)`. No grid: the
-//! time-optimal plan of [`crate::model::tipping::plan::time_optimal`] (RK4 in time on the f64 model). The
-//! reference the DP is checked against.
+//! time-optimal plan of [`crate::model::tipping::plan::time_optimal_in`] (RK4 in time on the f64
+//! model, [`OPTIMUM_STEPS`]). The reference the DP is checked against.
 
 use crate::model::tipping::scenario::Scenario;
 use crate::model::TippingModel;
+
+/// Steps of the plan behind [`optimum`]. Its duration converges at second order in the step
+/// (the switch and the goal's entry are found between steps): measured against
+/// [`crate::model::tipping::plan::time_optimal`] (20000 steps, error-checked at half of them),
+/// at most 6.4e-8 relative over 30 random scenarios in about 4 ms, where that takes 60 ms
+/// (2 cores): the summary's `t_star_s` and every test's reference need no more.
+pub const OPTIMUM_STEPS: f64 = 4000.0;
+
+/// The step of the pass that sizes [`OPTIMUM_STEPS`], s.
+const OPTIMUM_SIZING_STEP: f64 = 1e-3;
 
 /// The one-switch bang-bang optimum.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -25,7 +35,9 @@ pub fn optimum(s: &Scenario) -> Option<BangBang> {
     if model.start_blocked(s).is_some() {
         return None;
     }
-    let plan = crate::model::tipping::plan::time_optimal(&model, s).ok()?;
+    let (plan, _) =
+        crate::model::tipping::plan::time_optimal_in(&model, s, OPTIMUM_STEPS, OPTIMUM_SIZING_STEP)
+            .ok()?;
     let end = plan.points.last()?;
     Some(BangBang {
         time: plan.duration(),

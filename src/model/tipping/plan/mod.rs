@@ -565,19 +565,30 @@ pub const STEPS_PER_PLAN: f64 = 20_000.0;
 
 /// The time-optimal plan, or why the curves fail.
 pub fn time_optimal(model: &TippingModel, s: &Scenario) -> Result<Plan, CurveFailure> {
-    let t_max = 60.0;
-    // A coarse pass sizes the step; the error is measured against half that step.
-    let coarse_steps = Steps {
-        turn: 1e-4,
-        cruise: 1e-4,
-    };
-    let coarse = connect(model, s, f64::INFINITY, coarse_steps, t_max)?;
-    let h = (coarse.duration() / STEPS_PER_PLAN).clamp(1e-7, 1e-4);
-    let steps = Steps { turn: h, cruise: h };
-    let mut plan = connect(model, s, f64::INFINITY, steps, t_max)?;
-    let fine = connect(model, s, f64::INFINITY, steps.halved(), t_max)?;
+    let (mut plan, steps) = time_optimal_in(model, s, STEPS_PER_PLAN, 1e-4)?;
+    // The error is measured against half the step.
+    let fine = connect(model, s, f64::INFINITY, steps.halved(), 60.0)?;
     plan.integration_error_s = (fine.duration() - plan.duration()).abs();
     Ok(plan)
+}
+
+/// The time-optimal plan in about `per_plan` steps (a pass of steps of `coarse` s sizes them),
+/// with the steps it took, and no error estimate (`integration_error_s` 0).
+pub fn time_optimal_in(
+    model: &TippingModel,
+    s: &Scenario,
+    per_plan: f64,
+    coarse: f64,
+) -> Result<(Plan, Steps), CurveFailure> {
+    let t_max = 60.0;
+    let coarse_steps = Steps {
+        turn: coarse,
+        cruise: coarse,
+    };
+    let sizing = connect(model, s, f64::INFINITY, coarse_steps, t_max)?;
+    let h = (sizing.duration() / per_plan).clamp(1e-7, coarse);
+    let steps = Steps { turn: h, cruise: h };
+    Ok((connect(model, s, f64::INFINITY, steps, t_max)?, steps))
 }
 
 /// The plan along the friction cone's edge with `reserve` (m/s²) of the palm's x acceleration
