@@ -21,14 +21,66 @@ pub(crate) fn field<'py, T: numpy::Element>(
     Ok(array.reshape([grid.nd(), grid.nt()])?.into_any().unbind())
 }
 
+/// A whole-number argument as Python gave it, of any size: [`whole`] checks it against the
+/// library's range and names the keyword (the binding would raise OverflowError beyond 2^63,
+/// naming nothing).
+pub(crate) enum Whole {
+    /// Within i64.
+    Fits(i64),
+    /// Beyond i64: its repr, cut.
+    Huge(String),
+}
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Whole {
+    type Error = PyErr;
+
+    fn extract(obj: pyo3::Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        match obj.extract::<i64>() {
+            Ok(v) => Ok(Whole::Fits(v)),
+            Err(e) if e.is_instance_of::<pyo3::exceptions::PyOverflowError>(obj.py()) => {
+                let shown = obj.repr().map(|r| r.to_string()).unwrap_or_default();
+                let cut: String = shown.chars().take(24).collect();
+                Ok(Whole::Huge(if cut.len() < shown.len() {
+                    format!("{cut}…")
+                } else {
+                    shown
+                }))
+            }
+            Err(e) => Err(e),
+        }
+    }
+}
+
 /// A whole-number argument as the type the library takes, or a ValueError naming the keyword
-/// (not the binding's "can't convert negative int to unsigned").
-pub(crate) fn whole<T: TryFrom<i64>>(name: &str, value: i64) -> PyResult<T> {
-    T::try_from(value).map_err(|_| {
+/// (not the binding's "can't convert negative int to unsigned" or OverflowError).
+pub(crate) fn whole<T: TryFrom<i64>>(name: &str, value: Whole) -> PyResult<T> {
+    let refuse = |shown: String| {
         PyValueError::new_err(format!(
-            "option `{name}=` = {value} is not allowed: must be a whole number from 0 up"
+            "option `{name}=` = {shown} is not allowed: must be a whole number from 0 up to {}",
+            max_of::<T>()
         ))
-    })
+    };
+    match value {
+        Whole::Fits(v) => T::try_from(v).map_err(|_| refuse(v.to_string())),
+        Whole::Huge(shown) => Err(refuse(shown)),
+    }
+}
+
+/// The largest i64 that converts to `T` (by bisection: `T` is an unsigned or signed integer).
+fn max_of<T: TryFrom<i64>>() -> i64 {
+    let (mut lo, mut hi) = (0i64, i64::MAX);
+    if T::try_from(hi).is_ok() {
+        return hi;
+    }
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if T::try_from(mid).is_ok() {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
 }
 
 /// The most items of a list value (scenario arrays hold two).

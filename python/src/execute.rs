@@ -1,6 +1,6 @@
 //! `phasedp.execute` and `phasedp.tracker`: closed-loop execution, converted from and to Python.
 
-use super::{py_err, run, to_python, Scenario};
+use super::{py_err, run, to_python, Scenario, Whole};
 use numpy::PyArray1;
 use phasedp::jobs;
 use pyo3::prelude::*;
@@ -40,18 +40,18 @@ impl ExecuteResult {
 /// with `seed`, `start_error` and `noise` as (rad, rad/s) pairs, `model_error` as {key: rel};
 /// `limit=True` plans without the recommended margins.
 #[pyfunction]
-#[pyo3(signature = (scenario, duration = None, family = 5, controller = "track", period = 1e-3, delay = 0.0, trials = 1, seed = 0, start_error = (0.0, 0.0), noise = (0.0, 0.0), model_error = None, limit = false, backend = "cpu", progress = None))]
+#[pyo3(signature = (scenario, duration = None, family = Whole::Fits(5), controller = "track", period = 1e-3, delay = 0.0, trials = Whole::Fits(1), seed = Whole::Fits(0), start_error = (0.0, 0.0), noise = (0.0, 0.0), model_error = None, limit = false, backend = "cpu", progress = None), text_signature = "(scenario, duration=None, family=5, controller=\"track\", period=1e-3, delay=0.0, trials=1, seed=0, start_error=(0.0, 0.0), noise=(0.0, 0.0), model_error=None, limit=False, backend=\"cpu\", progress=None)")]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn execute(
     py: Python<'_>,
     scenario: &Scenario,
     duration: Option<f64>,
-    family: i64,
+    family: Whole,
     controller: &str,
     period: f64,
     delay: f64,
-    trials: i64,
-    seed: i64,
+    trials: Whole,
+    seed: Whole,
     start_error: (f64, f64),
     noise: (f64, f64),
     model_error: Option<std::collections::BTreeMap<String, f64>>,
@@ -160,13 +160,13 @@ impl Tracker {
 /// The tracking law of `phasedp execute` for family member `member` of the plan of `duration`
 /// seconds (None: time-optimal), with the recommended margins unless `limit`.
 #[pyfunction]
-#[pyo3(signature = (scenario, duration = None, member = 0, family = 5, period = 1e-3, limit = false))]
+#[pyo3(signature = (scenario, duration = None, member = Whole::Fits(0), family = Whole::Fits(5), period = 1e-3, limit = false), text_signature = "(scenario, duration=None, member=0, family=5, period=1e-3, limit=False)")]
 pub(crate) fn tracker(
     py: Python<'_>,
     scenario: &Scenario,
     duration: Option<f64>,
-    member: i64,
-    family: i64,
+    member: Whole,
+    family: Whole,
     period: f64,
     limit: bool,
 ) -> PyResult<Tracker> {

@@ -19,7 +19,7 @@ mod convert;
 mod execute;
 mod problem;
 
-use convert::{field, to_python, toml_value, whole};
+use convert::{field, to_python, toml_value, whole, Whole};
 
 /// The engine's error as a Python exception.
 fn py_err(e: phasedp::Error) -> PyErr {
@@ -402,7 +402,7 @@ fn solve(
     backend: &str,
     extrapolate: bool,
     tolerance: f64,
-    max_passes: Option<i64>,
+    max_passes: Option<Whole>,
     dt: Option<f64>,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<SolveResult> {
@@ -573,26 +573,26 @@ impl PlanResult {
 /// `schedule` of `(t, fraction)` rows, sliding with `slide` (or by `slide_distance` metres, as
 /// `--slide-distance`); every member checked by the independent physics simulation.
 #[pyfunction]
-#[pyo3(signature = (scenario, duration = None, family = 5, slide = false, schedule = None, backend = "cpu", progress = None, slide_distance = None, steps = None))]
+#[pyo3(signature = (scenario, duration = None, family = Whole::Fits(5), slide = false, schedule = None, backend = "cpu", progress = None, slide_distance = None, steps = None), text_signature = "(scenario, duration=None, family=5, slide=False, schedule=None, backend=\"cpu\", progress=None, slide_distance=None, steps=None)")]
 #[allow(clippy::too_many_arguments)]
 fn plan(
     py: Python<'_>,
     scenario: &Bound<'_, PyAny>,
     duration: Option<f64>,
-    family: i64,
+    family: Whole,
     slide: bool,
     schedule: Option<Vec<(f64, f64)>>,
     backend: &str,
     progress: Option<Py<PyAny>>,
     slide_distance: Option<f64>,
-    steps: Option<i64>,
+    steps: Option<Whole>,
 ) -> PyResult<Py<PyAny>> {
     let scenario = match subject(scenario)? {
         Subject::Block(s) => s,
         Subject::Problem(input) => {
             let given = [
                 ("duration", duration.is_some()),
-                ("family", family != 5),
+                ("family", !matches!(family, Whole::Fits(5))),
                 ("slide", slide),
                 ("schedule", schedule.is_some()),
                 ("slide_distance", slide_distance.is_some()),

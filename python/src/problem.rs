@@ -80,14 +80,15 @@ impl Problem {
     /// A problem from a toppra path and constraint objects through toppra's canonical linear
     /// form, at `stages` equal stage points (`phasedp/_toppra.py`; needs toppra).
     #[staticmethod]
-    #[pyo3(signature = (path, constraints, stages = 1001, **kwargs))]
+    #[pyo3(signature = (path, constraints, stages = crate::Whole::Fits(1001), **kwargs), text_signature = "(path, constraints, stages=1001, **kwargs)")]
     fn from_toppra(
         py: Python<'_>,
         path: &Bound<'_, PyAny>,
         constraints: &Bound<'_, PyAny>,
-        stages: usize,
+        stages: crate::Whole,
         kwargs: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Py<PyAny>> {
+        let stages: usize = crate::whole("stages", stages)?;
         let convert = py.import("phasedp._toppra")?.getattr("from_toppra")?;
         Ok(convert.call((path, constraints, stages), kwargs)?.unbind())
     }

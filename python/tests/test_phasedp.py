@@ -328,6 +328,10 @@ def test_bad_options_raise_value_error():
         (lambda: phasedp.plan(phasedp.Scenario(), family=-1), "family="),
         (lambda: phasedp.solve(small(), max_passes=-1), "max_passes="),
         (lambda: phasedp.execute(phasedp.Scenario(), trials=-3), "trials="),
+        # Beyond 2^63 (and beyond 2^64): the same, not the binding's OverflowError.
+        (lambda: phasedp.plan(phasedp.Scenario(), family=2**64), "family="),
+        (lambda: phasedp.execute(phasedp.Scenario(), seed=2**70), "seed="),
+        (lambda: phasedp.solve(small(), max_passes=-(10**40)), "max_passes="),
     ]:
         with pytest.raises(ValueError, match=name) as e:
             call()
