@@ -364,55 +364,88 @@ fn json_object(body: &[u8], what: &str) -> Result<Map<String, Value>> {
     }
 }
 
+/// The body of `/api/solve`, typed: unknown keys are refused (`{"out": …}` is no key of it).
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SolveBody {
+    /// The job, `solve` where not given.
+    #[serde(default)]
+    command: Command,
+    /// Scenario keys and values, as `--set` takes them.
+    #[serde(default)]
+    set: Option<Map<String, Value>>,
+    /// `[NT, ND]`, the same as `set: {"grid.size": …}`.
+    #[serde(default)]
+    grid: Option<[u32; 2]>,
+}
+
+/// The jobs `/api/solve` runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum Command {
+    /// The cost-to-go.
+    #[default]
+    Solve,
+    /// The cone field.
+    Cone,
+    /// The reachable sets.
+    Reach,
+}
+
+/// `value` as `T`, or one sentence naming the key that did not fit (`{what}: `grid[1]`:
+/// invalid value: …`). With `tagged`, `value` is `{variant: fields}` and the path is told from
+/// the fields (`beta.fraction` is `fraction` to a sender who wrote the variant as "type").
+pub(crate) fn typed<T: serde::de::DeserializeOwned>(
+    value: Value,
+    what: &str,
+    tagged: bool,
+) -> Result<T> {
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let path = match e.path().iter().next() {
+            Some(serde_path_to_error::Segment::Map { key }) if tagged => {
+                path.get(key.len() + 1..).unwrap_or(".").to_string()
+            }
+            _ => path,
+        };
+        let path = if path.is_empty() {
+            ".".to_string()
+        } else {
+            path
+        };
+        let inner = crate::text::cut(&e.inner().to_string(), 200);
+        Error::Request(if path == "." {
+            format!("{what}: {inner}")
+        } else {
+            format!("{what}: `{path}`: {inner}")
+        })
+    })
+}
+
 /// What `/api/solve` asked for.
 struct SolveRequest {
-    command: String,
+    command: Command,
     scenario: Scenario,
 }
 
 impl SolveRequest {
     fn parse(state: &AppState, body: &[u8]) -> Result<SolveRequest> {
         let map = json_object(body, "a request")?;
-        for key in map.keys() {
-            if !matches!(key.as_str(), "command" | "set" | "grid") {
-                return Err(Error::Request(format!(
-                    "unknown key `{key}` in the request: the keys are command, set and grid"
-                )));
-            }
+        let body: SolveBody = typed(
+            Value::Object(map),
+            "the request (keys command, set, grid)",
+            false,
+        )?;
+        let mut set = body.set.unwrap_or_default();
+        if let Some(grid) = body.grid {
+            set.insert("grid.size".into(), json!(grid));
         }
-        let command = match map.get("command") {
-            None => "solve".to_string(),
-            Some(Value::String(c)) if matches!(c.as_str(), "solve" | "cone" | "reach") => c.clone(),
-            Some(other) => {
-                return Err(Error::option(
-                    "command",
-                    other.to_string(),
-                    "must be \"solve\", \"cone\" or \"reach\"",
-                ))
-            }
-        };
-        let mut set = map.get("set").cloned().unwrap_or(Value::Null);
-        if let Some(grid) = map.get("grid") {
-            let ok = grid
-                .as_array()
-                .is_some_and(|g| g.len() == 2 && g.iter().all(|n| n.as_u64().is_some()));
-            if !ok {
-                return Err(Error::option(
-                    "grid",
-                    grid.to_string(),
-                    "must be two whole numbers [NT, ND], e.g. [513, 513]",
-                ));
-            }
-            if set.is_null() {
-                set = Value::Object(Map::new());
-            }
-            if let Value::Object(m) = &mut set {
-                m.insert("grid.size".into(), grid.clone());
-            }
-        }
-        let scenario = scenario_with(&state.scenario, Some(&set))?;
+        let scenario = scenario_with(&state.scenario, Some(&Value::Object(set)))?;
         state.check_grid(&scenario)?;
-        Ok(SolveRequest { command, scenario })
+        Ok(SolveRequest {
+            command: body.command,
+            scenario,
+        })
     }
 }
 
@@ -466,14 +499,14 @@ async fn solve(
 fn run_job(state: &AppState, request: &SolveRequest) -> Result<(Map<String, Value>, Vec<u8>)> {
     let options = SolveOptions::default();
     let scenario = &request.scenario;
-    let (summary, png, field) = match request.command.as_str() {
-        "cone" => {
+    let (summary, png, field) = match request.command {
+        Command::Cone => {
             let r = jobs::cone::cone(scenario, &state.backend, &state.cancel)?;
             let f = &r.field;
             let field = field_json(r.grid(), &[("lower", &f.lower), ("upper", &f.upper)]);
             (r.summary(), r.figure()?, field)
         }
-        "reach" => {
+        Command::Reach => {
             let r = jobs::reach::reach(
                 scenario,
                 &options,
@@ -494,7 +527,7 @@ fn run_job(state: &AppState, request: &SolveRequest) -> Result<(Map<String, Valu
             );
             (r.summary(), r.figure()?, field)
         }
-        _ => {
+        Command::Solve => {
             let r = jobs::solve::solve(scenario, &options, &state.backend, &state.cancel)?;
             let field = field_json(r.grid(), &[("value", r.value_column_major())]);
             (r.summary(), r.figure()?, field)

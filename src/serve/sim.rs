@@ -205,28 +205,70 @@ fn plan_message(live: &Live) -> Value {
     })
 }
 
-fn number(map: &Map<String, Value>, key: &str, what: &str) -> Result<Option<f64>> {
-    match map.get(key) {
-        None | Some(Value::Null) => Ok(None),
-        Some(Value::Number(n)) => Ok(n.as_f64()),
-        Some(other) => Err(Error::option(
-            key,
-            other.to_string(),
-            format!("must be {what}"),
-        )),
-    }
+/// The messages a client sends, typed: each takes exactly its keys (a misspelt `duraton` is
+/// refused, not ignored), numbers as numbers. On the wire the `"type"` key names the variant;
+/// [`handle`] reads it as the external tag, so that a refusal names the key at fault.
+#[derive(serde::Deserialize)]
+#[serde(rename_all = "lowercase", deny_unknown_fields)]
+enum ClientMessage {
+    /// Plan (from the server's scenario with `set`) and run.
+    Start {
+        /// Scenario keys and values.
+        #[serde(default)]
+        set: Option<Map<String, Value>>,
+        /// A plan of this many seconds (null: the optimum).
+        #[serde(default)]
+        duration: Option<f64>,
+        /// A plan of this multiple of T*.
+        #[serde(default)]
+        duration_factor: Option<f64>,
+        /// Times real time, 0.01 to 4.
+        #[serde(default)]
+        speed: Option<f64>,
+    },
+    /// β's fraction of its interval, 0 to 1.
+    Beta {
+        /// 0 to 1.
+        fraction: f64,
+    },
+    /// The person's palm acceleration `[ax, ay]`, m/s².
+    Palm {
+        /// m/s².
+        accel: [f64; 2],
+    },
+    /// A change of the block's spin, rad/s.
+    Push {
+        /// rad/s.
+        theta_dot: f64,
+    },
+    /// Hold the clock.
+    Pause {},
+    /// Go on.
+    Resume {},
+    /// Times real time.
+    Speed {
+        /// 0.01 to 4.
+        speed: f64,
+    },
+    /// End the run.
+    Stop {},
 }
 
-fn speed_of(map: &Map<String, Value>) -> Result<Option<f64>> {
-    let speed = number(map, "speed", "a number from 0.01 to 4 (times real time)")?;
-    if let Some(x) = speed {
-        if !(0.01..=4.0).contains(&x) {
-            return Err(Error::option(
-                "speed",
-                x,
-                "must be from 0.01 to 4 (times real time)",
-            ));
-        }
+impl ClientMessage {
+    /// The `type`s, as sent.
+    const TYPES: [&str; 8] = [
+        "start", "beta", "palm", "push", "pause", "resume", "speed", "stop",
+    ];
+}
+
+/// A playback speed, checked.
+fn checked_speed(speed: f64) -> Result<f64> {
+    if !(0.01..=4.0).contains(&speed) {
+        return Err(Error::option(
+            "speed",
+            speed,
+            "must be from 0.01 to 4 (times real time)",
+        ));
     }
     Ok(speed)
 }
@@ -301,7 +343,7 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
     };
     const TYPES: &str = "start, beta, palm, push, pause, resume, speed and stop";
     let kind = match map.get("type") {
-        Some(Value::String(k)) => k.as_str(),
+        Some(Value::String(k)) => k.clone(),
         Some(other) => {
             return Err(Error::Request(format!(
                 "a message's \"type\" must be a string, not {}: the types are {TYPES}",
@@ -314,41 +356,33 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             )))
         }
     };
-    let keys: &[&str] = match kind {
-        "start" => &["set", "duration", "duration_factor", "speed"],
-        "beta" => &["fraction"],
-        "palm" => &["accel"],
-        "push" => &["theta_dot"],
-        "speed" => &["speed"],
-        _ => &[],
-    };
-    if let Some(key) = map
-        .keys()
-        .find(|k| *k != "type" && !keys.contains(&k.as_str()))
-    {
+    if !ClientMessage::TYPES.contains(&kind.as_str()) {
         return Err(Error::Request(format!(
-            "unknown key `{}` in a `{}` message: {}",
-            crate::text::cut(key, 40),
-            crate::text::cut(kind, 40),
-            if keys.is_empty() {
-                "it takes none besides \"type\"".to_string()
-            } else {
-                format!("it takes {}", keys.join(", "))
-            }
+            "unknown message type `{}`: the types are {TYPES}",
+            crate::text::cut(&kind, 40)
         )));
     }
-    match kind {
-        "start" => {
-            let scenario = super::scenario_with(&state.scenario, map.get("set"))?.for_robot();
+    // Externally tagged (`{"beta": {"fraction": …}}`) so that a refusal names its key.
+    let mut fields = map;
+    fields.remove("type");
+    let what = format!("a `{kind}` message");
+    let tagged = json!({ kind.as_str(): fields });
+    match super::typed::<ClientMessage>(tagged, &what, true)? {
+        ClientMessage::Start {
+            set,
+            duration,
+            duration_factor,
+            speed,
+        } => {
+            let set = set.map(Value::Object);
+            let scenario = super::scenario_with(&state.scenario, set.as_ref())?.for_robot();
             // A plan may fall back to the DP on the scenario's grid: a client may not ask for
             // one beyond --max-grid (the server's own scenario's grid is its operator's).
             if scenario.grid.size != state.scenario.grid.size {
                 state.check_grid(&scenario)?;
             }
-            let duration = number(&map, "duration", "a number of seconds or null")?;
-            let factor = number(&map, "duration_factor", "a multiple of T* (at least 1)")?;
-            let speed = speed_of(&map)?.unwrap_or(1.0);
-            let plan = plan_for(state, &scenario, duration, factor).await?;
+            let speed = speed.map(checked_speed).transpose()?.unwrap_or(1.0);
+            let plan = plan_for(state, &scenario, duration, duration_factor).await?;
             let live = Live::on_plan(&scenario, plan);
             let replies = vec![plan_message(&live), state_message(&live)];
             *run = Some(Run {
@@ -359,66 +393,38 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
             });
             Ok(replies)
         }
-        "beta" => {
+        ClientMessage::Beta { fraction } => {
             let r = run.as_mut().ok_or_else(no_run)?;
-            let fraction = number(&map, "fraction", "a number from 0 to 1")?.ok_or_else(|| {
-                Error::option("fraction", "missing", "must be a number from 0 to 1")
-            })?;
             r.live.set_beta(fraction)?;
             Ok(vec![state_message(&r.live)])
         }
-        "palm" => {
+        ClientMessage::Palm { accel } => {
             let r = run.as_mut().ok_or_else(no_run)?;
-            let accel = map.get("accel").and_then(Value::as_array).and_then(|a| {
-                let v: Option<Vec<f64>> = a.iter().map(Value::as_f64).collect();
-                v.filter(|v| v.len() == 2)
-            });
-            let Some(a) = accel else {
-                return Err(Error::option(
-                    "accel",
-                    map.get("accel").map_or("missing".into(), |v| v.to_string()),
-                    "must be two numbers [ax, ay], the palm's acceleration in m/s²",
-                ));
-            };
-            r.live.set_palm([a[0], a[1]])?;
+            r.live.set_palm(accel)?;
             Ok(vec![state_message(&r.live)])
         }
-        "push" => {
+        ClientMessage::Push { theta_dot } => {
             let r = run.as_mut().ok_or_else(no_run)?;
-            let kick = number(&map, "theta_dot", "a change of the block's spin in rad/s")?
-                .ok_or_else(|| {
-                    Error::option(
-                        "theta_dot",
-                        "missing",
-                        "must be a change of the block's spin in rad/s",
-                    )
-                })?;
-            r.live.push(kick)?;
+            r.live.push(theta_dot)?;
             Ok(vec![state_message(&r.live)])
         }
-        "pause" | "resume" => {
+        ClientMessage::Pause {} | ClientMessage::Resume {} => {
             let r = run.as_mut().ok_or_else(no_run)?;
             r.paused = kind == "pause";
             r.last = Instant::now();
             Ok(vec![state_message(&r.live)])
         }
-        "speed" => {
+        ClientMessage::Speed { speed } => {
             let r = run.as_mut().ok_or_else(no_run)?;
-            r.speed = speed_of(&map)?.ok_or_else(|| {
-                Error::option("speed", "missing", "must be a number from 0.01 to 4")
-            })?;
+            r.speed = checked_speed(speed)?;
             Ok(vec![state_message(&r.live)])
         }
-        "stop" => {
+        ClientMessage::Stop {} => {
             let Some(mut r) = run.take() else {
                 return Err(no_run());
             };
             let finish = r.live.stop().clone();
             Ok(vec![state_message(&r.live), done_message(&r.live, &finish)])
         }
-        other => Err(Error::Request(format!(
-            "unknown message type `{}`: the types are {TYPES}",
-            crate::text::cut(other, 40)
-        ))),
     }
 }
