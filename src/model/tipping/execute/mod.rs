@@ -5,7 +5,7 @@
 //!
 //! One control period, at the measured `(θ, θ̇)` (delayed and noisy as asked; with a delay, the
 //! controller predicts the state now from the measurement and the commands it has held since,
-//! [`law::predict`]):
+//! `law::predict`):
 //! 1. the law proposes θ̈: [`Law::Track`] follows the plan's curve `θ̇_p(θ)` in the phase plane,
 //!    `θ̈ = θ̈_p(θ) θ̇ / θ̇_p(θ) − k (θ̇ − θ̇_p(θ))`, which makes the velocity error `e = θ̇ − θ̇_p(θ)`
 //!    obey `ė = −k e` (docs/model.md, "Executing a plan"); [`Law::Policy`] takes the time-optimal
