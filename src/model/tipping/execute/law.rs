@@ -175,8 +175,8 @@ const SAFETY_BISECTIONS: usize = 10;
 /// command's, not the state's).
 fn holds(model: &TippingModel, accel: DVec2, [theta, theta_dot]: [f64; 2]) -> bool {
     let frame = model.frame(theta);
-    let s = accel - (theta_dot * theta_dot * model.half_diag) * frame.radial
-        + DVec2::new(0.0, model.gravity);
+    // s = q̈ − θ̇² r + (0, g): the palm acceleration plus the shifted box's centre.
+    let s = accel + model.box_centre(&frame, theta_dot);
     let force = model.force_per_mass(&frame, s);
     force.y >= model.min_normal_accel && force.x.abs() <= model.friction * force.y
 }
@@ -196,9 +196,7 @@ pub fn predict(
     // θ̈ of the rolling block under palm acceleration `a`: −k ν·s, s = a − θ̇² r + (0, g).
     let theta_ddot = |a: DVec2, [theta, theta_dot]: [f64; 2]| {
         let frame = model.frame(theta);
-        let s = a - (theta_dot * theta_dot * model.half_diag) * frame.radial
-            + DVec2::new(0.0, model.gravity);
-        model.theta_ddot(&frame, s)
+        model.theta_ddot(&frame, a + model.box_centre(&frame, theta_dot))
     };
     let h = period / PREDICT_STEPS as f64;
     let mut x = measured;
