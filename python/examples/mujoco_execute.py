@@ -18,7 +18,10 @@ scenario, 0.1 ms steps).
 What MuJoCo's soft contact does at zero margin: its contact solve leaves out the J̇·v term (here
 the pivot corner's centripetal acceleration), so a plan that rides the cone's edge exactly (the
 zero-margin optimum) lifts off or slides in stock MuJoCo; a plan with margins (phasedp's default
-for execution) and the feedback law stand the block up.
+for execution) and the feedback law stand the block up: `--duration 0` (the time-optimal plan with
+the recommended margins, 0.2538 s) enters the goal without lift-off for members 0 to 4, the
+pivot's travel 0.19 mm, least normal force 0.33–0.41 N (MuJoCo 4.1 from PyPI). The example does
+not add the J̇·v term back.
 """
 
 import argparse
@@ -133,7 +136,12 @@ def run(model, values, palm_state, command=None, period=1e-3, horizon=1.0):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--duration", type=float, default=0.4, help="plan duration, s")
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=0.4,
+        help="plan duration, s (0: the time-optimal plan with the recommended margins)",
+    )
     ap.add_argument("--member", type=int, default=0, help="family member, from 0")
     ap.add_argument("--out", default="out/mujoco")
     args = ap.parse_args()
@@ -141,7 +149,8 @@ def main():
     out.mkdir(parents=True, exist_ok=True)
 
     sc = phasedp.Scenario()
-    tracker = phasedp.tracker(sc, duration=args.duration, member=args.member)
+    tracker = phasedp.tracker(sc, duration=args.duration or None, member=args.member)
+    duration = float(tracker.plan["t"][-1])
     values = tracker.scenario
     model = build_model(values)
     palm = tracker.palm
@@ -160,13 +169,13 @@ def main():
             np.interp(t, t_palm, vy),
         )
 
-    horizon = 2.0 * args.duration + 0.5
+    horizon = 2.0 * duration + 0.5
     open_loop = run(model, values, along_plan, horizon=horizon)
     closed_loop = run(
         model, values, None, command=tracker.command, period=tracker.period, horizon=horizon
     )
     summary = {
-        "duration_s": args.duration,
+        "duration_s": duration,
         "member": args.member,
         "margins": values["margin"],
         "open_loop": {k: v for k, v in open_loop.items() if k != "trace"},
@@ -190,9 +199,13 @@ def main():
         ax1.axhline(values["goal"]["theta_min"], color="grey", lw=0.8, label="goal θ_min")
         ax1.set_ylabel("block angle θ (rad)")
         ax1.legend()
-        ax1.set_title(f"a {args.duration} s plan in MuJoCo: open loop and closed loop")
+        ax1.set_title(f"a {duration:.4g} s plan in MuJoCo: open loop and closed loop")
         ax2.axhline(0.0, color="red", lw=0.8)
-        ax2.set_ylabel("normal force (N)")
+        # The scale of the closed loop's force: the impact when the block lands on its short
+        # side (tens of N, open loop past the goal) would flatten the rest.
+        top = 1.5 * max(closed_loop["trace"]["normal_force_n"] or [1.0])
+        ax2.set_ylim(-0.1 * top, top)
+        ax2.set_ylabel("normal force (N; impacts off scale)")
         ax2.set_xlabel("time t (s)")
         ax2.legend()
         fig.tight_layout()

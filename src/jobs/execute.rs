@@ -82,7 +82,7 @@ impl ExecuteRequest {
             return Err(Error::option(
                 "duration",
                 "given",
-                "the policy is the time-optimal feedback, whatever the plan's duration: a duration applies to the tracking controller (controller track)",
+                "the policy is the time-optimal feedback, whatever the plan's duration: a duration applies to the tracking controller (`track`)",
             ));
         }
         if !(o.period.is_finite() && (1e-5..=0.05).contains(&o.period)) {
