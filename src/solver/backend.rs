@@ -349,9 +349,15 @@ impl Backend {
         };
         match (self, options.method) {
             (Backend::Cpu, Method::March) => {
-                let threads = options
-                    .threads
-                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+                // A worker per MARCH_ROWS_PER_WORKER rows of a column at most: below that a
+                // column's work is a few microseconds, and a barrier per column costs more than
+                // a second worker saves (129², 2 cores: 4–6 ms alone, 5–33 ms with two).
+                let rows = problem.grid.nd() / cpu::runtime::MARCH_ROWS_PER_WORKER;
+                let threads = options.threads.unwrap_or_else(|| {
+                    std::thread::available_parallelism()
+                        .map_or(1, |n| n.get())
+                        .min(rows.max(1))
+                });
                 let out = cpu::runtime::march_with(
                     &problem.march_inputs(),
                     threads,

@@ -161,11 +161,17 @@ impl PhasePixels {
         grid: &Grid,
         colour: impl Fn((usize, usize), i32, i32) -> RGBColor,
     ) {
+        // θ depends on the column alone and θ̇ on the row alone: the nearest node's two indices
+        // are looked up once per column and once per row, not once per pixel.
+        let columns: Vec<usize> = self
+            .x
+            .clone()
+            .map(|px| grid.theta.nearest(self.state(px, self.y.start).0))
+            .collect();
         for py in self.y.clone() {
-            for px in self.x.clone() {
-                let (theta, theta_dot) = self.state(px, py);
-                let node = grid.nearest([theta, theta_dot]);
-                let _ = area.draw_pixel((px, py), &colour(node, px, py));
+            let j = grid.theta_dot.nearest(self.state(self.x.start, py).1);
+            for (px, &i) in self.x.clone().zip(&columns) {
+                let _ = area.draw_pixel((px, py), &colour((i, j), px, py));
             }
         }
     }

@@ -66,6 +66,11 @@ pub const SLOW_WAIT: std::time::Duration = std::time::Duration::from_micros(500)
 /// ([`march_with`]).
 pub const SOLO_AFTER_SLOW_WAITS: usize = 8;
 
+/// Rows of a column per worker, at least, when the backend chooses the workers (an explicit
+/// `threads` is taken as given): measured on 2 cores, one worker is as fast as two at 513² and
+/// several times faster at 129² and 257² (a column there is microseconds of work; BENCHMARKS.md).
+pub const MARCH_ROWS_PER_WORKER: usize = 384;
+
 /// Within a pass the march asks whether to stop once every this many columns (a column takes
 /// microseconds to a tenth of a millisecond; the question may take a lock, Python's GIL).
 pub const STOP_POLL_COLUMNS: u32 = 64;
