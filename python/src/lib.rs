@@ -731,26 +731,31 @@ fn sweep(
         jobs::sweep::sweep(&scenario.inner, &options, &self::backend(&choice)?, p)
     })?;
     let table = PyDict::new(py);
-    let header = phasedp::jobs::sweep::table::header(&inner.keys());
-    let records: Vec<Vec<String>> = inner
-        .points
-        .iter()
-        .map(phasedp::jobs::sweep::table::record)
-        .collect();
-    for (c, name) in header.iter().enumerate() {
-        let text = records.iter().map(|r| r[c].as_str());
-        match name.as_str() {
-            "point" => {
-                let column: Vec<i64> = inner.points.iter().map(|p| p.index as i64).collect();
-                table.set_item(name, column.into_pyarray(py))?;
+    // Typed columns from the table's cells (the CSV's own), never re-parsed from text.
+    use phasedp::jobs::sweep::table::{cells, header, Cell};
+    let rows: Vec<Vec<Cell>> = inner.points.iter().map(cells).collect();
+    for (c, name) in header(&inner.keys()).iter().enumerate() {
+        let column = rows.iter().map(|r| r[c]);
+        match rows.first().map(|r| r[c]) {
+            Some(Cell::Int(_)) => {
+                let v: Vec<i64> = column
+                    .map(|x| if let Cell::Int(k) = x { k } else { 0 })
+                    .collect();
+                table.set_item(name, v.into_pyarray(py))?;
             }
-            "feasible_from_rest" => {
-                let column: Vec<bool> = inner.points.iter().map(|p| p.feasible_from_rest).collect();
-                table.set_item(name, column.into_pyarray(py))?;
+            Some(Cell::Flag(_)) => {
+                let v: Vec<bool> = column.map(|x| matches!(x, Cell::Flag(true))).collect();
+                table.set_item(name, v.into_pyarray(py))?;
             }
             _ => {
-                let column: Vec<f64> = text.map(|t| t.parse().unwrap_or(f64::NAN)).collect();
-                table.set_item(name, column.into_pyarray(py))?;
+                let v: Vec<f64> = column
+                    .map(|x| match x {
+                        Cell::Number(n) => n.unwrap_or(f64::NAN),
+                        Cell::Int(k) => k as f64,
+                        Cell::Flag(f) => f as u8 as f64,
+                    })
+                    .collect();
+                table.set_item(name, v.into_pyarray(py))?;
             }
         }
     }

@@ -372,22 +372,48 @@ pub fn csv_header(keys: &[String]) -> String {
     header(keys).join(",")
 }
 
-/// One CSV record (empty fields for absent values).
-pub fn record(p: &SweepPoint) -> Vec<String> {
-    let opt = |x: Option<f64>| x.map_or(String::new(), |v| v.to_string());
-    let mut cols = vec![p.index.to_string()];
-    cols.extend(p.values.iter().map(|v| v.to_string()));
+/// One value of a sweep's table, typed: what the CSV writes as text and Python as an array.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Cell {
+    /// A whole number (`point`).
+    Int(i64),
+    /// A flag (`feasible_from_rest`: 0 or 1 in the CSV).
+    Flag(bool),
+    /// A number, absent where it does not apply (an empty field, NaN in an array).
+    Number(Option<f64>),
+}
+
+impl Cell {
+    /// The CSV field.
+    pub fn text(&self) -> String {
+        match *self {
+            Cell::Int(k) => k.to_string(),
+            Cell::Flag(f) => (f as u8).to_string(),
+            Cell::Number(x) => x.map_or(String::new(), |v| v.to_string()),
+        }
+    }
+}
+
+/// A point's row, in [`header`]'s order: the point, the swept keys' values, then [`COLUMNS`].
+pub fn cells(p: &SweepPoint) -> Vec<Cell> {
+    let mut cols = vec![Cell::Int(p.index as i64)];
+    cols.extend(p.values.iter().map(|&v| Cell::Number(Some(v))));
     cols.extend([
-        (p.feasible_from_rest as u8).to_string(),
-        opt(p.start_cost_s),
-        opt(p.bang_bang_s),
-        p.backward_area.to_string(),
-        p.forward_area.to_string(),
-        p.backward_fraction.to_string(),
-        p.forward_fraction.to_string(),
-        p.wall_s.to_string(),
+        Cell::Flag(p.feasible_from_rest),
+        Cell::Number(p.start_cost_s),
+        Cell::Number(p.bang_bang_s),
+        Cell::Number(Some(p.backward_area)),
+        Cell::Number(Some(p.forward_area)),
+        Cell::Number(Some(p.backward_fraction)),
+        Cell::Number(Some(p.forward_fraction)),
+        Cell::Number(Some(p.wall_s)),
     ]);
     cols
+}
+
+/// One CSV record (empty fields for absent values).
+pub fn record(p: &SweepPoint) -> Vec<String> {
+    cells(p).iter().map(Cell::text).collect()
 }
 
 /// One CSV row, as one line.
