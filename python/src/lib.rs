@@ -634,7 +634,6 @@ fn plan(
     }
     let family_table = inner.family_table();
     let members = PyList::empty(py);
-    let checks = summary["physics_check"]["per_member"].as_array().cloned();
     for (index, m) in inner.members.iter().enumerate() {
         let rows: Vec<usize> = (0..family_table.numbers[0].len())
             .filter(|&k| family_table.numbers[0][k] == index as f64)
@@ -642,7 +641,11 @@ fn plan(
         let member = PyDict::new(py);
         member.set_item("name", &m.name)?;
         member.set_item("passed", inner.checks.get(index).map(|c| c.passed))?;
-        let check = checks.as_ref().and_then(|c| c.get(index)).cloned();
+        // The member's check as the summary writes it, from the typed check itself.
+        let check = inner
+            .checks
+            .get(index)
+            .map(|c| serde_json::to_value(c).unwrap_or_default());
         member.set_item("check", to_python(py, &check.unwrap_or_default())?)?;
         for (name, column) in family_table.names.iter().zip(&family_table.numbers).skip(1) {
             let values: Vec<f64> = rows.iter().map(|&k| column[k]).collect();
