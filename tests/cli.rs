@@ -482,3 +482,20 @@ fn devices_and_fifos_are_refused_as_inputs() {
         );
     }
 }
+
+/// `--steps` is a problem's plan's: `plan`, `animate` and `execute` on the block refuse it with
+/// a sentence (execute used to take it and ignore it).
+#[test]
+fn steps_is_refused_where_the_block_is_planned() {
+    let dir = tempfile::tempdir().unwrap();
+    for command in ["plan", "animate", "execute"] {
+        let o = phasedp(dir.path(), &[command, "--steps", "10", "--quiet"]);
+        let said = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{command}: {said}");
+        assert!(
+            said.contains("--steps") && said.contains("--problem"),
+            "{command}: {said}"
+        );
+        assert!(!dir.path().join("out").exists(), "{command} wrote output");
+    }
+}

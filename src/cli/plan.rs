@@ -61,8 +61,16 @@ pub struct AnimateArgs {
 }
 
 impl PlanArgs {
-    /// The library's plan options (the schedule file read).
+    /// The library's options of the block's plan (the schedule file read); `--steps`, which is a
+    /// problem's, is refused (plan, animate and execute read these).
     pub fn options(&self) -> Result<PlanOptions> {
+        if let Some(steps) = self.steps {
+            return Err(crate::error::Error::option(
+                "--steps",
+                steps,
+                "is for a problem's plan (plan --problem FILE.npz); the block's plan is exact",
+            ));
+        }
         Ok(PlanOptions {
             duration: self.duration,
             family: self.family.unwrap_or(5),
@@ -117,13 +125,6 @@ fn report(common: &Common, p: &PlanResult, command: &str) {
 pub fn plan(common: &Common, args: &PlanArgs, progress: &Bar) -> Result<()> {
     if let Some(input) = common.problem()? {
         return plan_problem(common, args, &input, progress);
-    }
-    if let Some(steps) = args.steps {
-        return Err(crate::error::Error::option(
-            "--steps",
-            steps,
-            "is for a problem's plan (--problem FILE.npz); the block's plan is exact",
-        ));
     }
     let options = args.options()?;
     let scenario = common.scenario()?;
