@@ -4,52 +4,9 @@
 
 mod common;
 
-use common::{assert_bad_inputs, phasedp, run_ok, summary_json};
+use common::{assert_bad_inputs, capped_arrays, f64s, phasedp, run_ok, summary_json, write_npz};
 use phasedp::model::rows::{npz, RowProblem};
-use std::io::Write;
 use std::path::Path;
-
-/// Writes an `.npz` of raw arrays `(name, descr, shape, little-endian bytes)`, as numpy's
-/// `np.savez` does: one stored `.npy` per array.
-fn write_npz(path: &Path, arrays: &[(&str, &str, Vec<usize>, Vec<u8>)]) {
-    let mut zip = zip::ZipWriter::new(std::fs::File::create(path).unwrap());
-    let options =
-        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
-    for (name, descr, shape, bytes) in arrays {
-        zip.start_file(format!("{name}.npy"), options).unwrap();
-        zip.write_all(&phasedp::output::npy::header_with_descr(descr, shape))
-            .unwrap();
-        zip.write_all(bytes).unwrap();
-    }
-    zip.finish().unwrap();
-}
-
-fn f64s(values: &[f64]) -> Vec<u8> {
-    values.iter().flat_map(|v| v.to_le_bytes()).collect()
-}
-
-/// The capped double integrator's arrays (`|s̈| <= 1`, `ṡ <= 0.5`, rest to rest over 1), with
-/// `edit` applied to them by name.
-fn capped_arrays(
-    edit: impl Fn(&str, &mut Vec<usize>, &mut Vec<f64>),
-) -> Vec<(&'static str, &'static str, Vec<usize>, Vec<u8>)> {
-    let mut arrays: Vec<(&str, Vec<usize>, Vec<f64>)> = vec![
-        ("s", vec![2], vec![0.0, 1.0]),
-        ("a", vec![2, 3], vec![1.0, -1.0, 0.0, 1.0, -1.0, 0.0]),
-        ("b", vec![2, 3], vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0]),
-        ("c", vec![2, 3], vec![-1.0, -1.0, -0.25, -1.0, -1.0, -0.25]),
-        ("start", vec![2], vec![0.0, 0.0]),
-        ("goal", vec![3], vec![1.0, 0.0, 0.0]),
-        ("sdot_range", vec![2], vec![0.0, 0.6]),
-    ];
-    for (name, shape, data) in &mut arrays {
-        edit(name, shape, data);
-    }
-    arrays
-        .into_iter()
-        .map(|(name, shape, data)| (name, "<f8", shape, f64s(&data)))
-        .collect()
-}
 
 #[test]
 fn cone_and_solve_of_a_problem_write_the_blocks_files_with_the_problem_in_the_summary() {
