@@ -6,7 +6,6 @@ mod common;
 
 use common::{assert_bad_inputs, capped_arrays, f64s, phasedp, run_ok, summary_json, write_npz};
 use phasedp::model::rows::{npz, RowProblem};
-use std::path::Path;
 
 #[test]
 fn cone_and_solve_of_a_problem_write_the_blocks_files_with_the_problem_in_the_summary() {
