@@ -1,6 +1,7 @@
 //! The cone job: `[L, U]` and feasibility at every node of the scenario's grid.
 
-use super::{base_summary, finite_or_null, on_backend, secs, with_total, Saved, Timings};
+use super::summary::{to_json, Base, Subject};
+use super::{on_backend, secs, with_total, Saved, Timings};
 use crate::error::Result;
 use crate::model::tipping::scenario::Scenario;
 use crate::model::TippingModel;
@@ -9,7 +10,8 @@ use crate::progress::Progress;
 use crate::solver::backend::{Backend, BackendInfo};
 use crate::solver::cone::ConeField;
 use crate::solver::grid::Grid;
-use serde_json::{json, Map, Value};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::Path;
 use std::time::Instant;
 
@@ -65,31 +67,26 @@ impl ConeResult {
     }
 
     /// The summary.json object, with `timings` as the timings.
-    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
-        let mut map = base_summary("cone", &self.scenario, self.grid(), &self.backend, timings);
-        map.insert(
-            "feasible_fraction".into(),
-            json!(self.field.feasible_fraction()),
-        );
-        map.insert(
-            "lower_at_start".into(),
-            self.at_start.map_or(Value::Null, |b| json!(b.lower)),
-        );
-        map.insert(
-            "upper_at_start".into(),
-            self.at_start.map_or(Value::Null, |b| json!(b.upper)),
-        );
-        map.insert(
-            "start_node".into(),
-            node_summary(&self.field, self.scenario.start.state),
-        );
-        super::insert_reason(&mut map, self.unreachable_reason.as_deref());
-        map
+    fn summary_with(&self, timings: &[(String, f64)]) -> Value {
+        to_json(&ConeSummary {
+            base: Base::new(
+                "cone",
+                Subject::Scenario(&self.scenario),
+                self.grid(),
+                &self.backend,
+                timings,
+            ),
+            feasible_fraction: self.field.feasible_fraction(),
+            lower_at_start: self.at_start.map(|b| b.lower),
+            upper_at_start: self.at_start.map(|b| b.upper),
+            start_node: NodeKey::of(&self.field, self.scenario.start.state),
+            unreachable_reason: self.unreachable_reason.as_deref(),
+        })
     }
 
     /// What summary.json holds (the timings of the computation so far).
     pub fn summary(&self) -> Value {
-        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+        self.summary_with(&with_total(&self.timings, &[]))
     }
 
     /// cone.png, as bytes.
@@ -114,21 +111,46 @@ impl ConeResult {
         out.write_bytes("cone.png", &png)?;
         let t_write = secs(t);
         let timings = with_total(&self.timings, &[("render", t_render), ("write", t_write)]);
-        super::commit_with_summary(out, timings, |t| Value::Object(self.summary_with(t)))
+        super::commit_with_summary(out, timings, |t| self.summary_with(t))
     }
 }
 
-/// The field at the node nearest a state: what the `.npy` files hold there.
-fn node_summary(field: &ConeField, state: [f64; 2]) -> Value {
-    let grid = &field.grid;
-    let (i, j) = grid.nearest(state);
-    let k = grid.index(i, j);
-    json!({
-        "index": [i, j],
-        "theta": grid.theta.coord(i),
-        "theta_dot": grid.theta_dot.coord(j),
-        "feasible": field.feasible[k] != 0,
-        "lower": finite_or_null(field.lower[k] as f64),
-        "upper": finite_or_null(field.upper[k] as f64),
-    })
+/// cone's summary.json.
+#[derive(Serialize)]
+struct ConeSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    feasible_fraction: f64,
+    lower_at_start: Option<f64>,
+    upper_at_start: Option<f64>,
+    start_node: NodeKey,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    unreachable_reason: Option<&'a str>,
+}
+
+/// `"start_node"`: the field at the node nearest a state, what the `.npy` files hold there.
+#[derive(Serialize)]
+struct NodeKey {
+    index: [usize; 2],
+    theta: f64,
+    theta_dot: f64,
+    feasible: bool,
+    lower: f32,
+    upper: f32,
+}
+
+impl NodeKey {
+    fn of(field: &ConeField, state: [f64; 2]) -> NodeKey {
+        let grid = &field.grid;
+        let (i, j) = grid.nearest(state);
+        let k = grid.index(i, j);
+        NodeKey {
+            index: [i, j],
+            theta: grid.theta.coord(i),
+            theta_dot: grid.theta_dot.coord(j),
+            feasible: field.feasible[k] != 0,
+            lower: field.lower[k],
+            upper: field.upper[k],
+        }
+    }
 }

@@ -55,6 +55,7 @@ pub mod plan;
 pub mod problem;
 pub mod reach;
 pub mod solve;
+mod summary;
 pub mod sweep;
 
 /// Wall seconds per phase, in the order they ran (`"cone"`, `"solve"`, `"render"`, ...).

@@ -5,7 +5,8 @@
 // What the front ends need of the model of rows, re-exported here (the front ends import `jobs`).
 pub use crate::model::rows::{npz, Array, Arrays, RowProblem};
 
-use super::{finite_or_null, on_backend, secs, with_total, Saved, Timings};
+use super::summary::{dt_of, to_json, Base, ProblemKey, RolloutKey, Subject};
+use super::{on_backend, secs, with_total, Saved, Timings};
 use crate::error::{Error, Result};
 use crate::output::plot::Plane;
 use crate::output::{write_field, write_field_with, Staged};
@@ -15,7 +16,8 @@ use crate::solver::cone::ConeField;
 use crate::solver::dp::{Method, Problem, Solution, SolveOptions};
 use crate::solver::grid::Grid;
 use crate::solver::rollout::Rollout;
-use serde_json::{json, Map, Value};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::Path;
 use std::time::Instant;
 
@@ -54,17 +56,8 @@ impl ProblemInput {
     }
 
     /// summary.json's `"problem"`.
-    pub fn summary(&self) -> Value {
-        let p = &self.problem;
-        json!({
-            "file": self.file,
-            "sha256": self.sha256,
-            "stages": p.stages(),
-            "rows": p.rows,
-            "start": p.start,
-            "goal": p.goal,
-            "sdot_range": p.sdot_range,
-        })
+    pub(crate) fn key(&self) -> ProblemKey<'_> {
+        ProblemKey::of(&self.problem, &self.file, self.sha256.as_deref())
     }
 
     /// The plane the figures draw: `s` and `ṡ`, the start and the goal.
@@ -115,15 +108,21 @@ fn short_name(file: &str) -> &str {
         .unwrap_or(file)
 }
 
-/// The keys every summary.json of a problem has.
-pub(crate) fn base_summary(
-    command: &str,
-    input: &ProblemInput,
+/// The keys every summary of a problem's job has.
+fn base<'a>(
+    command: &'a str,
+    input: &'a ProblemInput,
     grid: &Grid,
-    backend: &BackendInfo,
-    timings: &[(String, f64)],
-) -> Map<String, Value> {
-    super::summary_of("problem", input.summary(), command, grid, backend, timings)
+    backend: &'a BackendInfo,
+    timings: &'a [(String, f64)],
+) -> Base<'a> {
+    Base::new(
+        command,
+        Subject::Problem(input.key()),
+        grid,
+        backend,
+        timings,
+    )
 }
 
 /// The cone field of a problem.
@@ -163,26 +162,24 @@ pub fn cone(
 }
 
 impl ProblemConeResult {
-    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
-        let mut map = base_summary(
-            "cone",
-            &self.input,
-            &self.field.grid,
-            &self.backend,
-            timings,
-        );
-        map.insert(
-            "feasible_fraction".into(),
-            json!(self.field.feasible_fraction()),
-        );
-        map.insert("lower_at_start".into(), json!(self.at_start.map(|b| b.0)));
-        map.insert("upper_at_start".into(), json!(self.at_start.map(|b| b.1)));
-        map
+    fn summary_with(&self, timings: &[(String, f64)]) -> Value {
+        to_json(&ProblemConeSummary {
+            base: base(
+                "cone",
+                &self.input,
+                &self.field.grid,
+                &self.backend,
+                timings,
+            ),
+            feasible_fraction: self.field.feasible_fraction(),
+            lower_at_start: self.at_start.map(|b| b.0),
+            upper_at_start: self.at_start.map(|b| b.1),
+        })
     }
 
     /// What summary.json holds.
     pub fn summary(&self) -> Value {
-        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+        self.summary_with(&with_total(&self.timings, &[]))
     }
 
     /// cone.png, as bytes.
@@ -203,7 +200,7 @@ impl ProblemConeResult {
         write_field(&mut out, "feasible.npy", &grid, &self.field.feasible)?;
         out.write_bytes("cone.png", &png)?;
         let timings = with_total(&self.timings, &[("render", t_render), ("write", secs(t))]);
-        super::commit_with_summary(out, timings, |t| Value::Object(self.summary_with(t)))
+        super::commit_with_summary(out, timings, |t| self.summary_with(t))
     }
 }
 
@@ -333,36 +330,28 @@ impl ProblemSolveResult {
         self.solution.policy_theta_ddot(&self.problem)
     }
 
-    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
-        let mut map = base_summary("solve", &self.input, self.grid(), &self.backend, timings);
+    fn summary_with(&self, timings: &[(String, f64)]) -> Value {
         let s = &self.solution;
-        map.insert(
-            "start_cost_s".into(),
-            self.start_cost_s.map_or(Value::Null, |c| json!(c as f32)),
-        );
-        super::insert_reason(&mut map, self.unreachable_reason().as_deref());
-        map.insert(
-            "solve".into(),
-            json!({
-                "method": self.options.method,
-                "passes": s.passes,
-                "residual_s": finite_or_null(s.residual as f64),
-                "converged": s.converged,
-                "tolerance_s": self.options.tolerance,
-                "controls": self.problem.dp.controls,
-                "dt_s": if self.options.method == Method::ValueIteration { json!(self.problem.dp.dt) } else { Value::Null },
-            }),
-        );
-        map.insert(
-            "rollout".into(),
-            json!({"duration_s": self.rollout.duration(), "reached_goal": self.rollout.reached_goal, "samples": self.rollout.samples.len()}),
-        );
-        map
+        to_json(&ProblemSolveSummary {
+            base: base("solve", &self.input, self.grid(), &self.backend, timings),
+            start_cost_s: self.start_cost_s.map(|c| c as f32),
+            unreachable_reason: self.unreachable_reason(),
+            solve: ProblemSolveKey {
+                method: self.options.method,
+                passes: s.passes,
+                residual_s: s.residual,
+                converged: s.converged,
+                tolerance_s: self.options.tolerance,
+                controls: self.problem.dp.controls,
+                dt_s: dt_of(self.options.method, self.problem.dp.dt),
+            },
+            rollout: RolloutKey::of(&self.rollout),
+        })
     }
 
     /// What summary.json holds.
     pub fn summary(&self) -> Value {
-        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+        self.summary_with(&with_total(&self.timings, &[]))
     }
 
     /// cost_to_go.png, as bytes.
@@ -418,7 +407,7 @@ impl ProblemSolveResult {
         )?;
         out.write_bytes("cost_to_go.png", &png)?;
         let timings = with_total(&self.timings, &[("render", t_render), ("write", secs(t))]);
-        super::commit_with_summary(out, timings, |t| Value::Object(self.summary_with(t)))
+        super::commit_with_summary(out, timings, |t| self.summary_with(t))
     }
 }
 
@@ -540,48 +529,42 @@ impl ProblemPlanResult {
         }
     }
 
-    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
+    fn summary_with(&self, timings: &[(String, f64)]) -> Value {
         let backend = self
             .fallback
             .as_ref()
             .map_or_else(|| Backend::Cpu.info(), |f| f.backend.clone());
-        let mut map = base_summary("plan", &self.input, &self.field.grid, &backend, timings);
         let plan = match &self.profile {
-            Some(p) => json!({
-                "kind": "time-optimal",
-                "method": "grid-free: the least of the envelope reachable from the start (U) and the one controllable to the goal (L), RK4 with step doubling in x = ṡ², held at the maximum velocity curve",
-                "duration_s": p.duration,
-                "steps": self.steps,
-                "samples": p.samples.len(),
-                "switch_points": p.switches,
-            }),
-            None => json!({
-                "kind": "dp-rollout",
-                "duration_s": self.duration(),
-                "why": self.no_profile,
-                "reached_goal": self.fallback.as_ref().map(|f| f.rollout.reached_goal),
-            }),
+            Some(p) => ProblemPlanKey::TimeOptimal {
+                method: "grid-free: the least of the envelope reachable from the start (U) and the one controllable to the goal (L), RK4 with step doubling in x = ṡ², held at the maximum velocity curve",
+                duration_s: p.duration,
+                steps: self.steps,
+                samples: p.samples.len(),
+                switch_points: &p.switches,
+            },
+            None => ProblemPlanKey::DpRollout {
+                duration_s: self.duration(),
+                why: self.no_profile.as_deref(),
+                reached_goal: self.fallback.as_ref().map(|f| f.rollout.reached_goal),
+            },
         };
-        map.insert("plan".into(), plan);
-        if let Some(worst) = self.constraint_check {
-            map.insert(
-                "constraint_check".into(),
-                json!({
-                    "worst_relative": worst,
-                    "points_per_step": CHECK_POINTS_PER_STEP,
-                    "tolerance": CHECK_TOLERANCE,
-                    "passed": worst <= CHECK_TOLERANCE,
-                    "rule": "the largest row value a·s̈ + b·ṡ² + d·ṡ + c along the plan, over |a·s̈| + |b·ṡ²| + |d·ṡ| + |c|, at points between the samples (ṡ² by the cubic through the samples' values and slopes, s̈ linear)",
-                }),
-            );
-        }
-        super::insert_reason(&mut map, self.no_profile.as_deref());
-        map
+        to_json(&ProblemPlanSummary {
+            base: base("plan", &self.input, &self.field.grid, &backend, timings),
+            plan,
+            constraint_check: self.constraint_check.map(|worst| ConstraintCheckKey {
+                worst_relative: worst,
+                points_per_step: CHECK_POINTS_PER_STEP,
+                tolerance: CHECK_TOLERANCE,
+                passed: worst <= CHECK_TOLERANCE,
+                rule: "the largest row value a·s̈ + b·ṡ² + d·ṡ + c along the plan, over |a·s̈| + |b·ṡ²| + |d·ṡ| + |c|, at points between the samples (ṡ² by the cubic through the samples' values and slopes, s̈ linear)",
+            }),
+            unreachable_reason: self.no_profile.as_deref(),
+        })
     }
 
     /// What summary.json holds.
     pub fn summary(&self) -> Value {
-        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+        self.summary_with(&with_total(&self.timings, &[]))
     }
 
     /// plan.png, as bytes.
@@ -658,7 +641,7 @@ impl ProblemPlanResult {
         )?;
         out.write_bytes("plan.png", &png)?;
         let timings = with_total(&self.timings, &[("render", t_render), ("write", secs(t))]);
-        super::commit_with_summary(out, timings, |t| Value::Object(self.summary_with(t)))
+        super::commit_with_summary(out, timings, |t| self.summary_with(t))
     }
 }
 
@@ -722,4 +705,80 @@ pub fn reach(
         backend: ran.info(),
         timings: vec![("cone".into(), t_cone), ("solve".into(), t_solve)],
     })
+}
+
+/// A problem's cone summary.json.
+#[derive(Serialize)]
+struct ProblemConeSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    feasible_fraction: f64,
+    lower_at_start: Option<f64>,
+    upper_at_start: Option<f64>,
+}
+
+/// A problem's solve summary.json.
+#[derive(Serialize)]
+struct ProblemSolveSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    start_cost_s: Option<f32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    unreachable_reason: Option<String>,
+    solve: ProblemSolveKey,
+    rollout: RolloutKey,
+}
+
+/// `"solve"` of a problem's solve.
+#[derive(Serialize)]
+struct ProblemSolveKey {
+    method: Method,
+    passes: u32,
+    residual_s: f32,
+    converged: bool,
+    tolerance_s: f32,
+    controls: u32,
+    dt_s: Option<f32>,
+}
+
+/// A problem's plan summary.json.
+#[derive(Serialize)]
+struct ProblemPlanSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    plan: ProblemPlanKey<'a>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    constraint_check: Option<ConstraintCheckKey>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    unreachable_reason: Option<&'a str>,
+}
+
+/// `"plan"`: the grid-free profile, or the DP rollout where there is none.
+#[derive(Serialize)]
+#[serde(tag = "kind")]
+enum ProblemPlanKey<'a> {
+    #[serde(rename = "time-optimal")]
+    TimeOptimal {
+        method: &'static str,
+        duration_s: f64,
+        steps: usize,
+        samples: usize,
+        switch_points: &'a [crate::model::rows::plan::Switch],
+    },
+    #[serde(rename = "dp-rollout")]
+    DpRollout {
+        duration_s: Option<f64>,
+        why: Option<&'a str>,
+        reached_goal: Option<bool>,
+    },
+}
+
+/// `"constraint_check"`: the rows' worst value along the plan.
+#[derive(Serialize)]
+struct ConstraintCheckKey {
+    worst_relative: f64,
+    points_per_step: usize,
+    tolerance: f64,
+    passed: bool,
+    rule: &'static str,
 }

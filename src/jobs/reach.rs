@@ -2,7 +2,8 @@
 //! some start-to-goal trajectory within a time budget.
 
 use super::solve::{prepare, Prepared};
-use super::{base_summary, finite_or_null, on_backend, secs, with_total, Saved, Timings};
+use super::summary::{to_json, Base, Subject as Key};
+use super::{on_backend, secs, with_total, Saved, Timings};
 use crate::error::{Error, Result};
 use crate::model::tipping::problem::start_cost;
 use crate::model::tipping::scenario::Scenario;
@@ -13,7 +14,8 @@ use crate::solver::dp::{Problem, SolveOptions};
 use crate::solver::grid::Grid;
 use crate::solver::reach::{Areas, Reach};
 use crate::solver::rollout::Rollout;
-use serde_json::{json, Map, Value};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::Path;
 use std::time::Instant;
 
@@ -259,46 +261,35 @@ impl ReachResult {
         self.row_major(&flags)
     }
 
-    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
-        let mut map = match &self.subject {
-            Subject::Block(scenario) => {
-                base_summary("reach", scenario, self.grid(), &self.backend, timings)
-            }
-            Subject::Problem(input) => {
-                super::problem::base_summary("reach", input, self.grid(), &self.backend, timings)
-            }
+    fn summary_with(&self, timings: &[(String, f64)]) -> Value {
+        let subject = match &self.subject {
+            Subject::Block(scenario) => Key::Scenario(scenario),
+            Subject::Problem(input) => Key::Problem(input.key()),
         };
-        let opt = |x: Option<f64>| x.map_or(Value::Null, |t| json!(t));
-        map.insert("t_star_s".into(), opt(self.t_star));
-        map.insert("start_cost_s".into(), opt(self.start_cost));
-        super::insert_reason(&mut map, self.unreachable_reason.as_deref());
-        if let Some(e) = &self.extrapolation {
-            let size = [self.grid().nt(), self.grid().nd()];
-            map.insert("extrapolation".into(), e.summary(size));
-        }
-        map.insert("budget_s".into(), opt(self.budget));
-        map.insert(
-            "budget_factor".into(),
-            self.factor.map_or(Value::Null, |k| json!(k)),
-        );
-        map.insert("funnel_empty".into(), json!(self.areas.funnel.nodes == 0));
-        map.insert("areas".into(), json!(self.areas));
         let (go, come) = (&self.reach.go, &self.reach.come);
-        map.insert(
-            "solve".into(),
-            json!({
-                "method": self.options.method,
-                "passes": [go.passes, come.passes],
-                "residual_s": [finite_or_null(go.residual as f64), finite_or_null(come.residual as f64)],
-                "converged": go.converged && come.converged,
-            }),
-        );
-        map
+        let size = [self.grid().nt(), self.grid().nd()];
+        to_json(&ReachSummary {
+            base: Base::new("reach", subject, self.grid(), &self.backend, timings),
+            t_star_s: self.t_star,
+            start_cost_s: self.start_cost,
+            unreachable_reason: self.unreachable_reason.as_deref(),
+            extrapolation: self.extrapolation.as_ref().map(|e| e.summary(size)),
+            budget_s: self.budget,
+            budget_factor: self.factor,
+            funnel_empty: self.areas.funnel.nodes == 0,
+            areas: &self.areas,
+            solve: ReachSolveKey {
+                method: self.options.method,
+                passes: [go.passes, come.passes],
+                residual_s: [go.residual, come.residual],
+                converged: go.converged && come.converged,
+            },
+        })
     }
 
     /// What summary.json holds (the timings of the computation so far).
     pub fn summary(&self) -> Value {
-        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+        self.summary_with(&with_total(&self.timings, &[]))
     }
 
     /// The figure's subtitle.
@@ -404,6 +395,33 @@ impl ReachResult {
         out.write_bytes("reach.png", &png)?;
         let t_write = secs(t);
         let timings = with_total(&self.timings, &[("render", t_render), ("write", t_write)]);
-        super::commit_with_summary(out, timings, |t| Value::Object(self.summary_with(t)))
+        super::commit_with_summary(out, timings, |t| self.summary_with(t))
     }
+}
+
+/// reach's summary.json.
+#[derive(Serialize)]
+struct ReachSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    t_star_s: Option<f64>,
+    start_cost_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    unreachable_reason: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    extrapolation: Option<super::solve::ExtrapolationKey>,
+    budget_s: Option<f64>,
+    budget_factor: Option<f64>,
+    funnel_empty: bool,
+    areas: &'a Areas,
+    solve: ReachSolveKey,
+}
+
+/// `"solve"`: the two marches (time-to-go, time-to-come).
+#[derive(Serialize)]
+struct ReachSolveKey {
+    method: crate::solver::dp::Method,
+    passes: [u32; 2],
+    residual_s: [f32; 2],
+    converged: bool,
 }

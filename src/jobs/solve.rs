@@ -1,9 +1,8 @@
 //! The solve job: the time-optimal cost-to-go and feedback controller, and the rollout from the
 //! start.
 
-use super::{
-    base_summary, check_start, finite_or_null, on_backend, secs, with_total, Saved, Timings,
-};
+use super::summary::{dt_of, to_json, Base, RolloutKey, Subject};
+use super::{check_start, on_backend, secs, with_total, Saved, Timings};
 use crate::error::Result;
 use crate::model::tipping::scenario::Scenario;
 use crate::model::TippingModel;
@@ -13,7 +12,8 @@ use crate::solver::backend::{Backend, BackendInfo};
 use crate::solver::dp::{Method, Problem, Solution, SolveOptions};
 use crate::solver::grid::Grid;
 use crate::solver::rollout::Rollout;
-use serde_json::{json, Map, Value};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::Path;
 use std::time::Instant;
 
@@ -67,17 +67,31 @@ pub struct Extrapolation {
 
 impl Extrapolation {
     /// The summary.json object.
-    pub fn summary(&self, fine_size: [usize; 2]) -> Value {
-        json!({
-            "grids": [fine_size, self.coarse_size],
-            "fine_start_cost_s": self.start_cost_s[0],
-            "coarse_start_cost_s": self.start_cost_s[1],
-            "quarter_start_cost_s": self.quarter_start_cost_s.flatten(),
-            "start_cost_combined": crate::solver::extrapolate::combine_value(self.start_cost_s[0], self.start_cost_s[1], self.quarter_start_cost_s) != self.start_cost_s[0],
-            "combined_nodes": self.combined_nodes,
-            "rule": format!("2 V_h − V_2h at the nodes the grids share (corrections interpolated bilinearly between them), where both values are finite at every shared node used and each correction is at most {}% of the fine value plus 1 µs; elsewhere the fine value", crate::solver::extrapolate::MAX_CORRECTION * 100.0),
-        })
+    pub(crate) fn summary(&self, fine_size: [usize; 2]) -> ExtrapolationKey {
+        use crate::solver::extrapolate::{combine_value, MAX_CORRECTION};
+        let [fine, coarse] = self.start_cost_s;
+        ExtrapolationKey {
+            grids: [fine_size, self.coarse_size],
+            fine_start_cost_s: fine,
+            coarse_start_cost_s: coarse,
+            quarter_start_cost_s: self.quarter_start_cost_s.flatten(),
+            start_cost_combined: combine_value(fine, coarse, self.quarter_start_cost_s) != fine,
+            combined_nodes: self.combined_nodes,
+            rule: format!("2 V_h − V_2h at the nodes the grids share (corrections interpolated bilinearly between them), where both values are finite at every shared node used and each correction is at most {}% of the fine value plus 1 µs; elsewhere the fine value", MAX_CORRECTION * 100.0),
+        }
     }
+}
+
+/// `"extrapolation"`: the Richardson check of `solve` and `reach`.
+#[derive(Serialize)]
+pub(crate) struct ExtrapolationKey {
+    grids: [[usize; 2]; 2],
+    fine_start_cost_s: Option<f64>,
+    coarse_start_cost_s: Option<f64>,
+    quarter_start_cost_s: Option<f64>,
+    start_cost_combined: bool,
+    combined_nodes: usize,
+    rule: String,
 }
 
 /// Solves the nested grid of `scenario` and combines its field with the fine one (`fine`,
@@ -333,52 +347,43 @@ impl SolveResult {
         out
     }
 
-    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
-        let mut map = base_summary("solve", &self.scenario, self.grid(), &self.backend, timings);
+    fn summary_with(&self, timings: &[(String, f64)]) -> Value {
         let s = &self.solution;
-        map.insert(
-            "start_cost_s".into(),
-            self.start_cost_s.map_or(Value::Null, |c| json!(c as f32)),
-        );
-        map.insert(
-            "t_star_s".into(),
-            self.t_star_s.map_or(Value::Null, |t| json!(t)),
-        );
-        super::insert_reason(&mut map, self.unreachable_reason.as_deref());
-        if let Some(e) = &self.extrapolation {
-            map.insert("extrapolation".into(), e.summary(self.scenario.grid.size));
-        }
-        map.insert(
-            "policy_palm".into(),
-            json!({
-                "file": "policy_palm.npy",
-                "shape": [self.grid().nd(), self.grid().nt(), 2],
-                "meaning": "the palm acceleration (q̈1, q̈2) in m/s² that gives the policy's θ̈ at each node, NaN where there is no control",
-                "beta": "the nullspace coordinate β of least |q̈|, kept within 2% of the ends of its interval (the plan's family member `least palm acceleration`)",
-            }),
-        );
-        map.insert(
-            "solve".into(),
-            json!({
-                "method": self.options.method,
-                "passes": s.passes,
-                "residual_s": finite_or_null(s.residual as f64),
-                "converged": s.converged,
-                "tolerance_s": self.options.tolerance,
-                "dt_s": if self.options.method == Method::ValueIteration { json!(self.problem.dp.dt) } else { Value::Null },
-                "bytes_per_node": crate::solver::cone::HOST_BYTES_PER_NODE + crate::solver::dp::SOLVE_BYTES_PER_NODE,
-            }),
-        );
-        map.insert(
-            "rollout".into(),
-            json!({"duration_s": self.rollout.duration(), "reached_goal": self.rollout.reached_goal, "samples": self.rollout.samples.len()}),
-        );
-        map
+        let (nt, nd) = (self.grid().nt(), self.grid().nd());
+        to_json(&SolveSummary {
+            base: Base::new(
+                "solve",
+                Subject::Scenario(&self.scenario),
+                self.grid(),
+                &self.backend,
+                timings,
+            ),
+            start_cost_s: self.start_cost_s.map(|c| c as f32),
+            t_star_s: self.t_star_s,
+            unreachable_reason: self.unreachable_reason.as_deref(),
+            extrapolation: self.extrapolation.as_ref().map(|e| e.summary(self.scenario.grid.size)),
+            policy_palm: PolicyPalmKey {
+                file: "policy_palm.npy",
+                shape: [nd, nt, 2],
+                meaning: "the palm acceleration (q̈1, q̈2) in m/s² that gives the policy's θ̈ at each node, NaN where there is no control",
+                beta: "the nullspace coordinate β of least |q̈|, kept within 2% of the ends of its interval (the plan's family member `least palm acceleration`)",
+            },
+            solve: SolveKey {
+                method: self.options.method,
+                passes: s.passes,
+                residual_s: s.residual,
+                converged: s.converged,
+                tolerance_s: self.options.tolerance,
+                dt_s: dt_of(self.options.method, self.problem.dp.dt),
+                bytes_per_node: crate::solver::cone::HOST_BYTES_PER_NODE + crate::solver::dp::SOLVE_BYTES_PER_NODE,
+            },
+            rollout: RolloutKey::of(&self.rollout),
+        })
     }
 
     /// What summary.json holds (the timings of the computation so far).
     pub fn summary(&self) -> Value {
-        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+        self.summary_with(&with_total(&self.timings, &[]))
     }
 
     /// The figure's subtitle.
@@ -447,7 +452,7 @@ impl SolveResult {
         out.write_bytes("cost_to_go.png", &png)?;
         let t_write = secs(t);
         let timings = with_total(&self.timings, &[("render", t_render), ("write", t_write)]);
-        super::commit_with_summary(out, timings, |t| Value::Object(self.summary_with(t)))
+        super::commit_with_summary(out, timings, |t| self.summary_with(t))
     }
 }
 
@@ -464,4 +469,41 @@ pub(crate) fn write_trajectory(out: &mut Staged, name: &str, rollout: &Rollout) 
                 .map(|x| x.to_string())
         }),
     )
+}
+
+/// solve's summary.json.
+#[derive(Serialize)]
+struct SolveSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    start_cost_s: Option<f32>,
+    t_star_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    unreachable_reason: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    extrapolation: Option<ExtrapolationKey>,
+    policy_palm: PolicyPalmKey,
+    solve: SolveKey,
+    rollout: RolloutKey,
+}
+
+/// `"policy_palm"`: what policy_palm.npy holds.
+#[derive(Serialize)]
+struct PolicyPalmKey {
+    file: &'static str,
+    shape: [usize; 3],
+    meaning: &'static str,
+    beta: &'static str,
+}
+
+/// `"solve"`: how the Bellman backups ran.
+#[derive(Serialize)]
+struct SolveKey {
+    method: Method,
+    passes: u32,
+    residual_s: f32,
+    converged: bool,
+    tolerance_s: f32,
+    dt_s: Option<f32>,
+    bytes_per_node: usize,
 }
