@@ -1,15 +1,17 @@
 //! The animate job: a plan (twice T* by default, so the family has nullspace room) and its
 //! family drawn as a GIF.
 
-use super::plan::{make_plan, plan_summary, PlanOptions, PlanResult};
-use super::{base_summary, secs, with_total, Saved};
+use super::plan::{make_plan, PlanKeys, PlanOptions, PlanResult};
+use super::summary::{to_json, Base, Subject};
+use super::{secs, with_total, Saved};
 use crate::error::{Error, Result};
 use crate::model::tipping::scenario::Scenario;
 use crate::output::plot;
 use crate::output::Staged;
 use crate::progress::Progress;
 use crate::solver::backend::Backend;
-use serde_json::{json, Value};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::Path;
 use std::time::Instant;
 
@@ -121,23 +123,26 @@ impl AnimateResult {
 
     fn summary_with(&self, timings: &[(String, f64)], gif: Option<&plot::animate::Gif>) -> Value {
         let p = &self.plan;
-        let mut map = base_summary("animate", &p.scenario, &p.grid, &p.backend, timings);
-        map.extend(plan_summary(p));
-        if let Some(gif) = gif {
-            map.insert(
-                "animation".into(),
-                json!({
-                    "frames": gif.frames,
-                    "fps": gif.fps,
-                    "fps_asked": self.options.fps,
-                    "frames_capped": gif.frames >= plot::animate::MAX_FRAMES && gif.fps < self.options.fps as f64,
-                    "slowdown": self.options.slowdown,
-                    "members_shown": gif.members_shown,
-                    "size_px": [gif.width, gif.height],
-                }),
-            );
-        }
-        Value::Object(map)
+        to_json(&AnimateSummary {
+            base: Base::new(
+                "animate",
+                Subject::Scenario(&p.scenario),
+                &p.grid,
+                &p.backend,
+                timings,
+            ),
+            plan: PlanKeys::of(p),
+            animation: gif.map(|gif| AnimationKey {
+                frames: gif.frames,
+                fps: gif.fps,
+                fps_asked: self.options.fps,
+                frames_capped: gif.frames >= plot::animate::MAX_FRAMES
+                    && gif.fps < self.options.fps as f64,
+                slowdown: self.options.slowdown,
+                members_shown: &gif.members_shown,
+                size_px: [gif.width, gif.height],
+            }),
+        })
     }
 
     /// What summary.json holds before the GIF is rendered (no `"animation"` yet).
@@ -156,4 +161,27 @@ impl AnimateResult {
         let saved = super::commit_with_summary(out, timings, |t| self.summary_with(t, Some(&gif)))?;
         Ok((saved, gif))
     }
+}
+
+/// animate's summary.json.
+#[derive(Serialize)]
+struct AnimateSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    #[serde(flatten)]
+    plan: PlanKeys<'a>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    animation: Option<AnimationKey<'a>>,
+}
+
+/// `"animation"`: the GIF's frames and size.
+#[derive(Serialize)]
+struct AnimationKey<'a> {
+    frames: usize,
+    fps: f64,
+    fps_asked: u32,
+    frames_capped: bool,
+    slowdown: f64,
+    members_shown: &'a [usize],
+    size_px: [u32; 2],
 }

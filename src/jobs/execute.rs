@@ -2,8 +2,9 @@
 //! independent rigid body without restarts ([`crate::model::tipping::execute`]), over trials with
 //! errors the plan does not know; the success rate, the worst run, the open-loop growth rate.
 
-use super::plan::{plan_summary, PlanOptions, PlanResult};
-use super::{base_summary, secs, with_total, Saved, Timings};
+use super::plan::{PlanKeys, PlanOptions, PlanResult};
+use super::summary::{to_json, Base, Subject};
+use super::{secs, with_total, Saved, Timings};
 use crate::error::{Error, Result};
 use crate::model::tipping::execute::{self as run, Law, Reference, MODEL_ERROR_KEYS};
 use crate::model::tipping::physics::{Body, Mode};
@@ -13,7 +14,8 @@ use crate::model::TippingModel;
 use crate::output::{plot, Staged};
 use crate::progress::Progress;
 use crate::solver::backend::Backend;
-use serde_json::{json, Value};
+use serde::Serialize;
+use serde_json::Value;
 use std::path::Path;
 use std::time::Instant;
 
@@ -422,11 +424,9 @@ impl ExecuteResult {
             .reduce(f64::max)
     }
 
-    /// What summary.json holds.
-    pub fn summary_with(&self, timings: &[(String, f64)]) -> Value {
+    /// What summary.json holds; `csv_every_period` once execution.csv is written.
+    fn summary_with(&self, timings: &[(String, f64)], csv_every_period: Option<usize>) -> Value {
         let p = &self.plan;
-        let mut map = base_summary("execute", &self.scenario, &p.grid, &p.backend, timings);
-        map.extend(plan_summary(p));
         let runs = &self.runs;
         let fold = |f: fn(&RunReport) -> f64, max: bool| {
             runs.iter()
@@ -437,71 +437,73 @@ impl ExecuteResult {
         let o = &self.request.execute;
         let (margin, source) = &self.margins;
         let duration = p.plan.duration();
-        map.insert(
-            "margins".into(),
-            json!({
-                "friction": margin.friction,
-                "normal_force_n": margin.normal_force,
-                "palm_accel": margin.palm_accel,
-                "source": source,
-                "t_star_limit_s": self.t_star_limit_s,
-                "duration_over_limit": self.t_star_limit_s.map(|t| duration / t),
-                "time_optimal": p.plan.kind == PlanKind::TimeOptimal,
-            }),
-        );
-        map.insert("growth_rate_per_s".into(), json!(self.growth_rate_per_s()));
-        map.insert(
-            "open_loop".into(),
-            Value::Array(
-                self.open_loop
-                    .iter()
-                    .map(|(name, g)| {
-                        json!({
-                            "member": name,
-                            "growth_rate_per_s": g.map(|g| g.0),
-                            "theta_error_at_end_rad_per_1e-6_rad_s": g.map(|g| g.1),
-                        })
-                    })
-                    .collect(),
-            ),
-        );
         let succeeded = self.succeeded();
-        map.insert(
-            "execution".into(),
-            json!({
-                "controller": o.controller.name(),
-                "method": "the physics check's rigid body integrated without restarts (RK4, 10 steps a period), the palm commanded every period from the measured state and held",
-                "period_s": o.period,
-                "delay_s": o.delay,
-                "gain_per_s": o.gain,
-                "room": o.room,
-                "trials": o.trials,
-                "seed": o.seed,
-                "start_error": o.start_error,
-                "noise": o.noise,
-                "model_error": o.model_error.iter().map(|(k, v)| json!({"key": k, "relative": v})).collect::<Vec<_>>(),
-                "runs": runs.len(),
-                "succeeded": succeeded,
-                "success_rate": if runs.is_empty() { Value::Null } else { json!(succeeded as f64 / runs.len() as f64) },
-                "success": "the goal set entered, no lift-off, the pivot's travel along the palm at most 1e-5 m",
-                "worst": {
-                    "max_theta_error_rad": fold(|r| r.max_theta_error_rad, true),
-                    "max_phase_error_rad_s": fold(|r| r.max_phase_error_rad_s, true),
-                    "max_slip_m": fold(|r| r.max_slip_m, true),
-                    "lifted_off": runs.iter().any(|r| r.lifted_off),
-                    "min_normal_force_n": fold(|r| r.min_normal_force_n, false),
-                    "min_friction_margin": fold(|r| r.min_friction_margin, false),
-                    "max_time_s": fold(|r| r.time_s, true),
+        to_json(&ExecuteSummary {
+            base: Base::new(
+                "execute",
+                Subject::Scenario(&self.scenario),
+                &p.grid,
+                &p.backend,
+                timings,
+            ),
+            plan: PlanKeys::of(p),
+            margins: MarginsKey {
+                friction: margin.friction,
+                normal_force_n: margin.normal_force,
+                palm_accel: margin.palm_accel,
+                source,
+                t_star_limit_s: self.t_star_limit_s,
+                duration_over_limit: self.t_star_limit_s.map(|t| duration / t),
+                time_optimal: p.plan.kind == PlanKind::TimeOptimal,
+            },
+            growth_rate_per_s: self.growth_rate_per_s(),
+            open_loop: self
+                .open_loop
+                .iter()
+                .map(|(name, g)| OpenLoopKey {
+                    member: name,
+                    growth_rate_per_s: g.map(|g| g.0),
+                    theta_error_at_end_rad_per_1e_6_rad_s: g.map(|g| g.1),
+                })
+                .collect(),
+            execution: ExecutionKey {
+                controller: o.controller.name(),
+                method: "the physics check's rigid body integrated without restarts (RK4, 10 steps a period), the palm commanded every period from the measured state and held",
+                period_s: o.period,
+                delay_s: o.delay,
+                gain_per_s: o.gain,
+                room: o.room,
+                trials: o.trials,
+                seed: o.seed,
+                start_error: o.start_error,
+                noise: o.noise,
+                model_error: o
+                    .model_error
+                    .iter()
+                    .map(|(key, relative)| ModelErrorKey { key, relative: *relative })
+                    .collect(),
+                runs: runs.len(),
+                succeeded,
+                success_rate: (!runs.is_empty()).then(|| succeeded as f64 / runs.len() as f64),
+                success: "the goal set entered, no lift-off, the pivot's travel along the palm at most 1e-5 m",
+                worst: WorstKey {
+                    max_theta_error_rad: fold(|r| r.max_theta_error_rad, true),
+                    max_phase_error_rad_s: fold(|r| r.max_phase_error_rad_s, true),
+                    max_slip_m: fold(|r| r.max_slip_m, true),
+                    lifted_off: runs.iter().any(|r| r.lifted_off),
+                    min_normal_force_n: fold(|r| r.min_normal_force_n, false),
+                    min_friction_margin: fold(|r| r.min_friction_margin, false),
+                    max_time_s: fold(|r| r.time_s, true),
                 },
-                "per_run": runs,
-            }),
-        );
-        Value::Object(map)
+                per_run: runs,
+                csv_every_period,
+            },
+        })
     }
 
     /// What summary.json holds (the timings of the computation so far).
     pub fn summary(&self) -> Value {
-        self.summary_with(&with_total(&self.timings, &[]))
+        self.summary_with(&with_total(&self.timings, &[]), None)
     }
 
     /// execution.csv's rows: every `every`-th sample of every run (and each run's last).
@@ -572,12 +574,82 @@ impl ExecuteResult {
         out.write_bytes("execution.png", &png)?;
         let t_write = secs(t);
         let timings = with_total(&self.timings, &[("render", t_render), ("write", t_write)]);
-        super::commit_with_summary(out, timings, |t| {
-            let mut v = self.summary_with(t);
-            if let Some(e) = v.get_mut("execution").and_then(Value::as_object_mut) {
-                e.insert("csv_every_period".into(), json!(every));
-            }
-            v
-        })
+        super::commit_with_summary(out, timings, |t| self.summary_with(t, Some(every)))
     }
+}
+
+/// execute's summary.json.
+#[derive(Serialize)]
+struct ExecuteSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    #[serde(flatten)]
+    plan: PlanKeys<'a>,
+    margins: MarginsKey<'a>,
+    growth_rate_per_s: Option<f64>,
+    open_loop: Vec<OpenLoopKey<'a>>,
+    execution: ExecutionKey<'a>,
+}
+
+/// `"margins"`: what the plan kept back, and what it cost in time.
+#[derive(Serialize)]
+struct MarginsKey<'a> {
+    friction: f64,
+    normal_force_n: f64,
+    palm_accel: f64,
+    source: &'a str,
+    t_star_limit_s: Option<f64>,
+    duration_over_limit: Option<f64>,
+    time_optimal: bool,
+}
+
+/// One of `"open_loop"`: a member played without feedback.
+#[derive(Serialize)]
+struct OpenLoopKey<'a> {
+    member: &'a str,
+    growth_rate_per_s: Option<f64>,
+    #[serde(rename = "theta_error_at_end_rad_per_1e-6_rad_s")]
+    theta_error_at_end_rad_per_1e_6_rad_s: Option<f64>,
+}
+
+/// `"execution"`: the closed-loop runs.
+#[derive(Serialize)]
+struct ExecutionKey<'a> {
+    controller: &'static str,
+    method: &'static str,
+    period_s: f64,
+    delay_s: f64,
+    gain_per_s: f64,
+    room: f64,
+    trials: usize,
+    seed: u64,
+    start_error: [f64; 2],
+    noise: [f64; 2],
+    model_error: Vec<ModelErrorKey<'a>>,
+    runs: usize,
+    succeeded: usize,
+    success_rate: Option<f64>,
+    success: &'static str,
+    worst: WorstKey,
+    per_run: &'a [RunReport],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    csv_every_period: Option<usize>,
+}
+
+#[derive(Serialize)]
+struct ModelErrorKey<'a> {
+    key: &'a str,
+    relative: f64,
+}
+
+/// `"worst"`: the worst of every run.
+#[derive(Serialize)]
+struct WorstKey {
+    max_theta_error_rad: f64,
+    max_phase_error_rad_s: f64,
+    max_slip_m: f64,
+    lifted_off: bool,
+    min_normal_force_n: f64,
+    min_friction_margin: f64,
+    max_time_s: f64,
 }

@@ -22,7 +22,7 @@
 
 use crate::error::{Error, Result};
 use crate::progress::Progress;
-use serde_json::{json, Map, Value};
+use serde_json::Value;
 use std::path::PathBuf;
 
 pub mod cone;
@@ -70,41 +70,6 @@ pub struct Saved {
     pub timings: Timings,
 }
 
-/// The keys every summary.json has; each job adds its own.
-pub(crate) fn base_summary(
-    command: &str,
-    scenario: &Scenario,
-    grid: &Grid,
-    backend: &BackendInfo,
-    timings: &[(String, f64)],
-) -> Map<String, Value> {
-    summary_of("scenario", json!(scenario), command, grid, backend, timings)
-}
-
-/// [`base_summary`] with what the job ran on under `key` (`"scenario"`, or `"problem"` for a
-/// problem of rows).
-pub(crate) fn summary_of(
-    key: &str,
-    subject: Value,
-    command: &str,
-    grid: &Grid,
-    backend: &BackendInfo,
-    timings: &[(String, f64)],
-) -> Map<String, Value> {
-    let mut map = Map::new();
-    map.insert("command".into(), json!(command));
-    map.insert("version".into(), json!(env!("CARGO_PKG_VERSION")));
-    map.insert(key.into(), subject);
-    map.insert("grid".into(), grid.summary());
-    map.insert("backend".into(), json!(backend));
-    if let Some(work) = &backend.gpu_work {
-        map.insert("gpu".into(), json!(work));
-    }
-    let timings: Map<String, Value> = timings.iter().map(|(k, v)| (k.clone(), json!(v))).collect();
-    map.insert("timings_s".into(), Value::Object(timings));
-    map
-}
-
 /// `timings` with `extra` appended and `"total"` (the sum of the phases) last.
 pub(crate) fn with_total(timings: &[(String, f64)], extra: &[(&str, f64)]) -> Timings {
     let mut all: Timings = timings
@@ -116,15 +81,6 @@ pub(crate) fn with_total(timings: &[(String, f64)], extra: &[(&str, f64)]) -> Ti
     let total = all.iter().map(|(_, v)| v).sum();
     all.push(("total".into(), total));
     all
-}
-
-/// A JSON number, or null where it is not finite.
-pub(crate) fn finite_or_null(x: f64) -> Value {
-    if x.is_finite() {
-        json!(x)
-    } else {
-        Value::Null
-    }
 }
 
 /// Writes summary.json (made by `summary` from the final timings) last and commits the run's
@@ -140,14 +96,6 @@ pub(crate) fn commit_with_summary(
         files: out.commit()?,
         timings,
     })
-}
-
-/// `"unreachable_reason"`, present only where the goal cannot be reached (docs: "when the goal
-/// cannot be reached from the start, `unreachable_reason` says why").
-pub(crate) fn insert_reason(map: &mut Map<String, Value>, reason: Option<&str>) {
-    if let Some(reason) = reason {
-        map.insert("unreachable_reason".into(), json!(reason));
-    }
 }
 
 /// Seconds since `t`.

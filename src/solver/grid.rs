@@ -33,11 +33,6 @@ impl Axis {
         let k = ((x - self.min) / self.step()).round();
         k.clamp(0.0, (self.n - 1) as f64) as usize
     }
-
-    /// `[min, max, n]`, as summary.json writes it.
-    pub fn summary(&self) -> serde_json::Value {
-        serde_json::json!([self.min, self.max, self.n])
-    }
 }
 
 /// The grid over the phase plane.
@@ -81,11 +76,6 @@ impl Grid {
             self.theta.nearest(state[0]),
             self.theta_dot.nearest(state[1]),
         )
-    }
-
-    /// `{"theta": [min, max, n], "theta_dot": [min, max, n]}`.
-    pub fn summary(&self) -> serde_json::Value {
-        serde_json::json!({"theta": self.theta.summary(), "theta_dot": self.theta_dot.summary()})
     }
 }
 

@@ -2,6 +2,8 @@
 //! `save`.
 
 use super::*;
+use crate::jobs::summary::{to_json, Base, Subject};
+use serde::Serialize;
 
 /// Every `stride`-th index of `0..n` and the last, so tables stay a few thousand rows.
 fn thinned(n: usize, max_rows: usize) -> impl Iterator<Item = usize> {
@@ -9,112 +11,176 @@ fn thinned(n: usize, max_rows: usize) -> impl Iterator<Item = usize> {
     (0..n).filter(move |k| k % stride == 0 || *k + 1 == n)
 }
 
-/// The plan's `summary.json` keys (shared by `plan` and `animate`).
-pub(crate) fn plan_summary(p: &PlanResult) -> serde_json::Map<String, Value> {
-    let mut map = serde_json::Map::new();
-    map.insert(
-        "duration_s".into(),
-        if p.unreachable.is_some() {
-            Value::Null
-        } else {
-            json!(p.plan.duration())
-        },
-    );
-    map.insert("no_plan_reason".into(), json!(p.unreachable));
-    crate::jobs::insert_reason(&mut map, p.unreachable.as_deref());
-    map.insert(
-        "switch".into(),
-        p.plan
-            .switch
-            .map_or(Value::Null, |[a, b]| json!({"theta": a, "theta_dot": b})),
-    );
-    map.insert(
-        "t_star_s".into(),
-        p.t_star.map_or(Value::Null, |t| json!(t)),
-    );
-    let (kind, cruise) = match p.plan.kind {
-        PlanKind::TimeOptimal => ("time_optimal", Value::Null),
-        PlanKind::FixedDuration { cruise_speed } => ("fixed_duration", json!(cruise_speed)),
-        PlanKind::DpRollout => ("dp_rollout", Value::Null),
-        PlanKind::FrictionEdge { .. } => ("friction_edge", Value::Null),
-    };
-    map.insert(
-        "plan".into(),
-        json!({
-            "kind": kind,
-            "cruise_speed_rad_s": cruise,
-            "samples": p.plan.points.len(),
-            "integration": "RK4 in time on the f64 model, fixed step; error = |T(step) − T(step/2)|",
-            "integration_step_s": p.plan.step,
-            "cruise_step_s": p.plan.cruise_step,
-            "integration_error_s": finite_or_null(p.plan.integration_error_s),
-            "fallback_reason": p.fallback,
-            "dp_start_cost_s": p.dp_start_cost,
-        }),
-    );
-    let failed = p.checks.iter().filter(|c| !c.passed).count();
-    let fold = |f: fn(&MemberCheck) -> f64, max: bool| {
-        p.checks
-            .iter()
-            .map(f)
-            .fold(if max { 0.0 } else { f64::INFINITY }, |a, b| {
-                if max {
-                    a.max(b)
-                } else {
-                    a.min(b)
-                }
-            })
-    };
-    map.insert(
-        "physics_check".into(),
-        json!({
-            "passed": if p.unreachable.is_some() { Value::Null } else { json!(failed == 0) },
-            "members": p.checks.len(),
-            "members_failed": failed,
-            "windowed": true,
-            "max_theta_error_rad": fold(|c| c.max_theta_error_rad, true),
-            "min_friction_margin": finite_or_null(fold(|c| c.min_friction_margin, false)),
-            "min_normal_force_n": finite_or_null(fold(|c| c.min_normal_force_n, false)),
-            "method": "rigid body (x, y, φ), one unilateral Coulomb contact at the lowest corner (stick / slip / separate), RK4 over the palm's knots, restarted from the plan's state every window",
-            "window_s": physics::WINDOW_S,
-            "theta_tolerance_rad": physics::THETA_TOLERANCE,
-            "friction_margin": "1 − |f_t| / (μ f_n): 1 unloaded, 0 on the cone's edge",
-            "per_member": p.checks,
-        }),
-    );
-    map.insert(
-        "family".into(),
-        Value::Array(
-            p.members
+/// The plan's `summary.json` keys (shared by `plan`, `animate` and `execute`, flattened into
+/// each).
+#[derive(Serialize)]
+pub(crate) struct PlanKeys<'a> {
+    duration_s: Option<f64>,
+    no_plan_reason: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    unreachable_reason: Option<&'a str>,
+    switch: Option<SwitchKey>,
+    t_star_s: Option<f64>,
+    plan: PlanKey<'a>,
+    physics_check: PhysicsCheckKey<'a>,
+    family: Vec<MemberKey<'a>>,
+    friction_stretches: Vec<StretchKey>,
+    slide_candidates: usize,
+    slide: Option<SlideKey>,
+}
+
+#[derive(Serialize)]
+struct SwitchKey {
+    theta: f64,
+    theta_dot: f64,
+}
+
+/// `"plan"`: the curve's kind and integration.
+#[derive(Serialize)]
+struct PlanKey<'a> {
+    kind: &'static str,
+    cruise_speed_rad_s: Option<f64>,
+    samples: usize,
+    integration: &'static str,
+    integration_step_s: f64,
+    cruise_step_s: f64,
+    integration_error_s: f64,
+    fallback_reason: Option<&'a str>,
+    dp_start_cost_s: Option<f64>,
+}
+
+/// `"physics_check"`: every member on the rigid body, restarted every window.
+#[derive(Serialize)]
+struct PhysicsCheckKey<'a> {
+    passed: Option<bool>,
+    members: usize,
+    members_failed: usize,
+    windowed: bool,
+    max_theta_error_rad: f64,
+    min_friction_margin: f64,
+    min_normal_force_n: f64,
+    method: &'static str,
+    window_s: f64,
+    theta_tolerance_rad: f64,
+    friction_margin: &'static str,
+    per_member: &'a [MemberCheck],
+}
+
+#[derive(Serialize)]
+struct MemberKey<'a> {
+    member: usize,
+    name: &'a str,
+}
+
+#[derive(Serialize)]
+struct StretchKey {
+    t_start_s: f64,
+    t_end_s: f64,
+    friction_pushes: &'static str,
+}
+
+#[derive(Serialize)]
+struct SlideKey {
+    t_start_s: f64,
+    t_reverse_s: f64,
+    t_stop_s: f64,
+    relative_accel_m_s2: f64,
+    peak_relative_speed_m_s: f64,
+    distance_m: f64,
+    palm_reserve_m_s2: Option<f64>,
+    stretch: StretchSpanKey,
+}
+
+#[derive(Serialize)]
+struct StretchSpanKey {
+    t_start_s: f64,
+    t_end_s: f64,
+}
+
+impl<'a> PlanKeys<'a> {
+    pub(crate) fn of(p: &'a PlanResult) -> PlanKeys<'a> {
+        let (kind, cruise_speed_rad_s) = match p.plan.kind {
+            PlanKind::TimeOptimal => ("time_optimal", None),
+            PlanKind::FixedDuration { cruise_speed } => ("fixed_duration", Some(cruise_speed)),
+            PlanKind::DpRollout => ("dp_rollout", None),
+            PlanKind::FrictionEdge { .. } => ("friction_edge", None),
+        };
+        let failed = p.checks.iter().filter(|c| !c.passed).count();
+        let most = |f: fn(&MemberCheck) -> f64| p.checks.iter().map(f).fold(0.0, f64::max);
+        let least =
+            |f: fn(&MemberCheck) -> f64| p.checks.iter().map(f).fold(f64::INFINITY, f64::min);
+        let unreachable = p.unreachable.as_deref();
+        PlanKeys {
+            duration_s: unreachable.is_none().then(|| p.plan.duration()),
+            no_plan_reason: unreachable,
+            unreachable_reason: unreachable,
+            switch: p.plan.switch.map(|[theta, theta_dot]| SwitchKey { theta, theta_dot }),
+            t_star_s: p.t_star,
+            plan: PlanKey {
+                kind,
+                cruise_speed_rad_s,
+                samples: p.plan.points.len(),
+                integration: "RK4 in time on the f64 model, fixed step; error = |T(step) − T(step/2)|",
+                integration_step_s: p.plan.step,
+                cruise_step_s: p.plan.cruise_step,
+                integration_error_s: p.plan.integration_error_s,
+                fallback_reason: p.fallback.as_deref(),
+                dp_start_cost_s: p.dp_start_cost,
+            },
+            physics_check: PhysicsCheckKey {
+                passed: unreachable.is_none().then_some(failed == 0),
+                members: p.checks.len(),
+                members_failed: failed,
+                windowed: true,
+                max_theta_error_rad: most(|c| c.max_theta_error_rad),
+                min_friction_margin: least(|c| c.min_friction_margin),
+                min_normal_force_n: least(|c| c.min_normal_force_n),
+                method: "rigid body (x, y, φ), one unilateral Coulomb contact at the lowest corner (stick / slip / separate), RK4 over the palm's knots, restarted from the plan's state every window",
+                window_s: physics::WINDOW_S,
+                theta_tolerance_rad: physics::THETA_TOLERANCE,
+                friction_margin: "1 − |f_t| / (μ f_n): 1 unloaded, 0 on the cone's edge",
+                per_member: &p.checks,
+            },
+            family: p
+                .members
                 .iter()
                 .enumerate()
-                .map(|(k, m)| json!({"member": k, "name": m.name}))
+                .map(|(member, m)| MemberKey { member, name: &m.name })
                 .collect(),
-        ),
-    );
-    map.insert(
-        "friction_stretches".into(),
-        Value::Array(
-            p.stretches
+            friction_stretches: p
+                .stretches
                 .iter()
-                .map(|s| json!({"t_start_s": s.t.0, "t_end_s": s.t.1, "friction_pushes": if s.side > 0.0 {"+x"} else {"-x"}}))
+                .map(|s| StretchKey {
+                    t_start_s: s.t.0,
+                    t_end_s: s.t.1,
+                    friction_pushes: if s.side > 0.0 { "+x" } else { "-x" },
+                })
                 .collect(),
-        ),
-    );
-    map.insert("slide_candidates".into(), json!(p.slide_candidates));
-    map.insert(
-        "slide".into(),
-        p.slide.map_or(Value::Null, |s| {
-            json!({
-                "t_start_s": s.t.0, "t_reverse_s": s.t.1, "t_stop_s": s.t.2,
-                "relative_accel_m_s2": s.accel, "peak_relative_speed_m_s": s.peak_speed,
-                "distance_m": s.distance,
-                "palm_reserve_m_s2": p.slide_reserve,
-                "stretch": {"t_start_s": s.stretch.t.0, "t_end_s": s.stretch.t.1},
-            })
-        }),
-    );
-    map
+            slide_candidates: p.slide_candidates,
+            slide: p.slide.map(|s| SlideKey {
+                t_start_s: s.t.0,
+                t_reverse_s: s.t.1,
+                t_stop_s: s.t.2,
+                relative_accel_m_s2: s.accel,
+                peak_relative_speed_m_s: s.peak_speed,
+                distance_m: s.distance,
+                palm_reserve_m_s2: p.slide_reserve,
+                stretch: StretchSpanKey {
+                    t_start_s: s.stretch.t.0,
+                    t_end_s: s.stretch.t.1,
+                },
+            }),
+        }
+    }
+}
+
+/// plan's summary.json.
+#[derive(Serialize)]
+struct PlanSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    #[serde(flatten)]
+    plan: PlanKeys<'a>,
 }
 
 /// The error when a member fails (files are written so it can be looked at).
@@ -230,10 +296,20 @@ impl PlanResult {
 
     /// What summary.json holds (the timings of the computation so far).
     pub fn summary(&self) -> Value {
-        let timings = with_total(&self.timings, &[]);
-        let mut map = base_summary("plan", &self.scenario, &self.grid, &self.backend, &timings);
-        map.extend(plan_summary(self));
-        Value::Object(map)
+        self.summary_with(&with_total(&self.timings, &[]))
+    }
+
+    fn summary_with(&self, timings: &[(String, f64)]) -> Value {
+        to_json(&PlanSummary {
+            base: Base::new(
+                "plan",
+                Subject::Scenario(&self.scenario),
+                &self.grid,
+                &self.backend,
+                timings,
+            ),
+            plan: PlanKeys::of(self),
+        })
     }
 
     /// The error to report when a member failed the physics check (the files are written
@@ -288,10 +364,6 @@ impl PlanResult {
         out.write_bytes("palm_family.png", &family_png)?;
         let t_write = secs(t);
         let timings = with_total(&p.timings, &[("render", t_render), ("write", t_write)]);
-        crate::jobs::commit_with_summary(out, timings, |t| {
-            let mut map = base_summary("plan", &p.scenario, &p.grid, &p.backend, t);
-            map.extend(plan_summary(p));
-            Value::Object(map)
-        })
+        crate::jobs::commit_with_summary(out, timings, |t| p.summary_with(t))
     }
 }

@@ -3,9 +3,7 @@
 //! member (the animate job, the plan as a GIF, is `animate.rs`).
 
 use super::solve::prepare;
-use super::{
-    base_summary, check_start, finite_or_null, on_backend, secs, with_total, Saved, Timings,
-};
+use super::{check_start, on_backend, secs, with_total, Saved, Timings};
 use crate::error::{Error, Result};
 use crate::model::tipping::family::{self, FrictionStretch, Member, Schedule, Slide};
 use crate::model::tipping::physics::{self, MemberCheck};
@@ -20,7 +18,7 @@ use crate::solver::backend::{Backend, BackendInfo};
 use crate::solver::cone::ConeField;
 use crate::solver::dp::SolveOptions;
 use crate::solver::grid::Grid;
-use serde_json::{json, Value};
+use serde_json::Value;
 use std::path::Path;
 use std::time::Instant;
 
@@ -581,7 +579,7 @@ fn dp_plan(
 
 mod files;
 
-pub(crate) use files::plan_summary;
+pub(crate) use files::PlanKeys;
 pub use files::Table;
 
 pub use super::animate::{animate, AnimateOptions, AnimateResult, MAX_FRAMES};

@@ -3,7 +3,8 @@
 
 pub mod table;
 
-use super::{base_summary, secs, with_total, Saved, Timings};
+use super::summary::{to_json, Base, Subject};
+use super::{secs, with_total, Saved, Timings};
 use crate::error::{Error, Result};
 use crate::jobs::sweep::table::{
     check_varies, point, run_point, PointProblems, Shard, SweepPoint, Vary,
@@ -14,7 +15,9 @@ use crate::progress::Progress;
 use crate::solver::backend::{Backend, BackendInfo};
 use crate::solver::dp::SolveOptions;
 use crate::solver::grid::Grid;
-use serde_json::{json, Map, Value};
+use serde::Serialize;
+use serde_json::Value;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -252,46 +255,51 @@ impl SweepResult {
         )
     }
 
-    fn summary_with(&self, timings: &[(String, f64)]) -> Map<String, Value> {
+    fn summary_with(&self, timings: &[(String, f64)]) -> Value {
         let grid = Grid::new(&self.scenario);
-        let mut map = base_summary("sweep", &self.scenario, &grid, &self.backend, timings);
-        map.insert("keys".into(), json!(self.keys()));
-        map.insert("vary".into(), json!(self.vary));
-        map.insert("points".into(), json!(self.points.len()));
-        map.insert("reachable_from_rest".into(), json!(self.reachable()));
-        map.insert(
-            "unreachable".into(),
-            Value::Array(
-                self.unreachable
-                    .iter()
-                    .map(|(k, why)| {
-                        let point = self.points.iter().find(|p| p.index == *k);
-                        let values: Map<String, Value> = self
-                            .vary
-                            .iter()
-                            .zip(point.map_or(&[][..], |p| &p.values))
-                            .map(|(v, x)| (v.key.clone(), json!(x)))
-                            .collect();
-                        json!({"point": k, "values": values, "unreachable_reason": why})
-                    })
-                    .collect(),
+        let unreachable = self
+            .unreachable
+            .iter()
+            .map(|(k, why)| {
+                let point = self.points.iter().find(|p| p.index == *k);
+                UnreachableKey {
+                    point: *k,
+                    values: self
+                        .vary
+                        .iter()
+                        .zip(point.map_or(&[][..], |p| &p.values))
+                        .map(|(v, x)| (v.key.as_str(), *x))
+                        .collect(),
+                    unreachable_reason: why,
+                }
+            })
+            .collect();
+        to_json(&SweepSummary {
+            base: Base::new(
+                "sweep",
+                Subject::Scenario(&self.scenario),
+                &grid,
+                &self.backend,
+                timings,
             ),
-        );
-        map.insert(
-            "shard".into(),
-            self.shard
-                .map_or(Value::Null, |s| json!({"index": s.index, "count": s.count})),
-        );
-        map.insert(
-            "solve".into(),
-            json!({"method": self.options.method, "tolerance_s": self.options.tolerance, "max_passes": self.options.max_passes, "dt_s": self.options.dt}),
-        );
-        map
+            keys: self.keys(),
+            vary: &self.vary,
+            points: self.points.len(),
+            reachable_from_rest: self.reachable(),
+            unreachable,
+            shard: self.shard,
+            solve: SweepSolveKey {
+                method: self.options.method,
+                tolerance_s: self.options.tolerance,
+                max_passes: self.options.max_passes,
+                dt_s: self.options.dt,
+            },
+        })
     }
 
     /// What summary.json holds (the timings of the computation so far).
     pub fn summary(&self) -> Value {
-        Value::Object(self.summary_with(&with_total(&self.timings, &[])))
+        self.summary_with(&with_total(&self.timings, &[]))
     }
 
     /// Writes sweep.csv, sweep.png and summary.json into `dir`.
@@ -309,7 +317,7 @@ impl SweepResult {
         )?;
         out.write_bytes("sweep.png", &png)?;
         let timings = with_total(&self.timings, &[("render", t_render)]);
-        super::commit_with_summary(out, timings, |t| Value::Object(self.summary_with(t)))
+        super::commit_with_summary(out, timings, |t| self.summary_with(t))
     }
 }
 
@@ -487,4 +495,35 @@ fn scenario_of(value: &Value) -> Result<Scenario> {
     s.apply_toml(&text, "summary.json")?;
     s.validate()?;
     Ok(s)
+}
+
+/// sweep's summary.json.
+#[derive(Serialize)]
+struct SweepSummary<'a> {
+    #[serde(flatten)]
+    base: Base<'a>,
+    keys: Vec<String>,
+    vary: &'a [Vary],
+    points: usize,
+    reachable_from_rest: usize,
+    unreachable: Vec<UnreachableKey<'a>>,
+    shard: Option<Shard>,
+    solve: SweepSolveKey,
+}
+
+/// One of `"unreachable"`: a point the goal cannot be reached from, its values and why.
+#[derive(Serialize)]
+struct UnreachableKey<'a> {
+    point: usize,
+    values: BTreeMap<&'a str, f64>,
+    unreachable_reason: &'a str,
+}
+
+/// `"solve"`: the solver of every point.
+#[derive(Serialize)]
+struct SweepSolveKey {
+    method: crate::solver::dp::Method,
+    tolerance_s: f32,
+    max_passes: u32,
+    dt_s: Option<f32>,
 }
