@@ -174,11 +174,11 @@ fn sweep_and_plan_equal_the_cli_files() {
             "gif",
         ],
     );
-    let options = jobs::plan::AnimateOptions {
+    let options = jobs::animate::AnimateOptions {
         fps: 5,
         ..Default::default()
     };
-    let a = jobs::plan::animate(&Scenario::default(), &options, &Backend::Cpu, &Silent).unwrap();
+    let a = jobs::animate::animate(&Scenario::default(), &options, &Backend::Cpu, &Silent).unwrap();
     let (saved, gif) = a.save(&d.join("lib-gif")).unwrap();
     assert_eq!(saved.files.len(), 2);
     assert_eq!(

@@ -7,7 +7,7 @@
 mod common;
 
 use phasedp::model::tipping::family::{self, Schedule};
-use phasedp::model::tipping::live::{ContactMode, Live, TRACKING_TOLERANCE_RAD};
+use phasedp::model::tipping::live::{ContactMode, TRACKING_TOLERANCE_RAD};
 use phasedp::model::tipping::physics::{self, Body, SLIP_DETECT};
 use phasedp::model::tipping::plan::{self, DurationError, Plan};
 use phasedp::model::tipping::scenario::Scenario;
@@ -57,7 +57,7 @@ fn the_loop_takes_a_pushed_block_back_where_the_open_loop_drifts_away() {
     let mut rng = common::rng();
     for s in scenarios(&mut rng) {
         let factor = slowed_factor(&s, 1.6);
-        let start = Live::start(&s, None, Some(factor)).unwrap();
+        let start = phasedp::jobs::plan::live(&s, None, Some(factor)).unwrap();
         for fraction in [0.0, 0.5, 1.0] {
             let mut live = start.clone();
             live.set_beta(fraction).unwrap();
@@ -98,7 +98,7 @@ fn random_beta_keeps_random_blocks_rolling_on_the_plan() {
                 None => 1e-2,
                 Some(_) => TRACKING_TOLERANCE_RAD,
             };
-            let start = Live::start(&s, None, factor).unwrap();
+            let start = phasedp::jobs::plan::live(&s, None, factor).unwrap();
             for _ in 0..3 {
                 let mut live = start.clone();
                 while live.finished().is_none() {

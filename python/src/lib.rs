@@ -519,7 +519,7 @@ fn reach(
         match &subject {
             Subject::Block(s) => jobs::reach::reach(s, &options, budget, &backend, p),
             Subject::Problem(input) => {
-                jobs::problem::reach(input, None, &options, budget, &backend, p)
+                jobs::reach::reach_problem(input, None, &options, budget, &backend, p)
             }
         }
     })?;

@@ -700,7 +700,7 @@ pub fn reach(common: &Common, args: &ReachArgs, progress: &Bar) -> Result<()> {
             options.method,
             describe(&backend.info())
         ));
-        jobs::problem::reach(
+        jobs::reach::reach_problem(
             &input,
             common.grid_size()?,
             &options,

@@ -2,7 +2,8 @@
 
 use super::{Bar, Common};
 use crate::error::Result;
-use crate::jobs::plan::{AnimateOptions, PlanOptions, PlanResult};
+use crate::jobs::animate::AnimateOptions;
+use crate::jobs::plan::{PlanOptions, PlanResult};
 use crate::jobs::MemberCheck;
 use clap::Args;
 use std::path::PathBuf;
@@ -157,7 +158,7 @@ pub fn animate(common: &Common, args: &AnimateArgs, progress: &Bar) -> Result<()
     options.validate()?;
     let scenario = common.scenario()?;
     let backend = plan_backend(common)?;
-    let a = crate::jobs::plan::animate(&scenario, &options, &backend, progress)?;
+    let a = crate::jobs::animate::animate(&scenario, &options, &backend, progress)?;
     let (_, gif) = a.save(&common.out)?;
     report(common, &a.plan, "animate");
     if gif.fps < args.fps as f64 {
@@ -165,7 +166,7 @@ pub fn animate(common: &Common, args: &AnimateArgs, progress: &Bar) -> Result<()
             "phasedp animate: {} frames at {} fps would exceed {} frames: the GIF plays {:.1} frames per second (same slow motion, fewer frames)",
             (a.plan.plan.duration() * args.slowdown * args.fps as f64).ceil() as usize + 1,
             args.fps,
-            crate::jobs::plan::MAX_FRAMES,
+            crate::jobs::animate::MAX_FRAMES,
             gif.fps
         ));
     }

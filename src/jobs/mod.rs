@@ -8,11 +8,11 @@
 //! | time-to-go, time-to-come, the funnel | [`reach::reach`] | [`reach::ReachResult`] |
 //! | a parameter sweep, and the merge of its shards | [`sweep::sweep`], [`sweep::merge`] | [`sweep::SweepResult`] |
 //! | a phase-plane plan, its palm family, the physics check | [`plan::plan`] | [`plan::PlanResult`] |
-//! | the plan as a GIF | [`plan::animate`] | [`plan::AnimateResult`] |
+//! | the plan as a GIF | [`animate::animate`] | [`animate::AnimateResult`] |
 //! | the family run in closed loop on the rigid body | [`execute::execute`] | [`execute::ExecuteResult`] |
 //! | the tracking law, stepped by the caller | [`execute::tracker`] | [`execute::Tracker`] |
 //! | the plan alone, for a live simulation | [`plan::plan_only`] | [`crate::model::tipping::plan::Plan`] |
-//! | the controllable simulation | [`crate::model::tipping::live::Live::start`] | [`crate::model::tipping::live::Live`] |
+//! | the controllable simulation | [`plan::live`] | [`crate::model::tipping::live::Live`] |
 //!
 //! Every result has `summary()`, the object the CLI writes to summary.json (its timings so far),
 //! and `save(dir)`, which renders the figures and writes the files of the command, staged and

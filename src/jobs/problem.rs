@@ -645,68 +645,6 @@ impl ProblemPlanResult {
     }
 }
 
-/// Time-to-go, time-to-come, the funnel within `budget`, and per stage the controllable and
-/// reachable velocities, of a problem (the start must be at `s[0]`, as every problem's is).
-pub fn reach(
-    input: &ProblemInput,
-    size: Option<[usize; 2]>,
-    options: &SolveOptions,
-    budget: super::reach::Budget,
-    backend: &Backend,
-    progress: &dyn Progress,
-) -> Result<super::reach::ReachResult> {
-    let _work = crate::solver::gpu::work::begin();
-    budget.validate()?;
-    if options.extrapolate {
-        return Err(Error::option(
-            "extrapolate",
-            "true",
-            "is not yet available for a problem of rows",
-        ));
-    }
-    let grid = input.grid(size)?;
-    let t = Instant::now();
-    let (problem, feasible, options) = prepare(input, &grid, options, backend, progress)?;
-    let t_cone = secs(t);
-    let start = input.problem.start;
-    problem.time_to_come(start)?;
-    let t = Instant::now();
-    let (reach, ran) = on_backend(backend, progress, |b| {
-        crate::solver::reach::Reach::solve_with(b, &problem, start, &options, progress)
-    })?;
-    let t_solve = secs(t);
-    let start_cost = crate::solver::rollout::start_cost_at(&problem, &reach.go, start);
-    let rollout = crate::solver::rollout::rollout_solution(&problem, &reach.go, start);
-    let (budget, factor) = super::reach::resolve_budget(budget, start_cost);
-    let areas = reach.areas(&feasible, super::reach::funnel_budget(budget, start_cost));
-    let unreachable_reason = start_cost.is_none().then(|| {
-        format!(
-            "no path of states inside the cone leads from the start (s, ṡ) = ({}, {}) to the goal on this {}x{} grid",
-            start[0],
-            start[1],
-            grid.nt(),
-            grid.nd()
-        )
-    });
-    Ok(super::reach::ReachResult {
-        subject: super::reach::Subject::Problem(input.clone()),
-        options,
-        problem,
-        feasible,
-        reach,
-        rollout,
-        start_cost,
-        t_star: None,
-        unreachable_reason,
-        extrapolation: None,
-        budget,
-        factor,
-        areas,
-        backend: ran.info(),
-        timings: vec![("cone".into(), t_cone), ("solve".into(), t_solve)],
-    })
-}
-
 /// A problem's cone summary.json.
 #[derive(Serialize)]
 struct ProblemConeSummary<'a> {

@@ -457,6 +457,29 @@ pub(super) fn make_plan(
     })
 }
 
+/// A live simulation of `scenario` with the robot's margins ([`Scenario::for_robot`]) along a
+/// plan of `duration` seconds, or `factor` times the optimum, or the time-optimal plan
+/// ([`plan_only`], which checks them); the block starts on the plan's start, the palm at the
+/// origin at rest, β at the middle. Plans run on the CPU ([`super::backend_for_plans`]).
+pub fn live(
+    scenario: &Scenario,
+    duration: Option<f64>,
+    factor: Option<f64>,
+) -> Result<crate::model::tipping::live::Live> {
+    let planned = scenario.for_robot();
+    let plan = plan_only(
+        &planned,
+        duration,
+        factor,
+        &Backend::Cpu,
+        &crate::progress::Silent,
+    )?;
+    Ok(crate::model::tipping::live::Live::on_plan(
+        &planned,
+        std::sync::Arc::new(plan),
+    ))
+}
+
 /// The plan alone, for the live simulation of `phasedp serve` ([`crate::model::tipping::live`]): `duration`
 /// seconds, or `factor` times the optimum T*, or the time-optimal plan (the DP's rollout where
 /// the curves fail). No family, no physics check, no figure: those are `plan`'s.
@@ -581,5 +604,3 @@ mod files;
 
 pub(crate) use files::PlanKeys;
 pub use files::Table;
-
-pub use super::animate::{animate, AnimateOptions, AnimateResult, MAX_FRAMES};

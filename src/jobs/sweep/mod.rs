@@ -10,6 +10,7 @@ use crate::jobs::sweep::table::{
     check_varies, point, run_point, PointProblems, Shard, SweepPoint, Vary,
 };
 use crate::model::tipping::scenario::Scenario;
+use crate::output::plot::sweep as plot;
 use crate::output::Staged;
 use crate::progress::Progress;
 use crate::solver::backend::{Backend, BackendInfo};
@@ -306,7 +307,17 @@ impl SweepResult {
     pub fn save(&self, dir: &Path) -> Result<Saved> {
         let t = Instant::now();
         let keys = self.keys();
-        let png = crate::output::plot::sweep::render(&keys, &self.points, &self.title())?;
+        let dots: Vec<plot::SweepPoint> = self
+            .points
+            .iter()
+            .map(|p| plot::SweepPoint {
+                values: &p.values,
+                feasible_from_rest: p.feasible_from_rest,
+                start_cost_s: p.start_cost_s,
+                bang_bang_s: p.bang_bang_s,
+            })
+            .collect();
+        let png = plot::render(&keys, &dots, &self.title())?;
         let t_render = secs(t);
         let mut out = Staged::new(dir)?;
         crate::output::write_csv(

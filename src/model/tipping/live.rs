@@ -32,8 +32,6 @@ use crate::model::tipping::physics::{
 use crate::model::tipping::plan::Plan;
 use crate::model::tipping::scenario::Scenario;
 use crate::model::TippingModel;
-use crate::progress::Silent;
-use crate::solver::backend::Backend;
 use glam::DVec2;
 use serde::Serialize;
 use std::sync::Arc;
@@ -182,17 +180,6 @@ pub struct Live {
 }
 
 impl Live {
-    /// A simulation of `scenario` with the robot's margins ([`Scenario::for_robot`]) along a plan
-    /// of `duration` seconds, or `factor` times the optimum, or the time-optimal plan
-    /// ([`crate::jobs::plan::plan_only`], which checks them); the block starts on the plan's
-    /// start, the palm at the origin at rest, β at the middle.
-    pub fn start(scenario: &Scenario, duration: Option<f64>, factor: Option<f64>) -> Result<Live> {
-        let planned = scenario.for_robot();
-        let plan =
-            crate::jobs::plan::plan_only(&planned, duration, factor, &Backend::Cpu, &Silent)?;
-        Ok(Live::on_plan(&planned, Arc::new(plan)))
-    }
-
     /// A simulation along `plan`, a plan of `scenario` (the scenario it was planned with,
     /// margins and all; shared, as many simulations of one plan may run at once).
     pub fn on_plan(scenario: &Scenario, plan: Arc<Plan>) -> Live {

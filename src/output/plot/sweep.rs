@@ -3,7 +3,6 @@
 
 use super::{colour_bar, contour, nice_step, plot_error, render_png, viridis, Area, FONT};
 use crate::error::Result;
-use crate::jobs::sweep::table::SweepPoint;
 use crate::solver::grid::{Axis, Grid};
 use plotters::prelude::*;
 
@@ -11,8 +10,21 @@ use plotters::prelude::*;
 pub const SIZE: (u32, u32) = (1100, 760);
 const WHAT: &str = "sweep.png";
 
+/// What the figure draws of one point of a sweep.
+#[derive(Clone, Debug)]
+pub struct SweepPoint<'a> {
+    /// The swept keys' values.
+    pub values: &'a [f64],
+    /// Whether the goal can be reached from the start.
+    pub feasible_from_rest: bool,
+    /// The DP's V(start), s.
+    pub start_cost_s: Option<f64>,
+    /// The exact one-switch bang-bang optimum, s, where it applies.
+    pub bang_bang_s: Option<f64>,
+}
+
 /// Renders `sweep.png` for points sorted by index.
-pub fn render(keys: &[String], points: &[SweepPoint], title: &str) -> Result<Vec<u8>> {
+pub fn render(keys: &[String], points: &[SweepPoint<'_>], title: &str) -> Result<Vec<u8>> {
     render_png(WHAT, SIZE.0, SIZE.1, |root| {
         if keys.len() == 1 {
             line(root, &keys[0], points, title)
@@ -22,7 +34,7 @@ pub fn render(keys: &[String], points: &[SweepPoint], title: &str) -> Result<Vec
     })
 }
 
-fn line(root: &Area, key: &str, points: &[SweepPoint], title: &str) -> Result<()> {
+fn line(root: &Area, key: &str, points: &[SweepPoint<'_>], title: &str) -> Result<()> {
     let err = |e| plot_error(WHAT, e);
     let xs: Vec<f64> = points.iter().map(|p| p.values[0]).collect();
     let (x0, x1) = xs
@@ -130,7 +142,7 @@ fn line(root: &Area, key: &str, points: &[SweepPoint], title: &str) -> Result<()
         .map_err(err)
 }
 
-fn heat(root: &Area, keys: &[String], points: &[SweepPoint], title: &str) -> Result<()> {
+fn heat(root: &Area, keys: &[String], points: &[SweepPoint<'_>], title: &str) -> Result<()> {
     let err = |e| plot_error(WHAT, e);
     let axis = |k: usize| {
         let mut v: Vec<f64> = points.iter().map(|p| p.values[k]).collect();

@@ -439,6 +439,10 @@ pub fn column_index(nd: u32, i: u32, j: u32) -> usize {
 /// Keep in sync with shaders/common.wgsl: NO_CONTROL.
 pub const NO_CONTROL: u32 = u32::MAX;
 
+/// Nodes per batch of the CPU's eight-wide forms (the march's backup, the cone field's row):
+/// one AVX2 register of `f32`.
+pub const LANES: usize = 8;
+
 /// How much a backup changed a value, s: `|old − new|`, +inf where exactly one side is
 /// unreachable. Keep in sync with shaders/common.wgsl: value_change.
 pub fn value_change(old_value: f32, new_value: f32) -> f32 {

@@ -1,6 +1,6 @@
 //! Twin of `shaders/cone.wgsl`: stage `cone_field`, the same bindings in the same order.
 
-use super::common::{column_cone, grid_coord, ConeParams, GridParams, MODEL_TIPPING};
+use super::common::{column_cone, grid_coord, ConeParams, GridParams, LANES, MODEL_TIPPING};
 use rayon::prelude::*;
 
 /// `[L, U]` (NaN where infeasible) and the feasibility flag at every node of a band of rows.
@@ -31,9 +31,6 @@ pub fn cone_field(
             cone_row(cone, radial, rows, theta_dot, lower, upper, feasible);
         });
 }
-
-/// Columns per batch of [`cone_row`].
-const LANES: usize = 8;
 
 /// One row of the field at velocity `theta_dot`: [`column_cone`] at every column, [`LANES`]
 /// columns at a time ([`cone_clip_lane`], which the compiler vectorises; compiled a second

@@ -21,11 +21,9 @@
 //! from the portable form). Measured in BENCHMARKS.md: 1,384 → 554 instructions a node over the
 //! solve phase at 1024², about twice as fast at 4096².
 
+pub use super::common::LANES;
 use super::common::{column_index, NO_CONTROL};
 use super::march::{MarchInputs, MarchState, Rim};
-
-/// Nodes per batch.
-pub const LANES: usize = 8;
 
 /// One lane per node: `[f32; LANES]`.
 pub type Lanes = [f32; LANES];

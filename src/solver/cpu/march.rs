@@ -18,9 +18,8 @@
 
 use super::common::{
     column_cone, column_index, control, goal_entry, grid_coord, in_goal, march_stage, point_entry,
-    ConeParams, DpParams, GridParams, Landing,
+    ConeParams, DpParams, GridParams, Landing, LANES,
 };
-use super::lanes::LANES;
 use bytemuck::{Pod, Zeroable};
 
 /// Which half-columns one call (one dispatch on the GPU) updates: `columns` consecutive columns
@@ -767,5 +766,3 @@ pub fn narrow_cone(lower: f32, upper: f32, end_lower: f32, end_upper: f32) -> (f
         (lower, upper)
     }
 }
-
-pub use super::runtime::{march, MarchOutput};
