@@ -10,9 +10,12 @@
 //! | layer | what it holds |
 //! | --- | --- |
 //! | [`jobs`] | the front door: one validated entry point per job, typed results that save their files |
-//! | [`output`] | the files and figures of a job: staged output directories, `.npy`, PNG and GIF |
+//! | [`output`] | the files and figures of a job: staged output directories, `.npy` fields, PNG and GIF |
 //! | [`model`] | the physical models; [`model::tipping`] is the block on the palm (scenario, cone in closed form, plans, physics check, live simulation) |
 //! | [`solver`] | a phase-plane problem's grid, cone field, cost-to-go, feedback, reachable sets, on a GPU ([`solver::gpu`]) or its CPU twin ([`solver::cpu`]) behind [`solver::backend::Backend`] |
+//!
+//! Beside them, shared by every layer: [`error`], [`progress`], [`text`] (numbers for people),
+//! [`npy`] (the `.npy` format) and [`input`].
 //!
 //! The front ends (the command line, a Python binding, a server) call [`jobs`]; the physics they
 //! implement is written out in `docs/model.md`.
@@ -56,6 +59,7 @@ pub mod error;
 pub mod input;
 pub mod jobs;
 pub mod model;
+pub mod npy;
 pub mod output;
 pub mod progress;
 #[cfg(feature = "serve")]

@@ -40,6 +40,8 @@ pub use crate::solver::backend::{Backend, BackendChoice, BackendInfo};
 pub use crate::solver::dp::{Method, SolveOptions};
 pub use crate::solver::grid::Grid;
 pub use crate::solver::rollout::Rollout;
+/// A value cut to a length for an error sentence, as the library's own sentences cut theirs.
+pub use crate::text::cut;
 
 /// The backend a plan runs on: plans are f64 curves on the CPU, and their only grid work (the
 /// figure's small cone field, the DP fallback) does not pay for a GPU probe, so `auto` stays on

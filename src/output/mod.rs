@@ -10,7 +10,8 @@
 //! last. Stale staging directories and partial files of runs that were killed are removed by the
 //! next run that writes beside them.
 
-pub mod npy;
+/// The `.npy` format, shared with the problem files of [`crate::model::rows::npz`].
+pub use crate::npy;
 pub mod plot;
 
 use crate::error::{Error, Result};

@@ -140,7 +140,7 @@ impl Guard {
         if !(port_ok && name_ok) {
             return Some(format!(
                 "this server answers only requests to itself (Host `{}` is not {}:{})",
-                crate::text::cut(host, 80),
+                crate::jobs::cut(host, 80),
                 if self.loopback {
                     "localhost"
                 } else {
@@ -155,8 +155,8 @@ impl Guard {
             Some(o) if self.allow_origins.iter().any(|a| a == o) => None,
             Some(o) => Some(format!(
                 "a page from `{}` may not call this server (only its own page at http://{}; phasedp serve --allow-origin ORIGIN lets another)",
-                crate::text::cut(o, 80),
-                crate::text::cut(host, 80)
+                crate::jobs::cut(o, 80),
+                crate::jobs::cut(host, 80)
             )),
         }
     }
@@ -413,7 +413,7 @@ pub(crate) fn typed<T: serde::de::DeserializeOwned>(
         } else {
             path
         };
-        let inner = crate::text::cut(&e.inner().to_string(), 200);
+        let inner = crate::jobs::cut(&e.inner().to_string(), 200);
         Error::Request(if path == "." {
             format!("{what}: {inner}")
         } else {
@@ -610,7 +610,7 @@ async fn image(State(state): State<Arc<AppState>>, Path(file): Path<String>) -> 
             StatusCode::NOT_FOUND,
             format!(
                 "no figure `{}` here (the server keeps the last {KEPT_IMAGES})",
-                crate::text::cut(&file, 40)
+                crate::jobs::cut(&file, 40)
             ),
         ),
     }

@@ -347,7 +347,7 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
         Some(other) => {
             return Err(Error::Request(format!(
                 "a message's \"type\" must be a string, not {}: the types are {TYPES}",
-                crate::text::cut(&other.to_string(), 40)
+                crate::jobs::cut(&other.to_string(), 40)
             )))
         }
         None => {
@@ -359,7 +359,7 @@ async fn handle(state: &AppState, run: &mut Option<Run>, text: &str) -> Result<V
     if !ClientMessage::TYPES.contains(&kind.as_str()) {
         return Err(Error::Request(format!(
             "unknown message type `{}`: the types are {TYPES}",
-            crate::text::cut(&kind, 40)
+            crate::jobs::cut(&kind, 40)
         )));
     }
     // Externally tagged (`{"beta": {"fraction": …}}`) so that a refusal names its key.

@@ -230,7 +230,7 @@ pub fn save(problem: &RowProblem, path: &Path) -> Result<()> {
         let descr = if *name == "grid" { "<i8" } else { "<f8" };
         zip.start_file(format!("{name}.npy"), options)
             .map_err(|e| io("write", std::io::Error::other(e)))?;
-        zip.write_all(&crate::output::npy::header_with_descr(descr, shape))
+        zip.write_all(&crate::npy::header_with_descr(descr, shape))
             .and_then(|_| zip.write_all(bytes))
             .map_err(|e| io("write", e))?;
     }
