@@ -7,13 +7,15 @@ use crate::jobs;
 use crate::jobs::Scenario;
 use crate::jobs::{Backend, BackendChoice};
 use crate::jobs::{Method, SolveOptions};
-use crate::progress::{CancelFlag, Progress};
+use crate::progress::CancelFlag;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
-use std::time::Instant;
 
+mod bar;
 pub mod execute;
 pub mod plan;
+mod problem;
+pub use bar::Bar;
 pub use plan::{AnimateArgs, PlanArgs};
 
 /// Time-optimal planning and reachability for dynamic block tipping in the (θ, θ̇) plane.
@@ -395,82 +397,6 @@ fn serve(common: &Common, args: &ServeArgs, cancel: &CancelFlag) -> Result<()> {
     Ok(())
 }
 
-/// The terminal's progress: a spinner or bar that appears once a run has taken a second, notices
-/// as lines, and the Ctrl-C flag.
-pub struct Bar {
-    start: Instant,
-    quiet: bool,
-    cancel: CancelFlag,
-    bar: std::sync::Mutex<Option<indicatif::ProgressBar>>,
-}
-
-impl Bar {
-    /// A bar (hidden with `quiet`) watching `cancel`.
-    pub fn new(quiet: bool, cancel: CancelFlag) -> Bar {
-        Bar {
-            start: Instant::now(),
-            quiet,
-            cancel,
-            bar: std::sync::Mutex::new(None),
-        }
-    }
-
-    /// Clears the bar.
-    pub fn finish(&self) {
-        if let Some(bar) = self.bar.lock().ok().and_then(|mut b| b.take()) {
-            bar.finish_and_clear();
-        }
-    }
-}
-
-impl Progress for Bar {
-    fn update(&self, what: &str, done: u64, total: u64, detail: &str) {
-        if self.quiet || self.start.elapsed().as_secs_f64() < 1.0 {
-            return;
-        }
-        let Ok(mut slot) = self.bar.lock() else {
-            return;
-        };
-        let counted = what == "point";
-        let bar = slot.get_or_insert_with(|| {
-            let (bar, template) = if counted {
-                (
-                    indicatif::ProgressBar::new(total),
-                    "sweep [{elapsed}] {bar:30} {pos}/{len} points, {msg}",
-                )
-            } else {
-                (
-                    indicatif::ProgressBar::new_spinner(),
-                    "{spinner} solving [{elapsed}] {msg}",
-                )
-            };
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(template)
-                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
-            );
-            bar
-        });
-        if counted {
-            bar.set_position(done);
-        }
-        bar.set_message(detail.to_string());
-        bar.tick();
-    }
-
-    fn notice(&self, line: &str) {
-        if !self.quiet {
-            match self.bar.lock().ok().and_then(|b| b.clone()) {
-                Some(bar) => bar.println(format!("phasedp: {line}")),
-                None => eprintln!("phasedp: {line}"),
-            }
-        }
-    }
-
-    fn cancelled(&self) -> bool {
-        self.cancel.is_cancelled()
-    }
-}
-
 /// Opens the backend after checking `--out` (so a bad path is refused before any work).
 fn open(common: &Common) -> Result<Backend> {
     crate::jobs::check_out_dir(&common.out)?;
@@ -493,97 +419,10 @@ fn wrote(common: &Common, files: &[PathBuf]) -> String {
     format!("wrote {} files to {}", files.len(), common.out.display())
 }
 
-/// `phasedp cone --problem FILE.npz`.
-fn cone_problem(
-    common: &Common,
-    input: &jobs::problem::ProblemInput,
-    progress: &Bar,
-) -> Result<()> {
-    let backend = open(common)?;
-    let grid = input.grid(common.grid_size()?)?;
-    common.say(&format!(
-        "phasedp cone: problem {} ({} rows at {} stage points), grid {}x{} on {}",
-        input.file,
-        input.problem.rows,
-        input.problem.stages(),
-        grid.nt(),
-        grid.nd(),
-        describe(&backend.info())
-    ));
-    let result = jobs::problem::cone(input, common.grid_size()?, &backend, progress)?;
-    let saved = result.save(&common.out)?;
-    common.say(&format!(
-        "feasible fraction {:.4}; at the start L = {}, U = {}",
-        result.field.feasible_fraction(),
-        result
-            .at_start
-            .map_or("-".into(), |b| format!("{:.6}", b.0)),
-        result
-            .at_start
-            .map_or("-".into(), |b| format!("{:.6}", b.1)),
-    ));
-    common.say(&format!(
-        "{}; {}",
-        phases(&saved.timings),
-        wrote(common, &saved.files)
-    ));
-    Ok(())
-}
-
-/// `phasedp solve --problem FILE.npz`.
-fn solve_problem(
-    common: &Common,
-    args: &SolveArgs,
-    input: &jobs::problem::ProblemInput,
-    progress: &Bar,
-) -> Result<()> {
-    let options = args.options()?;
-    let backend = open(common)?;
-    let grid = input.grid(common.grid_size()?)?;
-    common.say(&format!(
-        "phasedp solve: problem {} ({} rows at {} stage points), grid {}x{}, {:?} on {}",
-        input.file,
-        input.problem.rows,
-        input.problem.stages(),
-        grid.nt(),
-        grid.nd(),
-        options.method,
-        describe(&backend.info())
-    ));
-    let result = jobs::problem::solve(input, common.grid_size()?, &options, &backend, progress)?;
-    progress.finish();
-    let saved = result.save(&common.out)?;
-    match result.start_cost_s {
-        Some(c) => common.say(&format!(
-            "V(start) = {c:.6} s; rollout {:.6} s, {}",
-            result.rollout.duration(),
-            if result.rollout.reached_goal {
-                "reached the goal"
-            } else {
-                "did NOT reach the goal"
-            }
-        )),
-        None => common.say(&format!(
-            "{} (start_cost_s: null)",
-            result.unreachable_reason().unwrap_or_default()
-        )),
-    }
-    let s = &result.solution;
-    common.say(&format!(
-        "{} ({} passes, residual {:.2e} s{}); {}",
-        phases(&saved.timings),
-        s.passes,
-        s.residual,
-        if s.converged { "" } else { ", NOT converged" },
-        wrote(common, &saved.files)
-    ));
-    Ok(())
-}
-
 /// `phasedp cone`.
 pub fn cone(common: &Common, progress: &Bar) -> Result<()> {
     if let Some(input) = common.problem()? {
-        return cone_problem(common, &input, progress);
+        return problem::cone(common, &input, progress);
     }
     let scenario = common.scenario()?;
     let backend = open(common)?;
@@ -614,6 +453,18 @@ pub fn cone(common: &Common, progress: &Bar) -> Result<()> {
     Ok(())
 }
 
+/// The passes, the residual and the files of a solve.
+fn say_passes(common: &Common, s: &jobs::Solution, saved: &jobs::Saved) {
+    common.say(&format!(
+        "{} ({} passes, residual {:.2e} s{}); {}",
+        phases(&saved.timings),
+        s.passes,
+        s.residual,
+        if s.converged { "" } else { ", NOT converged" },
+        wrote(common, &saved.files)
+    ));
+}
+
 /// `phase 0.123 s, ...` of the timings, without the total.
 fn phases(timings: &[(String, f64)]) -> String {
     timings
@@ -638,7 +489,7 @@ fn header(common: &Common, command: &str, scenario: &Scenario, method: Method, b
 /// `phasedp solve` (and `phasedp` with no command).
 pub fn solve(common: &Common, args: &SolveArgs, progress: &Bar) -> Result<()> {
     if let Some(input) = common.problem()? {
-        return solve_problem(common, args, &input, progress);
+        return problem::solve(common, args, &input, progress);
     }
     let scenario = common.scenario()?;
     let options = args.options()?;
@@ -666,15 +517,7 @@ pub fn solve(common: &Common, args: &SolveArgs, progress: &Bar) -> Result<()> {
                 .unwrap_or("the goal cannot be reached from the start")
         )),
     }
-    let s = &result.solution;
-    common.say(&format!(
-        "{} ({} passes, residual {:.2e} s{}); {}",
-        phases(&saved.timings),
-        s.passes,
-        s.residual,
-        if s.converged { "" } else { ", NOT converged" },
-        wrote(common, &saved.files)
-    ));
+    say_passes(common, &result.solution, &saved);
     Ok(())
 }
 
@@ -689,17 +532,7 @@ pub fn reach(common: &Common, args: &ReachArgs, progress: &Bar) -> Result<()> {
     let options = args.solve.options()?;
     let r = if let Some(input) = common.problem()? {
         let backend = open(common)?;
-        let grid = input.grid(common.grid_size()?)?;
-        common.say(&format!(
-            "phasedp reach: problem {} ({} rows at {} stage points), grid {}x{}, {:?} on {}",
-            input.file,
-            input.problem.rows,
-            input.problem.stages(),
-            grid.nt(),
-            grid.nd(),
-            options.method,
-            describe(&backend.info())
-        ));
+        problem::header(common, "reach", &input, Some(options.method), &backend)?;
         jobs::reach::reach_problem(
             &input,
             common.grid_size()?,

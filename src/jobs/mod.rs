@@ -37,7 +37,7 @@ pub use crate::model::tipping::plan::{Plan, PlanPoint};
 pub use crate::model::tipping::scenario::Scenario;
 pub use crate::output::check_out_dir;
 pub use crate::solver::backend::{Backend, BackendChoice, BackendInfo};
-pub use crate::solver::dp::{Method, SolveOptions};
+pub use crate::solver::dp::{Method, Solution, SolveOptions};
 pub use crate::solver::grid::Grid;
 pub use crate::solver::rollout::Rollout;
 /// A value cut to a length for an error sentence, as the library's own sentences cut theirs.

@@ -359,16 +359,6 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
             points[q]
         ));
     }
-    // On the curve where a state a little faster is outside the cone.
-    let arc_of = |s: f64, x: f64, reach: f64, control: f64| {
-        if problem.bounds_x(s, x + 1e-9 * (1.0 + x)).is_none() {
-            Arc::Limit
-        } else if reach <= control {
-            Arc::Accelerate
-        } else {
-            Arc::Brake
-        }
-    };
     let mut samples: Vec<ProfileSample> = Vec::with_capacity(n);
     let mut switches = Vec::new();
     let mut t = 0.0;
@@ -388,26 +378,11 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
         });
     };
     for q in 0..n {
-        let arc = arc_of(points[q], x[q], reach[q], control[q]);
+        let arc = problem.arc_at(points[q], x[q], reach[q], control[q]);
         if let Some(before) = samples.last().map(|p| p.arc).filter(|&b| b != arc) {
-            // The switch inside the step, by bisection on the arc the envelopes give there;
-            // a sample on either side of it, so that s̈ is never interpolated across it.
-            let (s_a, s_b) = (points[q - 1], points[q]);
-            let at = |s: f64| {
-                let r = problem.step(s_a, reach[q - 1], s - s_a, Arc::Accelerate, 0)?;
-                let c = problem.step(s_b, control[q], s - s_b, Arc::Brake, 0)?;
-                let x = r.min(c);
-                Some((arc_of(s, x, r, c), x))
-            };
-            let (mut lo, mut hi) = (s_a, s_b);
-            for _ in 0..48 {
-                let mid = 0.5 * (lo + hi);
-                match at(mid) {
-                    Some((a, _)) if a == before => lo = mid,
-                    _ => hi = mid,
-                }
-            }
-            if let Some((_, x_switch)) = at(hi) {
+            // A sample on either side of the switch, so that s̈ is never interpolated across it.
+            let (a, b) = ((points[q - 1], reach[q - 1]), (points[q], control[q]));
+            if let Some((hi, x_switch)) = problem.switch_in_step(a, b, before) {
                 push(&mut samples, hi, x_switch, before);
                 push(&mut samples, hi, x_switch, arc);
                 switches.push(Switch {
@@ -446,6 +421,45 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
         switches,
         envelopes,
     })
+}
+
+impl RowProblem {
+    /// The arc a profile sample at `(s, x = ṡ²)` is on, given the envelopes there: on the
+    /// limit curve where a state a little faster is outside the cone, else on the lower one.
+    fn arc_at(&self, s: f64, x: f64, reach: f64, control: f64) -> Arc {
+        if self.bounds_x(s, x + 1e-9 * (1.0 + x)).is_none() {
+            Arc::Limit
+        } else if reach <= control {
+            Arc::Accelerate
+        } else {
+            Arc::Brake
+        }
+    }
+
+    /// The switch from arc `before` inside the step from `(s_a, reach at s_a)` to
+    /// `(s_b, control at s_b)`, by bisection on the arc the envelopes give there: `(s, ṡ²)`.
+    fn switch_in_step(
+        &self,
+        (s_a, reach_a): (f64, f64),
+        (s_b, control_b): (f64, f64),
+        before: Arc,
+    ) -> Option<(f64, f64)> {
+        let at = |s: f64| {
+            let r = self.step(s_a, reach_a, s - s_a, Arc::Accelerate, 0)?;
+            let c = self.step(s_b, control_b, s - s_b, Arc::Brake, 0)?;
+            let x = r.min(c);
+            Some((self.arc_at(s, x, r, c), x))
+        };
+        let (mut lo, mut hi) = (s_a, s_b);
+        for _ in 0..48 {
+            let mid = 0.5 * (lo + hi);
+            match at(mid) {
+                Some((a, _)) if a == before => lo = mid,
+                _ => hi = mid,
+            }
+        }
+        at(hi).map(|(_, x)| (hi, x))
+    }
 }
 
 /// `steps` equal steps from `s0` to `s_goal` with the stage points between them added.

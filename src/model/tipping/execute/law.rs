@@ -314,12 +314,25 @@ pub(super) fn command(
             holds(run.control_model, a, start) && holds(run.control_model, a, end),
         ))
     };
-    let (mut accel, mut safe) = (None, false);
-    let n = STEPS_TO_SAFETY as f64;
     let eighths = match run.law {
         Law::Track(..) => 3,
         Law::Policy(_) => 2,
     };
+    let accel = back_off(candidate, eighths)?;
+    let [a1, a2] = run.scenario.palm.max_accel;
+    Some(DVec2::new(accel.x.clamp(-a1, a1), accel.y.clamp(-a2, a2)))
+}
+
+/// The first command of `candidate(f, g, m)` that holds, backing off from `(0, 0, 0)` in
+/// eighths (`f`: β towards the middle of its interval, then `g`: θ̈ towards the plan's, then
+/// `m`: on towards the middle of the cone), the first `eighths` of the three in turn; where none
+/// holds, the least `m` in (0, 1] that does, by bisection, else the last command tried.
+fn back_off(
+    candidate: impl Fn(f64, f64, f64) -> Option<(DVec2, bool)>,
+    eighths: usize,
+) -> Option<DVec2> {
+    let (mut accel, mut safe) = (None, false);
+    let n = STEPS_TO_SAFETY as f64;
     for k in 0..=eighths * STEPS_TO_SAFETY {
         let step = |from: usize| (k.saturating_sub(from).min(STEPS_TO_SAFETY) as f64) / n;
         let (f, g, m) = (step(0), step(STEPS_TO_SAFETY), step(2 * STEPS_TO_SAFETY));
@@ -355,9 +368,7 @@ pub(super) fn command(
             }
         }
     }
-    let accel = accel?;
-    let [a1, a2] = run.scenario.palm.max_accel;
-    Some(DVec2::new(accel.x.clamp(-a1, a1), accel.y.clamp(-a2, a2)))
+    accel
 }
 
 /// The tracking law as a stand-alone controller, for a caller that steps its own simulator or
