@@ -17,7 +17,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 mod convert;
 mod execute;
+mod plan;
 mod problem;
+mod sweep;
 
 use convert::{field, to_python, toml_value, whole, Whole};
 
@@ -534,241 +536,6 @@ fn reach(
     })
 }
 
-/// A plan, its family of palm motions and the physics check of each.
-#[pyclass(module = "phasedp", frozen)]
-struct PlanResult {
-    inner: jobs::plan::PlanResult,
-    /// The plan's duration, s, or None where there is no plan.
-    #[pyo3(get)]
-    duration_s: Option<f64>,
-    /// The switch `(theta, theta_dot)`, or None.
-    #[pyo3(get)]
-    switch: Option<(f64, f64)>,
-    /// plan.csv as a dict of arrays: t, theta, theta_dot, theta_ddot, alpha, beta_min, beta_max
-    /// (float64) and mode (str).
-    #[pyo3(get)]
-    trajectory: Py<PyAny>,
-    /// One dict per member: name, passed, check (the physics check's numbers), and the arrays t,
-    /// palm_x, palm_y, block_x, block_y, theta of palm_family.csv.
-    #[pyo3(get)]
-    members: Py<PyAny>,
-    /// summary["physics_check"].
-    #[pyo3(get)]
-    physics_check: Py<PyAny>,
-    /// summary.json for the same inputs.
-    #[pyo3(get)]
-    summary: Py<PyAny>,
-}
-
-#[pymethods]
-impl PlanResult {
-    /// Writes plan.csv, palm_family.csv, plan.png, palm_family.png (slide.png with a slide) and
-    /// summary.json.
-    fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
-        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
-    }
-}
-
-/// A phase-plane plan (time-optimal, or of `duration` seconds), `family` palm motions, a β
-/// `schedule` of `(t, fraction)` rows, sliding with `slide` (or by `slide_distance` metres, as
-/// `--slide-distance`); every member checked by the independent physics simulation.
-#[pyfunction]
-#[pyo3(signature = (scenario, duration = None, family = Whole::Fits(5), slide = false, schedule = None, backend = "cpu", progress = None, slide_distance = None, steps = None), text_signature = "(scenario, duration=None, family=5, slide=False, schedule=None, backend=\"cpu\", progress=None, slide_distance=None, steps=None)")]
-#[allow(clippy::too_many_arguments)]
-fn plan(
-    py: Python<'_>,
-    scenario: &Bound<'_, PyAny>,
-    duration: Option<f64>,
-    family: Whole,
-    slide: bool,
-    schedule: Option<Vec<(f64, f64)>>,
-    backend: &str,
-    progress: Option<Py<PyAny>>,
-    slide_distance: Option<f64>,
-    steps: Option<Whole>,
-) -> PyResult<Py<PyAny>> {
-    let scenario = match subject(scenario)? {
-        Subject::Block(s) => s,
-        Subject::Problem(input) => {
-            let given = [
-                ("duration", duration.is_some()),
-                ("family", !matches!(family, Whole::Fits(5))),
-                ("slide", slide),
-                ("schedule", schedule.is_some()),
-                ("slide_distance", slide_distance.is_some()),
-            ];
-            if let Some((name, _)) = given.iter().find(|(_, g)| *g) {
-                return Err(PyValueError::new_err(format!(
-                    "{name}= is for the block's plan; a Problem's plan is the time-optimal profile ({name}= for problems is not built yet)"
-                )));
-            }
-            let steps = steps.map(|n| whole("steps", n)).transpose()?;
-            return problem::plan(py, input, steps, backend, progress);
-        }
-    };
-    if steps.is_some() {
-        return Err(PyValueError::new_err(
-            "steps= is for a Problem's plan; the block's plan is exact",
-        ));
-    }
-    let family = whole("family", family)?;
-    let options = jobs::plan::PlanOptions {
-        duration,
-        family,
-        schedule,
-        slide,
-        slide_distance,
-    };
-    let choice = backend.to_string();
-    let inner = run(py, progress, |p| {
-        jobs::plan::plan(&scenario, &options, &self::backend(&choice)?, p)
-    })?;
-    let summary = inner.summary();
-    let table = inner.plan_table();
-    let traj = PyDict::new(py);
-    for (name, column) in table.names.iter().zip(&table.numbers) {
-        traj.set_item(*name, column.clone().into_pyarray(py))?;
-    }
-    for (name, column) in table.names[table.numbers.len()..].iter().zip(&table.words) {
-        traj.set_item(*name, PyList::new(py, column)?)?;
-    }
-    let family_table = inner.family_table();
-    let members = PyList::empty(py);
-    for (index, m) in inner.members.iter().enumerate() {
-        let rows: Vec<usize> = (0..family_table.numbers[0].len())
-            .filter(|&k| family_table.numbers[0][k] == index as f64)
-            .collect();
-        let member = PyDict::new(py);
-        member.set_item("name", &m.name)?;
-        member.set_item("passed", inner.checks.get(index).map(|c| c.passed))?;
-        // The member's check as the summary writes it, from the typed check itself.
-        let check = inner
-            .checks
-            .get(index)
-            .map(|c| serde_json::to_value(c).unwrap_or_default());
-        member.set_item("check", to_python(py, &check.unwrap_or_default())?)?;
-        for (name, column) in family_table.names.iter().zip(&family_table.numbers).skip(1) {
-            let values: Vec<f64> = rows.iter().map(|&k| column[k]).collect();
-            member.set_item(*name, PyArray1::from_vec(py, values))?;
-        }
-        members.append(member)?;
-    }
-    let result = PlanResult {
-        duration_s: summary["duration_s"].as_f64(),
-        switch: inner.plan.switch.map(|[a, b]| (a, b)),
-        trajectory: traj.into_any().unbind(),
-        members: members.into_any().unbind(),
-        physics_check: to_python(py, &summary["physics_check"])?,
-        summary: to_python(py, &summary)?,
-        inner,
-    };
-    Ok(Py::new(py, result)?.into_any())
-}
-
-/// A sweep's table.
-#[pyclass(module = "phasedp", frozen)]
-struct SweepResult {
-    inner: jobs::sweep::SweepResult,
-    /// sweep.csv as a dict of numpy columns: point (int64), the swept keys and the numbers
-    /// (float64, NaN where empty), feasible_from_rest (bool).
-    #[pyo3(get)]
-    table: Py<PyAny>,
-    /// summary.json for the same inputs.
-    #[pyo3(get)]
-    summary: Py<PyAny>,
-}
-
-#[pymethods]
-impl SweepResult {
-    /// Writes sweep.csv, sweep.png and summary.json.
-    fn save(&self, py: Python<'_>, dir: PathBuf) -> PyResult<Vec<PathBuf>> {
-        Ok(run(py, None, |_| self.inner.save(&dir))?.files)
-    }
-}
-
-/// A sweep of one or two keys: `vary={key: (start, stop, count)}`, a solve per point.
-#[pyfunction]
-#[pyo3(signature = (scenario, vary, shard = None, method = "march", backend = "auto", progress = None))]
-fn sweep(
-    py: Python<'_>,
-    scenario: &Scenario,
-    vary: &Bound<'_, PyDict>,
-    shard: Option<(usize, usize)>,
-    method: &str,
-    backend: &str,
-    progress: Option<Py<PyAny>>,
-) -> PyResult<SweepResult> {
-    let mut varies = Vec::new();
-    for (key, range) in vary.iter() {
-        let key: String = key.extract()?;
-        let (start, stop, count): (f64, f64, usize) = range.extract().map_err(|_| {
-            py_err(phasedp::Error::option(
-                "vary",
-                &key,
-                "each key takes a (start, stop, count) tuple",
-            ))
-        })?;
-        let v = phasedp::jobs::sweep::table::Vary {
-            key,
-            start,
-            stop,
-            count,
-        };
-        v.check().map_err(py_err)?;
-        varies.push(v);
-    }
-    let shard = match shard {
-        Some((index, count)) => Some(
-            phasedp::jobs::sweep::table::Shard::parse(&format!("{index}/{count}"))
-                .map_err(py_err)?,
-        ),
-        None => None,
-    };
-    let options = jobs::sweep::SweepOptions {
-        vary: varies,
-        shard,
-        solve: solve_options(method, 1e-7, None, None).map_err(py_err)?,
-    };
-    let choice = backend.to_string();
-    let inner = run(py, progress, |p| {
-        jobs::sweep::sweep(&scenario.inner, &options, &self::backend(&choice)?, p)
-    })?;
-    let table = PyDict::new(py);
-    // Typed columns from the table's cells (the CSV's own), never re-parsed from text.
-    use phasedp::jobs::sweep::table::{cells, header, Cell};
-    let rows: Vec<Vec<Cell>> = inner.points.iter().map(cells).collect();
-    for (c, name) in header(&inner.keys()).iter().enumerate() {
-        let column = rows.iter().map(|r| r[c]);
-        match rows.first().map(|r| r[c]) {
-            Some(Cell::Int(_)) => {
-                let v: Vec<i64> = column
-                    .map(|x| if let Cell::Int(k) = x { k } else { 0 })
-                    .collect();
-                table.set_item(name, v.into_pyarray(py))?;
-            }
-            Some(Cell::Flag(_)) => {
-                let v: Vec<bool> = column.map(|x| matches!(x, Cell::Flag(true))).collect();
-                table.set_item(name, v.into_pyarray(py))?;
-            }
-            _ => {
-                let v: Vec<f64> = column
-                    .map(|x| match x {
-                        Cell::Number(n) => n.unwrap_or(f64::NAN),
-                        Cell::Int(k) => k as f64,
-                        Cell::Flag(f) => f as u8 as f64,
-                    })
-                    .collect();
-                table.set_item(name, v.into_pyarray(py))?;
-            }
-        }
-    }
-    Ok(SweepResult {
-        table: table.into_any().unbind(),
-        summary: to_python(py, &inner.summary())?,
-        inner,
-    })
-}
-
 /// The engine of `phasedp` for Python.
 #[pymodule]
 fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -783,8 +550,8 @@ fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<ConeResult>()?;
     m.add_class::<SolveResult>()?;
     m.add_class::<ReachResult>()?;
-    m.add_class::<PlanResult>()?;
-    m.add_class::<SweepResult>()?;
+    m.add_class::<plan::PlanResult>()?;
+    m.add_class::<sweep::SweepResult>()?;
     m.add_class::<execute::ExecuteResult>()?;
     m.add_class::<execute::Tracker>()?;
     m.add_function(wrap_pyfunction!(grid_axes, m)?)?;
@@ -792,8 +559,8 @@ fn _phasedp(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(cone, m)?)?;
     m.add_function(wrap_pyfunction!(solve, m)?)?;
     m.add_function(wrap_pyfunction!(reach, m)?)?;
-    m.add_function(wrap_pyfunction!(plan, m)?)?;
-    m.add_function(wrap_pyfunction!(sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(plan::plan, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep::sweep, m)?)?;
     m.add_function(wrap_pyfunction!(execute::execute, m)?)?;
     m.add_function(wrap_pyfunction!(execute::tracker, m)?)?;
     Ok(())
