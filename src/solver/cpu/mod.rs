@@ -9,5 +9,6 @@ pub mod cone;
 pub mod lanes;
 pub mod march;
 pub mod march_init;
+mod rim;
 pub mod runtime;
 pub mod value_iteration;

@@ -1,0 +1,170 @@
+//! The march's rims: each half-column's fastest state from which the goal can still be
+//! reached, found by braking (WGSL: the functions of the same names in `march.wgsl`).
+
+use super::common::march_stage;
+use super::march::{
+    rim_speed, MarchInputs, MarchState, Rim, HALF_NEGATIVE, HALF_POSITIVE, RIM_LEVELS,
+};
+
+impl MarchInputs<'_> {
+    /// Whether the state at column `i` moving in `half`'s direction at `speed` (rad/s) can brake
+    /// (u = L rightward, u = U leftward) over `dtheta` to a velocity no faster than `limit`
+    /// (a signed θ̇). A motion that reverses first does not bound the edge and counts as braking.
+    pub fn brakes_into(&self, i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
+        let v = if half == HALF_POSITIVE { speed } else { -speed };
+        let b = self.cone_at(i, v);
+        if b.feasible == 0 {
+            return false;
+        }
+        let (lower, upper) = self.stage_cone(i, v, b.lower, b.upper);
+        let brake = if half == HALF_POSITIVE { lower } else { upper };
+        let land = march_stage(v, brake, dtheta);
+        land.dcol == 0
+            || (half == HALF_POSITIVE && land.v1 <= limit)
+            || (half == HALF_NEGATIVE && land.v1 >= limit)
+    }
+
+    /// The largest speed in `[0, s_max]` for which [`MarchInputs::brakes_into`] holds (it holds
+    /// below a threshold and fails above it), by bisection over the lattice of [`rim_speed`].
+    pub fn largest_speed(&self, i: u32, half: u32, s_max: f32, limit: f32, dtheta: f32) -> f32 {
+        if self.brakes_into(i, half, s_max, limit, dtheta) {
+            return s_max;
+        }
+        let (mut lo, mut hi) = (0u32, 1u32 << RIM_LEVELS);
+        for _ in 0..RIM_LEVELS {
+            let mid = (lo + hi) / 2;
+            if self.brakes_into(i, half, rim_speed(s_max, mid), limit, dtheta) {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        rim_speed(s_max, lo)
+    }
+
+    /// Column `i`'s rim for a pass over `half`.
+    ///
+    /// Only the other half's points are read from `old` (they are not written during this pass),
+    /// so concurrent workers never read what one of them is writing.
+    pub fn column_rim(&self, state: &impl MarchState, i: u32, half: u32, old: &Rim) -> Rim {
+        let mut rim = Rim::UNREACHED;
+        if half == HALF_POSITIVE {
+            rim.edge_neg = old.edge_neg;
+            rim.edge_neg_value = old.edge_neg_value;
+        } else {
+            rim.edge_pos = old.edge_pos;
+            rim.edge_pos_value = old.edge_pos_value;
+            rim.crease = old.crease;
+            rim.crease_value = old.crease_value;
+        }
+        let bit = 1u32 << half;
+        let known = old.geometry & bit != 0;
+        rim.geometry = old.geometry | bit;
+        let theta = self.theta(i);
+        let dp = self.dp;
+        let last = self.grid.nt - 1;
+        let dtheta = self.grid.theta_step;
+        let goal_column = theta >= dp.goal_theta;
+
+        // θ̇ = 0: both directions are open; the other half's values are the latest known.
+        rim.zero_value = self.point_value(state, i, &rim, 0.0);
+
+        if half == HALF_POSITIVE {
+            let top = self.theta_dot_max().max(0.0);
+            // The fastest state that can brake into the reachable part of the next column.
+            let mut edge = 0.0f32;
+            if known {
+                edge = old.edge_pos;
+            } else {
+                if i < last {
+                    edge = self.largest_speed(i, half, top, state.rim(i + 1).edge_pos, dtheta);
+                    if self.theta(i + 1) >= dp.goal_theta && !goal_column {
+                        edge = edge.max(self.goal_corner_speed(i, top));
+                    }
+                }
+                if goal_column && dp.goal_theta_dot_hi >= 0.0 {
+                    edge = edge.max(dp.goal_theta_dot_hi.min(top));
+                }
+            }
+            rim.edge_pos = edge;
+            rim.edge_pos_value = self.point_value(state, i, &rim, edge);
+
+            // The crease: the full-L arc that enters the goal exactly at its corner.
+            let crease = if known {
+                old.crease
+            } else {
+                self.crease_speed(state, i, top, edge)
+            };
+            if !crease.is_nan() {
+                rim.crease = crease;
+                rim.crease_value = self.point_value(state, i, &rim, crease);
+            }
+        } else {
+            let bottom = (-self.grid.theta_dot_min).max(0.0);
+            // The fastest leftward state that can brake into the reachable part of column i − 1.
+            let mut edge = 0.0f32;
+            if known {
+                edge = old.edge_neg;
+            } else {
+                if i > 0 {
+                    edge = -self.largest_speed(i, half, bottom, state.rim(i - 1).edge_neg, dtheta);
+                }
+                if goal_column && dp.goal_theta_dot_lo <= 0.0 {
+                    edge = edge.min(dp.goal_theta_dot_lo.max(-bottom));
+                }
+            }
+            rim.edge_neg = edge;
+            rim.edge_neg_value = self.point_value(state, i, &rim, edge);
+        }
+        rim
+    }
+
+    /// In the column right before the goal: the fastest state that enters the goal at or below
+    /// its corner `(θg, hi)`, a stage of `θg − θ_i` (0 where the goal has no θ̇ >= 0, or is a
+    /// point). Braking into
+    /// the next column's edge instead gives away the stretch from θg to that column, and every
+    /// column before it inherits the loss: where gravity pulls the block on into the goal (`L >
+    /// 0` there) that stretch was the largest error of the whole solve.
+    fn goal_corner_speed(&self, i: u32, top: f32) -> f32 {
+        let dp = self.dp;
+        // A point goal (time-to-come's) is entered exactly or not at all: its edge is the march's.
+        if dp.goal_theta_dot_hi < 0.0 || dp.goal_point == 1 {
+            return 0.0;
+        }
+        let reach = dp.goal_theta - self.theta(i);
+        self.largest_speed(i, HALF_POSITIVE, top, dp.goal_theta_dot_hi, reach)
+    }
+
+    /// Column `i`'s crease (the full-L arc that enters the goal exactly at its corner) below the
+    /// column's edge `edge`, or NaN where there is none.
+    fn crease_speed(&self, state: &impl MarchState, i: u32, top: f32, edge: f32) -> f32 {
+        let (dp, theta) = (self.dp, self.theta(i));
+        let dtheta = self.grid.theta_step;
+        if theta >= dp.goal_theta || dp.goal_theta_dot_hi <= 0.0 || i >= self.grid.nt - 1 {
+            return f32::NAN;
+        }
+        let mut limit = state.rim(i + 1).crease;
+        let mut reach = dtheta;
+        if self.theta(i + 1) >= dp.goal_theta {
+            limit = dp.goal_theta_dot_hi;
+            reach = dp.goal_theta - theta;
+        }
+        if limit.is_nan() {
+            return f32::NAN;
+        }
+        let crease = self.largest_speed(i, HALF_POSITIVE, top, limit, reach);
+        let b = self.cone_at(i, crease);
+        let (brake, _) = self.stage_cone(i, crease, b.lower, b.upper);
+        let land = march_stage(crease, brake, reach);
+        // A crease that ends at the feasibility boundary or above the edge is no crease.
+        if crease < top
+            && crease < edge
+            && land.dcol == 1
+            && (land.v1 - limit).abs() <= 1e-3 * (1.0 + limit)
+        {
+            crease
+        } else {
+            f32::NAN
+        }
+    }
+}
