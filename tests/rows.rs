@@ -351,3 +351,110 @@ fn a_drag_term_is_solved_alike_by_the_plan_and_the_march() {
         "march {march} against the plan {plan}"
     );
 }
+
+/// Rows without a `d·ṡ` term, varying along s, some with a small `a` (steep edges).
+fn random_linear_rows(rng: &mut impl rand::Rng, cap: f64) -> RowProblem {
+    let stages: Vec<f64> = (0..=8).map(|i| i as f64 / 8.0).collect();
+    let table: Vec<Vec<[f64; 4]>> = stages
+        .iter()
+        .map(|_| {
+            let mut rows: Vec<[f64; 4]> = (0..6)
+                .map(|k| {
+                    let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                    [
+                        sign * rng.random_range(0.02..2.0),
+                        rng.random_range(-1.0..1.0),
+                        0.0,
+                        -rng.random_range(0.5..3.0),
+                    ]
+                })
+                .collect();
+            rows.push([0.0, 1.0, 0.0, -cap * cap]);
+            rows
+        })
+        .collect();
+    let rows = |s: f64| table[(s * 8.0).round() as usize].clone();
+    RowProblem::new(
+        arrays(&stages, rows, [0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0]),
+        "arrays",
+    )
+    .unwrap()
+}
+
+/// The maximum velocity curve (found in closed form where no row has a `d·ṡ` term) against a
+/// search of the cone test itself: a scan of ṡ² down from the axis' top, then bisection.
+#[test]
+fn the_maximum_velocity_curve_is_where_the_cone_test_ends() {
+    use rand::Rng;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    let mut compared = 0;
+    for _ in 0..20 {
+        let cap = rng.random_range(0.3..1.5);
+        let problem = random_linear_rows(&mut rng, cap);
+        let top = 4.0;
+        for _ in 0..50 {
+            let s: f64 = rng.random_range(0.0..1.0);
+            let inside = |x: f64| problem.bounds(s, x.sqrt()).is_some();
+            let found = problem.limit_x(s);
+            let scan = (0..=4000)
+                .rev()
+                .map(|k| top * k as f64 / 4000.0)
+                .find(|&x| inside(x));
+            let Some(x0) = scan else {
+                assert!(
+                    found.is_none(),
+                    "s = {s}: no state in the scan, found {found:?}"
+                );
+                continue;
+            };
+            let (mut lo, mut hi) = (x0, (x0 + top / 4000.0).min(top));
+            if inside(hi) {
+                lo = hi;
+            }
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                if inside(mid) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let found = found.expect("the scan found a state");
+            assert!(
+                (found - lo).abs() <= 1e-9 * (1.0 + lo),
+                "s = {s}: limit_x {found}, search {lo}"
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared > 500, "{compared}");
+}
+
+/// A plan along edges that bend and turn between its steps (rows with a small `a`) holds the
+/// rows between its samples as a robot reads them (s̈ linear, ṡ² by the cubic), and the
+/// duration does not move with the samples added.
+#[test]
+fn the_plan_holds_steep_edges_between_its_samples() {
+    use phasedp::model::rows::plan::{constraint_check, time_optimal, Arc};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let mut planned = 0;
+    for _ in 0..10 {
+        let problem = random_linear_rows(&mut rng, 10.0);
+        let Ok(plan) = time_optimal(&problem, 1024) else {
+            continue;
+        };
+        planned += 1;
+        let fine = time_optimal(&problem, 16384).unwrap();
+        let on_limit = plan.samples.iter().any(|p| p.arc == Arc::Limit);
+        let check = constraint_check(&problem, &plan, 10);
+        println!(
+            "duration {} (16384 steps: {}), check {check:.2e}, on the curve: {on_limit}",
+            plan.duration, fine.duration
+        );
+        assert!((plan.duration / fine.duration - 1.0).abs() < 1e-8);
+        if !on_limit {
+            assert!(check <= 1e-8, "check {check:.3e}");
+        }
+    }
+    assert!(planned >= 5, "{planned}");
+}

@@ -26,7 +26,7 @@ pub struct ProblemPlanResult {
 }
 
 /// Points per step of the constraint check (10× the plan's samples).
-pub const CHECK_POINTS_PER_STEP: usize = 10;
+pub const CHECK_POINTS_PER_STEP: usize = crate::model::rows::plan::CHECK_POINTS;
 /// The constraint check passes at or below this relative row value.
 pub const CHECK_TOLERANCE: f64 = 1e-9;
 /// The grid of the plan figure's feasible region.

@@ -276,7 +276,7 @@ impl RowProblem {
 
     /// Calls `f` with each row `[a, b, d, c]` at `s` (clamped to the stage points), linear
     /// between them, f64; stops where `f` returns false.
-    fn each_row_at(&self, s: f64, mut f: impl FnMut([f64; 4]) -> bool) {
+    pub(crate) fn each_row_at(&self, s: f64, mut f: impl FnMut([f64; 4]) -> bool) {
         let n = self.s.len();
         // The stage interval [s_i, s_i+1] that holds s.
         let i = self.s.partition_point(|&x| x <= s).clamp(1, n - 1) - 1;
@@ -336,19 +336,14 @@ impl RowProblem {
     /// The largest row value at `(s, ṡ, s̈)`, each row divided by its scale
     /// `|a|·|s̈| + |b|·ṡ² + |d|·|ṡ| + |c|` (0 where the scale is): ≤ 0 where every row holds.
     pub fn worst_row(&self, s: f64, sdot: f64, sddot: f64) -> f64 {
-        self.rows_at(s)
-            .iter()
-            .map(|&[a, b, d, c]| {
-                let value = a * sddot + (b * sdot + d) * sdot + c;
-                let scale =
-                    (a * sddot).abs() + (b * sdot * sdot).abs() + (d * sdot).abs() + c.abs();
-                if scale > 0.0 {
-                    value / scale
-                } else {
-                    0.0
-                }
-            })
-            .fold(f64::NEG_INFINITY, f64::max)
+        let mut worst = f64::NEG_INFINITY;
+        self.each_row_at(s, |[a, b, d, c]| {
+            let value = a * sddot + (b * sdot + d) * sdot + c;
+            let scale = (a * sddot).abs() + (b * sdot * sdot).abs() + (d * sdot).abs() + c.abs();
+            worst = worst.max(if scale > 0.0 { value / scale } else { 0.0 });
+            true
+        });
+        worst
     }
 
     /// The grid: `(NT, ND)` nodes from `size` (a command's `--grid`), else the problem's own,

@@ -15,6 +15,7 @@
 //! every place where the profile changes which of them it follows is a switch point.
 
 use super::RowProblem;
+use super::MAX_ROWS;
 
 /// The default number of equal steps from the start to the goal (stage points are added).
 pub const DEFAULT_STEPS: usize = 1 << 12;
@@ -171,6 +172,81 @@ impl RowProblem {
     /// (the state is most often just above it), then narrowed by regula falsi on
     /// [`RowProblem::margin`] (the Illinois rule), bisection where the margin is undefined.
     fn limit_below(&self, s: f64, x: f64) -> Option<f64> {
+        if let Some(interval) = self.interval_x(s) {
+            let (lo, hi) = interval?;
+            if x < lo {
+                return None;
+            }
+            // The closed form's edge, nudged down by rounding's width until the cone test
+            // (which divides where the closed form multiplies) agrees that it is inside.
+            let mut edge = hi.min(x);
+            for _ in 0..8 {
+                if edge < lo {
+                    break;
+                }
+                if self.bounds_x(s, edge).is_some() {
+                    return Some(edge);
+                }
+                edge -= 4.0 * f64::EPSILON * (1.0 + edge.abs());
+            }
+        }
+        self.limit_below_by_search(s, x)
+    }
+
+    /// The feasible `x = ṡ²` at `s` in closed form, where no row there has a `d·ṡ` term: then
+    /// every row is linear in `x`, an `a = 0` row bounds `x` by itself and each pair of rows
+    /// bounding `s̈` from below and above bounds it where they cross, so the feasible `x` is one
+    /// interval. `Some(None)`: it is empty; None: a row has a `d·ṡ` term (not linear in `x`).
+    fn interval_x(&self, s: f64) -> Option<Option<(f64, f64)>> {
+        let mut linear = true;
+        // `(b/a, c/a)` of the rows bounding s̈ from below and from above (at most MAX_ROWS).
+        let (mut lower, mut upper) = ([(0.0, 0.0); MAX_ROWS], [(0.0, 0.0); MAX_ROWS]);
+        let (mut n_lower, mut n_upper) = (0, 0);
+        let (mut lo, mut hi) = (0.0f64, self.sdot_range[1].max(0.0).powi(2));
+        let bound = |p: f64, q: f64, lo: &mut f64, hi: &mut f64| {
+            // p·x + q <= 0.
+            if p > 0.0 {
+                *hi = hi.min(-q / p);
+            } else if p < 0.0 {
+                *lo = lo.max(-q / p);
+            } else if q > 0.0 {
+                *hi = f64::NEG_INFINITY;
+            }
+        };
+        self.each_row_at(s, |[a, b, d, c]| {
+            if d != 0.0 {
+                linear = false;
+                return false;
+            }
+            if a > 0.0 {
+                upper[n_upper] = (b / a, c / a);
+                n_upper += 1;
+            } else if a < 0.0 {
+                lower[n_lower] = (b / a, c / a);
+                n_lower += 1;
+            } else {
+                bound(b, c, &mut lo, &mut hi);
+            }
+            true
+        });
+        if !linear {
+            return None;
+        }
+        if n_lower == 0 || n_upper == 0 {
+            return Some(None);
+        }
+        // s̈ >= -(b_i x + c_i)/a_i and s̈ <= -(b_j x + c_j)/a_j meet where
+        // (b_j/a_j − b_i/a_i)·x + (c_j/a_j − c_i/a_i) <= 0.
+        for &(bi, ci) in &lower[..n_lower] {
+            for &(bj, cj) in &upper[..n_upper] {
+                bound(bj - bi, cj - ci, &mut lo, &mut hi);
+            }
+        }
+        Some((lo <= hi).then_some((lo, hi)))
+    }
+
+    /// [`RowProblem::limit_below`] by search, for rows with a `d·ṡ` term.
+    fn limit_below_by_search(&self, s: f64, x: f64) -> Option<f64> {
         let mut hi = x;
         let mut gap = 1e-9 * (1.0 + x);
         let mut lo = loop {
@@ -397,6 +473,7 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
     }
     split_at_row_changes(problem, &mut samples);
     limit_slopes(problem, &mut samples);
+    refine_arcs(problem, &mut samples);
     set_times(&mut samples);
     let envelopes = {
         // R and C at the samples: the step points' values (NaN at the samples added between).
@@ -479,26 +556,38 @@ fn step_points(problem: &RowProblem, s0: f64, s_goal: f64, steps: usize) -> Vec<
 /// samples' `x` and slopes `2 s̈`, the acceleration linear between them). ≤ 0 where every row
 /// holds.
 pub fn constraint_check(problem: &RowProblem, profile: &Profile, per_step: usize) -> f64 {
-    let mut worst = f64::NEG_INFINITY;
-    for pair in profile.samples.windows(2) {
-        let (p, q) = (pair[0], pair[1]);
-        let h = q.s - p.s;
-        let (x0, x1) = (p.sdot * p.sdot, q.sdot * q.sdot);
-        let (m0, m1) = (2.0 * p.sddot * h, 2.0 * q.sddot * h);
-        for k in 0..per_step {
-            let w = k as f64 / per_step as f64;
-            // Cubic Hermite of x on [0, 1].
-            let (w2, w3) = (w * w, w * w * w);
-            let x = (2.0 * w3 - 3.0 * w2 + 1.0) * x0
-                + (w3 - 2.0 * w2 + w) * m0
-                + (-2.0 * w3 + 3.0 * w2) * x1
-                + (w3 - w2) * m1;
-            let sddot = p.sddot + (q.sddot - p.sddot) * w;
-            worst = worst.max(problem.worst_row(p.s + w * h, x.max(0.0).sqrt(), sddot));
-        }
-    }
+    let mut worst = profile
+        .samples
+        .windows(2)
+        .map(|pair| window_worst(problem, &pair[0], &pair[1], per_step))
+        .fold(f64::NEG_INFINITY, f64::max);
     if let Some(last) = profile.samples.last() {
         worst = worst.max(problem.worst_row(last.s, last.sdot, last.sddot));
+    }
+    worst
+}
+
+/// The largest relative row value at `per_step` points of the window from `p` to `q` (from `p`
+/// on, `q` excluded): ṡ² by the cubic Hermite through the samples' values and slopes, s̈ linear.
+fn window_worst(
+    problem: &RowProblem,
+    p: &ProfileSample,
+    q: &ProfileSample,
+    per_step: usize,
+) -> f64 {
+    let h = q.s - p.s;
+    let (x0, x1) = (p.sdot * p.sdot, q.sdot * q.sdot);
+    let (m0, m1) = (2.0 * p.sddot * h, 2.0 * q.sddot * h);
+    let mut worst = f64::NEG_INFINITY;
+    for k in 0..per_step {
+        let w = k as f64 / per_step as f64;
+        let (w2, w3) = (w * w, w * w * w);
+        let x = (2.0 * w3 - 3.0 * w2 + 1.0) * x0
+            + (w3 - 2.0 * w2 + w) * m0
+            + (-2.0 * w3 + 3.0 * w2) * x1
+            + (w3 - w2) * m1;
+        let sddot = p.sddot + (q.sddot - p.sddot) * w;
+        worst = worst.max(problem.worst_row(p.s + w * h, x.max(0.0).sqrt(), sddot));
     }
     worst
 }
@@ -609,6 +698,67 @@ fn set_times(samples: &mut [ProfileSample]) {
         }
         samples[q].t = t;
     }
+}
+
+/// Points per window at which [`constraint_check`] is read by the jobs, and [`refine_arcs`]
+/// refines to.
+pub const CHECK_POINTS: usize = 10;
+
+/// Halvings of a window at most in [`refine_arcs`].
+const REFINE_DEPTH: u32 = 24;
+
+/// The largest relative row value [`refine_arcs`] leaves between two samples.
+const REFINE_TOLERANCE: f64 = 1e-8;
+
+/// Samples added inside every window of an envelope (`U` or `L` at both ends) until the plan
+/// as the samples give it (ṡ² by the cubic through their values and slopes, s̈ linear, as
+/// [`constraint_check`] reads it) holds every row there to [`REFINE_TOLERANCE`]: each a state
+/// on the envelope itself (forward from the left sample on `U`, backward from the right one on
+/// `L`), so where the cone's edge bends or turns between samples (a row with a small `a`) the
+/// samples follow it, and a robot interpolating them linearly stays inside the cone.
+fn refine_arcs(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
+    let mut out = Vec::with_capacity(samples.len());
+    for pair in samples.windows(2) {
+        out.push(pair[0]);
+        refine_window(problem, pair[0], pair[1], 0, &mut out);
+    }
+    out.extend(samples.last().copied());
+    *samples = out;
+}
+
+/// [`refine_arcs`] on the window from `p` to `q`, its added samples pushed in order.
+fn refine_window(
+    problem: &RowProblem,
+    p: ProfileSample,
+    q: ProfileSample,
+    depth: u32,
+    out: &mut Vec<ProfileSample>,
+) {
+    let envelope = matches!(p.arc, Arc::Accelerate | Arc::Brake) && q.arc == p.arc;
+    if !envelope || depth >= REFINE_DEPTH || q.s <= p.s {
+        return;
+    }
+    if window_worst(problem, &p, &q, CHECK_POINTS) <= REFINE_TOLERANCE {
+        return;
+    }
+    let s = 0.5 * (p.s + q.s);
+    let x = match p.arc {
+        Arc::Accelerate => problem.step(p.s, p.sdot * p.sdot, s - p.s, p.arc, 0),
+        _ => problem.step(q.s, q.sdot * q.sdot, s - q.s, q.arc, 0),
+    };
+    let Some(x) = x.and_then(|x| problem.held(s, x)) else {
+        return;
+    };
+    let mid = ProfileSample {
+        t: 0.0,
+        s,
+        sdot: x.sqrt(),
+        sddot: problem.sddot_on(p.arc, s, x),
+        arc: p.arc,
+    };
+    refine_window(problem, p, mid, depth + 1, out);
+    out.push(mid);
+    refine_window(problem, mid, q, depth + 1, out);
 }
 
 /// Samples added where the row that sets the profile's acceleration changes inside a step (by
