@@ -458,3 +458,44 @@ fn the_plan_holds_steep_edges_between_its_samples() {
     }
     assert!(planned >= 5, "{planned}");
 }
+
+/// A plan of a given duration on the capped double integrator (`|s̈| <= 1`, `ṡ <= 0.5`, rest to
+/// rest over 1): accelerate to a cruise speed v, cruise, brake, so `T = v + 1/v`; v is the
+/// root below 1 of that. Below the optimum (2.5 s) there is none.
+#[test]
+fn a_plan_of_a_given_duration_cruises_at_its_closed_form_speed() {
+    use phasedp::model::rows::plan::with_duration;
+    let stages = [0.0, 0.5, 1.0];
+    let problem = RowProblem::new(
+        arrays(
+            &stages,
+            capped_integrator(1.0, 0.5),
+            [0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 0.6],
+        ),
+        "arrays",
+    )
+    .unwrap();
+    for duration in [2.6, 3.0, 4.5, 10.0] {
+        let (profile, cap) = with_duration(&problem, 1024, duration).unwrap();
+        let v = 0.5 * (duration - (duration * duration - 4.0f64).sqrt());
+        println!(
+            "T {duration}: cap {cap} (closed form {v}), duration {}",
+            profile.duration
+        );
+        assert!(
+            (profile.duration / duration - 1.0).abs() < 1e-9,
+            "{}",
+            profile.duration
+        );
+        assert!((cap / v - 1.0).abs() < 1e-7, "cap {cap}, closed form {v}");
+        let top = profile.samples.iter().map(|p| p.sdot).fold(0.0, f64::max);
+        assert!(
+            top <= v * (1.0 + 1e-7),
+            "top speed {top} above the cruise {v}"
+        );
+    }
+    let refused = with_duration(&problem, 1024, 2.4).unwrap_err();
+    assert!(refused.contains("optimum"), "{refused}");
+}

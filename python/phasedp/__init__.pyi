@@ -170,7 +170,9 @@ def plan(
     """A phase-plane plan (time-optimal, or of duration seconds) and its palm family, each member
     checked by the independent physics simulation; slide_distance (m): a plan whose pivot slides
     that far along the palm (as --slide-distance). For a Problem: the grid-free time-optimal
-    profile over `steps` equal steps (default 4096), a ProblemPlanResult."""
+    profile over `steps` equal steps (default 4096), or with `duration` the time-optimal profile
+    under a speed cap chosen so that it takes that long (summary["plan"]["cruise_speed"]), a
+    ProblemPlanResult."""
 
 class ProblemPlanResult:
     duration_s: Optional[float]

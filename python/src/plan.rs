@@ -59,7 +59,6 @@ pub(crate) fn plan(
         Subject::Block(s) => s,
         Subject::Problem(input) => {
             let given = [
-                ("duration", duration.is_some()),
                 ("family", !matches!(family, Whole::Fits(5))),
                 ("slide", slide),
                 ("schedule", schedule.is_some()),
@@ -67,11 +66,11 @@ pub(crate) fn plan(
             ];
             if let Some((name, _)) = given.iter().find(|(_, g)| *g) {
                 return Err(PyValueError::new_err(format!(
-                    "{name}= is for the block's plan; a Problem's plan is the time-optimal profile ({name}= for problems is not built yet)"
+                    "{name}= is for the block's plan (a Problem's plan is a profile of s, with no palm)"
                 )));
             }
             let steps = steps.map(|n| whole("steps", n)).transpose()?;
-            return problem::plan(py, input, steps, backend, progress);
+            return problem::plan(py, input, steps, duration, backend, progress);
         }
     };
     if steps.is_some() {

@@ -223,13 +223,14 @@ pub(crate) fn plan(
     py: Python<'_>,
     input: ProblemInput,
     steps: Option<usize>,
+    duration: Option<f64>,
     backend: &str,
     progress: Option<Py<PyAny>>,
 ) -> PyResult<Py<PyAny>> {
     let choice = backend.to_string();
     let inner = crate::run(py, progress, |p| {
         let backend = phasedp::jobs::backend_for_plans(choice.parse()?)?;
-        phasedp::jobs::problem::plan(&input, steps, None, &backend, p)
+        phasedp::jobs::problem::plan(&input, steps, duration, None, &backend, p)
     })?;
     let rows = inner.rows();
     let trajectory = PyDict::new(py);

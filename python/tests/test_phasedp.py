@@ -553,8 +553,16 @@ def test_the_plan_of_a_problem_is_grid_free_and_checked(tmp_path):
     assert set(plan.trajectory) == {"t", "s", "s_dot", "s_ddot"}
     files = {p.name for p in plan.save(tmp_path / "plan")}
     assert {"plan.csv", "plan.png", "summary.json"} <= files
-    with pytest.raises(ValueError, match="duration="):
-        phasedp.plan(capped_integrator(), duration=3.0)
+    # A given duration: accelerate, cruise at v, brake; T = v + 1/v.
+    slow = phasedp.plan(capped_integrator(), duration=3.0)
+    cruise = (3.0 - 5.0**0.5) / 2.0
+    assert abs(slow.duration_s - 3.0) < 1e-9
+    assert abs(slow.summary["plan"]["cruise_speed"] / cruise - 1.0) < 1e-7
+    assert slow.trajectory["s_dot"].max() <= cruise * (1.0 + 1e-7)
+    with pytest.raises(ValueError, match="duration=.*optimum"):
+        phasedp.plan(capped_integrator(), duration=2.4)
+    with pytest.raises(ValueError, match="family="):
+        phasedp.plan(capped_integrator(), family=3)
 
 
 def test_reach_of_a_problem_has_the_funnel_and_the_problem_in_its_summary():

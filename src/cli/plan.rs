@@ -188,7 +188,6 @@ fn plan_problem(
     progress: &Bar,
 ) -> Result<()> {
     let block_only = [
-        ("--duration", args.duration.is_some()),
         ("--family", args.family.is_some()),
         ("--schedule", args.schedule.is_some()),
         ("--slide", args.slide),
@@ -198,11 +197,18 @@ fn plan_problem(
         return Err(crate::error::Error::option(
             flag,
             "(given)",
-            "is for the block's plan; a problem's plan is the time-optimal profile (--duration for problems is not built yet)",
+            "is for the block's plan (a problem's plan is a profile of s, with no palm)",
         ));
     }
     let backend = plan_backend(common)?;
-    let p = crate::jobs::problem::plan(input, args.steps, common.grid_size()?, &backend, progress)?;
+    let p = crate::jobs::problem::plan(
+        input,
+        args.steps,
+        args.duration,
+        common.grid_size()?,
+        &backend,
+        progress,
+    )?;
     let saved = p.save(&common.out)?;
     if let Some(reason) = &p.no_profile {
         common.say(&format!(
@@ -211,7 +217,11 @@ fn plan_problem(
     }
     match (&p.profile, p.constraint_check) {
         (Some(profile), Some(check)) => common.say(&format!(
-            "time-optimal T = {:.9} s, {} switch points; constraint check {:.2e} ({})",
+            "{} T = {:.9} s, {} switch points; constraint check {:.2e} ({})",
+            match p.duration_asked {
+                Some((_, cap)) => format!("cruising at ṡ <= {cap:.6}:"),
+                None => "time-optimal".into(),
+            },
             profile.duration,
             profile.switches.len(),
             check,

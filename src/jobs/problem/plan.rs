@@ -19,6 +19,8 @@ pub struct ProblemPlanResult {
     pub constraint_check: Option<f64>,
     /// Equal steps of the integration.
     pub steps: usize,
+    /// The duration asked for, s, and the speed cap `ṡ <= v` that gives it (None: time-optimal).
+    pub duration_asked: Option<(f64, f64)>,
     /// The figure's small cone field.
     pub field: ConeField,
     /// Wall seconds per phase.
@@ -32,16 +34,21 @@ pub const CHECK_TOLERANCE: f64 = 1e-9;
 /// The grid of the plan figure's feasible region.
 const FIGURE_GRID: [usize; 2] = [401, 301];
 
-/// The time-optimal plan of a problem over `steps` equal steps (None: the default), falling
-/// back to the DP's rollout on grid `size` where there is no grid-free profile.
+/// The time-optimal plan of a problem over `steps` equal steps (None: the default), or one of
+/// `duration` seconds (the time-optimal plan under a speed cap, [`with_duration`]), falling
+/// back to the DP's rollout on grid `size` where there is no grid-free profile (and refusing a
+/// duration there).
 pub fn plan(
     input: &ProblemInput,
     steps: Option<usize>,
+    duration: Option<f64>,
     size: Option<[usize; 2]>,
     backend: &Backend,
     progress: &dyn Progress,
 ) -> Result<ProblemPlanResult> {
-    use crate::model::rows::plan::{constraint_check, time_optimal, DEFAULT_STEPS, MAX_STEPS};
+    use crate::model::rows::plan::{
+        constraint_check, time_optimal, with_duration, DEFAULT_STEPS, MAX_STEPS,
+    };
     let steps = steps.unwrap_or(DEFAULT_STEPS);
     if !(1..=MAX_STEPS).contains(&steps) {
         return Err(Error::option(
@@ -50,8 +57,23 @@ pub fn plan(
             format!("must be a whole number of steps from 1 to {MAX_STEPS}"),
         ));
     }
+    if let Some(d) = duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(Error::option(
+                "duration",
+                d,
+                "must be a positive number of seconds (at least the optimum T*)",
+            ));
+        }
+    }
     let t = Instant::now();
-    let found = time_optimal(&input.problem, steps);
+    let (found, duration_asked) = match duration {
+        None => (time_optimal(&input.problem, steps), None),
+        Some(d) => match with_duration(&input.problem, steps, d) {
+            Ok((profile, cap)) => (Ok(profile), Some((d, cap))),
+            Err(why) => return Err(Error::option("duration", d, why)),
+        },
+    };
     let t_plan = secs(t);
     let t = Instant::now();
     let (profile, no_profile) = match found {
@@ -86,6 +108,7 @@ pub fn plan(
         fallback,
         constraint_check: check,
         steps,
+        duration_asked,
         field,
         timings,
     })
@@ -125,15 +148,24 @@ impl ProblemPlanResult {
             .fallback
             .as_ref()
             .map_or_else(|| Backend::Cpu.info(), |f| f.backend.clone());
-        let plan = match &self.profile {
-            Some(p) => ProblemPlanKey::TimeOptimal {
+        let plan = match (&self.profile, self.duration_asked) {
+            (Some(p), Some((asked, cap))) => ProblemPlanKey::FixedDuration {
+                method: "the grid-free time-optimal profile of the problem with one more row, the speed cap ṡ <= cruise_speed, the cap found so that the profile takes the duration asked",
+                duration_s: p.duration,
+                duration_asked_s: asked,
+                cruise_speed: cap,
+                steps: self.steps,
+                samples: p.samples.len(),
+                switch_points: &p.switches,
+            },
+            (Some(p), None) => ProblemPlanKey::TimeOptimal {
                 method: "grid-free: the least of the envelope reachable from the start (U) and the one controllable to the goal (L), RK4 with step doubling in x = ṡ², held at the maximum velocity curve",
                 duration_s: p.duration,
                 steps: self.steps,
                 samples: p.samples.len(),
                 switch_points: &p.switches,
             },
-            None => ProblemPlanKey::DpRollout {
+            (None, _) => ProblemPlanKey::DpRollout {
                 duration_s: self.duration(),
                 why: self.no_profile.as_deref(),
                 reached_goal: self.fallback.as_ref().map(|f| f.rollout.reached_goal),
@@ -211,6 +243,7 @@ impl ProblemPlanResult {
             fallback: self.fallback.as_ref().map(|f| &f.rollout),
             subtitle,
             reason: self.no_profile.as_deref(),
+            cruise: self.duration_asked.map(|(_, cap)| cap),
         })
     }
 
@@ -256,6 +289,16 @@ enum ProblemPlanKey<'a> {
     TimeOptimal {
         method: &'static str,
         duration_s: f64,
+        steps: usize,
+        samples: usize,
+        switch_points: &'a [crate::model::rows::plan::Switch],
+    },
+    #[serde(rename = "fixed-duration")]
+    FixedDuration {
+        method: &'static str,
+        duration_s: f64,
+        duration_asked_s: f64,
+        cruise_speed: f64,
         steps: usize,
         samples: usize,
         switch_points: &'a [crate::model::rows::plan::Switch],

@@ -269,6 +269,30 @@ impl RowProblem {
         Ok(())
     }
 
+    /// The problem with `row` (`[a, b, d, c]`) added at every stage point, or None where it
+    /// has [`MAX_ROWS`] rows already.
+    pub fn with_row(&self, row: [f64; 4]) -> Option<RowProblem> {
+        let m = self.rows;
+        if m >= MAX_ROWS {
+            return None;
+        }
+        let widen = |table: &[f64], value: f64| -> Vec<f64> {
+            table
+                .chunks_exact(m)
+                .flat_map(|stage| stage.iter().copied().chain(std::iter::once(value)))
+                .collect()
+        };
+        let [a, b, d, c] = row;
+        Some(RowProblem {
+            rows: m + 1,
+            a: widen(&self.a, a),
+            b: widen(&self.b, b),
+            c: widen(&self.c, c),
+            d: widen(&self.d, d),
+            ..self.clone()
+        })
+    }
+
     /// Number of stage points.
     pub fn stages(&self) -> usize {
         self.s.len()

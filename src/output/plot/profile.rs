@@ -31,6 +31,8 @@ pub struct ProfileFigure<'a> {
     pub subtitle: String,
     /// Why there is no grid-free plan, where there is none.
     pub reason: Option<&'a str>,
+    /// The speed cap of a plan of a given duration (None: the time-optimal plan).
+    pub cruise: Option<f64>,
 }
 
 /// Renders `plan.png`.
@@ -42,7 +44,14 @@ fn draw(root: &Area, f: &ProfileFigure) -> Result<()> {
     const WHAT: &str = "plan.png";
     let err = |e| plot_error(WHAT, e);
     let grid = &f.field.grid;
-    let title = format!("Time-optimal profile:  {}", f.plane.line);
+    let title = match f.cruise {
+        Some(v) => format!(
+            "Profile cruising at ṡ <= {}:  {}",
+            crate::text::short(v),
+            f.plane.line
+        ),
+        None => format!("Time-optimal profile:  {}", f.plane.line),
+    };
     let (mut chart, pixels) = super::phase_chart(root, grid, &title, WHAT)?;
     let feasible = RGBColor(232, 240, 250);
     pixels.raster(root, grid, |(i, j), px, py| {
@@ -106,7 +115,11 @@ fn draw(root: &Area, f: &ProfileFigure) -> Result<()> {
                 orange.stroke_width(3),
             )))
             .map_err(err)?
-            .label("time-optimal profile (grid-free)")
+            .label(if f.cruise.is_some() {
+                "the profile under the cruise cap (grid-free)"
+            } else {
+                "time-optimal profile (grid-free)"
+            })
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 18, y)], orange.stroke_width(3))
             });
