@@ -306,10 +306,8 @@ fn the_plan_converges_in_its_steps() {
         plans.iter().map(|p| p.duration).collect::<Vec<_>>()
     );
     assert!((plans[0].duration / plans[2].duration - 1.0).abs() < 1e-8);
-    assert!(
-        checks[1] < 1e-8 && checks[2] < checks[1] / 8.0,
-        "{checks:?}"
-    );
+    // Samples are added until the rows hold between them (to 1e-9), at any step count.
+    assert!(checks.iter().all(|&c| c <= 1e-9), "{checks:?}");
 }
 
 /// A `d·ṡ` term (viscous drag: `|s̈ + k ṡ| <= A`), which TOPP's `x = ṡ²` form cannot hold: the
@@ -439,7 +437,9 @@ fn the_plan_holds_steep_edges_between_its_samples() {
     let mut rng = rand::rngs::StdRng::seed_from_u64(5);
     let mut planned = 0;
     for _ in 0..10 {
-        let problem = random_linear_rows(&mut rng, 10.0);
+        // A cap every other problem: profiles that ride the maximum velocity curve too.
+        let cap = if planned % 2 == 0 { 10.0 } else { 0.8 };
+        let problem = random_linear_rows(&mut rng, cap);
         let Ok(plan) = time_optimal(&problem, 1024) else {
             continue;
         };
@@ -452,9 +452,10 @@ fn the_plan_holds_steep_edges_between_its_samples() {
             plan.duration, fine.duration
         );
         assert!((plan.duration / fine.duration - 1.0).abs() < 1e-8);
-        if !on_limit {
-            assert!(check <= 1e-8, "check {check:.3e}");
-        }
+        assert!(
+            check <= 1e-9,
+            "check {check:.3e} (on the curve: {on_limit})"
+        );
     }
     assert!(planned >= 5, "{planned}");
 }

@@ -636,7 +636,7 @@ pub fn constraint_check(problem: &RowProblem, profile: &Profile, per_step: usize
     let mut worst = profile
         .samples
         .windows(2)
-        .map(|pair| window_worst(problem, &pair[0], &pair[1], per_step))
+        .map(|pair| window_worst(problem, &pair[0], &pair[1], per_step, f64::INFINITY))
         .fold(f64::NEG_INFINITY, f64::max);
     if let Some(last) = profile.samples.last() {
         worst = worst.max(problem.worst_row(last.s, last.sdot, last.sddot));
@@ -645,12 +645,14 @@ pub fn constraint_check(problem: &RowProblem, profile: &Profile, per_step: usize
 }
 
 /// The largest relative row value at `per_step` points of the window from `p` to `q` (from `p`
-/// on, `q` excluded): ṡ² by the cubic Hermite through the samples' values and slopes, s̈ linear.
+/// on, `q` excluded): ṡ² by the cubic Hermite through the samples' values and slopes, s̈ linear;
+/// the first one above `stop_above` once one is.
 fn window_worst(
     problem: &RowProblem,
     p: &ProfileSample,
     q: &ProfileSample,
     per_step: usize,
+    stop_above: f64,
 ) -> f64 {
     let h = q.s - p.s;
     let (x0, x1) = (p.sdot * p.sdot, q.sdot * q.sdot);
@@ -665,6 +667,9 @@ fn window_worst(
             + (w3 - w2) * m1;
         let sddot = p.sddot + (q.sddot - p.sddot) * w;
         worst = worst.max(problem.worst_row(p.s + w * h, x.max(0.0).sqrt(), sddot));
+        if worst > stop_above {
+            break;
+        }
     }
     worst
 }
@@ -785,7 +790,7 @@ pub const CHECK_POINTS: usize = 10;
 const REFINE_DEPTH: u32 = 24;
 
 /// The largest relative row value [`refine_arcs`] leaves between two samples.
-const REFINE_TOLERANCE: f64 = 1e-8;
+const REFINE_TOLERANCE: f64 = 1e-9;
 
 /// Samples added inside every window of an envelope (`U` or `L` at both ends) until the plan
 /// as the samples give it (ṡ² by the cubic through their values and slopes, s̈ linear, as
@@ -811,26 +816,32 @@ fn refine_window(
     depth: u32,
     out: &mut Vec<ProfileSample>,
 ) {
-    let envelope = matches!(p.arc, Arc::Accelerate | Arc::Brake) && q.arc == p.arc;
-    if !envelope || depth >= REFINE_DEPTH || q.s <= p.s {
+    if q.arc != p.arc || depth >= REFINE_DEPTH || q.s <= p.s {
         return;
     }
-    if window_worst(problem, &p, &q, CHECK_POINTS) <= REFINE_TOLERANCE {
+    if window_worst(problem, &p, &q, CHECK_POINTS, REFINE_TOLERANCE) <= REFINE_TOLERANCE {
         return;
     }
     let s = 0.5 * (p.s + q.s);
     let x = match p.arc {
         Arc::Accelerate => problem.step(p.s, p.sdot * p.sdot, s - p.s, p.arc, 0),
-        _ => problem.step(q.s, q.sdot * q.sdot, s - q.s, q.arc, 0),
+        Arc::Brake => problem.step(q.s, q.sdot * q.sdot, s - q.s, q.arc, 0),
+        Arc::Limit => problem.limit_x(s),
     };
-    let Some(x) = x.and_then(|x| problem.held(s, x)) else {
+    let Some((x, (lower, upper))) = x.and_then(|x| problem.held_with(s, x)) else {
         return;
+    };
+    let sddot = match p.arc {
+        Arc::Accelerate => upper,
+        Arc::Brake => lower,
+        // On the curve the cone is (all but) one value.
+        Arc::Limit => 0.5 * (lower + upper),
     };
     let mid = ProfileSample {
         t: 0.0,
         s,
         sdot: x.sqrt(),
-        sddot: problem.sddot_on(p.arc, s, x),
+        sddot,
         arc: p.arc,
     };
     refine_window(problem, p, mid, depth + 1, out);
