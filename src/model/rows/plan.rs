@@ -792,61 +792,111 @@ const REFINE_DEPTH: u32 = 24;
 /// The largest relative row value [`refine_arcs`] leaves between two samples.
 const REFINE_TOLERANCE: f64 = 1e-9;
 
-/// Samples added inside every window of an envelope (`U` or `L` at both ends) until the plan
+/// The samples [`refine_arcs`] may end with: this many, or eight times what it was given.
+const REFINE_BUDGET: usize = 1 << 16;
+
+/// Samples added inside the windows of the profile (the same arc at both ends) until the plan
 /// as the samples give it (ṡ² by the cubic through their values and slopes, s̈ linear, as
-/// [`constraint_check`] reads it) holds every row there to [`REFINE_TOLERANCE`]: each a state
-/// on the envelope itself (forward from the left sample on `U`, backward from the right one on
-/// `L`), so where the cone's edge bends or turns between samples (a row with a small `a`) the
-/// samples follow it, and a robot interpolating them linearly stays inside the cone.
+/// [`constraint_check`] reads it) holds every row there to [`REFINE_TOLERANCE`], the worst
+/// window split first, within [`REFINE_BUDGET`] samples. Each added sample is a state on the
+/// window's own arc (forward from the left sample on `U`, backward from the right one on `L`,
+/// on the maximum velocity curve), so where the cone's edge bends or turns between samples (a
+/// row with a small `a`) the samples follow it, and a robot interpolating them stays inside.
 fn refine_arcs(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
-    let mut out = Vec::with_capacity(samples.len());
-    for pair in samples.windows(2) {
-        out.push(pair[0]);
-        refine_window(problem, pair[0], pair[1], 0, &mut out);
+    use std::collections::BinaryHeap;
+    /// A window and, once split, its halves (indices into `windows`) and the sample between.
+    struct Window {
+        p: ProfileSample,
+        q: ProfileSample,
+        depth: u32,
+        split: Option<(usize, ProfileSample, usize)>,
+    }
+    let budget = REFINE_BUDGET.max(8 * samples.len());
+    let mut windows: Vec<Window> = Vec::with_capacity(samples.len());
+    // Windows over the tolerance, worst first (the bits of a positive f64 order as it does).
+    let mut heap = BinaryHeap::new();
+    let add = |windows: &mut Vec<Window>, heap: &mut BinaryHeap<(u64, usize)>, p, q, depth| {
+        let k = windows.len();
+        windows.push(Window {
+            p,
+            q,
+            depth,
+            split: None,
+        });
+        if refinable(&p, &q, depth) {
+            let worst = window_worst(problem, &p, &q, CHECK_POINTS, f64::INFINITY);
+            if worst > REFINE_TOLERANCE {
+                heap.push((worst.to_bits(), k));
+            }
+        }
+        k
+    };
+    let roots: Vec<usize> = samples
+        .windows(2)
+        .map(|pair| add(&mut windows, &mut heap, pair[0], pair[1], 0))
+        .collect();
+    let mut count = samples.len();
+    while let Some((_, k)) = heap.pop() {
+        if count >= budget {
+            break;
+        }
+        let (p, q, depth) = (windows[k].p, windows[k].q, windows[k].depth);
+        let Some(mid) = sample_between(problem, &p, &q) else {
+            continue;
+        };
+        let left = add(&mut windows, &mut heap, p, mid, depth + 1);
+        let right = add(&mut windows, &mut heap, mid, q, depth + 1);
+        windows[k].split = Some((left, mid, right));
+        count += 1;
+    }
+    // The samples in order: each root window's left sample, then what splits it, in order.
+    fn emit(windows: &[Window], k: usize, out: &mut Vec<ProfileSample>) {
+        if let Some((left, mid, right)) = windows[k].split {
+            emit(windows, left, out);
+            out.push(mid);
+            emit(windows, right, out);
+        }
+    }
+    let mut out = Vec::with_capacity(count);
+    for &k in &roots {
+        out.push(windows[k].p);
+        emit(&windows, k, &mut out);
     }
     out.extend(samples.last().copied());
     *samples = out;
 }
 
-/// [`refine_arcs`] on the window from `p` to `q`, its added samples pushed in order.
-fn refine_window(
+/// Whether [`refine_arcs`] may split the window from `p` to `q` at `depth`.
+fn refinable(p: &ProfileSample, q: &ProfileSample, depth: u32) -> bool {
+    q.arc == p.arc && depth < REFINE_DEPTH && q.s > p.s
+}
+
+/// The state halfway along the window from `p` to `q` on its arc, with that arc's `s̈`.
+fn sample_between(
     problem: &RowProblem,
-    p: ProfileSample,
-    q: ProfileSample,
-    depth: u32,
-    out: &mut Vec<ProfileSample>,
-) {
-    if q.arc != p.arc || depth >= REFINE_DEPTH || q.s <= p.s {
-        return;
-    }
-    if window_worst(problem, &p, &q, CHECK_POINTS, REFINE_TOLERANCE) <= REFINE_TOLERANCE {
-        return;
-    }
+    p: &ProfileSample,
+    q: &ProfileSample,
+) -> Option<ProfileSample> {
     let s = 0.5 * (p.s + q.s);
     let x = match p.arc {
         Arc::Accelerate => problem.step(p.s, p.sdot * p.sdot, s - p.s, p.arc, 0),
         Arc::Brake => problem.step(q.s, q.sdot * q.sdot, s - q.s, q.arc, 0),
         Arc::Limit => problem.limit_x(s),
     };
-    let Some((x, (lower, upper))) = x.and_then(|x| problem.held_with(s, x)) else {
-        return;
-    };
+    let (x, (lower, upper)) = problem.held_with(s, x?)?;
     let sddot = match p.arc {
         Arc::Accelerate => upper,
         Arc::Brake => lower,
         // On the curve the cone is (all but) one value.
         Arc::Limit => 0.5 * (lower + upper),
     };
-    let mid = ProfileSample {
+    Some(ProfileSample {
         t: 0.0,
         s,
         sdot: x.sqrt(),
         sddot,
         arc: p.arc,
-    };
-    refine_window(problem, p, mid, depth + 1, out);
-    out.push(mid);
-    refine_window(problem, mid, q, depth + 1, out);
+    })
 }
 
 /// Samples added where the row that sets the profile's acceleration changes inside a step (by
