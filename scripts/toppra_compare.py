@@ -9,6 +9,7 @@ reference is the smooth path's optimum to second order in the stage spacing). Pr
 table; `--paths N --quick` for CI.
 
 Usage: python scripts/toppra_compare.py [--paths 5] [--seed 1] [--quick]
+       python scripts/toppra_compare.py --success 100 [--seed 7]   (plans found, their checks)
 """
 
 import argparse
@@ -56,8 +57,15 @@ def main():
     parser.add_argument("--paths", type=int, default=5)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="100 and 1000 stages only")
+    parser.add_argument(
+        "--success", type=int, metavar="N",
+        help="plan N random paths at 1000 stages and count the plans found and their checks",
+    )
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
+    if args.success:
+        success(rng, args.success)
+        return
     stage_counts = [100, 1000] if args.quick else [100, 1000, 10000]
     reference_stages = 10000 if args.quick else 99999
     print("| path | reference T (s) | solver | stages | T (s) | error vs reference | wall (s) |")
@@ -82,6 +90,26 @@ def main():
     print(f"\nworst relative difference of phasedp at {stage_counts[-1]} stages: {worst:.2e}")
     if not worst < 1e-3:
         raise SystemExit("phasedp's plan is off the converged reference by more than 1e-3")
+
+
+def success(rng, count):
+    """Plans `count` random paths at 1000 stages: how many are found, their checks, and their
+    durations against TOPP-RA's at the same stages."""
+    checks, ratios = [], []
+    for _ in range(count):
+        path, constraints = random_path(rng)
+        problem = phasedp.Problem.from_toppra(path, constraints, 1001)
+        plan = phasedp.plan(problem)
+        if plan.no_plan_reason is None and plan.duration_s is not None:
+            checks.append(plan.constraint_check)
+            ratios.append(plan.duration_s / toppra_duration(path, constraints, 1000)[0] - 1)
+    checks = np.array(checks)
+    print(f"plans found: {len(checks)} of {count}")
+    print(f"check <= 1e-9: {int((checks <= 1e-9).sum())}, <= 1e-8: {int((checks <= 1e-8).sum())}, "
+          f"largest {checks.max():.2e}, median {np.median(checks):.2e}")
+    print(f"duration against TOPP-RA at 1000 stages: {min(ratios):+.2e} ... {max(ratios):+.2e}")
+    if len(checks) < count:
+        raise SystemExit("a plan was not found")
 
 
 if __name__ == "__main__":
