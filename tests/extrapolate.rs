@@ -74,7 +74,7 @@ fn extrapolated_start_cost_is_far_closer_to_the_exact_optimum() {
                     &Silent,
                 )
                 .unwrap();
-                assert_eq!(reach.start_cost, r.start_cost_s);
+                assert_eq!(reach.start_cost_s, r.start_cost_s);
                 assert_eq!(reach.reach.time_to_go, r.value_column_major());
             }
         }

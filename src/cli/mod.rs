@@ -549,7 +549,7 @@ pub fn reach(common: &Common, args: &ReachArgs, progress: &Bar) -> Result<()> {
     };
     progress.finish();
     let saved = r.save(&common.out)?;
-    match (r.start_cost, r.budget) {
+    match (r.start_cost_s, r.budget) {
         (Some(t), Some(b)) if r.areas.funnel.nodes == 0 => common.say(&format!(
             "V(start) = {:.3} ms; the budget {:.3} ms is below what the grid can do: the funnel is empty",
             t * 1e3,
@@ -558,7 +558,7 @@ pub fn reach(common: &Common, args: &ReachArgs, progress: &Bar) -> Result<()> {
         (Some(t), Some(b)) => common.say(&format!(
             "V(start) = {:.3} ms{}; funnel within {:.3} ms: {:.4} rad²/s, {:.2}% of the feasible area",
             t * 1e3,
-            r.t_star
+            r.t_star_s
                 .map_or(String::new(), |x| format!(" (exact T* = {:.3} ms)", x * 1e3)),
             b * 1e3,
             r.areas.funnel.area,

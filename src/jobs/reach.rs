@@ -78,9 +78,9 @@ pub struct ReachResult {
     /// The time-optimal rollout from the start.
     pub rollout: Rollout,
     /// The grid's V(start), s, where the goal can be reached.
-    pub start_cost: Option<f64>,
+    pub start_cost_s: Option<f64>,
     /// The exact grid-free optimum, s, where the one-switch bang-bang plan exists.
-    pub t_star: Option<f64>,
+    pub t_star_s: Option<f64>,
     /// Why the goal cannot be reached, where it cannot.
     pub unreachable_reason: Option<String>,
     /// With `extrapolate`: the nested grid's solve (its field is the time-to-go's combination).
@@ -88,7 +88,7 @@ pub struct ReachResult {
     /// The budget, s (None where the goal cannot be reached and the budget was a factor of a
     /// V(start) that does not exist).
     pub budget: Option<f64>,
-    /// The budget as a multiple of the grid's V(start), `start_cost`.
+    /// The budget as a multiple of the grid's V(start), `start_cost_s`.
     pub factor: Option<f64>,
     /// The sets' areas.
     pub areas: Areas,
@@ -180,8 +180,8 @@ pub fn reach(
         feasible,
         reach,
         rollout,
-        start_cost,
-        t_star,
+        start_cost_s: start_cost,
+        t_star_s: t_star,
         unreachable_reason,
         extrapolation,
         budget,
@@ -230,7 +230,7 @@ impl ReachResult {
     /// The budget the funnel holds to (−inf where it is empty: [`ReachResult::budget`] below the
     /// grid's V(start), or no V(start)).
     pub fn funnel_budget(&self) -> f64 {
-        funnel_budget(self.budget, self.start_cost)
+        funnel_budget(self.budget, self.start_cost_s)
     }
 
     /// Whether column-major node `k` is in the funnel.
@@ -270,8 +270,8 @@ impl ReachResult {
         let size = [self.grid().nt(), self.grid().nd()];
         to_json(&ReachSummary {
             base: Base::new("reach", subject, self.grid(), &self.backend, timings),
-            t_star_s: self.t_star,
-            start_cost_s: self.start_cost,
+            t_star_s: self.t_star_s,
+            start_cost_s: self.start_cost_s,
             unreachable_reason: self.unreachable_reason.as_deref(),
             extrapolation: self.extrapolation.as_ref().map(|e| e.summary(size)),
             budget_s: self.budget,
@@ -296,11 +296,11 @@ impl ReachResult {
     pub fn subtitle(&self) -> String {
         let (nt, nd) = (self.grid().nt(), self.grid().nd());
         let ms = |t: f64| format!("{:.2} ms", t * 1e3);
-        match (self.start_cost, self.budget) {
+        match (self.start_cost_s, self.budget) {
             (Some(v), Some(b)) => format!(
                 "{nt}x{nd}: V(start) = {} on the grid{}; budget {}{}; funnel {:.2}% of the feasible area",
                 ms(v),
-                self.t_star
+                self.t_star_s
                     .map_or(String::new(), |t| format!(" (exact T* = {})", ms(t))),
                 ms(b),
                 self.factor
@@ -450,8 +450,8 @@ pub fn reach_problem(
         feasible,
         reach,
         rollout,
-        start_cost,
-        t_star: None,
+        start_cost_s: start_cost,
+        t_star_s: None,
         unreachable_reason,
         extrapolation: None,
         budget,
