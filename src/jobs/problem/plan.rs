@@ -35,7 +35,7 @@ pub const CHECK_TOLERANCE: f64 = 1e-9;
 const FIGURE_GRID: [usize; 2] = [401, 301];
 
 /// The time-optimal plan of a problem over `steps` equal steps (None: the default), or one of
-/// `duration` seconds (the time-optimal plan under a speed cap, [`with_duration`]), falling
+/// `duration` seconds (the time-optimal plan under a speed cap, [`crate::model::rows::plan::with_duration`]), falling
 /// back to the DP's rollout on grid `size` where there is no grid-free profile (and refusing a
 /// duration there).
 pub fn plan(

@@ -14,8 +14,16 @@
 //! special case: the profile touches or follows the curve where `R` or `C` is held there, and
 //! every place where the profile changes which of them it follows is a switch point.
 
-use super::RowProblem;
-use super::MAX_ROWS;
+use super::{RowProblem, MAX_ROWS};
+
+mod check;
+mod duration;
+mod times;
+use check::refine_arcs;
+pub use check::{constraint_check, CHECK_POINTS};
+pub use duration::with_duration;
+use times::set_times;
+pub use times::step_time;
 
 /// The default number of equal steps from the start to the goal (stage points are added).
 pub const DEFAULT_STEPS: usize = 1 << 12;
@@ -391,83 +399,6 @@ impl RowProblem {
 /// Why no profile was found, in words (the plan falls back to the DP's rollout).
 pub type NoProfile = String;
 
-/// A profile of `duration` seconds (at least the optimum's): the time-optimal profile of the
-/// problem with one more row, the speed cap `ṡ <= v`, the cap found so that the profile takes
-/// `duration` (Illinois regula falsi on the duration, which falls as the cap rises, to 1e-10
-/// relative). Returns the profile and the cap; the profile keeps every row of `problem`.
-pub fn with_duration(
-    problem: &RowProblem,
-    steps: usize,
-    duration: f64,
-) -> Result<(Profile, f64), NoProfile> {
-    let optimum = time_optimal(problem, steps)?;
-    if duration < optimum.duration * (1.0 - 1e-12) {
-        return Err(format!(
-            "no plan is faster than the optimum T* = {:.9} s",
-            optimum.duration
-        ));
-    }
-    let top = optimum.samples.iter().map(|p| p.sdot).fold(0.0, f64::max);
-    if duration <= optimum.duration * (1.0 + 1e-10) || top <= 0.0 {
-        return Ok((optimum, top));
-    }
-    // The least cap a profile can keep: the start's and the goal's least speeds.
-    let floor = problem.start[1].max(problem.goal[1]).max(0.0);
-    let capped = |v: f64| -> Result<Profile, NoProfile> {
-        let with_cap = problem.with_row([0.0, 1.0, 0.0, -v * v]).ok_or_else(|| {
-            format!(
-                "a plan of a given duration adds one row (a speed cap) and the problem has the most rows allowed, {}",
-                super::MAX_ROWS
-            )
-        })?;
-        time_optimal(&with_cap, steps)
-    };
-    let too_slow = |v: f64| {
-        format!(
-        "a plan of {duration} s would cruise below ṡ = {v}, the start's or the goal's own speed: the longest plan this problem has is {:.9} s",
-        capped(v).map_or(f64::NAN, |p| p.duration)
-    )
-    };
-    // The bracket: `hi` fast enough (the optimum's top), `lo` halved until too slow.
-    let (mut hi, mut t_hi) = (top, optimum.duration);
-    let mut lo = 0.5 * (floor + top);
-    let mut t_lo = loop {
-        let t = capped(lo)?.duration;
-        if t >= duration {
-            break t;
-        }
-        (hi, t_hi) = (lo, t);
-        if lo - floor <= 1e-12 * top {
-            return Err(too_slow(floor));
-        }
-        lo = floor + 0.5 * (lo - floor);
-    };
-    let mut side = 0;
-    for _ in 0..100 {
-        let v = (lo + (hi - lo) * (t_lo - duration) / (t_lo - t_hi)).clamp(lo, hi);
-        let profile = capped(v)?;
-        let t = profile.duration;
-        if (t - duration).abs() <= 1e-10 * duration || hi - lo <= 1e-15 * top {
-            return Ok((profile, v));
-        }
-        if t > duration {
-            (lo, t_lo) = (v, t);
-            if side == -1 {
-                t_hi = duration + 0.5 * (t_hi - duration);
-            }
-            side = -1;
-        } else {
-            (hi, t_hi) = (v, t);
-            if side == 1 {
-                t_lo = duration + 0.5 * (t_lo - duration);
-            }
-            side = 1;
-        }
-    }
-    let v = 0.5 * (lo + hi);
-    Ok((capped(v)?, v))
-}
-
 /// The time-optimal profile from the start to the goal over `steps` equal steps (with every
 /// stage point between them added).
 pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoProfile> {
@@ -628,52 +559,6 @@ fn step_points(problem: &RowProblem, s0: f64, s_goal: f64, steps: usize) -> Vec<
     points
 }
 
-/// The constraint check of a profile: the largest row value, relative to the row's scale,
-/// along the profile at `per_step` points in each step (the velocity by the cubic through the
-/// samples' `x` and slopes `2 s̈`, the acceleration linear between them). ≤ 0 where every row
-/// holds.
-pub fn constraint_check(problem: &RowProblem, profile: &Profile, per_step: usize) -> f64 {
-    let mut worst = profile
-        .samples
-        .windows(2)
-        .map(|pair| window_worst(problem, &pair[0], &pair[1], per_step, f64::INFINITY))
-        .fold(f64::NEG_INFINITY, f64::max);
-    if let Some(last) = profile.samples.last() {
-        worst = worst.max(problem.worst_row(last.s, last.sdot, last.sddot));
-    }
-    worst
-}
-
-/// The largest relative row value at `per_step` points of the window from `p` to `q` (from `p`
-/// on, `q` excluded): ṡ² by the cubic Hermite through the samples' values and slopes, s̈ linear;
-/// the first one above `stop_above` once one is.
-fn window_worst(
-    problem: &RowProblem,
-    p: &ProfileSample,
-    q: &ProfileSample,
-    per_step: usize,
-    stop_above: f64,
-) -> f64 {
-    let h = q.s - p.s;
-    let (x0, x1) = (p.sdot * p.sdot, q.sdot * q.sdot);
-    let (m0, m1) = (2.0 * p.sddot * h, 2.0 * q.sddot * h);
-    let mut worst = f64::NEG_INFINITY;
-    for k in 0..per_step {
-        let w = k as f64 / per_step as f64;
-        let (w2, w3) = (w * w, w * w * w);
-        let x = (2.0 * w3 - 3.0 * w2 + 1.0) * x0
-            + (w3 - 2.0 * w2 + w) * m0
-            + (-2.0 * w3 + 3.0 * w2) * x1
-            + (w3 - w2) * m1;
-        let sddot = p.sddot + (q.sddot - p.sddot) * w;
-        worst = worst.max(problem.worst_row(p.s + w * h, x.max(0.0).sqrt(), sddot));
-        if worst > stop_above {
-            break;
-        }
-    }
-    worst
-}
-
 /// The maximum velocity curve (`ṡ`, capped at the ṡ axis' top; 0 where rest is outside the
 /// cone) at `count` equal steps over the problem's stage points, for figures: `(s, ṡ)`.
 pub fn limit_curve(problem: &RowProblem, count: usize) -> Vec<(f64, f64)> {
@@ -724,179 +609,6 @@ fn limit_slopes(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
         }
     }
     *samples = out;
-}
-
-/// Gauss–Legendre nodes and weights on [0, 1], four points.
-const GAUSS: [(f64, f64); 4] = [
-    (0.069_431_844_202_973_71, 0.173_927_422_568_726_93),
-    (0.330_009_478_207_571_87, 0.326_072_577_431_273_07),
-    (0.669_990_521_792_428_1, 0.326_072_577_431_273_07),
-    (0.930_568_155_797_026_3, 0.173_927_422_568_726_93),
-];
-
-/// The time of a step of length `h` from `x0 = ṡ²` to `x1` with accelerations `a0`, `a1` at its
-/// ends: `∫ ds / ṡ` over the cubic Hermite of `x` (slopes `2 s̈`), by four-point Gauss–Legendre;
-/// where one end is much slower the variable is `w = z²` from that end, so that the `1 / √x` of a
-/// start or stop at rest is integrated exactly (`x ≈ c·w` there).
-pub fn step_time(h: f64, x0: f64, x1: f64, a0: f64, a1: f64) -> f64 {
-    let (m0, m1) = (2.0 * a0 * h, 2.0 * a1 * h);
-    let x = |w: f64| {
-        let (w2, w3) = (w * w, w * w * w);
-        ((2.0 * w3 - 3.0 * w2 + 1.0) * x0
-            + (w3 - 2.0 * w2 + w) * m0
-            + (-2.0 * w3 + 3.0 * w2) * x1
-            + (w3 - w2) * m1)
-            .max(0.0)
-    };
-    let integral = if x0 < 0.25 * x1 {
-        GAUSS
-            .iter()
-            .map(|&(z, weight)| weight * 2.0 * z / x(z * z).sqrt())
-            .sum::<f64>()
-    } else if x1 < 0.25 * x0 {
-        GAUSS
-            .iter()
-            .map(|&(z, weight)| weight * 2.0 * z / x(1.0 - z * z).sqrt())
-            .sum::<f64>()
-    } else {
-        GAUSS
-            .iter()
-            .map(|&(w, weight)| weight / x(w).sqrt())
-            .sum::<f64>()
-    };
-    h * integral
-}
-
-/// Each sample's time from the start, by [`step_time`] over the steps before it.
-fn set_times(samples: &mut [ProfileSample]) {
-    let mut t = 0.0;
-    for q in 0..samples.len() {
-        if q > 0 {
-            let (p, r) = (samples[q - 1], samples[q]);
-            let h = r.s - p.s;
-            if h > 0.0 {
-                t += step_time(h, p.sdot * p.sdot, r.sdot * r.sdot, p.sddot, r.sddot);
-            }
-        }
-        samples[q].t = t;
-    }
-}
-
-/// Points per window at which [`constraint_check`] is read by the jobs, and [`refine_arcs`]
-/// refines to.
-pub const CHECK_POINTS: usize = 10;
-
-/// Halvings of a window at most in [`refine_arcs`].
-const REFINE_DEPTH: u32 = 24;
-
-/// The largest relative row value [`refine_arcs`] leaves between two samples.
-const REFINE_TOLERANCE: f64 = 1e-9;
-
-/// The samples [`refine_arcs`] may end with: this many, or eight times what it was given.
-const REFINE_BUDGET: usize = 1 << 16;
-
-/// Samples added inside the windows of the profile (the same arc at both ends) until the plan
-/// as the samples give it (ṡ² by the cubic through their values and slopes, s̈ linear, as
-/// [`constraint_check`] reads it) holds every row there to [`REFINE_TOLERANCE`], the worst
-/// window split first, within [`REFINE_BUDGET`] samples. Each added sample is a state on the
-/// window's own arc (forward from the left sample on `U`, backward from the right one on `L`,
-/// on the maximum velocity curve), so where the cone's edge bends or turns between samples (a
-/// row with a small `a`) the samples follow it, and a robot interpolating them stays inside.
-fn refine_arcs(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
-    use std::collections::BinaryHeap;
-    /// A window and, once split, its halves (indices into `windows`) and the sample between.
-    struct Window {
-        p: ProfileSample,
-        q: ProfileSample,
-        depth: u32,
-        split: Option<(usize, ProfileSample, usize)>,
-    }
-    let budget = REFINE_BUDGET.max(8 * samples.len());
-    let mut windows: Vec<Window> = Vec::with_capacity(samples.len());
-    // Windows over the tolerance, worst first (the bits of a positive f64 order as it does).
-    let mut heap = BinaryHeap::new();
-    let add = |windows: &mut Vec<Window>, heap: &mut BinaryHeap<(u64, usize)>, p, q, depth| {
-        let k = windows.len();
-        windows.push(Window {
-            p,
-            q,
-            depth,
-            split: None,
-        });
-        if refinable(&p, &q, depth) {
-            let worst = window_worst(problem, &p, &q, CHECK_POINTS, f64::INFINITY);
-            if worst > REFINE_TOLERANCE {
-                heap.push((worst.to_bits(), k));
-            }
-        }
-        k
-    };
-    let roots: Vec<usize> = samples
-        .windows(2)
-        .map(|pair| add(&mut windows, &mut heap, pair[0], pair[1], 0))
-        .collect();
-    let mut count = samples.len();
-    while let Some((_, k)) = heap.pop() {
-        if count >= budget {
-            break;
-        }
-        let (p, q, depth) = (windows[k].p, windows[k].q, windows[k].depth);
-        let Some(mid) = sample_between(problem, &p, &q) else {
-            continue;
-        };
-        let left = add(&mut windows, &mut heap, p, mid, depth + 1);
-        let right = add(&mut windows, &mut heap, mid, q, depth + 1);
-        windows[k].split = Some((left, mid, right));
-        count += 1;
-    }
-    // The samples in order: each root window's left sample, then what splits it, in order.
-    fn emit(windows: &[Window], k: usize, out: &mut Vec<ProfileSample>) {
-        if let Some((left, mid, right)) = windows[k].split {
-            emit(windows, left, out);
-            out.push(mid);
-            emit(windows, right, out);
-        }
-    }
-    let mut out = Vec::with_capacity(count);
-    for &k in &roots {
-        out.push(windows[k].p);
-        emit(&windows, k, &mut out);
-    }
-    out.extend(samples.last().copied());
-    *samples = out;
-}
-
-/// Whether [`refine_arcs`] may split the window from `p` to `q` at `depth`.
-fn refinable(p: &ProfileSample, q: &ProfileSample, depth: u32) -> bool {
-    q.arc == p.arc && depth < REFINE_DEPTH && q.s > p.s
-}
-
-/// The state halfway along the window from `p` to `q` on its arc, with that arc's `s̈`.
-fn sample_between(
-    problem: &RowProblem,
-    p: &ProfileSample,
-    q: &ProfileSample,
-) -> Option<ProfileSample> {
-    let s = 0.5 * (p.s + q.s);
-    let x = match p.arc {
-        Arc::Accelerate => problem.step(p.s, p.sdot * p.sdot, s - p.s, p.arc, 0),
-        Arc::Brake => problem.step(q.s, q.sdot * q.sdot, s - q.s, q.arc, 0),
-        Arc::Limit => problem.limit_x(s),
-    };
-    let (x, (lower, upper)) = problem.held_with(s, x?)?;
-    let sddot = match p.arc {
-        Arc::Accelerate => upper,
-        Arc::Brake => lower,
-        // On the curve the cone is (all but) one value.
-        Arc::Limit => 0.5 * (lower + upper),
-    };
-    Some(ProfileSample {
-        t: 0.0,
-        s,
-        sdot: x.sqrt(),
-        sddot,
-        arc: p.arc,
-    })
 }
 
 /// Samples added where the row that sets the profile's acceleration changes inside a step (by

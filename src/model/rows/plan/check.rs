@@ -1,0 +1,167 @@
+//! The constraint check of a profile, and the samples added until the profile holds the rows
+//! between its samples as the check reads them.
+
+use super::{Arc, Profile, ProfileSample, RowProblem};
+
+/// The constraint check of a profile: the largest row value, relative to the row's scale,
+/// along the profile at `per_step` points in each step (the velocity by the cubic through the
+/// samples' `x` and slopes `2 s̈`, the acceleration linear between them). ≤ 0 where every row
+/// holds.
+pub fn constraint_check(problem: &RowProblem, profile: &Profile, per_step: usize) -> f64 {
+    let mut worst = profile
+        .samples
+        .windows(2)
+        .map(|pair| window_worst(problem, &pair[0], &pair[1], per_step, f64::INFINITY))
+        .fold(f64::NEG_INFINITY, f64::max);
+    if let Some(last) = profile.samples.last() {
+        worst = worst.max(problem.worst_row(last.s, last.sdot, last.sddot));
+    }
+    worst
+}
+
+/// The largest relative row value at `per_step` points of the window from `p` to `q` (from `p`
+/// on, `q` excluded): ṡ² by the cubic Hermite through the samples' values and slopes, s̈ linear;
+/// the first one above `stop_above` once one is.
+fn window_worst(
+    problem: &RowProblem,
+    p: &ProfileSample,
+    q: &ProfileSample,
+    per_step: usize,
+    stop_above: f64,
+) -> f64 {
+    let h = q.s - p.s;
+    let (x0, x1) = (p.sdot * p.sdot, q.sdot * q.sdot);
+    let (m0, m1) = (2.0 * p.sddot * h, 2.0 * q.sddot * h);
+    let mut worst = f64::NEG_INFINITY;
+    for k in 0..per_step {
+        let w = k as f64 / per_step as f64;
+        let (w2, w3) = (w * w, w * w * w);
+        let x = (2.0 * w3 - 3.0 * w2 + 1.0) * x0
+            + (w3 - 2.0 * w2 + w) * m0
+            + (-2.0 * w3 + 3.0 * w2) * x1
+            + (w3 - w2) * m1;
+        let sddot = p.sddot + (q.sddot - p.sddot) * w;
+        worst = worst.max(problem.worst_row(p.s + w * h, x.max(0.0).sqrt(), sddot));
+        if worst > stop_above {
+            break;
+        }
+    }
+    worst
+}
+
+/// Points per window at which [`constraint_check`] is read by the jobs, and the refinement
+/// refines to.
+pub const CHECK_POINTS: usize = 10;
+
+/// Halvings of a window at most in [`refine_arcs`].
+const REFINE_DEPTH: u32 = 24;
+
+/// The largest relative row value [`refine_arcs`] leaves between two samples.
+const REFINE_TOLERANCE: f64 = 1e-9;
+
+/// The samples [`refine_arcs`] may end with: this many, or eight times what it was given.
+const REFINE_BUDGET: usize = 1 << 16;
+
+/// Samples added inside the windows of the profile (the same arc at both ends) until the plan
+/// as the samples give it (ṡ² by the cubic through their values and slopes, s̈ linear, as
+/// [`constraint_check`] reads it) holds every row there to [`REFINE_TOLERANCE`], the worst
+/// window split first, within [`REFINE_BUDGET`] samples. Each added sample is a state on the
+/// window's own arc (forward from the left sample on `U`, backward from the right one on `L`,
+/// on the maximum velocity curve), so where the cone's edge bends or turns between samples (a
+/// row with a small `a`) the samples follow it, and a robot interpolating them stays inside.
+pub(super) fn refine_arcs(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
+    use std::collections::BinaryHeap;
+    /// A window and, once split, its halves (indices into `windows`) and the sample between.
+    struct Window {
+        p: ProfileSample,
+        q: ProfileSample,
+        depth: u32,
+        split: Option<(usize, ProfileSample, usize)>,
+    }
+    let budget = REFINE_BUDGET.max(8 * samples.len());
+    let mut windows: Vec<Window> = Vec::with_capacity(samples.len());
+    // Windows over the tolerance, worst first (the bits of a positive f64 order as it does).
+    let mut heap = BinaryHeap::new();
+    let add = |windows: &mut Vec<Window>, heap: &mut BinaryHeap<(u64, usize)>, p, q, depth| {
+        let k = windows.len();
+        windows.push(Window {
+            p,
+            q,
+            depth,
+            split: None,
+        });
+        if refinable(&p, &q, depth) {
+            let worst = window_worst(problem, &p, &q, CHECK_POINTS, f64::INFINITY);
+            if worst > REFINE_TOLERANCE {
+                heap.push((worst.to_bits(), k));
+            }
+        }
+        k
+    };
+    let roots: Vec<usize> = samples
+        .windows(2)
+        .map(|pair| add(&mut windows, &mut heap, pair[0], pair[1], 0))
+        .collect();
+    let mut count = samples.len();
+    while let Some((_, k)) = heap.pop() {
+        if count >= budget {
+            break;
+        }
+        let (p, q, depth) = (windows[k].p, windows[k].q, windows[k].depth);
+        let Some(mid) = sample_between(problem, &p, &q) else {
+            continue;
+        };
+        let left = add(&mut windows, &mut heap, p, mid, depth + 1);
+        let right = add(&mut windows, &mut heap, mid, q, depth + 1);
+        windows[k].split = Some((left, mid, right));
+        count += 1;
+    }
+    // The samples in order: each root window's left sample, then what splits it, in order.
+    fn emit(windows: &[Window], k: usize, out: &mut Vec<ProfileSample>) {
+        if let Some((left, mid, right)) = windows[k].split {
+            emit(windows, left, out);
+            out.push(mid);
+            emit(windows, right, out);
+        }
+    }
+    let mut out = Vec::with_capacity(count);
+    for &k in &roots {
+        out.push(windows[k].p);
+        emit(&windows, k, &mut out);
+    }
+    out.extend(samples.last().copied());
+    *samples = out;
+}
+
+/// Whether [`refine_arcs`] may split the window from `p` to `q` at `depth`.
+fn refinable(p: &ProfileSample, q: &ProfileSample, depth: u32) -> bool {
+    q.arc == p.arc && depth < REFINE_DEPTH && q.s > p.s
+}
+
+/// The state halfway along the window from `p` to `q` on its arc, with that arc's `s̈`.
+fn sample_between(
+    problem: &RowProblem,
+    p: &ProfileSample,
+    q: &ProfileSample,
+) -> Option<ProfileSample> {
+    let s = 0.5 * (p.s + q.s);
+    let x = match p.arc {
+        Arc::Accelerate => problem.step(p.s, p.sdot * p.sdot, s - p.s, p.arc, 0),
+        Arc::Brake => problem.step(q.s, q.sdot * q.sdot, s - q.s, q.arc, 0),
+        Arc::Limit => problem.limit_x(s),
+    };
+    let (x, (lower, upper)) = problem.held_with(s, x?)?;
+    let sddot = match p.arc {
+        Arc::Accelerate => upper,
+        Arc::Brake => lower,
+        // On the curve the cone is (all but) one value.
+        Arc::Limit => 0.5 * (lower + upper),
+    };
+    Some(ProfileSample {
+        t: 0.0,
+        s,
+        sdot: x.sqrt(),
+        sddot,
+        arc: p.arc,
+    })
+}
