@@ -273,6 +273,49 @@ fn stage_time(dtheta: f32, speed0: f32, speed1: f32) -> f32 {
     return 2.0 * dtheta / (speed0 + speed1);
 }
 
+// Whether the two tangents of a push following a rising bound meet above rest (so that they
+// bound its time). Twin: src/solver/cpu/common.rs, tangents_hold.
+fn tangents_hold(dtheta: f32, speed0: f32, push: f32, rise: f32) -> bool {
+    return speed0 * speed0 + (push - rise) * dtheta > 0.0;
+}
+
+// The stage time of a push (along the motion) that rises linearly in θ from push − rise to
+// push + rise: its two tangents of v², crossing at the middle, bound it from above. Twin:
+// src/solver/cpu/common.rs, rising_stage_time.
+fn rising_stage_time(dtheta: f32, speed0: f32, speed1: f32, push: f32, rise: f32) -> f32 {
+    let m = sqrt(speed0 * speed0 + (push - rise) * dtheta);
+    return dtheta / (speed0 + m) + dtheta / (m + speed1);
+}
+
+// The constant control a stage holds and where it lands, for a control that may follow the
+// braking bound rising to brake (NaN: none) at the stage's end. Twin:
+// src/solver/cpu/common.rs, follow_stage.
+struct Followed {
+    u: f32,
+    land: Landing,
+}
+
+fn follow_stage(v0: f32, u: f32, brake: f32, dtheta: f32) -> Followed {
+    var rise = u - brake;
+    if (v0 > 0.0) {
+        rise = brake - u;
+    }
+    var land = march_stage(v0, u, dtheta);
+    // Spelled out: a shader compiler may assume that no value is NaN.
+    if (is_nan(brake) || !(rise > 0.0)) {
+        return Followed(u, land);
+    }
+    var push = -u;
+    if (v0 > 0.0) {
+        push = u;
+    }
+    if (land.dcol == 0 || !tangents_hold(dtheta, abs(v0), push, rise)) {
+        return Followed(brake, march_stage(v0, brake, dtheta));
+    }
+    land.time = rising_stage_time(dtheta, abs(v0), abs(land.v1), push, rise);
+    return Followed(u, land);
+}
+
 // One march stage from (θ, v0) under constant u to the next column dtheta away in the direction
 // of motion, or, when the motion reverses first, back to (θ, −v0).
 fn march_stage(v0: f32, u: f32, dtheta: f32) -> Landing {

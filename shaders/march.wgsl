@@ -209,9 +209,12 @@ fn landing_rim(rims: Rims, dcol: i32) -> Rim {
     return rims.here;
 }
 
-fn stage_cost(i: u32, rims: Rims, v0: f32, u: f32) -> f32 {
+// Cost of control u_in from (θ_i, v0) in a stage cone whose braking bound rises to brake.
+fn stage_cost(i: u32, rims: Rims, v0: f32, u_in: f32, brake: f32) -> f32 {
     let theta = theta_of(i);
-    let land = march_stage(v0, u, grid.theta_step);
+    let followed = follow_stage(v0, u_in, brake, grid.theta_step);
+    let u = followed.u;
+    let land = followed.land;
     if (dp.goal_point == 1u) {
         let t = point_entry(dp, theta, v0, u, grid.theta_step);
         if (t >= 0.0) {
@@ -259,15 +262,22 @@ fn bounds_between(c: u32, v: f32) -> vec2<f32> {
     return vec2<f32>(lower[k] + (lower[k + 1u] - lower[k]) * w, upper[k] + (upper[k + 1u] - upper[k]) * w);
 }
 
-// [lower, upper] narrowed to end_lower and end_upper where they are numbers and leave a control.
-fn narrow_cone(lower_in: f32, upper_in: f32, end_lower: f32, end_upper: f32) -> vec2<f32> {
+// [lower, upper] narrowed to end_lower and end_upper (halfway, with follow) where they are
+// numbers and leave a control.
+fn narrow_cone(lower_in: f32, upper_in: f32, end_lower: f32, end_upper: f32, follow: bool) -> vec2<f32> {
     var lo = lower_in;
     var hi = upper_in;
     if (end_lower > lo) {
         lo = end_lower;
+        if (follow) {
+            lo = 0.5 * (lower_in + end_lower);
+        }
     }
     if (end_upper < hi) {
         hi = end_upper;
+        if (follow) {
+            hi = 0.5 * (upper_in + end_upper);
+        }
     }
     if (lo <= hi) {
         return vec2<f32>(lo, hi);
@@ -308,22 +318,42 @@ fn stage_end_bounds(i: u32, v0: f32, u: f32) -> vec2<f32> {
     return here + (there - here) * turn;
 }
 
-// The cone a stage from (θ_i, v0) holds its constant control in: [lower, upper] narrowed to L
-// where lower lands and U where upper lands on the next column (in the cone at both ends).
-fn stage_cone(i: u32, v0: f32, lower_in: f32, upper_in: f32) -> vec2<f32> {
+// Whether a stage from theta over dtheta may enter the goal. Twin: src/solver/cpu/march.rs.
+fn may_enter_goal(theta: f32, dtheta: f32) -> bool {
+    if (dp.goal_point == 1u) {
+        let to_goal = abs(dp.goal_theta - theta);
+        return to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta;
+    }
+    return theta + dtheta >= dp.goal_theta;
+}
+
+// The cone a stage from (θ_i, v0) spreads its controls over (x, y) and the braking bound at its
+// end that its lowest controls follow (z, NaN where none does): [lower, upper] narrowed towards
+// L where lower lands and U where upper lands on the next column, halfway where the stage moves
+// and cannot enter the goal (see the twin, src/solver/cpu/march.rs: stage_cone).
+fn stage_cone(i: u32, v0: f32, lower_in: f32, upper_in: f32) -> vec3<f32> {
     let end_lower = stage_end_bounds(i, v0, lower_in).x;
     let end_upper = stage_end_bounds(i, v0, upper_in).y;
-    return narrow_cone(lower_in, upper_in, end_lower, end_upper);
+    let follow = v0 != 0.0 && !may_enter_goal(theta_of(i), grid.theta_step);
+    let c = narrow_cone(lower_in, upper_in, end_lower, end_upper, follow);
+    var brake = nan_f32();
+    if (follow && v0 > 0.0 && c.x != lower_in) {
+        brake = end_lower;
+    } else if (follow && v0 < 0.0 && c.y != upper_in) {
+        brake = end_upper;
+    }
+    return vec3<f32>(c.x, c.y, brake);
 }
 
 fn backup(i: u32, rims: Rims, v0: f32, lo_in: f32, up_in: f32) -> Best {
     let narrowed = stage_cone(i, v0, lo_in, up_in);
     let lo = narrowed.x;
     let up = narrowed.y;
+    let brake = narrowed.z;
     var best = Best(inf_f32(), NO_CONTROL);
     for (var k = 0u; k < dp.controls; k++) {
         let u = control(lo, up, k, dp.controls);
-        let cost = stage_cost(i, rims, v0, u);
+        let cost = stage_cost(i, rims, v0, u, brake);
         if (cost < best.cost) {
             best = Best(cost, k);
         }
@@ -331,7 +361,7 @@ fn backup(i: u32, rims: Rims, v0: f32, lo_in: f32, up_in: f32) -> Best {
     // One more: the control that lands exactly on the next column's reachable edge.
     let u = edge_control(rims, v0, lo, up, grid.theta_step);
     if (!is_nan(u)) {
-        let cost = stage_cost(i, rims, v0, u);
+        let cost = stage_cost(i, rims, v0, u, brake);
         if (cost < best.cost) {
             best = Best(cost, dp.controls);
         }
@@ -375,7 +405,8 @@ fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
     if (half == HALF_NEGATIVE) {
         brake = narrowed.y;
     }
-    let land = march_stage(v, brake, dtheta);
+    // As the stage costs take it: following the braking bound, or holding the end's.
+    let land = follow_stage(v, brake, narrowed.z, dtheta).land;
     return land.dcol == 0 || (half == HALF_POSITIVE && land.v1 <= limit) || (half == HALF_NEGATIVE && land.v1 >= limit);
 }
 
@@ -427,7 +458,8 @@ fn crease_speed(i: u32, top: f32, edge: f32) -> f32 {
     }
     let crease = largest_speed(i, HALF_POSITIVE, top, limit, reach);
     let b = column_cone(cone, rim_base + i, crease);
-    let land = march_stage(crease, stage_cone(i, crease, b.lower, b.upper).x, reach);
+    let narrowed = stage_cone(i, crease, b.lower, b.upper);
+    let land = follow_stage(crease, narrowed.x, narrowed.z, reach).land;
     if (crease < top && crease < edge && land.dcol == 1 && abs(land.v1 - limit) <= 1e-3 * (1.0 + limit)) {
         return crease;
     }

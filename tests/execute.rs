@@ -288,13 +288,17 @@ fn the_time_optimal_policy_stands_the_block_up() {
         "{ok} of {} runs",
         r.runs.len()
     );
-    // Generated blocks whose plan with margins exists and does not dip (a plan that slows
-    // almost to rest on its way into the goal is a slow passage the 513² solve may not pass:
-    // seed 6934187602316193195, θ̇ 0.1 rad/s at θ 1.43, V(start) +inf at 513², +8% at 1025²).
+    // The block whose plan slows to 0.1 rad/s on its way into the goal (CI's seed
+    // 6934187602316193195: every run lay flat again while the 513² solve did not reach the start,
+    // before the march followed the rising brake), then generated blocks whose plan with margins
+    // exists.
     let mut rng = common::rng();
     let mut tried = 0;
-    while tried < 3 {
-        let s = common::random_scenario_without_dip(&mut rng);
+    let mut slow = Some(common::slow_dip().without_margins());
+    while tried < 4 {
+        let s = slow
+            .take()
+            .unwrap_or_else(|| common::random_scenario(&mut rng));
         let planned = s.with_recommended_margins();
         let model = phasedp::model::TippingModel::new(&planned);
         if phasedp::model::tipping::plan::time_optimal(&model, &planned).is_err() {

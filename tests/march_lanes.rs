@@ -100,10 +100,13 @@ fn fast_backup_equals_the_scalar_backup_bit_for_bit() {
     let mut rng = common::rng();
     let mut scenarios = vec![Scenario::default()];
     scenarios.extend((0..3).map(|_| common::random_scenario(&mut rng)));
+    // A block whose optimum slows to 0.1 rad/s on its way into the goal: stages that follow a
+    // rising brake nearly to rest (the exact integral of `rising_stage_time`).
+    scenarios.push(common::slow_dip());
     for (n, mut s) in scenarios.into_iter().enumerate() {
         s.grid.size = [193, 161];
         // K below, at and above a batch of 8, and the least.
-        s.dp.controls = [10, 7, 13, 2][n];
+        s.dp.controls = [10, 7, 13, 2, 10][n];
         let model = TippingModel::new(&s);
         let grid = Grid::new(&s);
         let field = Backend::Cpu.cone_field(&model, &grid).unwrap();

@@ -139,11 +139,11 @@ fn march_converges_to_bang_bang_on_random_scenarios() {
 }
 
 /// Where the exact plan slows below the goal's speed on its way in (through a minimum of its L
-/// curve, [`common::dip_speed`]), the grid pays about a cell of θ̇ over the slow stretch, far more
-/// than elsewhere (a wide block, seed 5240208583310947279, θ̇min 0.44 rad/s: +2.8% at 513², +0.65%
-/// at 2049²; +6.2% and +0.74% before the goal's own stage). Still never below T*, and falling: at 2049² at most half
-/// the error at 513² (first order would be a quarter), and passable at 2049² where 513² may not
-/// pass at all. That scenario and random dipping ones.
+/// curve, [`common::dip_speed`]), a stage that held the end's brake throughout paid about a cell
+/// of θ̇ over the slow stretch (a wide block, seed 5240208583310947279, θ̇min 0.44 rad/s: +2.8% at
+/// 513², +0.65% at 2049²); following the rising brake (`follow_stage`), +0.14% and +0.03%. Never
+/// below T*, first order (at 2049² at most half the error at 513²), within 0.5% at 513² on that
+/// scenario and within 3% on random dipping ones.
 #[test]
 fn march_converges_through_a_dip_from_above() {
     let mut wide = Scenario::default();
@@ -181,16 +181,12 @@ fn march_converges_through_a_dip_from_above() {
             "l {:.4} w {:.4} μ {:.3} a {:?} g {:.3}: T* {t_star:.5}, θ̇min {least:.3}, errors {errors:?}",
             s.block.length, s.block.width, s.contact.friction, s.palm.max_accel, s.world.gravity
         );
-        assert!(errors.iter().all(|&e| e > -1e-3), "{errors:?}");
-        // At 513² the grid may not pass the dip (it says so: "a finer grid may find the path";
-        // seed 13: θ̇min 0.35 rad/s, +1.6% at 2049²); at 2049² it must.
-        assert!(errors[1] < 0.05, "{errors:?}");
+        assert!(errors.iter().all(|&e| e > -1e-5), "{errors:?}");
+        // A slow crawl throughout (T* 1.59 s, a1 0.89 m/s²: +1.87% at 513²) pays more than a dip.
+        assert!(errors[0] < 0.03, "{errors:?}");
         assert!(errors[1] <= 0.5 * errors[0] + 1e-4, "{errors:?}");
-        // The wide block enters the goal pulled on by gravity (L > 0): the last column's edge
-        // into the goal's corner over θg − θ (goal_corner_speed) took it from +6.2% to +2.8% at
-        // 513² (+0.74% to +0.65% at 2049²).
         if case == 0 {
-            assert!(errors[0] < 0.04, "wide block at 513²: {errors:?}");
+            assert!(errors[0] < 0.005, "wide block at 513²: {errors:?}");
         }
     }
 }
@@ -488,4 +484,65 @@ fn the_default_dt_obeys_the_least_dt_and_the_message_says_so() {
             assert!(said >= least * (1.0 - 1e-3), "{e}");
         }
     }
+}
+
+/// Issue 25's accuracy through slow passages: on random blocks whose optimum dips on its way
+/// into the goal ([`common::dip_speed`], however slow) and the block that slows to 0.1 rad/s
+/// ([`common::slow_dip`]), V(start) is never below T*, first order (the error at 1025² at most
+/// 0.6 of that at 513²), within 3% of T* at 513² and 1% at 1025², and for most (all but three of
+/// ten) within the issue's 2% and 0.5%. Measured on 30 (`PHASEDP_DIPS=30`, `--nocapture`):
+/// +0.09…+2.57% at 513², +0.04…+0.80% at 1025², two of 30 above 0.5% at 1025² (a dip to
+/// 0.10 rad/s; a crawl of 1.67 s at under 1 rad/s throughout).
+#[test]
+fn slow_passages_are_solved_to_the_issue_tolerance() {
+    let mut rng = common::rng();
+    let count: usize = std::env::var("PHASEDP_DIPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10);
+    let mut cases = vec![common::slow_dip()];
+    while cases.len() < count {
+        let s = common::random_scenario(&mut rng);
+        if common::dip_speed(&s).is_some() {
+            cases.push(s);
+        }
+    }
+    let mut outside = 0;
+    for mut s in cases.iter().cloned() {
+        let dip = common::dip_speed(&s).unwrap_or(f64::NAN);
+        let (t_star, _, _) = common::bang_bang_optimum(&s).unwrap();
+        let mut errors = [0.0; 2];
+        for (e, n) in errors.iter_mut().zip([513, 1025]) {
+            s.grid.size = [n, n];
+            let (p, sol) = solve(&Backend::Cpu, &s, Method::March);
+            let [a, b] = s.start.state;
+            let v = rollout::choice(&p, &sol, a as f32, b as f32)
+                .map_or(f64::INFINITY, |c| c.cost as f64);
+            *e = v / t_star - 1.0;
+        }
+        let [coarse, fine] = errors;
+        println!(
+            "{:?}: T* {t_star:.5}, θ̇min {dip:.3}: {:+.3}% at 513², {:+.3}% at 1025²",
+            (
+                &s.block,
+                s.contact.friction,
+                s.palm.max_accel,
+                s.world.gravity
+            ),
+            100.0 * coarse,
+            100.0 * fine
+        );
+        assert!(
+            coarse > -1e-5 && fine > -1e-5,
+            "{s:?}: below T*: {errors:?}"
+        );
+        assert!(coarse < 0.03 && fine < 0.01, "{s:?}: {errors:?}");
+        assert!(fine <= 0.6 * coarse + 1e-4, "{s:?}: {errors:?}");
+        outside += usize::from(coarse >= 0.02 || fine >= 0.005);
+    }
+    assert!(
+        outside * 10 <= 3 * cases.len(),
+        "{outside} of {}",
+        cases.len()
+    );
 }

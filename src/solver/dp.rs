@@ -386,9 +386,13 @@ impl Solution {
         let (lower, upper) = match (self.method, k) {
             (_, NO_CONTROL) => return f32::NAN,
             (Method::March, _) => {
-                problem
-                    .march_inputs()
-                    .stage_cone(i as u32, v0, problem.lower[c], problem.upper[c])
+                let cone = problem.march_inputs().stage_cone(
+                    i as u32,
+                    v0,
+                    problem.lower[c],
+                    problem.upper[c],
+                );
+                (cone.lower, cone.upper)
             }
             (Method::ValueIteration, _) => (problem.lower[c], problem.upper[c]),
         };

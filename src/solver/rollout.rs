@@ -2,8 +2,11 @@
 //! control is chosen by the same backup the solver uses, evaluated at that state (not at the
 //! nearest node), and applied with exact constant-acceleration kinematics.
 
-use crate::solver::cpu::common::{control, goal_entry, grid_coord, in_goal, march_stage};
+use crate::solver::cpu::common::{
+    control, follow_stage, goal_entry, grid_coord, in_goal, march_stage,
+};
 use crate::solver::cpu::march::MarchState;
+use crate::solver::cpu::march::{may_enter_goal, narrow_cone, stage_brake};
 use crate::solver::dp::{Problem, Solution, SolutionState};
 
 /// One row of `trajectory.csv`: the state at `t` and the θ̈ applied from there on.
@@ -146,11 +149,15 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
             here.upper + (there.1 - here.upper) * turn,
         )
     };
-    let (lower, upper) = crate::solver::cpu::march::narrow_cone(
-        bounds.lower,
-        bounds.upper,
-        end(bounds.lower).0,
-        end(bounds.upper).1,
+    let follow = v0 != 0.0 && !may_enter_goal(dp, theta, g.theta_step);
+    let ends = (end(bounds.lower).0, end(bounds.upper).1);
+    let (lower, upper) = narrow_cone(bounds.lower, bounds.upper, ends.0, ends.1, follow);
+    let brake = stage_brake(
+        follow,
+        v0,
+        (bounds.lower, bounds.upper),
+        (lower, upper),
+        ends,
     );
     let edge_u = if (0..g.nt as i64).contains(&next_column) {
         let rim = state.rim(next_column as u32);
@@ -175,7 +182,7 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
             continue;
         }
         let (target, dtheta) = target_of(u);
-        let land = march_stage(v0, u, dtheta);
+        let (u, land) = follow_stage(v0, u, brake, dtheta);
         let t_goal = goal_entry(dp, theta, v0, u, land.time);
         let choice = if t_goal >= 0.0 {
             let next = (

@@ -132,6 +132,22 @@ pub fn dip_speed(s: &Scenario) -> Option<f64> {
     (least < 0.99 * s.goal.theta_dot[1]).then_some(least)
 }
 
+/// A block whose time-optimal plan with margins slows to about 0.1 rad/s at θ ≈ 1.43 on its way
+/// into the goal (T* 1.2171 s): the CI failure of seed 6934187602316193195, V(start) +inf at
+/// 513² and +8% at 1025² before the march followed the rising brake.
+pub fn slow_dip() -> Scenario {
+    let mut s = Scenario::default();
+    s.block.length = 0.10361231599905381;
+    s.block.width = 0.12775930509449113;
+    s.contact.friction = 0.9980542188299562;
+    s.palm.max_accel = [2.3893168360972847, 8.674225344726148];
+    s.world.gravity = 10.280579803681565;
+    s.margin.friction = 0.07;
+    s.margin.normal_force = 0.10280579803681567;
+    s.margin.palm_accel = 0.01;
+    s
+}
+
 /// A random scenario whose exact plan has no dip ([`dip_speed`]; scenarios with no one-switch
 /// plan pass too).
 pub fn random_scenario_without_dip(rng: &mut impl Rng) -> Scenario {

@@ -387,6 +387,52 @@ pub fn stage_time(dtheta: f32, speed0: f32, speed1: f32) -> f32 {
     2.0 * dtheta / (speed0 + speed1)
 }
 
+/// Whether the two tangents of a push following a rising bound ([`rising_stage_time`]) meet
+/// above rest, so that they bound its time: `v_m² = speed0² + (push − rise) dθ > 0`.
+pub fn tangents_hold(dtheta: f32, speed0: f32, push: f32, rise: f32) -> bool {
+    speed0 * speed0 + (push - rise) * dtheta > 0.0
+}
+
+/// The stage time of a push that follows a rising bound: covering `dtheta` (rad) from `speed0`
+/// to `speed1` (rad/s) under a push (rad/s², along the motion) that rises linearly in θ from
+/// `push − rise` to `push + rise`, the two ends of the bound it follows (its mean `push` gives
+/// the landing `speed1² = speed0² + 2 push dθ`, exactly as a constant push would).
+///
+/// `v²` is then convex in θ and lies above its two tangents, which cross at the middle of the
+/// stage at `v_m² = speed0² + (push − rise) dθ`: covering each half at the tangent's speed
+/// bounds the time from above, `dθ/(speed0 + v_m) + dθ/(v_m + speed1)`, by about
+/// `rise dθ / 4 v_m²` of it (the tangents lie `rise dθ / 2` below `v²` at the middle), where
+/// `v_m² > 0` ([`tangents_hold`]). Near a stop the bound is loose; the exact time there (a
+/// logarithm) was measured to change V(start) by under 0.08% of T* at 257² and 513² on the
+/// slowest dips, and the shader's logarithm does not give the CPU's bits.
+pub fn rising_stage_time(dtheta: f32, speed0: f32, speed1: f32, push: f32, rise: f32) -> f32 {
+    let m = (speed0 * speed0 + (push - rise) * dtheta).sqrt();
+    dtheta / (speed0 + m) + dtheta / (m + speed1)
+}
+
+/// A march stage from `(θ, v0)` whose control `u` may follow the braking bound, which rises
+/// along the stage to `brake` at its end (NaN where it does not: see
+/// `MarchInputs::stage_cone`): the constant control the stage holds and where it lands.
+///
+/// A control below the end's brake (in the direction of motion) follows the bound: it lands as
+/// its mean `u` does and takes [`rising_stage_time`]. One that would reverse inside the stage,
+/// or whose tangents meet at or below rest ([`tangents_hold`]), holds the end's brake instead,
+/// constant (the turning point's bound is the end's).
+pub fn follow_stage(v0: f32, u: f32, brake: f32, dtheta: f32) -> (f32, Landing) {
+    let rise = if v0 > 0.0 { brake - u } else { u - brake };
+    let mut land = march_stage(v0, u, dtheta);
+    // No brake followed (NaN) or a control at or above it: the constant stage.
+    if rise.is_nan() || rise <= 0.0 {
+        return (u, land);
+    }
+    let push = if v0 > 0.0 { u } else { -u };
+    if land.dcol == 0 || !tangents_hold(dtheta, v0.abs(), push, rise) {
+        return (brake, march_stage(v0, brake, dtheta));
+    }
+    land.time = rising_stage_time(dtheta, v0.abs(), land.v1.abs(), push, rise);
+    (u, land)
+}
+
 /// One march stage from `(θ, v0)` under constant `u` (rad/s²) to the next column `dtheta` (rad)
 /// away in the direction of motion, or, when the motion reverses first, back to `(θ, −v0)`.
 pub fn march_stage(v0: f32, u: f32, dtheta: f32) -> Landing {

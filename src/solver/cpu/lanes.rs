@@ -22,7 +22,7 @@
 //! solve phase at 1024², about twice as fast at 4096².
 
 pub use super::common::LANES;
-use super::common::{column_index, NO_CONTROL};
+use super::common::{column_index, rising_stage_time, tangents_hold, NO_CONTROL};
 use super::march::{MarchInputs, MarchState, Rim};
 
 /// One lane per node: `[f32; LANES]`.
@@ -32,15 +32,7 @@ impl MarchInputs<'_> {
     /// Whether the fast form may back up column `i`'s moving nodes: no stage from it can enter
     /// the goal (the goal entries are left to the scalar form).
     pub fn lanes_column(&self, i: u32) -> bool {
-        let theta = self.theta(i);
-        let dtheta = self.grid.theta_step;
-        let near_goal = if self.dp.goal_point == 1 {
-            let to_goal = (self.dp.goal_theta - theta).abs();
-            to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta
-        } else {
-            theta + dtheta >= self.dp.goal_theta
-        };
-        !near_goal
+        !super::march::may_enter_goal(self.dp, self.theta(i), self.grid.theta_step)
     }
 
     /// Whether [`MarchInputs::backup_lanes`] applies at `(θ_i, v0)`: a moving state in a column
@@ -168,21 +160,24 @@ fn backup_lanes_with<const AVX2: bool>(
     let landing_column = (0..grid.nt as i64)
         .contains(&c)
         .then(|| state.column(c as u32));
-    let (lower, upper) = match landing_column {
+    let (lower, upper, brake) = match landing_column {
         Some(_) => {
             stage_cone_lanes::<AVX2>(inputs, &axis, i, c as u32, forward, v0, lower_in, upper_in)
         }
-        // No end bounds off the grid: narrow_cone keeps the start's.
-        None => (*lower_in, *upper_in),
+        // No end bounds off the grid: narrow_cone keeps the start's, and no bound is followed.
+        None => (*lower_in, *upper_in, [f32::NAN; LANES]),
     };
 
-    // The direction of motion's speed and sign; the mirror's value for reversing stages.
+    // The direction of motion's speed and sign; the mirror's value for reversing stages; the
+    // followed brake as a push.
     let sign = if forward { 1.0f32 } else { -1.0 };
     let mut speed = [0.0f32; LANES];
     let mut mirror_v = [0.0f32; LANES];
+    let mut floor = [0.0f32; LANES];
     for l in 0..LANES {
         speed[l] = if forward { v0[l] } else { -v0[l] };
         mirror_v[l] = -v0[l];
+        floor[l] = sign * brake[l];
     }
     // A reversal at the first or last column leaves the grid before it returns.
     let reversal_leaves = (forward && i == grid.nt - 1) || (!forward && i == 0);
@@ -211,6 +206,7 @@ fn backup_lanes_with<const AVX2: bool>(
         landing: &landing,
         speed: &speed,
         mirror: &mirror,
+        floor: &floor,
         v0,
         lower: &lower,
         upper: &upper,
@@ -234,6 +230,8 @@ struct Choice<'a> {
     landing: &'a Landing<'a>,
     speed: &'a Lanes,
     mirror: &'a Lanes,
+    /// The followed brake as a push (`s · brake`), NaN where none is.
+    floor: &'a Lanes,
     v0: &'a Lanes,
     lower: &'a Lanes,
     upper: &'a Lanes,
@@ -250,6 +248,7 @@ fn choose(choice: &Choice) -> (Lanes, [u32; LANES]) {
         landing,
         speed,
         mirror,
+        floor,
         v0,
         lower,
         upper,
@@ -272,7 +271,7 @@ fn choose(choice: &Choice) -> (Lanes, [u32; LANES]) {
         for l in 0..LANES {
             push[l] = sign * (lower[l] * (1.0 - t) + upper[l] * t);
         }
-        let cost = stage_costs(landing, speed, mirror, &push);
+        let cost = stage_costs(landing, speed, mirror, floor, &push);
         for l in 0..LANES {
             let better = cost[l] < best[l];
             best[l] = if better { cost[l] } else { best[l] };
@@ -291,7 +290,7 @@ fn choose(choice: &Choice) -> (Lanes, [u32; LANES]) {
         exists[l] = u >= lower[l] && u <= upper[l];
         push[l] = sign * if exists[l] { u } else { lower[l] };
     }
-    let cost = stage_costs(landing, speed, mirror, &push);
+    let cost = stage_costs(landing, speed, mirror, floor, &push);
     for l in 0..LANES {
         let better = exists[l] && cost[l] < best[l];
         best[l] = if better { cost[l] } else { best[l] };
@@ -312,21 +311,44 @@ struct Landing<'a> {
 }
 
 /// [`MarchInputs::stage_cost`] of every lane's push `push` (s u, along the direction of motion)
-/// from `speed` (|v0|): the landing's time and value, or for a motion that reverses, the time
-/// back to the mirror node and `mirror`, its value.
+/// from `speed` (|v0|), whose cone's brake is `floor` (s · brake, NaN where none is followed):
+/// the landing's time and value, or for a motion that reverses, the time back to the mirror
+/// node and `mirror`, its value.
 #[inline(always)]
-fn stage_costs(landing: &Landing, speed: &Lanes, mirror: &Lanes, push: &Lanes) -> Lanes {
+fn stage_costs(
+    landing: &Landing,
+    speed: &Lanes,
+    mirror: &Lanes,
+    floor: &Lanes,
+    push_in: &Lanes,
+) -> Lanes {
     let dtheta = landing.dtheta;
     let mut reverses = [false; LANES];
     let mut v1 = [0.0f32; LANES];
     let mut time = [0.0f32; LANES];
+    let mut push = [0.0f32; LANES];
     for l in 0..LANES {
-        // march_stage, in the direction of motion.
-        let disc = speed[l] * speed[l] + 2.0 * push[l] * dtheta;
+        // follow_stage, in the direction of motion: march_stage, or, where the push lies below
+        // the followed brake, its landing with rising_stage_time (the brake itself, constant,
+        // where it would reverse or the tangents do not hold).
+        let rise = floor[l] - push_in[l];
+        let disc_in = speed[l] * speed[l] + 2.0 * push_in[l] * dtheta;
+        let tangents = tangents_hold(dtheta, speed[l], push_in[l], rise);
+        let held = rise > 0.0 && (disc_in < 0.0 || !tangents);
+        push[l] = if held { floor[l] } else { push_in[l] };
+        let disc = if held {
+            speed[l] * speed[l] + 2.0 * push[l] * dtheta
+        } else {
+            disc_in
+        };
         reverses[l] = disc < 0.0;
         let root = if disc >= 0.0 { disc.sqrt() } else { 0.0 };
         v1[l] = landing.sign * root;
-        time[l] = 2.0 * dtheta / (speed[l] + root);
+        time[l] = if rise > 0.0 && !held {
+            rising_stage_time(dtheta, speed[l], root, push[l], rise)
+        } else {
+            2.0 * dtheta / (speed[l] + root)
+        };
     }
     let landed = match landing.column {
         // SAFETY (the loader): sample_lanes loads rows below nd = column.len().
@@ -350,8 +372,10 @@ fn stage_costs(landing: &Landing, speed: &Lanes, mirror: &Lanes, push: &Lanes) -
     cost
 }
 
-/// [`MarchInputs::stage_cone`] of every lane: the start's cone narrowed to the bounds where its
-/// ends land on column `c` (the next column in the direction of motion, on the grid).
+/// [`MarchInputs::stage_cone`] of every lane: the start's cone narrowed halfway to the bounds
+/// where its ends land on column `c` (the next column in the direction of motion, on the grid),
+/// and the brake its lowest controls follow (every lane moves, in a column whose stages cannot
+/// enter the goal: `follow`).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn stage_cone_lanes<const AVX2: bool>(
@@ -363,7 +387,7 @@ fn stage_cone_lanes<const AVX2: bool>(
     v0: &Lanes,
     lower: &Lanes,
     upper: &Lanes,
-) -> (Lanes, Lanes) {
+) -> (Lanes, Lanes, Lanes) {
     let dtheta = inputs.grid.theta_step;
     // stage_end_bounds of a motion that reverses: the bounds at rest, between the two columns.
     let (here, there) = (inputs.bounds_between(i, 0.0), inputs.bounds_between(c, 0.0));
@@ -382,24 +406,32 @@ fn stage_cone_lanes<const AVX2: bool>(
     }
     let end_lower = ends.bound(inputs.lower, (here.0, there.0), v0, lower);
     let end_upper = ends.bound(inputs.upper, (here.1, there.1), v0, upper);
-    let (mut lo, mut hi) = ([0.0f32; LANES], [0.0f32; LANES]);
+    let (mut lo, mut hi, mut brake) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
     for l in 0..LANES {
-        // narrow_cone
+        // narrow_cone, with follow
         let a = if end_lower[l] > lower[l] {
-            end_lower[l]
+            0.5 * (lower[l] + end_lower[l])
         } else {
             lower[l]
         };
         let b = if end_upper[l] < upper[l] {
-            end_upper[l]
+            0.5 * (upper[l] + end_upper[l])
         } else {
             upper[l]
         };
         let keep = a <= b;
         lo[l] = if keep { a } else { lower[l] };
         hi[l] = if keep { b } else { upper[l] };
+        // stage_brake
+        brake[l] = if forward && lo[l] != lower[l] {
+            end_lower[l]
+        } else if !forward && hi[l] != upper[l] {
+            end_upper[l]
+        } else {
+            f32::NAN
+        };
     }
-    (lo, hi)
+    (lo, hi, brake)
 }
 
 /// What [`MarchInputs::stage_end_bounds`] reads for a batch: the landing column `c`.

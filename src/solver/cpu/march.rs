@@ -17,7 +17,7 @@
 //! Values are stored column-major (`value[i · ND + j]`), so a column is contiguous.
 
 use super::common::{
-    column_cone, column_index, control, goal_entry, grid_coord, in_goal, march_stage, point_entry,
+    column_cone, column_index, control, follow_stage, goal_entry, grid_coord, in_goal, point_entry,
     ConeParams, DpParams, GridParams, Landing, LANES,
 };
 use bytemuck::{Pod, Zeroable};
@@ -239,9 +239,11 @@ impl MarchInputs<'_> {
         value_a + (value_b - value_a) * weight
     }
 
-    /// Cost of control `u` from `(θ_i, v0)`: to the goal if the stage enters it, else the stage
-    /// time plus the value where it lands. `rims` are those of columns `i − 1, i, i + 1`
+    /// Cost of control `u` from `(θ_i, v0)` in a stage cone whose braking bound rises to
+    /// `brake` ([`StageCone`]): to the goal if the stage enters it, else the stage time plus the
+    /// value where it lands ([`follow_stage`]). `rims` are those of columns `i − 1, i, i + 1`
     /// (`rims[1]`: this column's fresh rim).
+    #[allow(clippy::too_many_arguments)]
     pub fn stage_cost(
         &self,
         state: &impl MarchState,
@@ -249,9 +251,10 @@ impl MarchInputs<'_> {
         rims: &[Rim; 3],
         v0: f32,
         u: f32,
+        brake: f32,
     ) -> (f32, Landing) {
         let theta = self.theta(i);
-        let land = march_stage(v0, u, self.grid.theta_step);
+        let (u, land) = follow_stage(v0, u, brake, self.grid.theta_step);
         if self.dp.goal_point == 1 {
             let t = point_entry(self.dp, theta, v0, u, self.grid.theta_step);
             if t >= 0.0 {
@@ -304,25 +307,24 @@ impl MarchInputs<'_> {
         lower: f32,
         upper: f32,
     ) -> (f32, u32) {
-        let (lower, upper) = self.stage_cone(i, v0, lower, upper);
-        let best = self.spread_backup(state, i, rims, v0, lower, upper);
-        self.edge_backup(state, i, rims, v0, lower, upper, best)
+        let cone = self.stage_cone(i, v0, lower, upper);
+        let best = self.spread_backup(state, i, rims, v0, &cone);
+        self.edge_backup(state, i, rims, v0, &cone, best)
     }
 
-    /// The best of the K spread controls over `[lower, upper]` by the scalar `stage_cost`.
+    /// The best of the K spread controls over the stage cone by the scalar `stage_cost`.
     fn spread_backup(
         &self,
         state: &impl MarchState,
         i: u32,
         rims: &[Rim; 3],
         v0: f32,
-        lower: f32,
-        upper: f32,
+        cone: &StageCone,
     ) -> (f32, u32) {
         let mut best = (f32::INFINITY, NO_CONTROL);
         for k in 0..self.dp.controls {
-            let u = control(lower, upper, k, self.dp.controls);
-            let (cost, _) = self.stage_cost(state, i, rims, v0, u);
+            let u = control(cone.lower, cone.upper, k, self.dp.controls);
+            let (cost, _) = self.stage_cost(state, i, rims, v0, u, cone.brake);
             if cost < best.0 {
                 best = (cost, k);
             }
@@ -331,23 +333,21 @@ impl MarchInputs<'_> {
     }
 
     /// `best` of the spread controls, or the edge-landing control where it does better.
-    #[allow(clippy::too_many_arguments)]
     fn edge_backup(
         &self,
         state: &impl MarchState,
         i: u32,
         rims: &[Rim; 3],
         v0: f32,
-        lower: f32,
-        upper: f32,
+        cone: &StageCone,
         mut best: (f32, u32),
     ) -> (f32, u32) {
         // One more: the control that lands exactly on the next column's reachable edge. Where the
         // window between reversing and overshooting is narrower than the spacing of the K
         // controls (a weak brake, a fine grid), it is the only one that gets through.
-        let u = edge_control(rims, v0, lower, upper, self.grid.theta_step);
+        let u = edge_control(rims, v0, cone.lower, cone.upper, self.grid.theta_step);
         if !u.is_nan() {
-            let (cost, _) = self.stage_cost(state, i, rims, v0, u);
+            let (cost, _) = self.stage_cost(state, i, rims, v0, u, cone.brake);
             if cost < best.0 {
                 best = (cost, self.dp.controls);
             }
@@ -373,25 +373,31 @@ impl MarchInputs<'_> {
         )
     }
 
-    /// The cone a stage from `(θ_i, v0)` holds its constant control in: the start's
-    /// `[lower, upper]` narrowed to the bounds where its ends land on the next column (`L` where
-    /// `lower` lands, `U` where `upper` lands), so that the control stays in the cone at both
-    /// ends of the stage. Without it a stage brakes with the start's `L` into a column where
+    /// The cone a stage from `(θ_i, v0)` spreads its controls over: the start's
+    /// `[lower, upper]` narrowed towards the bounds where its ends land on the next column (`L`
+    /// where `lower` lands, `U` where `upper` lands), so that the control stays in the cone at
+    /// both ends of the stage. Without it a stage brakes with the start's `L` into a column where
     /// braking is weaker (or pushes with a `U` that is gone by the landing), and the values come
     /// out below the exact optimum. A landing off the grid or next to an infeasible node, or a
     /// narrowing that would leave no control, keeps the start's bounds.
     ///
-    /// What the narrowing costs: holding the end's bound throughout gives away `(L1 − L0) Δθ` of
-    /// `v²` per column where the bound changes along the stage, which adds up where the motion
-    /// is slow (docs/solver.md, "Slow passages"). Narrowing halfway (the mean of the two bounds,
-    /// the `∫ u dθ` of a control that follows the bound linearly) was measured: the dipping
-    /// block of issue 25 from +4.7% to +0.04% at 513², but the least time-to-come plus
-    /// time-to-go then fell up to 0.1% below T* (the constant control's stage time undercounts a
-    /// braking that weakens along the stage), so it is not used.
-    pub fn stage_cone(&self, i: u32, v0: f32, lower: f32, upper: f32) -> (f32, f32) {
+    /// A moving stage that cannot enter the goal ([`MarchInputs::lanes_column`]) narrows
+    /// halfway ([`narrow_cone`] with `follow`): its lowest controls follow the braking bound
+    /// along the stage, from the start's to the end's (`brake`), which lands them as their mean
+    /// does ([`follow_stage`]). Holding the end's bound throughout instead gave away
+    /// `(L1 − L0) Δθ` of `v²` per column, whole cells of θ̇ where the motion is slow (docs/model.md,
+    /// "Slow passages"). Stages that may enter the goal, and stages from rest, hold a constant
+    /// control within both ends' bounds.
+    pub fn stage_cone(&self, i: u32, v0: f32, lower: f32, upper: f32) -> StageCone {
         let end_lower = self.stage_end_bounds(i, v0, lower).0;
         let end_upper = self.stage_end_bounds(i, v0, upper).1;
-        narrow_cone(lower, upper, end_lower, end_upper)
+        let follow = v0 != 0.0 && !may_enter_goal(self.dp, self.theta(i), self.grid.theta_step);
+        let (lo, hi) = narrow_cone(lower, upper, end_lower, end_upper, follow);
+        StageCone {
+            lower: lo,
+            upper: hi,
+            brake: stage_brake(follow, v0, (lower, upper), (lo, hi), (end_lower, end_upper)),
+        }
     }
 
     /// The bounds at the end of the stage of control `u` from `(θ_i, v0)`: where it lands on the
@@ -594,14 +600,73 @@ pub fn snap_to_edges(rim: &Rim, v: f32) -> f32 {
     }
 }
 
-/// `[lower, upper]` narrowed halfway to `end_lower` and `end_upper` where they are numbers and
-/// narrower, and leave a control; else `[lower, upper]`. See [`MarchInputs::stage_cone`].
-pub fn narrow_cone(lower: f32, upper: f32, end_lower: f32, end_upper: f32) -> (f32, f32) {
-    let lo = if end_lower > lower { end_lower } else { lower };
-    let hi = if end_upper < upper { end_upper } else { upper };
+/// `[lower, upper]` narrowed to `end_lower` and `end_upper` where they are numbers and
+/// narrower (halfway to them, their mean, with `follow`), and leave a control; else
+/// `[lower, upper]`. See [`MarchInputs::stage_cone`].
+pub fn narrow_cone(
+    lower: f32,
+    upper: f32,
+    end_lower: f32,
+    end_upper: f32,
+    follow: bool,
+) -> (f32, f32) {
+    let toward = |start: f32, end: f32| if follow { 0.5 * (start + end) } else { end };
+    let lo = if end_lower > lower {
+        toward(lower, end_lower)
+    } else {
+        lower
+    };
+    let hi = if end_upper < upper {
+        toward(upper, end_upper)
+    } else {
+        upper
+    };
     if lo <= hi {
         (lo, hi)
     } else {
         (lower, upper)
     }
+}
+
+/// The braking bound at the stage's end that the lowest controls of a halfway-narrowed cone
+/// follow (`L` moving right, `U` moving left), or NaN where the braking side was not narrowed
+/// halfway. See [`MarchInputs::stage_cone`].
+pub fn stage_brake(
+    follow: bool,
+    v0: f32,
+    (lower, upper): (f32, f32),
+    (lo, hi): (f32, f32),
+    (end_lower, end_upper): (f32, f32),
+) -> f32 {
+    if follow && v0 > 0.0 && lo != lower {
+        end_lower
+    } else if follow && v0 < 0.0 && hi != upper {
+        end_upper
+    } else {
+        f32::NAN
+    }
+}
+
+/// Whether a stage from `theta` over `dtheta` (rad) may enter the goal: the goal lies within
+/// the stage (for a point goal, it is the next column either way).
+pub fn may_enter_goal(dp: &DpParams, theta: f32, dtheta: f32) -> bool {
+    if dp.goal_point == 1 {
+        let to_goal = (dp.goal_theta - theta).abs();
+        to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta
+    } else {
+        theta + dtheta >= dp.goal_theta
+    }
+}
+
+/// A stage's cone ([`MarchInputs::stage_cone`]): the controls are spread over
+/// `[lower, upper]`; `brake` is the braking bound at the stage's end that the lowest of them
+/// follow ([`follow_stage`]), NaN where none does.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageCone {
+    /// The lowest control, rad/s².
+    pub lower: f32,
+    /// The highest control, rad/s².
+    pub upper: f32,
+    /// The braking bound at the stage's end, rad/s², or NaN.
+    pub brake: f32,
 }

@@ -1,7 +1,7 @@
 //! The march's rims: each half-column's fastest state from which the goal can still be
 //! reached, found by braking (WGSL: the functions of the same names in `march.wgsl`).
 
-use super::common::march_stage;
+use super::common::follow_stage;
 use super::march::{
     rim_speed, MarchInputs, MarchState, Rim, HALF_NEGATIVE, HALF_POSITIVE, RIM_LEVELS,
 };
@@ -16,9 +16,14 @@ impl MarchInputs<'_> {
         if b.feasible == 0 {
             return false;
         }
-        let (lower, upper) = self.stage_cone(i, v, b.lower, b.upper);
-        let brake = if half == HALF_POSITIVE { lower } else { upper };
-        let land = march_stage(v, brake, dtheta);
+        let cone = self.stage_cone(i, v, b.lower, b.upper);
+        let brake = if half == HALF_POSITIVE {
+            cone.lower
+        } else {
+            cone.upper
+        };
+        // As the stage costs take it: following the braking bound, or holding the end's.
+        let (_, land) = follow_stage(v, brake, cone.brake, dtheta);
         land.dcol == 0
             || (half == HALF_POSITIVE && land.v1 <= limit)
             || (half == HALF_NEGATIVE && land.v1 >= limit)
@@ -154,8 +159,8 @@ impl MarchInputs<'_> {
         }
         let crease = self.largest_speed(i, HALF_POSITIVE, top, limit, reach);
         let b = self.cone_at(i, crease);
-        let (brake, _) = self.stage_cone(i, crease, b.lower, b.upper);
-        let land = march_stage(crease, brake, reach);
+        let cone = self.stage_cone(i, crease, b.lower, b.upper);
+        let (_, land) = follow_stage(crease, cone.lower, cone.brake, reach);
         // A crease that ends at the feasibility boundary or above the edge is no crease.
         if crease < top
             && crease < edge

@@ -12,7 +12,7 @@ pub(super) fn choose(choice: &Choice) -> (Lanes, [u32; LANES]) {
     let controls = choice.controls;
     // SAFETY (the loads and stores): each array holds LANES = 8 elements of 4 bytes.
     let load = |a: &Lanes| unsafe { _mm256_loadu_ps(a.as_ptr()) };
-    let (speed, mirror) = (load(choice.speed), load(choice.mirror));
+    let (speed, mirror, floor) = (load(choice.speed), load(choice.mirror), load(choice.floor));
     let (lower, upper, v0) = (load(choice.lower), load(choice.upper), load(choice.v0));
     let sign = _mm256_set1_ps(landing.sign);
     let spacing = 1.0 / (controls - 1) as f32;
@@ -42,7 +42,7 @@ pub(super) fn choose(choice: &Choice) -> (Lanes, [u32; LANES]) {
             _mm256_mul_ps(upper, _mm256_set1_ps(t)),
         );
         // SAFETY: this function has AVX2.
-        let cost = unsafe { stage_costs(landing, speed, mirror, _mm256_mul_ps(sign, u)) };
+        let cost = unsafe { stage_costs(landing, speed, mirror, floor, _mm256_mul_ps(sign, u)) };
         (best, best_k) = better_of(best, best_k, cost, all, k);
     }
     // edge_control
@@ -60,7 +60,7 @@ pub(super) fn choose(choice: &Choice) -> (Lanes, [u32; LANES]) {
     );
     let push = _mm256_mul_ps(sign, _mm256_blendv_ps(lower, u, exists));
     // SAFETY: as above.
-    let cost = unsafe { stage_costs(landing, speed, mirror, push) };
+    let cost = unsafe { stage_costs(landing, speed, mirror, floor, push) };
     (best, best_k) = better_of(best, best_k, cost, exists, controls);
     let mut value = [0.0f32; LANES];
     let mut control = [0u32; LANES];
@@ -82,7 +82,7 @@ pub(super) fn stage_cone(
     v0: &Lanes,
     lower: &Lanes,
     upper: &Lanes,
-) -> (Lanes, Lanes) {
+) -> (Lanes, Lanes, Lanes) {
     let (here, there) = at_rest;
     // SAFETY (the loads and stores): each array holds LANES = 8 f32.
     let load = |a: &Lanes| unsafe { _mm256_loadu_ps(a.as_ptr()) };
@@ -94,25 +94,39 @@ pub(super) fn stage_cone(
             end_bound(ends, inputs.upper, (here.1, there.1), v0, upper),
         )
     };
-    // narrow_cone
+    // narrow_cone, with follow
+    let half = _mm256_set1_ps(0.5);
     let a = _mm256_blendv_ps(
         lower,
-        end_lower,
+        _mm256_mul_ps(half, _mm256_add_ps(lower, end_lower)),
         _mm256_cmp_ps::<_CMP_GT_OQ>(end_lower, lower),
     );
     let b = _mm256_blendv_ps(
         upper,
-        end_upper,
+        _mm256_mul_ps(half, _mm256_add_ps(upper, end_upper)),
         _mm256_cmp_ps::<_CMP_LT_OQ>(end_upper, upper),
     );
     let keep = _mm256_cmp_ps::<_CMP_LE_OQ>(a, b);
-    let (mut lo, mut hi) = ([0.0f32; LANES], [0.0f32; LANES]);
+    let (lo_v, hi_v) = (
+        _mm256_blendv_ps(lower, a, keep),
+        _mm256_blendv_ps(upper, b, keep),
+    );
+    // stage_brake
+    let brake = if ends.forward {
+        let narrowed = _mm256_cmp_ps::<_CMP_NEQ_UQ>(lo_v, lower);
+        _mm256_blendv_ps(_mm256_set1_ps(f32::NAN), end_lower, narrowed)
+    } else {
+        let narrowed = _mm256_cmp_ps::<_CMP_NEQ_UQ>(hi_v, upper);
+        _mm256_blendv_ps(_mm256_set1_ps(f32::NAN), end_upper, narrowed)
+    };
+    let (mut lo, mut hi, mut brake_out) = ([0.0f32; LANES], [0.0f32; LANES], [0.0f32; LANES]);
     // SAFETY: as above.
     unsafe {
-        _mm256_storeu_ps(lo.as_mut_ptr(), _mm256_blendv_ps(lower, a, keep));
-        _mm256_storeu_ps(hi.as_mut_ptr(), _mm256_blendv_ps(upper, b, keep));
+        _mm256_storeu_ps(lo.as_mut_ptr(), lo_v);
+        _mm256_storeu_ps(hi.as_mut_ptr(), hi_v);
+        _mm256_storeu_ps(brake_out.as_mut_ptr(), brake);
     }
-    (lo, hi)
+    (lo, hi, brake_out)
 }
 
 /// See [`super::Ends::bound`].
@@ -188,23 +202,54 @@ unsafe fn end_bound(
 /// # Safety
 /// Only inside a function with AVX2 enabled (into which it is inlined), on a CPU that has it.
 #[inline(always)]
-unsafe fn stage_costs(landing: &Landing, speed: __m256, mirror: __m256, push: __m256) -> __m256 {
+unsafe fn stage_costs(
+    landing: &Landing,
+    speed: __m256,
+    mirror: __m256,
+    floor: __m256,
+    push_in: __m256,
+) -> __m256 {
     let zero = _mm256_setzero_ps();
     let two = _mm256_set1_ps(2.0);
     let dtheta = _mm256_set1_ps(landing.dtheta);
-    // march_stage, in the direction of motion.
-    let disc = _mm256_add_ps(
-        _mm256_mul_ps(speed, speed),
-        _mm256_mul_ps(_mm256_mul_ps(two, push), dtheta),
+    // follow_stage, in the direction of motion (see super::stage_costs).
+    let speed2 = _mm256_mul_ps(speed, speed);
+    let disc_of = |push| _mm256_add_ps(speed2, _mm256_mul_ps(_mm256_mul_ps(two, push), dtheta));
+    let rise = _mm256_sub_ps(floor, push_in);
+    let rising = _mm256_cmp_ps::<_CMP_GT_OQ>(rise, zero);
+    let disc_in = disc_of(push_in);
+    // tangents_hold, and the middle speed of rising_stage_time.
+    let middle = _mm256_add_ps(speed2, _mm256_mul_ps(_mm256_sub_ps(push_in, rise), dtheta));
+    let tangents = _mm256_cmp_ps::<_CMP_GT_OQ>(middle, zero);
+    let held = _mm256_and_ps(
+        rising,
+        _mm256_or_ps(
+            _mm256_cmp_ps::<_CMP_LT_OQ>(disc_in, zero),
+            _mm256_xor_ps(tangents, _mm256_castsi256_ps(_mm256_set1_epi32(-1))),
+        ),
     );
+    let push = _mm256_blendv_ps(push_in, floor, held);
+    let disc = _mm256_blendv_ps(disc_in, disc_of(push), held);
     let reverses = _mm256_cmp_ps::<_CMP_LT_OQ>(disc, zero);
     let forward = _mm256_cmp_ps::<_CMP_GE_OQ>(disc, zero);
     let root = _mm256_and_ps(_mm256_sqrt_ps(disc), forward);
     let v1 = _mm256_mul_ps(_mm256_set1_ps(landing.sign), root);
-    let time = _mm256_div_ps(
+    let constant = _mm256_div_ps(
         _mm256_set1_ps(2.0 * landing.dtheta),
         _mm256_add_ps(speed, root),
     );
+    // rising_stage_time where the push follows the brake.
+    let follows = _mm256_andnot_ps(held, rising);
+    let time = if _mm256_movemask_ps(follows) == 0 {
+        constant
+    } else {
+        let m = _mm256_sqrt_ps(middle);
+        let tangents = _mm256_add_ps(
+            _mm256_div_ps(dtheta, _mm256_add_ps(speed, m)),
+            _mm256_div_ps(dtheta, _mm256_add_ps(m, root)),
+        );
+        _mm256_blendv_ps(constant, tangents, follows)
+    };
     let landed = match landing.column {
         // SAFETY: the column holds nd rows; sample gathers rows below nd.
         Some(column) => unsafe { sample(landing, column.as_ptr(), v1) },
