@@ -503,3 +503,54 @@ fn a_plan_of_a_given_duration_cruises_at_its_closed_form_speed() {
     let refused = with_duration(&problem, 1024, 2.4).unwrap_err();
     assert!(refused.contains("optimum"), "{refused}");
 }
+
+/// A brake arc that rides the maximum velocity curve back from the goal and leaves it between
+/// two step points, where its slope `2L` meets the curve's: `ṡ² <= 2 − s`, `s̈ <= 3`,
+/// `s̈ >= ṡ² − 1.85`, from rest to `(1, ṡ <= 1)`. Backward from the goal's corner on the curve
+/// (`2L = 2(x − 1.85) < −1`, the curve's slope) the arc rides it down to `x = 1.35`, `s = 0.65`,
+/// and leaves it there. Held stages that rode on past that point put the arc from there a few
+/// 1e-6 off in ṡ at the next step point (path 80 of `toppra_compare.py --success`: a jump of
+/// 4e-6 in ṡ that no sample could hold, check 3e-6); the profile switches from braking to the
+/// curve at 0.65 and holds every row.
+#[test]
+fn a_brake_arc_leaves_the_curve_where_its_slope_meets_the_curves() {
+    use phasedp::model::rows::plan::{constraint_check, time_optimal, Arc};
+    let stages: Vec<f64> = (0..=10).map(|k| k as f64 / 10.0).collect();
+    let problem = RowProblem::new(
+        arrays(
+            &stages,
+            |s| {
+                vec![
+                    [1.0, 0.0, 0.0, -3.0],
+                    [-1.0, 1.0, 0.0, -1.85],
+                    [0.0, 1.0, 0.0, -(2.0 - s)],
+                ]
+            },
+            [0.0, 0.0],
+            [1.0, 0.0, 1.0],
+            [0.0, 1.5],
+        ),
+        "arrays",
+    )
+    .unwrap();
+    for steps in [10, 30, 70] {
+        let profile = time_optimal(&problem, steps).unwrap();
+        let check = constraint_check(&problem, &profile, 10);
+        let onto = profile
+            .switches
+            .iter()
+            .find(|w| w.from == Arc::Brake && w.to == Arc::Limit)
+            .expect("the brake arc reaches the curve");
+        println!(
+            "{steps} steps: switches {:?}, check {check:.3e}",
+            profile
+                .switches
+                .iter()
+                .map(|w| (w.s, w.from, w.to))
+                .collect::<Vec<_>>()
+        );
+        assert!((onto.s - 0.65).abs() < 1e-4, "{steps} steps: at {}", onto.s);
+        assert!((onto.sdot - 1.35f64.sqrt()).abs() < 1e-4, "{}", onto.sdot);
+        assert!(check <= 1e-7, "{steps} steps: check {check:e}");
+    }
+}

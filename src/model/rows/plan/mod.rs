@@ -364,9 +364,26 @@ impl RowProblem {
             let halves = self.rk4(s + h / 2.0, half, h / 2.0, edge, held)?;
             Some((whole, self.held(s + h, halves)?))
         };
+        // Held stages follow the curve exactly while the state rides it. A step that starts on
+        // the curve and leaves it (ends below it, or on it where the free arc would leave it at
+        // once) is split, so that where the arc departs (2L or 2U = the curve's slope) is found
+        // to 2^-MAX_DEPTH of the step: held stages ride on past that point, and the arc from
+        // there is another one, which step doubling does not see, both estimates riding (path
+        // 80 of `toppra_compare.py --success`: 4e-6 in ṡ at the next step point).
+        let on_curve = |s: f64, x: f64| self.bounds_x(s, x * (1.0 + 1e-9) + 1e-15).is_none();
         let (whole, halves) = match attempt(false) {
             Some(pair) => pair,
-            None => attempt(true)?,
+            None => {
+                let end = attempt(true)?.1;
+                let leaves = on_curve(s, x)
+                    && (!on_curve(s + h, end)
+                        || self.rk4(s + h, end, h / 16.0, edge, false).is_some());
+                if depth >= MAX_DEPTH || !leaves {
+                    return Some(end);
+                }
+                let m = self.step(s, x, h / 2.0, edge, depth + 1)?;
+                return self.step(s + h / 2.0, m, h / 2.0, edge, depth + 1);
+            }
         };
         if (whole - halves).abs() <= STEP_TOLERANCE * (1.0 + halves.abs()) || depth >= MAX_DEPTH {
             return Some(halves);
