@@ -336,13 +336,20 @@ fn stage_cone(i: u32, v0: f32, lower_in: f32, upper_in: f32) -> vec3<f32> {
     let end_upper = stage_end_bounds(i, v0, upper_in).y;
     let follow = v0 != 0.0 && !may_enter_goal(theta_of(i), grid.theta_step);
     let c = narrow_cone(lower_in, upper_in, end_lower, end_upper, follow);
-    var brake = nan_f32();
-    if (follow && v0 > 0.0 && c.x != lower_in) {
-        brake = end_lower;
-    } else if (follow && v0 < 0.0 && c.y != upper_in) {
-        brake = end_upper;
-    }
+    let brake = stage_brake(follow, v0, vec2<f32>(lower_in, upper_in), c, vec2<f32>(end_lower, end_upper));
     return vec3<f32>(c.x, c.y, brake);
+}
+
+// The braking bound at the stage's end that the lowest controls of a halfway-narrowed cone
+// follow (L moving right, U moving left), or NaN. Twin: src/solver/cpu/march.rs, stage_brake.
+fn stage_brake(follow: bool, v0: f32, start: vec2<f32>, narrowed: vec2<f32>, end: vec2<f32>) -> f32 {
+    if (follow && v0 > 0.0 && narrowed.x != start.x) {
+        return end.x;
+    }
+    if (follow && v0 < 0.0 && narrowed.y != start.y) {
+        return end.y;
+    }
+    return nan_f32();
 }
 
 fn backup(i: u32, rims: Rims, v0: f32, lo_in: f32, up_in: f32) -> Best {
