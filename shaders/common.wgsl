@@ -14,8 +14,8 @@ struct ConeParams {
     mirror: u32,        // 1: time-to-come's mirrored problem, bounds [−U, −L]
     row_count: u32,     // MODEL_ROWS: rows per column of the row table
     min_normal: f32,    // MODEL_TIPPING: least normal force per unit mass, m/s² (0: none)
-    pad0: u32,
-    pad1: u32,
+    speed_margin: f32,  // MODEL_TIPPING: the speed margin, rad/s (keep_speed_margin; 0: none)
+    pad: u32,
 }
 
 const MODEL_TIPPING: u32 = 0u;
@@ -162,11 +162,32 @@ fn nan_f32() -> f32 {
 // once per column in f64). The extremes of θ̈ over the box cut by the half-planes of Cuts, at its
 // vertices, visited edge by edge with no polygon built, then the cuts' own meeting points: the
 // cone's apex (the origin) without a floor, else f = (±μ fmin, fmin) (see the twin,
-// src/solver/cpu/common.rs: cone_clip).
+// src/solver/cpu/common.rs: cone_clip). With a speed margin, narrowed by keep_speed_margin.
 fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds {
     if (cone.model == MODEL_DOUBLE_INTEGRATOR) {
         return ConeBounds(-cone.accel_x, cone.accel_x, 1u);
     }
+    let range = clip_box(cone, radial, theta_dot);
+    return finish_range(cone, keep_speed_margin(cone, radial, theta_dot, range));
+}
+
+// range (at theta_dot) narrowed by the speed margin δ: L at least the L of a block δ faster
+// (θ̇ ± δ, away from rest; an empty range there, lower = +inf, empties this one).
+fn keep_speed_margin(cone: ConeParams, radial: vec2<f32>, theta_dot: f32, range: ClipRange) -> ClipRange {
+    if (cone.speed_margin == 0.0 || theta_dot == 0.0) {
+        return range;
+    }
+    var away = -cone.speed_margin;
+    if (theta_dot > 0.0) {
+        away = cone.speed_margin;
+    }
+    let faster = clip_box(cone, radial, theta_dot + away);
+    return ClipRange(max(range.lower, faster.lower), range.upper);
+}
+
+// The range of θ̈ over the box cut by Cuts at theta_dot (cone_clip's steps): lower = +inf,
+// upper = −inf where the set is empty.
+fn clip_box(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ClipRange {
     let normal = vec2<f32>(-radial.y, radial.x);
     let centre = vec2<f32>(0.0, cone.gravity) - (theta_dot * theta_dot * cone.half_diag) * radial;
     let accel = vec2<f32>(cone.accel_x, cone.accel_y);
@@ -204,7 +225,7 @@ fn cone_clip(cone: ConeParams, radial: vec2<f32>, theta_dot: f32) -> ConeBounds 
     } else if (in_box(c0, c2, vec2<f32>(0.0, 0.0))) {
         range = include_vertex(range, k, normal, vec2<f32>(0.0, 0.0));
     }
-    return finish_range(cone, range);
+    return range;
 }
 
 // range narrowed by one row a·θ̈ + b·θ̇² + d·θ̇ + c <= 0 (row = (a, b, d, c)) at theta_dot: a > 0

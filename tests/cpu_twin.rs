@@ -105,6 +105,8 @@ fn twin_matches_reference_on_random_scenarios() {
             // The least normal force cuts the polygon too: up to 40% of the block's weight.
             s.margin.normal_force = rng.random_range(0.0..0.4) * s.block.mass * s.world.gravity;
             s.margin.friction = rng.random_range(0.0..0.1);
+            // The speed margin: a second clip a node, at θ̇ ± δ.
+            s.margin.speed = rng.random_range(0.0..1.0);
         }
         compare(&s);
     }

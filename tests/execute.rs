@@ -170,6 +170,25 @@ fn the_time_optimal_plan_with_margins_executes_and_the_limit_must_leave_the_plan
     );
 }
 
+/// The speed margin leaves braking for a block that runs ahead of the plan: on a block whose
+/// plan turns from the normal-force floor into braking at −294 rad/s², every member stands up
+/// under both laws with the recommended margins (without the speed margin none did under
+/// tracking), at about 2% of the limit's time.
+#[test]
+fn a_speed_margin_keeps_braking_for_a_block_that_runs_ahead() {
+    let s = common::hard_brake();
+    let r = run(&s, None, ExecuteOptions::default());
+    assert!(r.margins.0.speed > 0.0);
+    assert_nominal(&r, "tracked", 0.02);
+    let slower = r.plan.plan.duration() / r.t_star_limit_s.unwrap();
+    println!("tracked: plan {slower:.4} × the limit");
+    assert!(slower > 1.0 && slower <= 1.05, "{slower}");
+    let r = run_policy(&s, 513, ExecuteOptions::default());
+    for x in &r.runs {
+        assert!(x.succeeded, "policy: {} failed: {}", x.member, x.ended);
+    }
+}
+
 #[test]
 fn margins_plan_the_optimum_of_the_reduced_scenario() {
     // With only friction and palm margins, the plan is the bang-bang optimum of a scenario whose

@@ -106,6 +106,94 @@ fn time_optimal_plan_agrees_with_the_dp_and_passes_the_physics_check_on_random_s
     );
 }
 
+/// Where the one-switch curves meet, the envelopes over θ (another integration: in θ̇² over θ,
+/// each held at the maximum velocity curve) give the same optimum.
+#[test]
+fn the_envelopes_give_the_one_switch_optimum_where_the_curves_meet() {
+    let mut rng = common::rng();
+    let mut compared = 0;
+    let mut scenarios = vec![Scenario::default()];
+    while compared < 5 {
+        let s = scenarios
+            .pop()
+            .unwrap_or_else(|| common::random_scenario(&mut rng));
+        let model = TippingModel::new(&s);
+        let Ok(curves) = plan::time_optimal(&model, &s) else {
+            continue;
+        };
+        if curves.integration != plan::Integration::Time {
+            continue;
+        }
+        let unused = plan::CurveFailure::TooSlow;
+        let envelopes = plan::envelope::time_optimal(&model, &s, unused).unwrap();
+        let rel = (envelopes.duration() / curves.duration() - 1.0).abs();
+        println!(
+            "curves {:.9} s, envelopes {:.9} s ({rel:.1e}; errors {:.1e}, {:.1e} s)",
+            curves.duration(),
+            envelopes.duration(),
+            curves.integration_error_s,
+            envelopes.integration_error_s
+        );
+        // Both converge (the envelopes at second order, measured against twice their steps).
+        let diff = (envelopes.duration() - curves.duration()).abs();
+        assert!(
+            diff <= 3.0 * (envelopes.integration_error_s + curves.integration_error_s) + 1e-9
+                && rel < 5e-6,
+            "{s:?}"
+        );
+        compared += 1;
+    }
+}
+
+/// A block whose optimum follows the maximum velocity curve: the one-switch curves fail, the
+/// envelopes plan it, every palm motion replays in the rigid body, and the DP's V(start) lies
+/// above it by no more than the grid's error (the DP knows nothing of the curve).
+#[test]
+fn a_plan_along_the_maximum_velocity_curve_is_found_and_replays() {
+    let s = common::rides_the_limit();
+    let model = TippingModel::new(&s);
+    let steps = plan::Steps {
+        turn: 1e-5,
+        cruise: 1e-5,
+    };
+    let curves = plan::connect(&model, &s, f64::INFINITY, steps, 60.0);
+    assert!(
+        matches!(
+            curves,
+            Err(plan::CurveFailure::Infeasible {
+                curve: "forward",
+                ..
+            })
+        ),
+        "{curves:?}"
+    );
+    let p = plan::time_optimal(&model, &s).unwrap();
+    assert_eq!(p.integration, plan::Integration::Envelopes);
+    println!(
+        "plan {:.6} s (error {:.1e} s), {} samples",
+        p.duration(),
+        p.integration_error_s,
+        p.points.len()
+    );
+    assert!(p.integration_error_s < 1e-6);
+    // It touches the curve (a state a little faster loses rolling contact), where the
+    // one-switch forward curve ran into it.
+    let on_curve = p
+        .points
+        .iter()
+        .filter(|q| model.bounds(q.theta, q.theta_dot * (1.0 + 1e-6)).is_none())
+        .count();
+    println!("{on_curve} samples on the curve");
+    assert!(on_curve > 0);
+    check_family(&s, &p);
+    let v = dp_start_cost(&s, 513);
+    println!(
+        "DP V(start) at 513²: {v:.6} s ({:+.3}%)",
+        (v / p.duration() - 1.0) * 100.0
+    );
+    assert!(v >= p.duration() * (1.0 - 1e-3) && v <= p.duration() * 1.03);
+}
+
 fn check_family(s: &Scenario, plan: &plan::Plan) {
     let model = TippingModel::new(s);
     let body = Body::new(s);

@@ -111,12 +111,13 @@ pub fn execute(common: &Common, args: &ExecuteArgs, progress: &Bar) -> Result<()
     if !common.quiet {
         let (m, source) = &r.margins;
         eprintln!(
-            "phasedp execute: {}, {:.6} s, margins ({source}): friction {}, normal force {:.4} N, palm {}{}",
+            "phasedp execute: {}, {:.6} s, margins ({source}): friction {}, normal force {:.4} N, palm {}, speed {} rad/s{}",
             r.plan.plan.kind.describe(),
             r.plan.plan.duration(),
             m.friction,
             m.normal_force,
             m.palm_accel,
+            m.speed,
             r.t_star_limit_s.map_or(String::new(), |t| format!(
                 "; {:.2}% slower than the limit T* = {t:.6} s",
                 100.0 * (r.plan.plan.duration() / t - 1.0)

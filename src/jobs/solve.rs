@@ -192,10 +192,13 @@ pub(crate) fn prepare(
     })
 }
 
-/// The exact grid-free optimum T* (where the one-switch plan exists) and, where the grid finds
-/// the goal unreachable (`reachable` false), why.
+/// The exact grid-free optimum T* (the one-switch plan, else the envelopes' where the maximum
+/// velocity curve takes part) and, where the grid finds the goal unreachable (`reachable`
+/// false), why.
 pub(crate) fn exact_optimum(scenario: &Scenario, reachable: bool) -> (Option<f64>, Option<String>) {
-    let t_star = crate::model::tipping::bang_bang::optimum(scenario).map(|b| b.time);
+    let t_star = crate::model::tipping::bang_bang::optimum(scenario)
+        .map(|b| b.time)
+        .or_else(|| crate::model::tipping::plan::envelope::optimum(scenario));
     let reason = (!reachable).then(|| {
         crate::model::tipping::plan::unreachable_reason(&TippingModel::new(scenario), scenario)
     });

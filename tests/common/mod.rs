@@ -148,6 +148,35 @@ pub fn slow_dip() -> Scenario {
     s
 }
 
+/// A block whose time-optimal plan rides the normal-force floor along the maximum velocity
+/// curve and then brakes at up to −294 rad/s² (a generated one: l 0.168, w 0.048, μ 5.60,
+/// a (34.7, 5.69), g 9.08): with the recommended margins but no speed margin, the tracked block
+/// lags that corner, arrives above the braking curve, and no run stood up (0 of 7 tracked, 2 of 7
+/// under the policy at 513²).
+pub fn hard_brake() -> Scenario {
+    let mut s = Scenario::default();
+    s.block.length = 0.168;
+    s.block.width = 0.048;
+    s.contact.friction = 5.60;
+    s.palm.max_accel = [34.7, 5.69];
+    s.world.gravity = 9.08;
+    s
+}
+
+/// A block whose forward curve (full U from rest) runs into the maximum velocity curve before it
+/// meets the backward one (a generated one: l 0.082, w 0.083, μ 1.82, a (24.3, 3.09),
+/// g 11.42): its optimum follows the curve from θ ≈ 0.57 to 1.0 rad, and the one-switch plan
+/// does not exist.
+pub fn rides_the_limit() -> Scenario {
+    let mut s = Scenario::default();
+    s.block.length = 0.082;
+    s.block.width = 0.083;
+    s.contact.friction = 1.82;
+    s.palm.max_accel = [24.3, 3.09];
+    s.world.gravity = 11.42;
+    s
+}
+
 /// A random scenario whose exact plan has no dip ([`dip_speed`]; scenarios with no one-switch
 /// plan pass too).
 pub fn random_scenario_without_dip(rng: &mut impl Rng) -> Scenario {

@@ -120,7 +120,7 @@ impl<'a> PlanKeys<'a> {
                 kind,
                 cruise_speed_rad_s,
                 samples: p.plan.points.len(),
-                integration: "RK4 in time on the f64 model, fixed step; error = |T(step) − T(step/2)|",
+                integration: p.plan.integration.describe(),
                 integration_step_s: p.plan.step,
                 cruise_step_s: p.plan.cruise_step,
                 integration_error_s: p.plan.integration_error_s,

@@ -564,6 +564,7 @@ fn start_only(scenario: &Scenario) -> Plan {
         step: 0.0,
         cruise_step: 0.0,
         integration_error_s: 0.0,
+        integration: plan::Integration::Time,
     }
 }
 

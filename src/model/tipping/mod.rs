@@ -39,6 +39,9 @@ pub struct TippingModel {
     /// The least normal force per unit mass a state must allow, m/s² (`margin.normal_force / m`;
     /// 0 without a margin).
     pub min_normal_accel: f64,
+    /// `margin.speed`, rad/s: [`TippingModel::bounds`] brakes no harder than a block this much
+    /// faster could, and is empty where that faster block cannot keep rolling (0: none).
+    pub speed_margin: f64,
 }
 
 /// The interval of allowed θ̈ at a feasible state, rad/s².
@@ -61,7 +64,8 @@ pub struct Frame {
 
 impl TippingModel {
     /// The model of a scenario, with its margins: μ (1 − margin.friction), the palm bounds
-    /// a (1 − margin.palm_accel), and the least normal force margin.normal_force.
+    /// a (1 − margin.palm_accel), the least normal force margin.normal_force, and the speed
+    /// margin.speed that [`TippingModel::bounds`] keeps.
     pub fn new(scenario: &Scenario) -> Self {
         let (l, w) = (scenario.block.length, scenario.block.width);
         let margin = &scenario.margin;
@@ -73,6 +77,7 @@ impl TippingModel {
             corner_angle: w.atan2(l),
             mass: scenario.block.mass,
             min_normal_accel: margin.normal_force / scenario.block.mass,
+            speed_margin: margin.speed,
         }
     }
 
@@ -193,7 +198,30 @@ impl TippingModel {
     }
 
     /// `[L, U]` at `(θ rad, θ̇ rad/s)`, or `None` where rolling contact cannot be kept.
+    ///
+    /// With a speed margin `δ` ([`TippingModel::speed_margin`]) the interval is narrowed to what
+    /// also holds for a block `δ` faster (`θ̇ + δ sign θ̇`, the same θ): `L` is at least that
+    /// block's `L`, and the state is refused where that block cannot keep rolling (it lies
+    /// within `δ` of the maximum velocity curve) or where its `L` exceeds this `U`. A block that
+    /// runs up to `δ` ahead of such a plan can still brake as hard as the plan does: on a braking
+    /// curve the one correction a tracking law has is to brake harder, and a faster block's
+    /// braking bound is usually weaker (the centripetal term takes from the normal force).
     pub fn bounds(&self, theta: f64, theta_dot: f64) -> Option<Bounds> {
+        let bounds = self.limit_bounds(theta, theta_dot)?;
+        if self.speed_margin == 0.0 || theta_dot == 0.0 {
+            return Some(bounds);
+        }
+        let faster =
+            self.limit_bounds(theta, theta_dot + self.speed_margin * theta_dot.signum())?;
+        let lower = bounds.lower.max(faster.lower);
+        (lower <= bounds.upper).then_some(Bounds {
+            lower,
+            upper: bounds.upper,
+        })
+    }
+
+    /// `[L, U]` at `(θ rad, θ̇ rad/s)` without the speed margin: the polygon's extremes.
+    pub fn limit_bounds(&self, theta: f64, theta_dot: f64) -> Option<Bounds> {
         let frame = self.frame(theta);
         let poly = self.polygon(theta, theta_dot);
         if poly.is_empty() {

@@ -19,6 +19,7 @@ impl ConeModel for TippingModel {
             half_diag: self.half_diag as f32,
             accel_gain: self.accel_gain() as f32,
             min_normal: self.min_normal_accel as f32,
+            speed_margin: self.speed_margin as f32,
             model: MODEL_TIPPING,
             ..Default::default()
         }

@@ -76,17 +76,21 @@ pub struct Dp {
 }
 
 /// Margins a plan (and a policy) keeps from the limits of the contact and the palm: the cone is
-/// computed with `μ (1 − friction)`, the palm bounds `a (1 − palm_accel)`, and a contact force
-/// whose normal part is at least `normal_force`. All zero (the default) is the physical limit.
+/// computed with `μ (1 − friction)`, the palm bounds `a (1 − palm_accel)`, a contact force
+/// whose normal part is at least `normal_force`, and braking that a block `speed` faster could
+/// still apply. All zero (the default) is the physical limit.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Margin {
     /// Fraction of μ held back, in [0, 1).
     pub friction: f64,
-    /// The least normal force a plan keeps, N (plans and execution; the grid's cone leaves it
-    /// out, see docs/model.md).
+    /// The least normal force a plan keeps, N.
     pub normal_force: f64,
     /// Fraction of the palm's acceleration bounds held in reserve, in [0, 1).
     pub palm_accel: f64,
+    /// rad/s: the plan brakes no harder than a block this much faster could, and stays this far
+    /// below the maximum velocity curve ([`crate::model::TippingModel::bounds`]), so that a
+    /// tracking law has braking to spare for a block that runs ahead (plans and the grid's cone).
+    pub speed: f64,
 }
 
 impl Margin {
@@ -95,6 +99,7 @@ impl Margin {
         friction: 0.0,
         normal_force: 0.0,
         palm_accel: 0.0,
+        speed: 0.0,
     };
 
     /// Whether every margin is zero.
@@ -174,6 +179,7 @@ pub const KEYS: &[&str] = &[
     "margin.friction",
     "margin.normal_force",
     "margin.palm_accel",
+    "margin.speed",
 ];
 
 /// The most nodes along one grid axis (keeps every index in `u32` on the GPU).
@@ -197,12 +203,14 @@ pub const PAIR_KEYS: &[&str] = &[
 
 impl Scenario {
     /// The margins [`Scenario::with_recommended_margins`] sets: 7% of μ, 1% of the palm's
-    /// bounds, and a normal force of 5% of the block's weight.
+    /// bounds, a normal force of 5% of the block's weight, and a speed margin of 0.5 rad/s.
     pub const RECOMMENDED_FRICTION_MARGIN: f64 = 0.07;
     /// See [`Scenario::RECOMMENDED_FRICTION_MARGIN`].
     pub const RECOMMENDED_PALM_MARGIN: f64 = 0.01;
     /// See [`Scenario::RECOMMENDED_FRICTION_MARGIN`]: the normal force as a fraction of m·g.
     pub const RECOMMENDED_NORMAL_FRACTION: f64 = 0.05;
+    /// See [`Scenario::RECOMMENDED_FRICTION_MARGIN`]: the speed margin, rad/s.
+    pub const RECOMMENDED_SPEED_MARGIN: f64 = 0.5;
 
     /// A copy with the recommended margins: what a robot should run (`phasedp execute` plans
     /// with them when the scenario sets none).
@@ -212,6 +220,7 @@ impl Scenario {
             friction: Self::RECOMMENDED_FRICTION_MARGIN,
             normal_force: Self::RECOMMENDED_NORMAL_FRACTION * s.block.mass * s.world.gravity,
             palm_accel: Self::RECOMMENDED_PALM_MARGIN,
+            speed: Self::RECOMMENDED_SPEED_MARGIN,
         };
         s
     }
@@ -324,6 +333,7 @@ impl Scenario {
             "margin.friction" => self.margin.friction = float(key, value)?,
             "margin.normal_force" => self.margin.normal_force = float(key, value)?,
             "margin.palm_accel" => self.margin.palm_accel = float(key, value)?,
+            "margin.speed" => self.margin.speed = float(key, value)?,
             _ => {
                 return Err(Error::UnknownKey {
                     key: key.to_string(),
@@ -432,6 +442,18 @@ impl Scenario {
                 "margin.normal_force",
                 n,
                 format!("must be a force in N from 0 up to, not including, the block's weight m·g = {weight:.6} N"),
+            ));
+        }
+
+        let speed = self.margin.speed;
+        let top = self.grid.theta_dot[0]
+            .abs()
+            .max(self.grid.theta_dot[1].abs());
+        if !(speed.is_finite() && speed >= 0.0 && speed < top) {
+            return Err(Error::invalid(
+                "margin.speed",
+                speed,
+                format!("must be a speed in rad/s from 0 up to, not including, the grid's largest |θ̇| = {top} rad/s"),
             ));
         }
 

@@ -56,11 +56,12 @@ fn draw(root: &Area, f: &ExecutionFigure) -> Result<()> {
         f.runs.len()
     );
     let subtitle = format!(
-        "plan {} s with margins: friction {}%, normal force ≥ {} N, palm {}%   ·   μ {}, a ({}, {}) m/s², l {} m, w {} m",
+        "plan {} s with margins: friction {}%, normal force ≥ {} N, palm {}%, speed {} rad/s   ·   μ {}, a ({}, {}) m/s², l {} m, w {} m",
         short(f.plan.duration()),
         short(100.0 * m.friction),
         short(m.normal_force),
         short(100.0 * m.palm_accel),
+        short(m.speed),
         short(f.scenario.contact.friction),
         short(f.scenario.palm.max_accel[0]),
         short(f.scenario.palm.max_accel[1]),

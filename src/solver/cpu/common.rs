@@ -32,8 +32,10 @@ pub struct ConeParams {
     /// [`MODEL_TIPPING`]: the least normal force per unit mass a state must allow, m/s² (the
     /// margin `fy / m >= min_normal`; 0: none, the friction cone's own `fy >= 0`).
     pub min_normal: f32,
+    /// [`MODEL_TIPPING`]: the speed margin, rad/s ([`keep_speed_margin`]; 0: none).
+    pub speed_margin: f32,
     /// Padding to 16-byte multiples.
-    pub pad: [u32; 2],
+    pub pad: u32,
 }
 const _: () = assert!(std::mem::size_of::<ConeParams>() == 48);
 
@@ -272,7 +274,8 @@ pub fn column_cone(
 /// box and the third: the friction cone's apex (the origin) without a normal-force margin, else
 /// the two points where the floor `fy = min_normal` meets the cone's sides, `f = (±μ fmin,
 /// fmin)`. They are visited edge by edge ([`clip_edge`]), with no polygon built: no array indexed
-/// at run time, which a GPU (and llvmpipe most of all) keeps in memory.
+/// at run time, which a GPU (and llvmpipe most of all) keeps in memory. With a speed margin the
+/// range is narrowed by [`keep_speed_margin`].
 pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds {
     if cone.model == MODEL_DOUBLE_INTEGRATOR {
         return ConeBounds {
@@ -281,6 +284,37 @@ pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds 
             feasible: 1,
         };
     }
+    let range = clip_box(cone, radial, theta_dot);
+    finish_range(cone, keep_speed_margin(cone, radial, theta_dot, range))
+}
+
+/// `range` (at `theta_dot`) narrowed by the speed margin `δ`: `L` at least the `L` of a block
+/// `δ` faster (`θ̇ ± δ`, away from rest; an empty range there, `lower = +inf`, empties this one).
+/// The f64 model's [`crate::model::TippingModel::bounds`].
+pub fn keep_speed_margin(
+    cone: &ConeParams,
+    radial: Vec2,
+    theta_dot: f32,
+    range: ClipRange,
+) -> ClipRange {
+    if cone.speed_margin == 0.0 || theta_dot == 0.0 {
+        return range;
+    }
+    let away = if theta_dot > 0.0 {
+        cone.speed_margin
+    } else {
+        -cone.speed_margin
+    };
+    let faster = clip_box(cone, radial, theta_dot + away);
+    ClipRange {
+        lower: range.lower.max(faster.lower),
+        upper: range.upper,
+    }
+}
+
+/// The range of θ̈ over the box cut by [`Cuts`] at `theta_dot` ([`cone_clip`]'s steps):
+/// `lower = +inf`, `upper = −inf` where the set is empty.
+fn clip_box(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ClipRange {
     let normal = Vec2::new(-radial.y, radial.x);
     let centre = Vec2::new(0.0, cone.gravity) - (theta_dot * theta_dot * cone.half_diag) * radial;
     let accel = Vec2::new(cone.accel_x, cone.accel_y);
@@ -319,7 +353,7 @@ pub fn cone_clip(cone: &ConeParams, radial: Vec2, theta_dot: f32) -> ConeBounds 
     } else if in_box(c0, c2, Vec2::ZERO) {
         range = include_vertex(range, k, normal, Vec2::ZERO);
     }
-    finish_range(cone, range)
+    range
 }
 
 /// The goal set and DP settings every Bellman stage reads.

@@ -79,7 +79,8 @@ fn cone_row_portable(
     feasible: &mut [u32],
 ) {
     let nt = radial.len();
-    let batched = if cone.model == MODEL_TIPPING {
+    // The lanes leave the speed margin to the scalar clip (a second clip a node).
+    let batched = if cone.model == MODEL_TIPPING && cone.speed_margin == 0.0 {
         nt - nt % LANES
     } else {
         0

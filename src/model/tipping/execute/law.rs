@@ -47,7 +47,9 @@ impl Reference {
         }
     }
 
-    /// `(θ̇_p, θ̈_p)` at θ: θ̇ linear between samples, θ̈ of the segment; held past the ends.
+    /// `(θ̇_p, θ̈_p)` at θ: θ̇² linear between samples (exact under a constant θ̈, and near rest,
+    /// where θ̇ grows as √θ and a θ̇ linear in θ would stand still over a first sample a step
+    /// of θ away), θ̈ of the segment; held past the ends.
     pub fn at_theta(&self, theta: f64) -> (f64, f64) {
         let r = &self.by_theta;
         let k = r.partition_point(|p| p[0] <= theta);
@@ -60,7 +62,8 @@ impl Reference {
         }
         let (a, b) = (r[k - 1], r[k]);
         let f = (theta - a[0]) / (b[0] - a[0]);
-        (a[1] + f * (b[1] - a[1]), a[2])
+        let x = a[1] * a[1] + f * (b[1] * b[1] - a[1] * a[1]);
+        (x.max(0.0).sqrt(), a[2])
     }
 
     /// `θ_p(t)`, held at the end.

@@ -111,13 +111,15 @@ pub const MODEL_ERROR_KEYS: &[&str] = &[
 ];
 
 /// The controller's scenario: `planned` with the fraction `room` of each margin given back for
-/// corrections ([`ExecuteOptions::room`]).
+/// corrections ([`ExecuteOptions::room`]), and the speed margin given back whole: it is the
+/// braking the plan leaves for exactly these corrections, not a guard against the model.
 pub fn control_scenario(planned: &Scenario, room: f64) -> Scenario {
     let mut control = planned.clone();
     control.margin = crate::model::tipping::scenario::Margin {
         friction: planned.margin.friction * (1.0 - room),
         normal_force: planned.margin.normal_force * (1.0 - room),
         palm_accel: planned.margin.palm_accel * (1.0 - room),
+        speed: 0.0,
     };
     control
 }

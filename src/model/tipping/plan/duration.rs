@@ -223,5 +223,6 @@ pub fn from_controller(
         step: h,
         cruise_step: h,
         integration_error_s: 0.0,
+        integration: super::Integration::Time,
     })
 }

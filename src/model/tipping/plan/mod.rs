@@ -153,6 +153,31 @@ pub struct Plan {
     pub cruise_step: f64,
     /// |duration(step) − duration(step / 2)|, s: the measured integration error.
     pub integration_error_s: f64,
+    /// How the plan was integrated.
+    pub integration: Integration,
+}
+
+/// How a plan was integrated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Integration {
+    /// RK4 in time along the curves, fixed step.
+    Time,
+    /// The envelopes over θ ([`envelope`]): the maximum velocity curve takes part.
+    Envelopes,
+}
+
+impl Integration {
+    /// In words, for the summary.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Integration::Time => {
+                "RK4 in time on the f64 model, fixed step; error = |T(step) − T(step/2)|"
+            }
+            Integration::Envelopes => {
+                "the least of the envelopes R (full U from the start) and C (full L into the goal), each held at the maximum velocity curve, RK4 over equal steps of θ in θ̇² on the f64 model; error = |T(steps) − T(2 steps)|"
+            }
+        }
+    }
 }
 
 impl Plan {
@@ -552,6 +577,7 @@ fn connect_to(
         step: steps.turn,
         cruise_step: steps.cruise,
         integration_error_s: f64::NAN,
+        integration: Integration::Time,
     })
 }
 
@@ -564,8 +590,16 @@ pub const MAX_TURN_STEP: f64 = 1e-5;
 pub const STEPS_PER_PLAN: f64 = 20_000.0;
 
 /// The time-optimal plan, or why the curves fail.
+///
+/// Where the forward curve runs into the infeasible region before it meets the backward curve,
+/// the maximum velocity curve takes part: the plan of the envelopes ([`envelope`]).
 pub fn time_optimal(model: &TippingModel, s: &Scenario) -> Result<Plan, CurveFailure> {
-    let (mut plan, steps) = time_optimal_in(model, s, STEPS_PER_PLAN, 1e-4)?;
+    let (mut plan, steps) = match time_optimal_in(model, s, STEPS_PER_PLAN, 1e-4) {
+        Err(failure @ CurveFailure::Infeasible { .. }) => {
+            return envelope::time_optimal(model, s, failure)
+        }
+        result => result?,
+    };
     // The error is measured against half the step.
     let fine = connect(model, s, f64::INFINITY, steps.halved(), 60.0)?;
     plan.integration_error_s = (fine.duration() - plan.duration()).abs();
@@ -615,6 +649,7 @@ pub fn along_friction_edge(
 }
 
 mod duration;
+pub mod envelope;
 mod unreachable;
 
 pub use duration::{from_controller, with_duration, DurationError};
