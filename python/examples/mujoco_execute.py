@@ -1,27 +1,37 @@
 """A plan executed in MuJoCo: the palm and the block built from a phasedp scenario, the palm
 driven open loop along a family member's palm motion, then under phasedp's feedback law
-(`phasedp.tracker`, the law of `phasedp execute`) through MuJoCo's own stepping.
+(`phasedp.tracker`, the law of `phasedp execute`) through MuJoCo's own stepping, each with the
+J̇·v term put back into MuJoCo's contact rows and in stock MuJoCo.
 
     pip install ./python mujoco matplotlib
     python python/examples/mujoco_execute.py --duration 0.4 --out out/mujoco
 
-Writes mujoco.png (θ(t) planned, open loop and closed loop; the normal force) and mujoco.json,
-and exits 1 unless the closed-loop run stands the block up without lift-off (CI runs it so).
+Writes mujoco.png (θ(t) planned and the four runs; the normal force) and mujoco.json, and exits 1
+unless the closed-loop run with the J̇·v term stands the block up without lift-off (CI runs it so).
 
-The model: the palm is a heavy box on two slide joints whose position and velocity are set every
-MuJoCo step (it moves exactly as commanded: open loop along the plan's palm path, closed loop by
-integrating the palm acceleration the tracker holds for each 1 ms period); the block is a box on
-x, z slide joints and a hinge about −y (so its angle is phasedp's θ, counter-clockwise), tipping
-about its lower left edge. Contacts are stiff (solref 5e-4 s, elliptic cones, μ from the
-scenario, 0.1 ms steps).
+The model: the palm is a heavy box on two slide joints; every MuJoCo step its position and
+velocity are set to the commanded ones and an applied force gives it the commanded acceleration
+(its weight held up), so that the contact solve sees the palm accelerate as it does (open loop
+along the member's palm motion, closed loop the palm acceleration the tracker holds for each
+1 ms period). The block is a box on x, z slide joints and a hinge about −y (so its angle is
+phasedp's θ, counter-clockwise), tipping about its lower left edge. Contacts are stiff (solref
+5e-4 s, elliptic cones, μ from the scenario, 0.1 ms steps).
 
-What MuJoCo's soft contact does at zero margin: its contact solve leaves out the J̇·v term (here
-the pivot corner's centripetal acceleration), so a plan that rides the cone's edge exactly (the
-zero-margin optimum) lifts off or slides in stock MuJoCo; a plan with margins (phasedp's default
-for execution) and the feedback law stand the block up: `--duration 0` (the time-optimal plan with
-the recommended margins, 0.2538 s) enters the goal without lift-off for members 0 to 4, the
-pivot's travel 0.19 mm, least normal force 0.33–0.41 N (MuJoCo 4.1 from PyPI). The example does
-not add the J̇·v term back.
+What stock MuJoCo needs, and what it does at zero margin: its contact solve asks the contact rows
+for an acceleration `J q̈` and leaves out `J̇ q̇`, here the pivot's centripetal acceleration
+`−θ̇² (p − c)` (about 10 m/s² near the top speed), so the corner it solves for creeps up off the
+palm and the contact opens. `add_jdot_v` subtracts that term from each contact row's reference
+acceleration between `mj_step1` and `mj_step2`. Measured (MuJoCo 4.1 from PyPI, member 0, the
+recommended margins, 2 cores):
+- the 0.4 s plan: with the term, closed loop stands the block up in 0.400 s, least normal force
+  0.75 N, the pivot's travel 0.2 mm (MuJoCo's soft contact creeps); open loop also reaches the
+  goal (0.429 s, having slid 23 mm: without feedback it drifts off the plan). Stock, both lift
+  off at 0.16 s.
+- the time-optimal plan (`--duration 0`, 0.2539 s): with the term, closed loop in 0.256 s, least
+  normal force 0.17 N, travel 0.3 mm; stock, both lift off at 0.08 s.
+- the zero-margin optimum played open loop: stock lifts off at 0.15 s (the issue's 0.155 s); with
+  the term it rolls to the goal, least normal force 0.29 N, but slides 18 mm on the friction edge
+  it rides: the limit has no slack for MuJoCo's contact model either.
 """
 
 import argparse
@@ -63,9 +73,36 @@ def build_model(values):
     return mujoco.MjModel.from_xml_string(xml)
 
 
-def run(model, values, palm_state, command=None, period=1e-3, horizon=1.0):
-    """Steps MuJoCo. `palm_state(t)` gives the palm's (x, z, vx, vz) open loop; with `command`
-    (t, θ, θ̇) -> (ax, az) the palm instead integrates the held command of each period."""
+def add_jdot_v(model, data, block, palm_geom, block_geom, hinge_dof):
+    """Puts the J̇·v term back into the contact rows' reference accelerations (after
+    `mj_step1`, before `mj_step2`): MuJoCo's constraint acceleration is `J qacc`, without the
+    `J̇ qvel` of a contact point that moves on a rotating body. The palm only translates (its
+    Jacobian and the contact frame are constant), so for a contact point p on the block the term
+    is the point's centripetal acceleration `−ω² (p − c)` (c the block's centre, ω its hinge
+    rate), projected on the contact frame's rows, with the sign of the block's side of the pair
+    (MuJoCo's rows measure geom2 relative to geom1)."""
+    omega = data.qvel[hinge_dof]
+    centre = data.xpos[block]
+    for i in range(data.ncon):
+        c = data.contact[i]
+        if {c.geom1, c.geom2} != {palm_geom, block_geom} or c.efc_address < 0:
+            continue
+        r = c.pos - centre
+        r[1] = 0.0  # the hinge's axis is y: the rotation is in the x–z plane
+        accel = -omega * omega * r
+        side = 1.0 if c.geom2 == block_geom else -1.0
+        frame = c.frame.reshape(3, 3)
+        for k in range(c.dim):
+            data.efc_aref[c.efc_address + k] -= side * frame[k] @ accel
+
+
+def run(model, values, palm_state, command=None, period=1e-3, horizon=1.0, jdot=True):
+    """Steps MuJoCo. `palm_state(t)` gives the palm's (x, z, vx, vz, ax, az) open loop; with
+    `command` (t, θ, θ̇) -> (ax, az) the palm instead integrates the held command of each period.
+    Each step the palm's position and velocity are set to the commanded ones and a force gives it
+    the commanded acceleration (its weight held up), so that the contact solve sees the palm
+    accelerate as it does. With `jdot` (the default), the contact rows get the J̇·v term back
+    ([`add_jdot_v`]); without it, stock MuJoCo."""
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     jx, jz, ja = (model.joint(n).qposadr[0] for n in ("block_x", "block_z", "block_angle"))
@@ -73,6 +110,8 @@ def run(model, values, palm_state, command=None, period=1e-3, horizon=1.0):
     px, pz = (model.joint(n).qposadr[0] for n in ("palm_x", "palm_z"))
     dx, dz = (model.joint(n).dofadr[0] for n in ("palm_x", "palm_z"))
     palm_geom, block_geom = model.geom("palm").id, model.geom("block").id
+    block = model.body("block").id
+    palm_mass = model.body("palm").mass[0]
     l, w = values["block"]["length"], values["block"]["width"]
     goal = values["goal"]
     h = model.opt.timestep
@@ -97,13 +136,20 @@ def run(model, values, palm_state, command=None, period=1e-3, horizon=1.0):
                 if a is not None:
                     accel = np.array(a)
         if command is None:
-            p[0], p[1], v[0], v[1] = palm_state(t)
+            p[0], p[1], v[0], v[1], accel[0], accel[1] = palm_state(t)
         else:
             p = p + h * v + 0.5 * h * h * accel
             v = v + h * accel
         data.qpos[px], data.qpos[pz] = p
         data.qvel[dx], data.qvel[dz] = v
-        mujoco.mj_step(model, data)
+        data.qfrc_applied[dx] = palm_mass * accel[0]
+        data.qfrc_applied[dz] = palm_mass * (accel[1] + values["world"]["gravity"])
+        if jdot:
+            mujoco.mj_step1(model, data)
+            add_jdot_v(model, data, block, palm_geom, block_geom, va)
+            mujoco.mj_step2(model, data)
+        else:
+            mujoco.mj_step(model, data)
         step += 1
         normal = 0.0
         for i in range(data.ncon):
@@ -154,33 +200,43 @@ def main():
     values = tracker.scenario
     model = build_model(values)
     palm = tracker.palm
-    keep = np.concatenate([[True], np.diff(palm["t"]) > 0])  # knots repeat at the switch
-    t_palm = palm["t"][keep]
-    palm = {k: palm[k][keep] for k in ("palm_x", "palm_y")}
-    vx = np.gradient(palm["palm_x"], t_palm)
-    vy = np.gradient(palm["palm_y"], t_palm)
+    keys = ("palm_x", "palm_y", "palm_vx", "palm_vy", "palm_ax", "palm_ay")
+    t_palm = palm["t"]
 
     def along_plan(t):
+        # Knots repeat at a switch (the acceleration jumps): interpolation takes the later one.
         t = min(t, t_palm[-1])
-        return (
-            np.interp(t, t_palm, palm["palm_x"]),
-            np.interp(t, t_palm, palm["palm_y"]),
-            np.interp(t, t_palm, vx),
-            np.interp(t, t_palm, vy),
-        )
+        k = max(1, min(len(t_palm) - 1, int(np.searchsorted(t_palm, t, side="right"))))
+        t0, t1 = t_palm[k - 1], t_palm[k]
+        f = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
+        return tuple(palm[key][k - 1] + f * (palm[key][k] - palm[key][k - 1]) for key in keys)
 
     horizon = 2.0 * duration + 0.5
-    open_loop = run(model, values, along_plan, horizon=horizon)
-    closed_loop = run(
-        model, values, None, command=tracker.command, period=tracker.period, horizon=horizon
-    )
+    runs = {}
+    for jdot in (True, False):
+        name = "with J̇·v" if jdot else "stock"
+        runs[f"open loop, {name}"] = run(model, values, along_plan, horizon=horizon, jdot=jdot)
+        runs[f"closed loop, {name}"] = run(
+            model,
+            values,
+            None,
+            command=tracker.command,
+            period=tracker.period,
+            horizon=horizon,
+            jdot=jdot,
+        )
+    closed_loop = runs["closed loop, with J̇·v"]
     summary = {
         "duration_s": duration,
         "member": args.member,
         "margins": values["margin"],
-        "open_loop": {k: v for k, v in open_loop.items() if k != "trace"},
-        "closed_loop": {k: v for k, v in closed_loop.items() if k != "trace"},
-        "min_normal_force_closed_loop_n": min(closed_loop["trace"]["normal_force_n"][5:] or [0.0]),
+        **{
+            name: {
+                **{k: v for k, v in r.items() if k != "trace"},
+                "min_normal_force_n": min(r["trace"]["normal_force_n"][5:] or [0.0]),
+            }
+            for name, r in runs.items()
+        },
     }
     (out / "mujoco.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
@@ -193,13 +249,26 @@ def main():
 
         fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
         ax1.plot(tracker.plan["t"], tracker.plan["theta"], "k--", label="planned θ(t)")
-        for name, r in (("open loop", open_loop), ("closed loop (phasedp.tracker)", closed_loop)):
-            ax1.plot(r["trace"]["t"], r["trace"]["theta"], label=f"MuJoCo, {name}")
-            ax2.plot(r["trace"]["t"], r["trace"]["normal_force_n"], label=f"MuJoCo, {name}")
+        styles = {
+            "open loop, with J̇·v": ("tab:blue", "-"),
+            "closed loop, with J̇·v": ("tab:green", "-"),
+            "open loop, stock": ("tab:blue", ":"),
+            "closed loop, stock": ("tab:green", ":"),
+        }
+        for name, r in runs.items():
+            colour, line = styles[name]
+            label = f"MuJoCo, {name}" + (" (phasedp.tracker)" if "closed" in name else "")
+            ended = " — lifts off" if r["lifted_off"] else ""
+            ax1.plot(r["trace"]["t"], r["trace"]["theta"], color=colour, ls=line, label=label + ended)
+            if r["lifted_off"] and r["trace"]["t"]:
+                ax1.plot(r["trace"]["t"][-1], r["trace"]["theta"][-1], "x", color=colour, ms=10)
+            ax2.plot(r["trace"]["t"], r["trace"]["normal_force_n"], color=colour, ls=line, label=label)
         ax1.axhline(values["goal"]["theta_min"], color="grey", lw=0.8, label="goal θ_min")
         ax1.set_ylabel("block angle θ (rad)")
         ax1.legend()
-        ax1.set_title(f"a {duration:.4g} s plan in MuJoCo: open loop and closed loop")
+        ax1.set_title(
+            f"a {duration:.4g} s plan in MuJoCo: open and closed loop, with the J̇·v term and stock"
+        )
         ax2.axhline(0.0, color="red", lw=0.8)
         # The scale of the closed loop's force: the impact when the block lands on its short
         # side (tens of N, open loop past the goal) would flatten the rest.

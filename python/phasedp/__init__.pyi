@@ -223,7 +223,7 @@ class Tracker:
     plan: Dict[str, npt.NDArray[np.float64]]
     """The plan it tracks: t, theta, theta_dot, theta_ddot."""
     palm: Dict[str, npt.NDArray[np.float64]]
-    """The member's open-loop palm motion: t, palm_x, palm_y."""
+    """The member's open-loop palm motion: t, palm_x, palm_y, palm_vx, palm_vy, palm_ax, palm_ay."""
     scenario: Dict[str, Any]
     period: float
     def command(self, t: float, theta: float, theta_dot: float) -> Optional[Tuple[float, float]]:

@@ -136,7 +136,8 @@ pub(crate) struct Tracker {
     /// The plan it tracks: dict of arrays t, theta, theta_dot, theta_ddot (float64).
     #[pyo3(get)]
     plan: Py<PyAny>,
-    /// The member's open-loop palm motion: dict of arrays t, palm_x, palm_y (float64).
+    /// The member's open-loop palm motion: dict of arrays t, palm_x, palm_y, palm_vx, palm_vy,
+    /// palm_ax, palm_ay (float64; the acceleration is linear in time between knots).
     #[pyo3(get)]
     palm: Py<PyAny>,
     /// The scenario it plans for (with its margins), as Scenario.to_dict().
@@ -204,6 +205,16 @@ pub(crate) fn tracker(
         "palm_y",
         PyArray1::from_vec(py, knots.iter().map(|k| k.palm.y).collect()),
     )?;
+    type Of = fn(&phasedp::model::tipping::family::Knot) -> f64;
+    let more: [(&str, Of); 4] = [
+        ("palm_vx", |k| k.palm_vel.x),
+        ("palm_vy", |k| k.palm_vel.y),
+        ("palm_ax", |k| k.palm_acc.x),
+        ("palm_ay", |k| k.palm_acc.y),
+    ];
+    for (name, of) in more {
+        palm.set_item(name, PyArray1::from_vec(py, knots.iter().map(of).collect()))?;
+    }
     let values = serde_json::to_value(&inner.scenario).unwrap_or_default();
     Ok(Tracker {
         plan: points.into_any().unbind(),
