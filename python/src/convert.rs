@@ -83,6 +83,79 @@ fn max_of<T: TryFrom<i64>>() -> i64 {
     lo
 }
 
+/// The most rows of a β schedule (a schedule file's million).
+pub(crate) const MAX_SCHEDULE_ROWS: usize = 1_000_000;
+
+/// A β schedule, `[(t, fraction), ...]`, converted strictly: a list or tuple (or a 2-D numpy
+/// array of two columns) of at most [`MAX_SCHEDULE_ROWS`] pairs of real numbers (a bool is not
+/// one; str, bytes, dict, set and iterators are not lists), else a TypeError or ValueError naming
+/// `schedule=`.
+pub(crate) fn schedule_rows(value: &Bound<'_, PyAny>) -> PyResult<Vec<(f64, f64)>> {
+    use pyo3::exceptions::PyTypeError;
+    let kind = |v: &Bound<'_, PyAny>| {
+        v.get_type()
+            .name()
+            .map(|n| n.to_string())
+            .unwrap_or_default()
+    };
+    let numpy = |v: &Bound<'_, PyAny>| v.get_type().module().is_ok_and(|m| m == "numpy");
+    let value = if numpy(value) && kind(value) == "ndarray" {
+        value.call_method0("tolist")?
+    } else {
+        value.clone()
+    };
+    let Some(rows) = sequence(&value) else {
+        return Err(PyTypeError::new_err(format!(
+            "schedule= must be a list of (t, fraction) pairs, not a {}",
+            kind(&value)
+        )));
+    };
+    if rows.len() > MAX_SCHEDULE_ROWS {
+        return Err(PyValueError::new_err(format!(
+            "schedule= has {} rows; at most {MAX_SCHEDULE_ROWS}",
+            rows.len()
+        )));
+    }
+    let number = |v: &Bound<'_, PyAny>, row: usize| -> PyResult<f64> {
+        let is_bool =
+            v.is_instance_of::<pyo3::types::PyBool>() || (numpy(v) && kind(v).starts_with("bool"));
+        match v.extract::<f64>() {
+            Ok(x) if !is_bool => Ok(x),
+            _ => Err(PyTypeError::new_err(format!(
+                "schedule= row {} holds a {}; t and fraction must be numbers",
+                row + 1,
+                kind(v)
+            ))),
+        }
+    };
+    rows.iter()
+        .enumerate()
+        .map(|(k, row)| match sequence(row).as_deref() {
+            Some([t, fraction]) => Ok((number(t, k)?, number(fraction, k)?)),
+            Some(items) => Err(PyValueError::new_err(format!(
+                "schedule= row {} has {} items; a row is (t, fraction)",
+                k + 1,
+                items.len()
+            ))),
+            None => Err(PyTypeError::new_err(format!(
+                "schedule= row {} is a {}; a row is a (t, fraction) pair",
+                k + 1,
+                kind(row)
+            ))),
+        })
+        .collect()
+}
+
+/// The items of a list or tuple (no other sequence), or None.
+fn sequence<'py>(v: &Bound<'py, PyAny>) -> Option<Vec<Bound<'py, PyAny>>> {
+    use pyo3::types::{PyList, PyTuple};
+    if let Ok(list) = v.cast::<PyList>() {
+        Some(list.iter().collect())
+    } else {
+        v.cast::<PyTuple>().ok().map(|t| t.iter().collect())
+    }
+}
+
 /// The most items of a list value (scenario arrays hold two).
 const MAX_LIST_ITEMS: usize = 16;
 

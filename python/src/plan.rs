@@ -49,7 +49,7 @@ pub(crate) fn plan(
     duration: Option<f64>,
     family: Whole,
     slide: bool,
-    schedule: Option<Vec<(f64, f64)>>,
+    schedule: Option<Bound<'_, PyAny>>,
     backend: &str,
     progress: Option<Py<PyAny>>,
     slide_distance: Option<f64>,
@@ -79,6 +79,9 @@ pub(crate) fn plan(
         ));
     }
     let family = whole("family", family)?;
+    let schedule = schedule
+        .map(|rows| super::convert::schedule_rows(&rows))
+        .transpose()?;
     let options = jobs::plan::PlanOptions {
         duration,
         family,

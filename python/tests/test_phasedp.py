@@ -339,6 +339,26 @@ def test_bad_options_raise_value_error():
         assert " --" not in str(e.value) and "`--" not in str(e.value), str(e.value)
 
 
+def test_a_schedule_is_converted_strictly_and_names_itself():
+    sc = small()
+    for rows, error in [
+        ("/dev/zero", TypeError),  # a path is not a list of rows
+        ({0.0: 0.5}, TypeError),
+        ([(0.0, True)], TypeError),  # a bool is not a number
+        ([(0.0, 0.5, 1.0)], ValueError),
+        ([0.5], TypeError),
+        ([(0.0, float("nan"))], ValueError),
+    ]:
+        with pytest.raises(error, match="schedule=") as e:
+            phasedp.plan(sc, schedule=rows, family=1)
+        assert " --" not in str(e.value), str(e.value)
+    # A list of pairs, or an array of two columns, is a schedule: one member more.
+    without = len(phasedp.plan(sc, family=1).members)
+    for rows in ([(0.0, 0.2), (1.0, 0.9)], np.array([[0.0, 0.2], [1.0, 0.9]])):
+        r = phasedp.plan(sc, schedule=rows, family=1)
+        assert len(r.members) == without + 1
+
+
 def test_progress_is_called_and_its_exception_stops_the_solve():
     calls = []
     phasedp.solve(small(), backend="cpu", method="value-iteration", progress=lambda d, t: calls.append((d, t)))
