@@ -590,3 +590,29 @@ def test_reach_of_a_problem_has_the_funnel_and_the_problem_in_its_summary():
     assert r.summary["problem"]["rows"] == 3
     assert 2.5 - 1e-5 <= r.summary["start_cost_s"] <= 2.5 * 1.02
     assert r.funnel.any() and r.time_to_go.shape == (129, 257)
+
+
+def test_a_torque_limited_arm_agrees_with_toppra_and_takes_viscous_friction():
+    """The 2-link arm of python/examples/arm_torque.py: phasedp's plan converges in the stage
+    count, TOPP-RA (another method: collocation at the stage points) approaches it at first order,
+    toppra's own rows of the same path give the same plan, and a viscous term (d·ṡ, which
+    TOPP-RA cannot hold) slows it, with the DP's V(start) above it by no more than the grid's
+    error."""
+    toppra = pytest.importorskip("toppra")
+    assert toppra
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+    import arm_torque as arm
+
+    coarse = phasedp.plan(arm.problem(1001)).duration_s
+    fine = phasedp.plan(arm.problem(4001)).duration_s
+    assert abs(coarse / fine - 1) < 1e-6, (coarse, fine)
+    for stages, tolerance in ((1001, 5e-4), (4001, 1e-4)):
+        duration, _, spline, torque = arm.toppra_duration(stages)
+        assert abs(duration / fine - 1) < tolerance, (stages, duration, fine)
+        converted = phasedp.plan(phasedp.Problem.from_toppra(spline, [torque], stages)).duration_s
+        assert abs(converted / fine - 1) < 1e-6, (stages, converted, fine)
+    damped = arm.problem(2001, viscous=(2.0, 2.0), grid=(257, 257))
+    slower = phasedp.plan(damped).duration_s
+    assert slower > 1.05 * fine
+    value = phasedp.solve(damped, backend="cpu").summary["start_cost_s"]
+    assert slower * (1 - 1e-3) <= value <= slower * 1.03, (value, slower)
