@@ -134,13 +134,9 @@ fn the_envelopes_give_the_one_switch_optimum_where_the_curves_meet() {
             curves.integration_error_s,
             envelopes.integration_error_s
         );
-        // Both converge (the envelopes at second order, measured against twice their steps).
-        let diff = (envelopes.duration() - curves.duration()).abs();
-        assert!(
-            diff <= 3.0 * (envelopes.integration_error_s + curves.integration_error_s) + 1e-9
-                && rel < 5e-6,
-            "{s:?}"
-        );
+        // Measured: 1.5e-10 … 1.2e-9 (the envelopes' times by the rows' `step_time`; with the
+        // trapezoid in θ̇ they were 2e-7 … 1.6e-6 short).
+        assert!(rel < 1e-8, "{s:?}");
         compared += 1;
     }
 }

@@ -554,3 +554,67 @@ fn a_brake_arc_leaves_the_curve_where_its_slope_meets_the_curves() {
         assert!(check <= 1e-7, "{steps} steps: check {check:e}");
     }
 }
+
+/// The block as a problem of rows (`Scenario::to_problem`: its cone after β is eliminated, a row
+/// per pair of the polygon's constraints): at random states the rows' cone is the f64 model's to
+/// second order in the stage spacing (the same states feasible, away from the edge), and the
+/// rows' grid-free plan (the envelopes in s) is the block's own time-optimal plan (RK4 in time
+/// along its two curves), on the canonical block and generated ones with margins.
+#[test]
+fn the_block_as_rows_has_its_cone_and_its_optimum() {
+    use phasedp::model::tipping::scenario::Scenario;
+    use phasedp::model::TippingModel;
+    use rand::Rng;
+    let mut rng = common::rng();
+    let mut scenarios = vec![Scenario::default()];
+    while scenarios.len() < 4 {
+        let mut s = common::random_scenario(&mut rng).with_recommended_margins();
+        s.margin.speed = 0.0;
+        s.margin.normal_force *= rng.random_range(0.0..4.0);
+        scenarios.push(s);
+    }
+    for s in &scenarios {
+        let model = TippingModel::new(s);
+        let problem = s.to_problem(4001).unwrap();
+        let (mut worst, mut mismatched, mut compared) = (0.0f64, 0, 0);
+        for _ in 0..20_000 {
+            let theta = rng.random_range(s.start.state[0]..s.grid.theta[1]);
+            let v = rng.random_range(s.grid.theta_dot[0]..s.grid.theta_dot[1]);
+            match (model.bounds(theta, v), problem.bounds(theta, v)) {
+                (Some(b), Some((lower, upper))) => {
+                    let scale = 1.0 + b.upper.abs().max(b.lower.abs());
+                    worst = worst.max((b.lower - lower).abs().max((b.upper - upper).abs()) / scale);
+                    compared += 1;
+                }
+                (None, None) => {}
+                _ => mismatched += 1,
+            }
+        }
+        println!("{} rows: {compared} states, worst {worst:.2e} relative, {mismatched} disagree on feasibility", problem.rows);
+        // Second order in the spacing away from the cone's edge; next to it, where two rows meet
+        // at a shallow angle, interpolating them moves the corner further (canonical at 4001
+        // stages: 9e-5 of the bound's size at worst, 3.4e-3 at 1001, 1.1e-3 at 2001).
+        assert!(compared > 1000 && worst < 1e-3, "{s:?}");
+        assert!(mismatched <= 20, "{mismatched} states of {s:?}");
+        let Ok(block) = phasedp::model::tipping::plan::time_optimal(&model, s) else {
+            continue;
+        };
+        let rows = phasedp::model::rows::plan::time_optimal(&problem, 4096).unwrap();
+        let rel = rows.duration / block.duration() - 1.0;
+        println!(
+            "rows plan {:.9} s, block plan {:.9} s ({rel:+.1e}, {:?}, error {:.1e} s)",
+            rows.duration,
+            block.duration(),
+            block.integration,
+            block.integration_error_s
+        );
+        // Measured 2e-9 … 2.4e-8, the block's plan by its curves in time or (where the maximum
+        // velocity curve takes part) by its envelopes over θ.
+        assert!(rel.abs() < 1e-6, "{s:?}");
+    }
+    // A speed margin is no row: refused with a sentence.
+    let mut s = Scenario::default();
+    s.margin.speed = 0.5;
+    let e = s.to_problem(4001).unwrap_err().to_string();
+    assert!(e.contains("margin.speed"), "{e}");
+}

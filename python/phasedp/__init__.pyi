@@ -32,6 +32,9 @@ class Scenario:
         "grid.size": [2048, 2048], "palm.max_accel.0": 12}."""
     def to_dict(self) -> Dict[str, Any]:
         """Every resolved value, nested as in the TOML file (summary["scenario"])."""
+    def to_problem(self, stages: int = 4001) -> "Problem":
+        """The block as a Problem of rows over `stages` stage points (its cone with the margins,
+        after β is eliminated); a speed margin is refused (it is not a row)."""
 
 class Problem:
     """A phase-plane problem of constraint rows a·s̈ + b·ṡ² + d·ṡ + c <= 0 (k = 1..m), tabulated

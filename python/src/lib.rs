@@ -170,6 +170,18 @@ impl Scenario {
         Ok(Scenario { inner })
     }
 
+    /// The block as a Problem of rows over `stages` stage points from the start's θ to the
+    /// grid's top (its cone with the margins, after β is eliminated; the start, the goal and the
+    /// grid). A speed margin is not a row and is refused.
+    #[pyo3(signature = (stages = Whole::Fits(4001)), text_signature = "(self, stages=4001)")]
+    fn to_problem(&self, stages: Whole) -> PyResult<problem::Problem> {
+        let stages = whole("stages", stages)?;
+        let rows = self.inner.to_problem(stages).map_err(py_err)?;
+        Ok(problem::problem_value(
+            phasedp::jobs::problem::ProblemInput::in_memory(rows),
+        ))
+    }
+
     /// Every resolved value, nested as in the TOML file and summary["scenario"].
     fn to_dict(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
         to_python(py, &serde_json::json!(self.inner))

@@ -38,7 +38,7 @@ fn array_arg(py: Python<'_>, name: &str, value: &Bound<'_, PyAny>) -> PyResult<A
     })
 }
 
-fn problem_value(input: ProblemInput) -> Problem {
+pub(crate) fn problem_value(input: ProblemInput) -> Problem {
     Problem { input }
 }
 

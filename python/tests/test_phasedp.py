@@ -616,3 +616,19 @@ def test_a_torque_limited_arm_agrees_with_toppra_and_takes_viscous_friction():
     assert slower > 1.05 * fine
     value = phasedp.solve(damped, backend="cpu").summary["start_cost_s"]
     assert slower * (1 - 1e-3) <= value <= slower * 1.03, (value, slower)
+
+
+def test_the_block_as_rows_plans_the_blocks_optimum():
+    """Scenario.to_problem: the block's cone after β is eliminated, as rows; its grid-free plan is
+    the block's own (RK4 in time along its curves), and a speed margin, which is no row, is
+    refused naming the key."""
+    sc = phasedp.Scenario()
+    problem = sc.to_problem(2001)
+    assert problem.rows["a"].shape[0] >= 2001 and problem.start == (0.0, 0.0)
+    rows = phasedp.plan(problem).duration_s
+    block = phasedp.plan(sc, family=1).duration_s
+    assert abs(rows / block - 1) < 1e-6, (rows, block)
+    with pytest.raises(ValueError, match="margin.speed"):
+        sc.with_values({"margin.speed": 0.5}).to_problem()
+    with pytest.raises(ValueError, match="stages="):
+        sc.to_problem(1)

@@ -17,6 +17,7 @@ pub mod physics;
 pub mod plan;
 pub mod problem;
 pub mod scenario;
+mod to_rows;
 
 use crate::model::tipping::scenario::Scenario;
 use glam::DVec2;

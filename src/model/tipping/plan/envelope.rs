@@ -282,7 +282,10 @@ fn profile(model: &TippingModel, s: &Scenario, steps: usize) -> Option<Profile> 
     // the cone without the speed margin (a chord along the margin's own curve is what the block
     // does there). Where the edge changes at a sample it is doubled, arriving with the step
     // before's θ̈ (the plan's θ̈ jumps there, and the palm is interpolated between samples).
-    // The times: `Δt = 2Δθ / (θ̇a + θ̇b)` (exact for constant θ̈).
+    // The times: each step's `∫ dθ / θ̇` over the cubic of `θ̇²` through its ends and slopes
+    // (`model::rows::plan::step_time`, exact at a start from rest; the trapezoid in θ̇,
+    // `2Δθ / (θ̇a + θ̇b)`, was 6e-4 s short on a block that leaves rest with U = 0.048 rad/s²
+    // rising by 1700 rad/s² per rad).
     let chord = |(theta, xs): (f64, f64), (theta_b, x_b): (f64, f64)| {
         let slope = (x_b - xs) / (2.0 * (theta_b - theta));
         model
@@ -307,17 +310,19 @@ fn profile(model: &TippingModel, s: &Scenario, steps: usize) -> Option<Profile> 
     let mut t = 0.0;
     for (k, &(theta, xs, edge)) in states.iter().enumerate() {
         let theta_dot = xs.sqrt();
+        let before = k.checked_sub(1).map(|j| states[j]);
+        // θ̈ with which the step before arrives here (its own edge's).
+        let arriving = before.map_or(0.0, |(theta_a, x_a, edge_a)| match edge_a {
+            Edge::Limit => chord((theta_a, x_a), (theta, xs)),
+            _ => env.theta_ddot(theta, xs, edge_a),
+        });
         if let Some(prev) = points.last() {
             if theta > prev.theta {
-                t += 2.0 * (theta - prev.theta) / (prev.theta_dot + theta_dot);
+                let (h, x_a) = (theta - prev.theta, prev.theta_dot * prev.theta_dot);
+                t += crate::model::rows::plan::step_time(h, x_a, xs, prev.theta_ddot, arriving);
             }
         }
-        let before = k.checked_sub(1).map(|j| states[j]);
-        if let Some((theta_a, x_a, edge_a)) = before.filter(|b| b.2 != edge && b.0 < theta) {
-            let arriving = match edge_a {
-                Edge::Limit => chord((theta_a, x_a), (theta, xs)),
-                _ => env.theta_ddot(theta, xs, edge_a),
-            };
+        if before.is_some_and(|b| b.2 != edge && b.0 < theta) {
             points.push(PlanPoint {
                 t,
                 theta,
