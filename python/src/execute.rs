@@ -205,7 +205,7 @@ pub(crate) fn tracker(
         "palm_y",
         PyArray1::from_vec(py, knots.iter().map(|k| k.palm.y).collect()),
     )?;
-    type Of = fn(&phasedp::model::tipping::family::Knot) -> f64;
+    type Of = fn(&phasedp::jobs::Knot) -> f64;
     let more: [(&str, Of); 4] = [
         ("palm_vx", |k| k.palm_vel.x),
         ("palm_vy", |k| k.palm_vel.y),

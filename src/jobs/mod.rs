@@ -31,6 +31,7 @@ pub mod execute;
 // What the front ends need of the layers below, re-exported here so that they import `jobs`
 // (and the error and progress types) only.
 pub use crate::model::tipping::bang_bang::optimum;
+pub use crate::model::tipping::family::Knot;
 pub use crate::model::tipping::live::{Finish, Live, Snapshot};
 pub use crate::model::tipping::physics::MemberCheck;
 pub use crate::model::tipping::plan::{Plan, PlanPoint};
