@@ -612,8 +612,12 @@ def test_a_torque_limited_arm_agrees_with_toppra_and_takes_viscous_friction():
         converted = phasedp.plan(phasedp.Problem.from_toppra(spline, [torque], stages)).duration_s
         assert abs(converted / fine - 1) < 1e-6, (stages, converted, fine)
     damped = arm.problem(2001, viscous=(2.0, 2.0), grid=(257, 257))
-    slower = phasedp.plan(damped).duration_s
+    damped_plan = phasedp.plan(damped)
+    slower = damped_plan.duration_s
     assert slower > 1.05 * fine
+    # The d·ṡ term makes the cone change as √s next to rest; the samples there hold the rows
+    # (4.6e-7 before the windows near rest could be split past 24 halvings; 2e-9 after).
+    assert damped_plan.constraint_check < 1e-8, damped_plan.constraint_check
     value = phasedp.solve(damped, backend="cpu").summary["start_cost_s"]
     assert slower * (1 - 1e-3) <= value <= slower * 1.03, (value, slower)
 

@@ -56,6 +56,12 @@ pub const CHECK_POINTS: usize = 10;
 /// Halvings of a window at most in [`refine_arcs`].
 const REFINE_DEPTH: u32 = 24;
 
+/// Halvings of a window near rest (`ṡ²` changing by more than a tenth across it): with a `d·ṡ`
+/// row the cone changes as `√s` there (`ṡ ≈ √(2 U s)`), which no linear `s̈` follows, so the
+/// windows next to rest need far smaller steps (a damped arm's first windows held their rows to
+/// 4.6e-7 at 24 halvings).
+const REST_REFINE_DEPTH: u32 = 52;
+
 /// The largest relative row value [`refine_arcs`] leaves between two samples.
 const REFINE_TOLERANCE: f64 = 1e-9;
 
@@ -135,7 +141,14 @@ pub(super) fn refine_arcs(problem: &RowProblem, samples: &mut Vec<ProfileSample>
 
 /// Whether [`refine_arcs`] may split the window from `p` to `q` at `depth`.
 fn refinable(p: &ProfileSample, q: &ProfileSample, depth: u32) -> bool {
-    q.arc == p.arc && depth < REFINE_DEPTH && q.s > p.s
+    let (x_p, x_q) = (p.sdot * p.sdot, q.sdot * q.sdot);
+    let near_rest = x_p.min(x_q) < 0.9 * x_p.max(x_q);
+    let most = if near_rest {
+        REST_REFINE_DEPTH
+    } else {
+        REFINE_DEPTH
+    };
+    q.arc == p.arc && depth < most && q.s > p.s
 }
 
 /// The state halfway along the window from `p` to `q` on its arc, with that arc's `s̈`.
