@@ -165,6 +165,8 @@ fn bad_input_exits_2_names_the_key_and_keeps_earlier_output() {
         (&["--set", "goal.theta_dot=[1, 0]"], "goal.theta_dot"),
         (&["--set", "goal.theta_dot=[0, 25]"], "goal.theta_dot"),
         (&["--set", "start.state=[-1, 0]"], "start.state"),
+        (&["--set", "margin.speed=-0.5"], "margin.speed"),
+        (&["--set", "margin.speed=20"], "margin.speed"),
         (&["--set", "contact.fricton=1.3"], "contact.fricton"),
         (&["--set", "contact.friction"], "--set"),
         (&["--set", "contact.friction=fast"], "contact.friction"),

@@ -245,6 +245,8 @@ def test_array_orientation_matches_grid_axes_and_the_closed_form():
         ({"grid.size": [1024]}, "grid.size"),
         ({"grid.size": [1048576, 1048576]}, "1048576"),
         ({"dp.controls": 1}, "dp.controls"),
+        ({"margin.speed": -0.5}, "margin.speed"),
+        ({"margin.speed": 25.0}, "margin.speed"),
     ],
 )
 def test_bad_input_raises_value_error_naming_it(values, key):
