@@ -169,8 +169,15 @@ async fn any_beta_keeps_the_block_rolling_on_the_plan_to_the_goal() {
     let mut scenarios = vec![Scenario::default()];
     while scenarios.len() < 3 {
         let s = common::random_scenario(&mut rng);
-        // The page plans with the robot's margins.
-        if common::bang_bang_optimum(&s.for_robot()).is_some() {
+        // The page plans with the robot's margins; the plan with slack (1.6 T*) must exist: a
+        // block whose cone does not allow cruising near the goal has none that long (seed
+        // 12461024737535401269: at most 1.43 s of 2.01 s), and the server refuses it.
+        let robot = s.for_robot();
+        let model = phasedp::model::TippingModel::new(&robot);
+        let slack = common::bang_bang_optimum(&robot).is_some_and(|(t, _, _)| {
+            phasedp::model::tipping::plan::with_duration(&model, &robot, 1.6 * t).is_ok()
+        });
+        if slack {
             scenarios.push(s);
         }
     }
