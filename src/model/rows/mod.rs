@@ -9,6 +9,7 @@
 
 pub mod npz;
 pub mod plan;
+mod table;
 
 use crate::error::{Error, Result};
 use crate::solver::cone::ConeModel;

@@ -14,6 +14,7 @@
 //! special case: the profile touches or follows the curve where `R` or `C` is held there, and
 //! every place where the profile changes which of them it follows is a switch point.
 
+use super::table::RowTable;
 use super::{RowProblem, MAX_ROWS};
 
 mod check;
@@ -90,15 +91,14 @@ pub struct Profile {
     pub envelopes: [Vec<f64>; 2],
 }
 
-impl RowProblem {
+impl RowTable<'_> {
     /// `[L, U]` at `(s, x = ṡ²)`.
     fn bounds_x(&self, s: f64, x: f64) -> Option<(f64, f64)> {
         self.bounds(s, x.max(0.0).sqrt())
     }
 
-    /// The maximum velocity curve in `x = ṡ²` at `s`: the greatest `x` up to the ṡ axis' top
-    /// whose cone is not empty (None where rest itself is infeasible).
-    pub fn limit_x(&self, s: f64) -> Option<f64> {
+    /// [`RowProblem::limit_x`].
+    pub(crate) fn limit_x(&self, s: f64) -> Option<f64> {
         let top = self.sdot_range[1].max(0.0).powi(2);
         if self.bounds_x(s, top).is_some() {
             return Some(top);
@@ -178,9 +178,9 @@ impl RowProblem {
 
     /// The maximum velocity curve below an infeasible `x` at `s`: bracketed from `x` down
     /// (the state is most often just above it), then narrowed by regula falsi on
-    /// [`RowProblem::margin`] (the Illinois rule), bisection where the margin is undefined.
+    /// [`RowTable::margin`] (the Illinois rule), bisection where the margin is undefined.
     fn limit_below(&self, s: f64, x: f64) -> Option<f64> {
-        if let Some(interval) = self.interval_x(s) {
+        if let Some(interval) = self.remember(s, || self.interval_x(s)) {
             let (lo, hi) = interval?;
             if x < lo {
                 return None;
@@ -413,12 +413,22 @@ impl RowProblem {
     }
 }
 
+impl RowProblem {
+    /// The maximum velocity curve in `x = ṡ²` at `s`: the greatest `x` up to the ṡ axis' top
+    /// whose cone is not empty (None where rest itself is infeasible).
+    pub fn limit_x(&self, s: f64) -> Option<f64> {
+        RowTable::new(self).limit_x(s)
+    }
+}
+
 /// Why no profile was found, in words (the plan falls back to the DP's rollout).
 pub type NoProfile = String;
 
 /// The time-optimal profile from the start to the goal over `steps` equal steps (with every
 /// stage point between them added).
 pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoProfile> {
+    let table = RowTable::new(problem);
+    let problem = &table;
     let [s0, v0] = problem.start;
     let [s_goal, lo, hi] = problem.goal;
     if v0 < 0.0 || hi < 0.0 {
@@ -525,7 +535,7 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
     })
 }
 
-impl RowProblem {
+impl RowTable<'_> {
     /// The arc a profile sample at `(s, x = ṡ²)` is on, given the envelopes there: on the
     /// limit curve where a state a little faster is outside the cone, else on the lower one.
     fn arc_at(&self, s: f64, x: f64, reach: f64, control: f64) -> Arc {
@@ -555,6 +565,9 @@ impl RowProblem {
         let (mut lo, mut hi) = (s_a, s_b);
         for _ in 0..48 {
             let mid = 0.5 * (lo + hi);
+            if mid <= lo || mid >= hi {
+                break; // as close as f64 can tell
+            }
             match at(mid) {
                 Some((a, _)) if a == before => lo = mid,
                 _ => hi = mid,
@@ -581,11 +594,12 @@ fn step_points(problem: &RowProblem, s0: f64, s_goal: f64, steps: usize) -> Vec<
 pub fn limit_curve(problem: &RowProblem, count: usize) -> Vec<(f64, f64)> {
     use rayon::prelude::*;
     let (s0, s1) = (problem.s[0], problem.s[problem.stages() - 1]);
+    let table = RowTable::new(problem);
     (0..=count)
         .into_par_iter()
         .map(|k| {
             let s = s0 + (s1 - s0) * k as f64 / count as f64;
-            (s, problem.limit_x(s).unwrap_or(0.0).sqrt())
+            (s, table.limit_x(s).unwrap_or(0.0).sqrt())
         })
         .collect()
 }
@@ -594,7 +608,7 @@ pub fn limit_curve(problem: &RowProblem, count: usize) -> Vec<(f64, f64)> {
 /// sample on either side, kept inside the cone, so that each step on the curve holds one
 /// acceleration; where the two chords differ (a kink of the curve at a stage point) the sample
 /// is doubled, one with each.
-fn limit_slopes(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
+fn limit_slopes(problem: &RowTable, samples: &mut Vec<ProfileSample>) {
     let n = samples.len();
     let x = |p: &ProfileSample| p.sdot * p.sdot;
     let chord = |p: &ProfileSample, q: &ProfileSample| (x(q) - x(p)) / (2.0 * (q.s - p.s));
@@ -632,7 +646,7 @@ fn limit_slopes(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
 /// bisection along the arc's envelope), so that between two samples `s̈` follows one row: the
 /// plan's samples, interpolated, keep to the cone (a row with a small `a` changes `U` or `L`
 /// steeply, and interpolating across its change would not).
-fn split_at_row_changes(problem: &RowProblem, samples: &mut Vec<ProfileSample>) {
+fn split_at_row_changes(problem: &RowTable, samples: &mut Vec<ProfileSample>) {
     let mut out = Vec::with_capacity(samples.len());
     for &r in samples.iter() {
         if let Some(&p) = out.last() {
@@ -651,6 +665,9 @@ fn split_at_row_changes(problem: &RowProblem, samples: &mut Vec<ProfileSample>) 
                     let (mut lo, mut hi) = (p.s, r.s);
                     for _ in 0..40 {
                         let mid = 0.5 * (lo + hi);
+                        if mid <= lo || mid >= hi {
+                            break;
+                        }
                         match at(mid) {
                             Some(xm) if row(mid, xm) == row_p => lo = mid,
                             _ => hi = mid,
