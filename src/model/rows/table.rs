@@ -358,3 +358,96 @@ mod avx {
         lanes(worst).into_iter().fold(f64::NEG_INFINITY, f64::max)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::rows::{Array, Arrays};
+    use rand::{Rng, SeedableRng};
+
+    /// A problem of `m` random rows at 7 stage points, some rows with `a = 0` and some with a
+    /// `d·ṡ` term, started at rest where the cone holds.
+    fn random_problem(rng: &mut rand::rngs::StdRng, m: usize) -> Option<RowProblem> {
+        let n = 7;
+        let s: Vec<f64> = (0..n).map(|i| i as f64 / (n - 1) as f64).collect();
+        let mut field = |zero_some: bool| {
+            let data = (0..n * m)
+                .map(|k| {
+                    if zero_some && k % m % 3 == 2 {
+                        0.0
+                    } else {
+                        rng.random_range(-2.0..2.0)
+                    }
+                })
+                .collect();
+            Array {
+                shape: vec![n, m],
+                data,
+            }
+        };
+        let (a, b, d) = (field(true), field(false), field(true));
+        let c = Array {
+            shape: vec![n, m],
+            data: (0..n * m).map(|_| rng.random_range(-3.0..-0.5)).collect(),
+        };
+        RowProblem::new(
+            Arrays {
+                s: Array::vector(s),
+                a,
+                b,
+                c,
+                d: Some(d),
+                start: Array::vector(vec![0.0, 0.0]),
+                goal: Array::vector(vec![1.0, 0.0, 0.0]),
+                sdot_range: Array::vector(vec![0.0, 2.0]),
+                grid: None,
+            },
+            "random",
+        )
+        .ok()
+    }
+
+    /// The table's cone and worst row are the problem's to the bit, by every kernel this CPU
+    /// has, at random states (inside and outside the cone, at the stage points and between).
+    #[test]
+    fn the_table_gives_the_problems_cone_and_rows_to_the_bit() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let mut compared = 0;
+        for m in [1, 3, 4, 5, 8, 13] {
+            for _ in 0..20 {
+                let Some(problem) = random_problem(&mut rng, m) else {
+                    continue;
+                };
+                let table = RowTable::new(&problem);
+                for k in 0..200 {
+                    let s = if k % 10 == 0 {
+                        problem.s[k % problem.stages()]
+                    } else {
+                        rng.random_range(-0.1..1.1)
+                    };
+                    let (sdot, sddot) = (rng.random_range(0.0..2.0), rng.random_range(-3.0..3.0));
+                    let at = table.at(s);
+                    let expected = problem.bounds(s, sdot);
+                    let worst = problem.worst_row(s, sdot, sddot);
+                    let kernel = |(lower, upper, empty): (f64, f64, bool)| {
+                        (!empty && lower <= upper && lower.is_finite() && upper.is_finite())
+                            .then_some((lower, upper))
+                    };
+                    assert_eq!(kernel(bounds_lanes(&at, sdot)), expected);
+                    assert_eq!(table.bounds(s, sdot), expected);
+                    assert_eq!(worst_row_lanes(&at, sdot, sddot).to_bits(), worst.to_bits());
+                    assert_eq!(table.worst_row(s, sdot, sddot).to_bits(), worst.to_bits());
+                    #[cfg(target_arch = "x86_64")]
+                    if std::arch::is_x86_feature_detected!("avx") {
+                        // SAFETY: the CPU has AVX (checked just above).
+                        assert_eq!(kernel(unsafe { avx::bounds(&at, sdot) }), expected);
+                        let avx = unsafe { avx::worst_row(&at, sdot, sddot) };
+                        assert_eq!(avx.to_bits(), worst.to_bits());
+                    }
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared > 10_000, "{compared}");
+    }
+}
