@@ -24,6 +24,8 @@ pub(crate) struct RowTable<'p> {
     /// Whether the CPU has AVX (the rows four at a time in intrinsics).
     #[cfg(target_arch = "x86_64")]
     avx: bool,
+    /// `1 / spacing` where the stage points are equally spaced (to 1e-9 of a spacing).
+    equal_spacing: Option<f64>,
     /// This table's number among all tables made, the key of its [`RowTable::remember`]ed values.
     id: u64,
 }
@@ -97,10 +99,17 @@ impl<'p> RowTable<'p> {
                 coefficients.extend(std::iter::repeat_n(PAD[field], width - m));
             }
         }
+        let stages = &problem.s;
+        let spacing = (stages[stages.len() - 1] - stages[0]) / (stages.len() - 1) as f64;
+        let equal = stages
+            .iter()
+            .enumerate()
+            .all(|(i, &x)| (x - (stages[0] + i as f64 * spacing)).abs() <= 1e-9 * spacing);
         RowTable {
             problem,
             width,
             coefficients,
+            equal_spacing: equal.then_some(1.0 / spacing),
             #[cfg(target_arch = "x86_64")]
             avx: std::arch::is_x86_feature_detected!("avx"),
             id: TABLES.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
@@ -142,7 +151,7 @@ impl<'p> RowTable<'p> {
     fn at(&self, s: f64) -> At<'_> {
         let stages = &self.problem.s;
         let n = stages.len();
-        let i = stages.partition_point(|&x| x <= s).clamp(1, n - 1) - 1;
+        let i = self.points_up_to(s).clamp(1, n - 1) - 1;
         let w = ((s - stages[i]) / (stages[i + 1] - stages[i])).clamp(0.0, 1.0);
         let block = 4 * self.width;
         At {
@@ -151,6 +160,29 @@ impl<'p> RowTable<'p> {
             w,
             width: self.width,
         }
+    }
+
+    /// How many stage points are at or below `s` (`partition_point`): on equally spaced stage
+    /// points from a guess and a walk to the exact count, else by bisection.
+    #[inline(always)]
+    fn points_up_to(&self, s: f64) -> usize {
+        let stages = &self.problem.s;
+        let n = stages.len();
+        let Some(per_unit) = self.equal_spacing else {
+            return stages.partition_point(|&x| x <= s);
+        };
+        let guess = (s - stages[0]) * per_unit;
+        if guess.is_nan() || guess < 0.0 {
+            return stages.partition_point(|&x| x <= s);
+        }
+        let mut count = (guess as usize).saturating_add(1).min(n);
+        while count < n && stages[count] <= s {
+            count += 1;
+        }
+        while count > 0 && stages[count - 1] > s {
+            count -= 1;
+        }
+        count
     }
 
     /// Calls `f` with each row `[a, b, d, c]` at `s`, as [`RowProblem::each_row_at`] does;
@@ -369,7 +401,20 @@ mod tests {
     /// `d·ṡ` term, started at rest where the cone holds.
     fn random_problem(rng: &mut rand::rngs::StdRng, m: usize) -> Option<RowProblem> {
         let n = 7;
-        let s: Vec<f64> = (0..n).map(|i| i as f64 / (n - 1) as f64).collect();
+        // Equally spaced stage points (found by a guess) or not (by bisection).
+        let jitter = if rng.random_bool(0.5) { 0.3 } else { 0.0 };
+        let s: Vec<f64> = (0..n)
+            .map(|i| {
+                let inner = i > 0 && i < n - 1;
+                (i as f64
+                    + if inner {
+                        rng.random_range(-jitter..=jitter)
+                    } else {
+                        0.0
+                    })
+                    / (n - 1) as f64
+            })
+            .collect();
         let mut field = |zero_some: bool| {
             let data = (0..n * m)
                 .map(|k| {

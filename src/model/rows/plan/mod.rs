@@ -16,6 +16,7 @@
 
 use super::table::RowTable;
 use super::{RowProblem, MAX_ROWS};
+use rayon::prelude::*;
 
 mod check;
 mod duration;
@@ -488,21 +489,36 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
             arc,
         });
     };
+    // The arc at each step point, and the switch inside each step where it changes (found on
+    // every core: each is a bisection of its own).
+    let arcs: Vec<Arc> = (0..n)
+        .into_par_iter()
+        .map(|q| problem.arc_at(points[q], x[q], reach[q], control[q]))
+        .collect();
+    let found: Vec<Option<(f64, f64)>> = (1..n)
+        .into_par_iter()
+        .map(|q| {
+            (arcs[q] != arcs[q - 1])
+                .then(|| {
+                    let (a, b) = ((points[q - 1], reach[q - 1]), (points[q], control[q]));
+                    problem.switch_in_step(a, b, arcs[q - 1])
+                })
+                .flatten()
+        })
+        .collect();
     for q in 0..n {
-        let arc = problem.arc_at(points[q], x[q], reach[q], control[q]);
-        if let Some(before) = samples.last().map(|p| p.arc).filter(|&b| b != arc) {
+        let arc = arcs[q];
+        if let Some((hi, x_switch)) = q.checked_sub(1).and_then(|k| found[k]) {
             // A sample on either side of the switch, so that s̈ is never interpolated across it.
-            let (a, b) = ((points[q - 1], reach[q - 1]), (points[q], control[q]));
-            if let Some((hi, x_switch)) = problem.switch_in_step(a, b, before) {
-                push(&mut samples, hi, x_switch, before);
-                push(&mut samples, hi, x_switch, arc);
-                switches.push(Switch {
-                    s: hi,
-                    sdot: x_switch.sqrt(),
-                    from: before,
-                    to: arc,
-                });
-            }
+            let before = arcs[q - 1];
+            push(&mut samples, hi, x_switch, before);
+            push(&mut samples, hi, x_switch, arc);
+            switches.push(Switch {
+                s: hi,
+                sdot: x_switch.sqrt(),
+                from: before,
+                to: arc,
+            });
         }
         push(&mut samples, points[q], x[q], arc);
     }
@@ -550,30 +566,54 @@ impl RowTable<'_> {
 
     /// The switch from arc `before` inside the step from `(s_a, reach at s_a)` to
     /// `(s_b, control at s_b)`, by bisection on the arc the envelopes give there: `(s, ṡ²)`.
+    /// Each envelope is carried along as the bracket narrows (`R` from the last point found
+    /// before the switch, `C` from the last one after it), so each probe is a step across half
+    /// the bracket, split where it leaves the curve to the same width of the whole step as the
+    /// first probe's ([`RowTable::step`]'s depth grows as the probes shrink).
     fn switch_in_step(
         &self,
         (s_a, reach_a): (f64, f64),
         (s_b, control_b): (f64, f64),
         before: Arc,
     ) -> Option<(f64, f64)> {
-        let at = |s: f64| {
-            let r = self.step(s_a, reach_a, s - s_a, Arc::Accelerate, 0)?;
-            let c = self.step(s_b, control_b, s - s_b, Arc::Brake, 0)?;
-            let x = r.min(c);
-            Some((self.arc_at(s, x, r, c), x))
+        let width = s_b - s_a;
+        // An envelope's step from its anchor to `s`, split to the first probe's resolution.
+        let probe = |(from, x): (f64, f64), s: f64, edge: Arc| {
+            let h = s - from;
+            if h == 0.0 {
+                return Some(x);
+            }
+            let depth = (width / h.abs())
+                .log2()
+                .floor()
+                .clamp(0.0, MAX_DEPTH as f64) as u32;
+            self.step(from, x, h, edge, depth)
         };
+        let (mut reach, mut control) = ((s_a, reach_a), (s_b, control_b));
         let (mut lo, mut hi) = (s_a, s_b);
         for _ in 0..48 {
             let mid = 0.5 * (lo + hi);
             if mid <= lo || mid >= hi {
                 break; // as close as f64 can tell
             }
-            match at(mid) {
-                Some((a, _)) if a == before => lo = mid,
-                _ => hi = mid,
+            let r = probe(reach, mid, Arc::Accelerate);
+            let c = probe(control, mid, Arc::Brake);
+            match (r, c) {
+                (Some(r), Some(c)) if self.arc_at(mid, r.min(c), r, c) == before => {
+                    lo = mid;
+                    reach = (mid, r);
+                }
+                (_, c) => {
+                    hi = mid;
+                    if let Some(c) = c {
+                        control = (mid, c);
+                    }
+                }
             }
         }
-        at(hi).map(|(_, x)| (hi, x))
+        let r = probe(reach, hi, Arc::Accelerate)?;
+        let c = probe(control, hi, Arc::Brake)?;
+        Some((hi, r.min(c)))
     }
 }
 
@@ -592,7 +632,6 @@ fn step_points(problem: &RowProblem, s0: f64, s_goal: f64, steps: usize) -> Vec<
 /// The maximum velocity curve (`ṡ`, capped at the ṡ axis' top; 0 where rest is outside the
 /// cone) at `count` equal steps over the problem's stage points, for figures: `(s, ṡ)`.
 pub fn limit_curve(problem: &RowProblem, count: usize) -> Vec<(f64, f64)> {
-    use rayon::prelude::*;
     let (s0, s1) = (problem.s[0], problem.s[problem.stages() - 1]);
     let table = RowTable::new(problem);
     (0..=count)
