@@ -375,6 +375,19 @@ impl RowTable<'_> {
         let (whole, halves) = match attempt(false) {
             Some(pair) => pair,
             None => {
+                // Riding the curve: from a state on it, an arc that the cone still pushes off
+                // the curve at the step's middle and end follows it over the step (the held
+                // stages' own result, in one closed-form curve point).
+                if on_curve(s, x) {
+                    let top = self.sdot_range[1].max(0.0).powi(2);
+                    let ride = |s: f64| {
+                        let x = self.limit_x(s).filter(|&x| x < top)?;
+                        self.rk4(s, x, h / 16.0, edge, false).is_none().then_some(x)
+                    };
+                    if let (Some(_), Some(end)) = (ride(s + h / 2.0), ride(s + h)) {
+                        return Some(end);
+                    }
+                }
                 let end = attempt(true)?.1;
                 let leaves = on_curve(s, x)
                     && (!on_curve(s + h, end)
