@@ -337,14 +337,22 @@ impl RowTable<'_> {
     /// stage's state held at the maximum velocity curve (the slope defined, and continuous, up
     /// to and along the curve); without, None where a stage leaves the cone.
     fn rk4(&self, s: f64, x: f64, h: f64, edge: Arc, held: bool) -> Option<f64> {
-        let slope = |s: f64, x: f64| {
-            if held {
-                self.slope(s, x, edge)
-            } else {
-                self.free_slope(s, x, edge)
-            }
-        };
-        let k1 = slope(s, x)?;
+        let k1 = self.stage_slope(s, x, edge, held)?;
+        self.rk4_from(s, x, k1, h, edge, held)
+    }
+
+    /// The slope of an RK4 stage at `(s, x)` on `edge`: held at the curve, or free.
+    fn stage_slope(&self, s: f64, x: f64, edge: Arc, held: bool) -> Option<f64> {
+        if held {
+            self.slope(s, x, edge)
+        } else {
+            self.free_slope(s, x, edge)
+        }
+    }
+
+    /// [`RowTable::rk4`] with its first stage's slope `k1` given.
+    fn rk4_from(&self, s: f64, x: f64, k1: f64, h: f64, edge: Arc, held: bool) -> Option<f64> {
+        let slope = |s: f64, x: f64| self.stage_slope(s, x, edge, held);
         let k2 = slope(s + h / 2.0, x + h / 2.0 * k1)?;
         let k3 = slope(s + h / 2.0, x + h / 2.0 * k2)?;
         let k4 = slope(s + h, x + h * k3)?;
@@ -359,10 +367,20 @@ impl RowTable<'_> {
     /// seen by the step's own stages.
     fn step(&self, s: f64, x: f64, h: f64, edge: Arc, depth: u32) -> Option<f64> {
         // The two estimates, each held at the curve at the step's end.
+        // The whole step and the first half share their first stage, and the second half's
+        // first stage is the cone at the held middle.
         let attempt = |held: bool| {
-            let whole = self.held(s + h, self.rk4(s, x, h, edge, held)?)?;
-            let half = self.held(s + h / 2.0, self.rk4(s, x, h / 2.0, edge, held)?)?;
-            let halves = self.rk4(s + h / 2.0, half, h / 2.0, edge, held)?;
+            let k1 = self.stage_slope(s, x, edge, held)?;
+            let whole = self.held(s + h, self.rk4_from(s, x, k1, h, edge, held)?)?;
+            let middle = self.rk4_from(s, x, k1, h / 2.0, edge, held)?;
+            let (half, (lower, upper)) = self.held_with(s + h / 2.0, middle)?;
+            let k1_half = 2.0
+                * if edge == Arc::Accelerate {
+                    upper
+                } else {
+                    lower
+                };
+            let halves = self.rk4_from(s + h / 2.0, half, k1_half, h / 2.0, edge, held)?;
             Some((whole, self.held(s + h, halves)?))
         };
         // Held stages follow the curve exactly while the state rides it. A step that starts on
