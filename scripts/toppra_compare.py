@@ -8,7 +8,7 @@ phasedp's plan on 100000 stage points (the rows are linear in s between stage po
 reference is the smooth path's optimum to second order in the stage spacing). Prints a markdown
 table; `--paths N --quick` for CI.
 
-Usage: python scripts/toppra_compare.py [--paths 5] [--seed 1] [--quick]
+Usage: python scripts/toppra_compare.py [--paths 5] [--seed 1] [--quick] [--repeat 1]
        python scripts/toppra_compare.py --success 100 [--seed 7]   (plans found, their checks)
 """
 
@@ -35,21 +35,29 @@ def random_path(rng, dof=6, waypoints=6):
     ]
 
 
+# Each wall time is the least of this many runs (the machines these run on are shared).
+REPEAT = 1
+
+
 def toppra_duration(path, constraints, stages):
     grid = np.linspace(path.path_interval[0], path.path_interval[1], stages + 1)
-    instance = algo.TOPPRA(constraints, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
-    t = time.perf_counter()
-    trajectory = instance.compute_trajectory(0, 0)
-    wall = time.perf_counter() - t
-    return (trajectory.duration if trajectory is not None else float("nan")), wall
+    walls = []
+    for _ in range(REPEAT):
+        instance = algo.TOPPRA(constraints, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+        t = time.perf_counter()
+        trajectory = instance.compute_trajectory(0, 0)
+        walls.append(time.perf_counter() - t)
+    return (trajectory.duration if trajectory is not None else float("nan")), min(walls)
 
 
 def phasedp_duration(path, constraints, stages):
     problem = phasedp.Problem.from_toppra(path, constraints, stages + 1)
-    t = time.perf_counter()
-    plan = phasedp.plan(problem)
-    wall = time.perf_counter() - t
-    return plan.duration_s, wall, plan.constraint_check
+    walls = []
+    for _ in range(REPEAT):
+        t = time.perf_counter()
+        plan = phasedp.plan(problem)
+        walls.append(time.perf_counter() - t)
+    return plan.duration_s, min(walls), plan.constraint_check
 
 
 def main():
@@ -61,7 +69,12 @@ def main():
         "--success", type=int, metavar="N",
         help="plan N random paths at 1000 stages and count the plans found and their checks",
     )
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="each wall time the least of this many runs"
+    )
     args = parser.parse_args()
+    global REPEAT
+    REPEAT = max(1, args.repeat)
     rng = np.random.default_rng(args.seed)
     if args.success:
         success(rng, args.success)
@@ -73,7 +86,9 @@ def main():
     worst = 0.0
     for k in range(args.paths):
         path, constraints = random_path(rng)
-        reference, _, _ = phasedp_duration(path, constraints, reference_stages)
+        reference = phasedp.plan(
+            phasedp.Problem.from_toppra(path, constraints, reference_stages + 1)
+        ).duration_s
         rows = []
         for n in stage_counts:
             t, wall = toppra_duration(path, constraints, n)
