@@ -68,122 +68,76 @@ const REST_REFINE_DEPTH: u32 = 52;
 /// The largest relative row value [`refine_arcs`] leaves between two samples.
 const REFINE_TOLERANCE: f64 = 1e-9;
 
-/// The most pieces [`refine_arcs`] cuts a window into in one round: where a window's error
-/// comes from one point (a kink of `s̈`), the pieces away from it need no cut, so a window is cut
-/// a few times over, only where it still fails.
-const MOST_PIECES: usize = 8;
-
 /// The samples [`refine_arcs`] may end with: this many, or eight times what it was given.
 const REFINE_BUDGET: usize = 1 << 16;
 
 /// Samples added inside the windows of the profile (the same arc at both ends) until the plan
 /// as the samples give it (ṡ² by the cubic through their values and slopes, s̈ linear, as
-/// [`constraint_check`] reads it) holds every row there to [`REFINE_TOLERANCE`], within
-/// [`REFINE_BUDGET`] samples. Each added sample is a state on the window's own arc (forward from
-/// the left sample on `U`, backward from the right one on `L`, on the maximum velocity curve),
-/// so where the cone's edge bends or turns between samples (a row with a small `a`) the samples
-/// follow it, and a robot interpolating them stays inside.
-///
-/// By rounds: every window over the tolerance, the worst first while the budget lasts, is cut
-/// into as many equal pieces as its worst row value asks for (`s̈` read linearly between
-/// samples is off by the square of the window's width, so `⌈1.25·√(worst / tolerance)⌉`
-/// pieces, at most [`MOST_PIECES`]), and the pieces are read again; a piece that still fails (a kink of `s̈` inside it,
-/// where the error falls only with the width) is cut in the next round. The windows are read
-/// and cut on every core.
+/// [`constraint_check`] reads it) holds every row there to [`REFINE_TOLERANCE`], the worst
+/// window split first, within [`REFINE_BUDGET`] samples. Each added sample is a state on the
+/// window's own arc (forward from the left sample on `U`, backward from the right one on `L`,
+/// on the maximum velocity curve), so where the cone's edge bends or turns between samples (a
+/// row with a small `a`) the samples follow it, and a robot interpolating them stays inside.
 pub(super) fn refine_arcs(problem: &RowTable, samples: &mut Vec<ProfileSample>) {
-    use rayon::prelude::*;
-    /// A window, its halvings so far (the log2 of how much smaller than its root it is) and
-    /// its worst relative row value (None: not read yet; -inf: not to be cut).
-    #[derive(Clone, Copy)]
+    use std::collections::BinaryHeap;
+    /// A window and, once split, its halves (indices into `windows`) and the sample between.
     struct Window {
         p: ProfileSample,
         q: ProfileSample,
         depth: u32,
-        worst: Option<f64>,
+        split: Option<(usize, ProfileSample, usize)>,
     }
     let budget = REFINE_BUDGET.max(8 * samples.len());
-    let mut windows: Vec<Window> = samples
+    let mut windows: Vec<Window> = Vec::with_capacity(samples.len());
+    // Windows over the tolerance, worst first (the bits of a positive f64 order as it does).
+    let mut heap = BinaryHeap::new();
+    let add = |windows: &mut Vec<Window>, heap: &mut BinaryHeap<(u64, usize)>, p, q, depth| {
+        let k = windows.len();
+        windows.push(Window {
+            p,
+            q,
+            depth,
+            split: None,
+        });
+        if refinable(&p, &q, depth) {
+            let worst = window_worst(problem, &p, &q, CHECK_POINTS, f64::INFINITY);
+            if worst > REFINE_TOLERANCE {
+                heap.push((worst.to_bits(), k));
+            }
+        }
+        k
+    };
+    let roots: Vec<usize> = samples
         .windows(2)
-        .map(|pair| Window {
-            p: pair[0],
-            q: pair[1],
-            depth: 0,
-            worst: None,
-        })
+        .map(|pair| add(&mut windows, &mut heap, pair[0], pair[1], 0))
         .collect();
     let mut count = samples.len();
-    loop {
-        windows.par_iter_mut().for_each(|w| {
-            if w.worst.is_none() {
-                w.worst = Some(if refinable(&w.p, &w.q, w.depth) {
-                    window_worst(problem, &w.p, &w.q, CHECK_POINTS, f64::INFINITY)
-                } else {
-                    f64::NEG_INFINITY
-                });
-            }
-        });
-        // The pieces of each failing window, the worst first while the budget lasts.
-        let mut failing: Vec<(f64, usize)> = windows
-            .iter()
-            .enumerate()
-            .filter_map(|(k, w)| w.worst.filter(|&e| e > REFINE_TOLERANCE).map(|e| (e, k)))
-            .collect();
-        if failing.is_empty() || count >= budget {
+    while let Some((_, k)) = heap.pop() {
+        if count >= budget {
             break;
         }
-        failing.sort_by(|a, b| b.0.total_cmp(&a.0));
-        let mut pieces = vec![1usize; windows.len()];
-        for &(worst, k) in &failing {
-            let room = budget - count;
-            if room == 0 {
-                break;
-            }
-            let most = 1usize
-                << (max_depth(&windows[k].p, &windows[k].q) - windows[k].depth)
-                    .min(MOST_PIECES.trailing_zeros());
-            let wanted = (1.25 * (worst / REFINE_TOLERANCE).sqrt()).ceil() as usize;
-            let n = wanted.clamp(2, most).min(room + 1);
-            pieces[k] = n;
-            count += n - 1;
-        }
-        // Cut: each window's inner samples along its arc (None: the arc is lost inside it,
-        // and the window stays as it is).
-        let cut: Vec<Option<Vec<ProfileSample>>> = windows
-            .par_iter()
-            .zip(pieces.par_iter())
-            .map(|(w, &n)| {
-                (n > 1)
-                    .then(|| samples_between(problem, &w.p, &w.q, n))
-                    .flatten()
-            })
-            .collect();
-        let mut next = Vec::with_capacity(count);
-        for (w, inner) in windows.iter().zip(cut) {
-            match inner {
-                Some(inner) => {
-                    let depth = w.depth + (inner.len() + 1).next_power_of_two().trailing_zeros();
-                    let mut p = w.p;
-                    for &r in inner.iter().chain(std::iter::once(&w.q)) {
-                        next.push(Window {
-                            p,
-                            q: r,
-                            depth,
-                            worst: None,
-                        });
-                        p = r;
-                    }
-                }
-                None => next.push(Window {
-                    worst: Some(f64::NEG_INFINITY),
-                    ..*w
-                }),
-            }
-        }
-        count = next.len() + 1;
-        windows = next;
+        let (p, q, depth) = (windows[k].p, windows[k].q, windows[k].depth);
+        let Some(mid) = samples_between(problem, &p, &q, 2).map(|inner| inner[0]) else {
+            continue;
+        };
+        let left = add(&mut windows, &mut heap, p, mid, depth + 1);
+        let right = add(&mut windows, &mut heap, mid, q, depth + 1);
+        windows[k].split = Some((left, mid, right));
+        count += 1;
     }
-    let mut out = Vec::with_capacity(windows.len() + 1);
-    out.extend(windows.iter().map(|w| w.p));
+    // The samples in order: each root window's left sample, then what splits it, in order.
+    fn emit(windows: &[Window], k: usize, out: &mut Vec<ProfileSample>) {
+        if let Some((left, mid, right)) = windows[k].split {
+            emit(windows, left, out);
+            out.push(mid);
+            emit(windows, right, out);
+        }
+    }
+    let mut out = Vec::with_capacity(count);
+    for &k in &roots {
+        out.push(windows[k].p);
+        emit(&windows, k, &mut out);
+    }
     out.extend(samples.last().copied());
     *samples = out;
 }

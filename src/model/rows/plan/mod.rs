@@ -642,8 +642,11 @@ impl RowTable<'_> {
                 }
             }
         }
-        let r = probe(reach, hi, Arc::Accelerate)?;
-        let c = probe(control, hi, Arc::Brake)?;
+        // The state at the switch by whole steps from the step's ends, each split to its own
+        // full resolution (a probe's coarser split puts ṡ a few 1e-9 off where an envelope
+        // leaves the curve near the switch, a jump no sample can hold).
+        let r = self.step(s_a, reach_a, hi - s_a, Arc::Accelerate, 0)?;
+        let c = self.step(s_b, control_b, hi - s_b, Arc::Brake, 0)?;
         Some((hi, r.min(c)))
     }
 }
