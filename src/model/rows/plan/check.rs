@@ -79,6 +79,44 @@ const REFINE_BUDGET: usize = 1 << 16;
 /// on the maximum velocity curve), so where the cone's edge bends or turns between samples (a
 /// row with a small `a`) the samples follow it, and a robot interpolating them stays inside.
 pub(super) fn refine_arcs(problem: &RowTable, samples: &mut Vec<ProfileSample>) {
+    use rayon::prelude::*;
+    use std::sync::atomic::AtomicUsize;
+    let budget = REFINE_BUDGET.max(8 * samples.len());
+    // Where the budget does not run out, every window is split until it holds (or is as deep
+    // as it may go) whatever the order, so each window is refined on its own, on every core;
+    // where it runs out (a shared count of the samples added says so), the windows are refined
+    // again together, the worst of all first.
+    let added = AtomicUsize::new(0);
+    let room = budget.saturating_sub(samples.len());
+    let each: Option<Vec<Vec<ProfileSample>>> = samples
+        .par_windows(2)
+        .map(|pair| refine_worst_first(problem, pair, usize::MAX, Some((&added, room))))
+        .collect();
+    let refined = match each {
+        Some(each) => {
+            let mut out: Vec<ProfileSample> = Vec::with_capacity(samples.len() + room.min(1 << 20));
+            for window in each {
+                out.extend_from_slice(&window[..window.len() - 1]);
+            }
+            out.extend(samples.last().copied());
+            out
+        }
+        None => refine_worst_first(problem, samples, budget, None)
+            .expect("refinement without a shared count always ends"),
+    };
+    *samples = refined;
+}
+
+/// The samples with samples added inside their windows, the worst window split first, until
+/// every window holds the rows to [`REFINE_TOLERANCE`] or may not be split again, or there are
+/// `budget` samples; None where `shared` (a count of samples added, and how many may be) says
+/// that the samples added by all callers exceed what may be.
+fn refine_worst_first(
+    problem: &RowTable,
+    samples: &[ProfileSample],
+    budget: usize,
+    shared: Option<(&std::sync::atomic::AtomicUsize, usize)>,
+) -> Option<Vec<ProfileSample>> {
     use std::collections::BinaryHeap;
     /// A window and, once split, its halves (indices into `windows`) and the sample between.
     struct Window {
@@ -87,7 +125,6 @@ pub(super) fn refine_arcs(problem: &RowTable, samples: &mut Vec<ProfileSample>) 
         depth: u32,
         split: Option<(usize, ProfileSample, usize)>,
     }
-    let budget = REFINE_BUDGET.max(8 * samples.len());
     let mut windows: Vec<Window> = Vec::with_capacity(samples.len());
     // Windows over the tolerance, worst first (the bits of a positive f64 order as it does).
     let mut heap = BinaryHeap::new();
@@ -120,6 +157,11 @@ pub(super) fn refine_arcs(problem: &RowTable, samples: &mut Vec<ProfileSample>) 
         let Some(mid) = samples_between(problem, &p, &q, 2).map(|inner| inner[0]) else {
             continue;
         };
+        if let Some((added, most)) = shared {
+            if added.fetch_add(1, std::sync::atomic::Ordering::Relaxed) >= most {
+                return None;
+            }
+        }
         let left = add(&mut windows, &mut heap, p, mid, depth + 1);
         let right = add(&mut windows, &mut heap, mid, q, depth + 1);
         windows[k].split = Some((left, mid, right));
@@ -139,7 +181,7 @@ pub(super) fn refine_arcs(problem: &RowTable, samples: &mut Vec<ProfileSample>) 
         emit(&windows, k, &mut out);
     }
     out.extend(samples.last().copied());
-    *samples = out;
+    Some(out)
 }
 
 /// Whether [`refine_arcs`] may split the window from `p` to `q` at `depth`.
