@@ -298,6 +298,12 @@ mod avx {
         }
     }
 
+    /// `[a, b, d, c]` of rows `LANES·group ..` at `at` (see [`load`]).
+    #[inline(always)]
+    fn fields(at: &At, group: usize, w: __m256d) -> [__m256d; 4] {
+        [0, 1, 2, 3].map(|field| load(at, field, group, w))
+    }
+
     /// Whether both stage points at `at` hold the four fields of `width` rows.
     fn fits(at: &At) -> bool {
         at.left.len() >= 4 * at.width && at.right.len() >= 4 * at.width
@@ -321,12 +327,7 @@ mod avx {
         let mut lower = _mm256_set1_pd(f64::NEG_INFINITY);
         let mut empty = zero;
         for group in 0..at.width / LANES {
-            let a = load(at, 0, group, w);
-            let (b, d, c) = (
-                load(at, 1, group, w),
-                load(at, 2, group, w),
-                load(at, 3, group, w),
-            );
+            let [a, b, d, c] = fields(at, group, w);
             let rest = _mm256_add_pd(_mm256_mul_pd(_mm256_add_pd(_mm256_mul_pd(b, v), d), v), c);
             let bound = _mm256_div_pd(_mm256_xor_pd(rest, sign), a);
             let up = _mm256_and_pd(
@@ -366,12 +367,7 @@ mod avx {
         let abs = |x: __m256d| _mm256_andnot_pd(sign, x);
         let mut worst = _mm256_set1_pd(f64::NEG_INFINITY);
         for group in 0..at.width / LANES {
-            let a = load(at, 0, group, w);
-            let (b, d, c) = (
-                load(at, 1, group, w),
-                load(at, 2, group, w),
-                load(at, 3, group, w),
-            );
+            let [a, b, d, c] = fields(at, group, w);
             let au = _mm256_mul_pd(a, u);
             let bv = _mm256_mul_pd(b, v);
             let value = _mm256_add_pd(_mm256_add_pd(au, _mm256_mul_pd(_mm256_add_pd(bv, d), v)), c);

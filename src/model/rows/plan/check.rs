@@ -154,7 +154,7 @@ fn refine_worst_first(
             break;
         }
         let (p, q, depth) = (windows[k].p, windows[k].q, windows[k].depth);
-        let Some(mid) = samples_between(problem, &p, &q, 2).map(|inner| inner[0]) else {
+        let Some(mid) = sample_between(problem, &p, &q) else {
             continue;
         };
         if let Some((added, most)) = shared {
@@ -200,60 +200,35 @@ fn max_depth(p: &ProfileSample, q: &ProfileSample) -> u32 {
     }
 }
 
-/// The states at `n − 1` equal steps inside the window from `p` to `q`, on its arc, with that
-/// arc's `s̈`: on `U` forward from `p`, on `L` backward from `q`, a step of the envelopes' own
-/// (RK4 with step doubling) each; on the maximum velocity curve its closed form, with the
-/// curve's slope. None where a state is lost (outside the cone at rest).
-fn samples_between(
+/// The state halfway along the window from `p` to `q`, on its arc, with that arc's `s̈`: on `U`
+/// a step forward from `p`, on `L` a step backward from `q` (the envelopes' own steps, RK4 with
+/// step doubling); on the maximum velocity curve its closed form, with the curve's slope. None
+/// where the state is lost (outside the cone at rest).
+fn sample_between(
     problem: &RowTable,
     p: &ProfileSample,
     q: &ProfileSample,
-    n: usize,
-) -> Option<Vec<ProfileSample>> {
-    let h = (q.s - p.s) / n as f64;
-    let at = |k: usize| if k == n { q.s } else { p.s + k as f64 * h };
-    let mut xs = vec![0.0; n + 1];
-    let (first, last) = (p.sdot * p.sdot, q.sdot * q.sdot);
-    match p.arc {
-        Arc::Accelerate => {
-            xs[0] = first;
-            for k in 1..n {
-                xs[k] = problem.step(at(k - 1), xs[k - 1], at(k) - at(k - 1), p.arc, 0)?;
-            }
-        }
-        Arc::Brake => {
-            xs[n] = last;
-            for k in (1..n).rev() {
-                xs[k] = problem.step(at(k + 1), xs[k + 1], at(k) - at(k + 1), p.arc, 0)?;
-            }
-        }
-        Arc::Limit => {
-            (xs[0], xs[n]) = (first, last);
-            for (k, x) in xs.iter_mut().enumerate().take(n).skip(1) {
-                *x = problem.limit_x(at(k))?;
-            }
-        }
-    }
-    (1..n)
-        .map(|k| {
-            let s = at(k);
-            let (x, (lower, upper)) = problem.held_with(s, xs[k])?;
-            let sddot = match p.arc {
-                Arc::Accelerate => upper,
-                Arc::Brake => lower,
-                // On the curve: its slope, the chord between the samples on either side,
-                // kept inside the cone (on a speed limit the cone is wide there).
-                Arc::Limit => {
-                    ((xs[k + 1] - xs[k - 1]) / (2.0 * (at(k + 1) - at(k - 1)))).clamp(lower, upper)
-                }
-            };
-            Some(ProfileSample {
-                t: 0.0,
-                s,
-                sdot: x.sqrt(),
-                sddot,
-                arc: p.arc,
-            })
-        })
-        .collect()
+) -> Option<ProfileSample> {
+    let s = p.s + (q.s - p.s) / 2.0;
+    let (x_p, x_q) = (p.sdot * p.sdot, q.sdot * q.sdot);
+    let x = match p.arc {
+        Arc::Accelerate => problem.step(p.s, x_p, s - p.s, p.arc, 0)?,
+        Arc::Brake => problem.step(q.s, x_q, s - q.s, p.arc, 0)?,
+        Arc::Limit => problem.limit_x(s)?,
+    };
+    let (x, (lower, upper)) = problem.held_with(s, x)?;
+    let sddot = match p.arc {
+        Arc::Accelerate => upper,
+        Arc::Brake => lower,
+        // On the curve: its slope, the chord between the window's ends, kept inside the cone
+        // (on a speed limit the cone is wide there).
+        Arc::Limit => ((x_q - x_p) / (2.0 * (q.s - p.s))).clamp(lower, upper),
+    };
+    Some(ProfileSample {
+        t: 0.0,
+        s,
+        sdot: x.sqrt(),
+        sddot,
+        arc: p.arc,
+    })
 }
