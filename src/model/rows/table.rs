@@ -298,10 +298,17 @@ mod avx {
         }
     }
 
-    /// `[a, b, d, c]` of rows `LANES·group ..` at `at` (see [`load`]).
+    /// `[a, b, d, c]` of rows `LANES·group ..` at `at` (see [`load`]). Written out, not by a
+    /// closure: a closure does not take its caller's `target_feature`, and the intrinsics would
+    /// then be calls (8× slower).
     #[inline(always)]
     fn fields(at: &At, group: usize, w: __m256d) -> [__m256d; 4] {
-        [0, 1, 2, 3].map(|field| load(at, field, group, w))
+        [
+            load(at, 0, group, w),
+            load(at, 1, group, w),
+            load(at, 2, group, w),
+            load(at, 3, group, w),
+        ]
     }
 
     /// Whether both stage points at `at` hold the four fields of `width` rows.
