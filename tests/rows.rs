@@ -196,6 +196,11 @@ fn the_grid_free_plan_of_the_capped_integrator_is_its_closed_form() {
         let profile = time_optimal(&problem, steps).unwrap();
         let exact = capped_rest_to_rest(length, accel, cap);
         let check = constraint_check(&problem, &profile, 10);
+        assert_eq!(
+            profile.check.to_bits(),
+            check.to_bits(),
+            "the refinement's own reading"
+        );
         println!(
             "{steps} steps: T {:.12} against {exact:.12} ({:+.3e}), {} switches {:?}, check {check:.3e}",
             profile.duration,
@@ -301,6 +306,9 @@ fn the_plan_converges_in_its_steps() {
         .iter()
         .map(|p| constraint_check(&problem, p, 10))
         .collect();
+    for (plan, check) in plans.iter().zip(&checks) {
+        assert_eq!(plan.check.to_bits(), check.to_bits());
+    }
     println!(
         "durations {:?}, checks {checks:?}",
         plans.iter().map(|p| p.duration).collect::<Vec<_>>()
@@ -447,6 +455,8 @@ fn the_plan_holds_steep_edges_between_its_samples() {
         let fine = time_optimal(&problem, 16384).unwrap();
         let on_limit = plan.samples.iter().any(|p| p.arc == Arc::Limit);
         let check = constraint_check(&problem, &plan, 10);
+        // The reading the plan carries is the check's own, to the bit.
+        assert_eq!(plan.check.to_bits(), check.to_bits());
         println!(
             "duration {} (16384 steps: {}), check {check:.2e}, on the curve: {on_limit}, {} samples",
             plan.duration,
@@ -536,6 +546,7 @@ fn a_brake_arc_leaves_the_curve_where_its_slope_meets_the_curves() {
     for steps in [10, 30, 70] {
         let profile = time_optimal(&problem, steps).unwrap();
         let check = constraint_check(&problem, &profile, 10);
+        assert_eq!(profile.check.to_bits(), check.to_bits());
         let onto = profile
             .switches
             .iter()

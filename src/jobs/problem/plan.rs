@@ -21,8 +21,11 @@ pub struct ProblemPlanResult {
     pub steps: usize,
     /// The duration asked for, s, and the speed cap `ṡ <= v` that gives it (None: time-optimal).
     pub duration_asked: Option<(f64, f64)>,
-    /// The figure's small cone field.
-    pub field: ConeField,
+    /// The grid of the figure's small cone field.
+    pub figure_grid: Grid,
+    /// The figure's cone field, evaluated when a figure is first drawn (a plan asked for from
+    /// Python or `serve` draws none).
+    field: std::sync::OnceLock<ConeField>,
     /// Wall seconds per phase.
     pub timings: Timings,
 }
@@ -80,9 +83,12 @@ pub fn plan(
         Ok(p) => (Some(p), None),
         Err(why) => (None, Some(why)),
     };
-    let check = profile
-        .as_ref()
-        .map(|p| constraint_check(&input.problem, p, CHECK_POINTS_PER_STEP));
+    // The time-optimal profile was read on the problem's own rows as it was refined; a profile
+    // of a given duration was planned with a speed cap added, so it is read again on the rows.
+    let check = profile.as_ref().map(|p| match duration_asked {
+        None => p.check,
+        Some(_) => constraint_check(&input.problem, p, CHECK_POINTS_PER_STEP),
+    });
     let t_check = secs(t);
     let mut timings = vec![
         ("plan".into(), t_plan),
@@ -97,10 +103,7 @@ pub fn plan(
         }
         None => None,
     };
-    let t = Instant::now();
     let figure_grid = input.problem.grid_of(Some(FIGURE_GRID));
-    let field = Backend::Cpu.cone_field(&input.problem, &figure_grid)?;
-    timings.push(("figure_cone".into(), secs(t)));
     Ok(ProblemPlanResult {
         input: input.clone(),
         profile,
@@ -109,7 +112,8 @@ pub fn plan(
         constraint_check: check,
         steps,
         duration_asked,
-        field,
+        figure_grid,
+        field: Default::default(),
         timings,
     })
 }
@@ -172,7 +176,7 @@ impl ProblemPlanResult {
             },
         };
         to_json(&ProblemPlanSummary {
-            base: base("plan", &self.input, &self.field.grid, &backend, timings),
+            base: base("plan", &self.input, &self.figure_grid, &backend, timings),
             plan,
             constraint_check: self.constraint_check.map(|worst| ConstraintCheckKey {
                 worst_relative: worst,
@@ -234,7 +238,7 @@ impl ProblemPlanResult {
             ),
         };
         crate::output::plot::profile::render(&crate::output::plot::profile::ProfileFigure {
-            field: &self.field,
+            field: self.field()?,
             plane: &self.input.plane(),
             limit: &limit,
             profile: &profile,
@@ -245,6 +249,15 @@ impl ProblemPlanResult {
             reason: self.no_profile.as_deref(),
             cruise: self.duration_asked.map(|(_, cap)| cap),
         })
+    }
+
+    /// The figure's cone field (evaluated on the CPU the first time).
+    fn field(&self) -> Result<&ConeField> {
+        if let Some(field) = self.field.get() {
+            return Ok(field);
+        }
+        let field = Backend::Cpu.cone_field(&self.input.problem, &self.figure_grid)?;
+        Ok(self.field.get_or_init(|| field))
     }
 
     /// Writes plan.csv (`t, s, s_dot, s_ddot`), plan.png and summary.json.

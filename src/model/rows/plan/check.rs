@@ -78,7 +78,7 @@ const REFINE_BUDGET: usize = 1 << 16;
 /// window's own arc (forward from the left sample on `U`, backward from the right one on `L`,
 /// on the maximum velocity curve), so where the cone's edge bends or turns between samples (a
 /// row with a small `a`) the samples follow it, and a robot interpolating them stays inside.
-pub(super) fn refine_arcs(problem: &RowTable, samples: &mut Vec<ProfileSample>) {
+pub(super) fn refine_arcs(problem: &RowTable, samples: &mut Vec<ProfileSample>) -> f64 {
     use rayon::prelude::*;
     use std::sync::atomic::AtomicUsize;
     let budget = REFINE_BUDGET.max(8 * samples.len());
@@ -88,60 +88,78 @@ pub(super) fn refine_arcs(problem: &RowTable, samples: &mut Vec<ProfileSample>) 
     // again together, the worst of all first.
     let added = AtomicUsize::new(0);
     let room = budget.saturating_sub(samples.len());
-    let each: Option<Vec<Vec<ProfileSample>>> = samples
+    let each: Option<Vec<(Vec<ProfileSample>, f64)>> = samples
         .par_windows(2)
         .map(|pair| refine_worst_first(problem, pair, usize::MAX, Some((&added, room))))
         .collect();
-    let refined = match each {
+    let (refined, worst) = match each {
         Some(each) => {
             let mut out: Vec<ProfileSample> = Vec::with_capacity(samples.len() + room.min(1 << 20));
-            for window in each {
+            let mut worst = f64::NEG_INFINITY;
+            for (window, its_worst) in each {
                 out.extend_from_slice(&window[..window.len() - 1]);
+                worst = worst.max(its_worst);
             }
             out.extend(samples.last().copied());
-            out
+            (out, worst)
         }
         None => refine_worst_first(problem, samples, budget, None)
             .expect("refinement without a shared count always ends"),
     };
     *samples = refined;
+    match samples.last() {
+        Some(last) => worst.max(problem.worst_row(last.s, last.sdot, last.sddot)),
+        None => worst,
+    }
 }
 
 /// The samples with samples added inside their windows, the worst window split first, until
 /// every window holds the rows to [`REFINE_TOLERANCE`] or may not be split again, or there are
-/// `budget` samples; None where `shared` (a count of samples added, and how many may be) says
-/// that the samples added by all callers exceed what may be.
+/// `budget` samples, and the largest relative row value of their windows (the
+/// [`constraint_check`] of the windows at [`CHECK_POINTS`], the last sample excluded); None
+/// where `shared` (a count of samples added, and how many may be) says that the samples added
+/// by all callers exceed what may be. With `shared` the order does not matter (every window is
+/// split until it holds), so a window is read only up to its first point over the tolerance.
 fn refine_worst_first(
     problem: &RowTable,
     samples: &[ProfileSample],
     budget: usize,
     shared: Option<(&std::sync::atomic::AtomicUsize, usize)>,
-) -> Option<Vec<ProfileSample>> {
+) -> Option<(Vec<ProfileSample>, f64)> {
     use std::collections::BinaryHeap;
-    /// A window and, once split, its halves (indices into `windows`) and the sample between.
+    /// A window, its reading (whole where it is at most `stop`) and, once split, its halves
+    /// (indices into `windows`) and the sample between.
     struct Window {
         p: ProfileSample,
         q: ProfileSample,
         depth: u32,
+        worst: f64,
         split: Option<(usize, ProfileSample, usize)>,
     }
+    let stop = if shared.is_some() {
+        REFINE_TOLERANCE
+    } else {
+        f64::INFINITY
+    };
+    let read = |p: &ProfileSample, q: &ProfileSample, stop: f64| {
+        window_worst(problem, p, q, CHECK_POINTS, stop)
+    };
     let mut windows: Vec<Window> = Vec::with_capacity(samples.len());
     // Windows over the tolerance, worst first (the bits of a positive f64 order as it does).
     let mut heap = BinaryHeap::new();
     let add = |windows: &mut Vec<Window>, heap: &mut BinaryHeap<(u64, usize)>, p, q, depth| {
         let k = windows.len();
+        let worst = read(&p, &q, stop);
+        if refinable(&p, &q, depth) && worst > REFINE_TOLERANCE {
+            heap.push((worst.to_bits(), k));
+        }
         windows.push(Window {
             p,
             q,
             depth,
+            worst,
             split: None,
         });
-        if refinable(&p, &q, depth) {
-            let worst = window_worst(problem, &p, &q, CHECK_POINTS, f64::INFINITY);
-            if worst > REFINE_TOLERANCE {
-                heap.push((worst.to_bits(), k));
-            }
-        }
         k
     };
     let roots: Vec<usize> = samples
@@ -167,21 +185,41 @@ fn refine_worst_first(
         windows[k].split = Some((left, mid, right));
         count += 1;
     }
-    // The samples in order: each root window's left sample, then what splits it, in order.
-    fn emit(windows: &[Window], k: usize, out: &mut Vec<ProfileSample>) {
-        if let Some((left, mid, right)) = windows[k].split {
-            emit(windows, left, out);
-            out.push(mid);
-            emit(windows, right, out);
+    // The samples in order: each root window's left sample, then what splits it, in order;
+    // and the largest reading of the windows left (read again whole where it stopped early).
+    fn emit(
+        windows: &[Window],
+        k: usize,
+        out: &mut Vec<ProfileSample>,
+        worst: &mut f64,
+        read: &dyn Fn(&ProfileSample, &ProfileSample, f64) -> f64,
+        stop: f64,
+    ) {
+        let window = &windows[k];
+        match window.split {
+            Some((left, mid, right)) => {
+                emit(windows, left, out, worst, read, stop);
+                out.push(mid);
+                emit(windows, right, out, worst, read, stop);
+            }
+            None => {
+                let whole = if window.worst > stop {
+                    read(&window.p, &window.q, f64::INFINITY)
+                } else {
+                    window.worst
+                };
+                *worst = worst.max(whole);
+            }
         }
     }
     let mut out = Vec::with_capacity(count);
+    let mut worst = f64::NEG_INFINITY;
     for &k in &roots {
         out.push(windows[k].p);
-        emit(&windows, k, &mut out);
+        emit(&windows, k, &mut out, &mut worst, &read, stop);
     }
     out.extend(samples.last().copied());
-    Some(out)
+    Some((out, worst))
 }
 
 /// Whether [`refine_arcs`] may split the window from `p` to `q` at `depth`.

@@ -92,6 +92,10 @@ pub struct Profile {
     /// `R` and `C` at the samples' `s` (`ṡ`; NaN where no state is controllable, and at the
     /// samples added between the steps).
     pub envelopes: [Vec<f64>; 2],
+    /// The [`constraint_check`] of the samples at [`CHECK_POINTS`] a window, on the rows the
+    /// profile was planned on, as the refinement last read them (the same value, to the bit, as
+    /// reading them again).
+    pub check: f64,
 }
 
 impl RowTable<'_> {
@@ -387,7 +391,7 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
     }
     split_at_row_changes(problem, &mut samples);
     limit_slopes(problem, &mut samples);
-    refine_arcs(problem, &mut samples);
+    let check = refine_arcs(problem, &mut samples);
     set_times(&mut samples);
     let envelopes = {
         // R and C at the samples: the step points' values (NaN at the samples added between).
@@ -411,6 +415,7 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
         samples,
         switches,
         envelopes,
+        check,
     })
 }
 
