@@ -587,7 +587,7 @@ fn the_block_as_rows_has_its_cone_and_its_optimum() {
     for s in &scenarios {
         let model = TippingModel::new(s);
         let problem = s.to_problem(4001).unwrap();
-        let (mut worst, mut mismatched, mut compared) = (0.0f64, 0, 0);
+        let (mut worst, mut worst_row, mut mismatched, mut compared) = (0.0f64, 0.0f64, 0, 0);
         for _ in 0..20_000 {
             let theta = rng.random_range(s.start.state[0]..s.grid.theta[1]);
             let v = rng.random_range(s.grid.theta_dot[0]..s.grid.theta_dot[1]);
@@ -595,17 +595,26 @@ fn the_block_as_rows_has_its_cone_and_its_optimum() {
                 (Some(b), Some((lower, upper))) => {
                     let scale = 1.0 + b.upper.abs().max(b.lower.abs());
                     worst = worst.max((b.lower - lower).abs().max((b.upper - upper).abs()) / scale);
+                    // The model's edges as the rows read them: a row value, not amplified by
+                    // a row's small `a` as the bound it gives is.
+                    worst_row = worst_row
+                        .max(problem.worst_row(theta, v, b.upper))
+                        .max(problem.worst_row(theta, v, b.lower));
                     compared += 1;
                 }
                 (None, None) => {}
                 _ => mismatched += 1,
             }
         }
-        println!("{} rows: {compared} states, worst {worst:.2e} relative, {mismatched} disagree on feasibility", problem.rows);
+        println!("{} rows: {compared} states, worst {worst:.2e} relative, the model's edges {worst_row:.2e} as rows, {mismatched} disagree on feasibility", problem.rows);
         // Second order in the spacing away from the cone's edge; next to it, where two rows meet
         // at a shallow angle, interpolating them moves the corner further (canonical at 4001
-        // stages: 9e-5 of the bound's size at worst, 3.4e-3 at 1001, 1.1e-3 at 2001).
-        assert!(compared > 1000 && worst < 1e-3, "{s:?}");
+        // stages: 9e-5 of the bound's size at worst, 3.4e-3 at 1001, 1.1e-3 at 2001), and where
+        // the binding row's `a` is small the bound moves by the row's error over `a` (on 100
+        // generated blocks with margins, 20000 states each: up to 1.7e-3). As a row value the
+        // model's edges are at most 9.4e-5 there, most below 1e-6.
+        assert!(compared > 1000 && worst < 1e-2, "{s:?}");
+        assert!(worst_row < 1e-3, "{s:?}");
         assert!(mismatched <= 20, "{mismatched} states of {s:?}");
         let Ok(block) = phasedp::model::tipping::plan::time_optimal(&model, s) else {
             continue;

@@ -541,51 +541,68 @@ fn limit_slopes(problem: &RowTable, samples: &mut Vec<ProfileSample>) {
 /// Samples added where the row that sets the profile's acceleration changes inside a step (by
 /// bisection along the arc's envelope), so that between two samples `s̈` follows one row: the
 /// plan's samples, interpolated, keep to the cone (a row with a small `a` changes `U` or `L`
-/// steeply, and interpolating across its change would not).
+/// steeply, and interpolating across its change would not). Each window on its own, on every
+/// core.
 fn split_at_row_changes(problem: &RowTable, samples: &mut Vec<ProfileSample>) {
-    let mut out = Vec::with_capacity(samples.len());
-    for &r in samples.iter() {
-        if let Some(&p) = out.last() {
-            let p: ProfileSample = p;
-            let same_arc = p.arc == r.arc && matches!(r.arc, Arc::Accelerate | Arc::Brake);
-            let x = |v: f64| v * v;
-            if same_arc && r.s > p.s {
-                let row = |s: f64, xs: f64| problem.binding_row(s, xs, r.arc);
-                let (row_p, row_r) = (row(p.s, x(p.sdot)), row(r.s, x(r.sdot)));
-                if row_p != row_r {
-                    // The state at s on the arc: forward from p on U, backward from r on L.
-                    let at = |s: f64| match r.arc {
-                        Arc::Accelerate => problem.step(p.s, x(p.sdot), s - p.s, r.arc, 0),
-                        _ => problem.step(r.s, x(r.sdot), s - r.s, r.arc, 0),
-                    };
-                    let (mut lo, mut hi) = (p.s, r.s);
-                    for _ in 0..40 {
-                        let mid = 0.5 * (lo + hi);
-                        if mid <= lo || mid >= hi {
-                            break;
-                        }
-                        match at(mid) {
-                            Some(xm) if row(mid, xm) == row_p => lo = mid,
-                            _ => hi = mid,
-                        }
-                    }
-                    for s in [lo, hi] {
-                        if s > p.s && s < r.s {
-                            if let Some(xs) = at(s) {
-                                out.push(ProfileSample {
-                                    t: 0.0,
-                                    s,
-                                    sdot: xs.sqrt(),
-                                    sddot: problem.sddot_on(r.arc, s, xs),
-                                    arc: r.arc,
-                                });
-                            }
-                        }
-                    }
-                }
+    let inside: Vec<Vec<ProfileSample>> = samples
+        .par_windows(2)
+        .map(|pair| row_change_between(problem, &pair[0], &pair[1]))
+        .collect();
+    let mut out = Vec::with_capacity(samples.len() + inside.iter().map(Vec::len).sum::<usize>());
+    for (p, added) in samples.iter().zip(&inside) {
+        out.push(*p);
+        out.extend_from_slice(added);
+    }
+    out.extend(samples.last().copied());
+    *samples = out;
+}
+
+/// The samples on either side of where the binding row changes between `p` and `r` (on one
+/// arc, `U` or `L`), or none where it does not.
+fn row_change_between(
+    problem: &RowTable,
+    p: &ProfileSample,
+    r: &ProfileSample,
+) -> Vec<ProfileSample> {
+    let mut out = Vec::new();
+    let same_arc = p.arc == r.arc && matches!(r.arc, Arc::Accelerate | Arc::Brake);
+    if !(same_arc && r.s > p.s) {
+        return out;
+    }
+    let x = |v: f64| v * v;
+    let row = |s: f64, xs: f64| problem.binding_row(s, xs, r.arc);
+    let row_p = row(p.s, x(p.sdot));
+    if row_p == row(r.s, x(r.sdot)) {
+        return out;
+    }
+    // The state at s on the arc: forward from p on U, backward from r on L.
+    let at = |s: f64| match r.arc {
+        Arc::Accelerate => problem.step(p.s, x(p.sdot), s - p.s, r.arc, 0),
+        _ => problem.step(r.s, x(r.sdot), s - r.s, r.arc, 0),
+    };
+    let (mut lo, mut hi) = (p.s, r.s);
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        match at(mid) {
+            Some(xm) if row(mid, xm) == row_p => lo = mid,
+            _ => hi = mid,
+        }
+    }
+    for s in [lo, hi] {
+        if s > p.s && s < r.s {
+            if let Some(xs) = at(s) {
+                out.push(ProfileSample {
+                    t: 0.0,
+                    s,
+                    sdot: xs.sqrt(),
+                    sddot: problem.sddot_on(r.arc, s, xs),
+                    arc: r.arc,
+                });
             }
         }
-        out.push(r);
     }
-    *samples = out;
+    out
 }
