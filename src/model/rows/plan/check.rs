@@ -239,9 +239,10 @@ fn max_depth(p: &ProfileSample, q: &ProfileSample) -> u32 {
 }
 
 /// The state halfway along the window from `p` to `q`, on its arc, with that arc's `s̈`: on `U`
-/// a step forward from `p`, on `L` a step backward from `q` (the envelopes' own steps, RK4 with
-/// step doubling); on the maximum velocity curve its closed form, with the curve's slope. None
-/// where the state is lost (outside the cone at rest).
+/// a step forward from `p`, on `L` a step backward from `q` (RK4, vouched for by the window's
+/// other end or by step doubling: [`RowTable::step_into`]); on the maximum velocity curve its
+/// closed form, with the curve's slope. None where the state is lost (outside the cone at
+/// rest).
 fn sample_between(
     problem: &RowTable,
     p: &ProfileSample,
@@ -250,8 +251,8 @@ fn sample_between(
     let s = p.s + (q.s - p.s) / 2.0;
     let (x_p, x_q) = (p.sdot * p.sdot, q.sdot * q.sdot);
     let x = match p.arc {
-        Arc::Accelerate => problem.step(p.s, x_p, s - p.s, p.arc, 0)?,
-        Arc::Brake => problem.step(q.s, x_q, s - q.s, p.arc, 0)?,
+        Arc::Accelerate => problem.step_into(p.s, x_p, s - p.s, x_q, p.arc)?,
+        Arc::Brake => problem.step_into(q.s, x_q, s - q.s, x_p, p.arc)?,
         Arc::Limit => problem.limit_x(s)?,
     };
     let (x, (lower, upper)) = problem.held_with(s, x)?;
