@@ -239,8 +239,8 @@ fn max_depth(p: &ProfileSample, q: &ProfileSample) -> u32 {
 }
 
 /// The state halfway along the window from `p` to `q`, on its arc, with that arc's `s̈`: on `U`
-/// a step forward from `p`, on `L` a step backward from `q` (RK4, vouched for by the window's
-/// other end or by step doubling: [`RowTable::step_into`]); on the maximum velocity curve its
+/// a step forward from `p`, on `L` a step backward from `q` (RK4, vouched for by the cubic through
+/// the window's ends or by step doubling: [`RowTable::step_into`]); on the maximum velocity curve its
 /// closed form, with the curve's slope. None where the state is lost (outside the cone at
 /// rest).
 fn sample_between(
@@ -250,9 +250,11 @@ fn sample_between(
 ) -> Option<ProfileSample> {
     let s = p.s + (q.s - p.s) / 2.0;
     let (x_p, x_q) = (p.sdot * p.sdot, q.sdot * q.sdot);
+    // The cubic of the check through the window's ends, at its middle.
+    let guess = 0.5 * (x_p + x_q) + 0.25 * (q.s - p.s) * (p.sddot - q.sddot);
     let x = match p.arc {
-        Arc::Accelerate => problem.step_into(p.s, x_p, s - p.s, x_q, p.arc)?,
-        Arc::Brake => problem.step_into(q.s, x_q, s - q.s, x_p, p.arc)?,
+        Arc::Accelerate => problem.step_into(p.s, x_p, s - p.s, guess, p.arc)?,
+        Arc::Brake => problem.step_into(q.s, x_q, s - q.s, guess, p.arc)?,
         Arc::Limit => problem.limit_x(s)?,
     };
     let (x, (lower, upper)) = problem.held_with(s, x)?;

@@ -268,19 +268,16 @@ impl RowTable<'_> {
         self.step(s + h / 2.0, m, h / 2.0, edge, depth + 1)
     }
 
-    /// A step of `h` from `(s, x)` on `edge` into a window whose far end `(s + 2h, far)` is on
-    /// the same arc (a refined sample's): one free RK4 step over the whole window that lands
-    /// on `far` to [`STEP_TOLERANCE`] vouches for one over its first half (whose error is a
-    /// 32nd of that), 8 cone evaluations in place of step doubling's 13; elsewhere
+    /// A step of `h` from `(s, x)` on `edge` to the middle of a window (a refined sample's),
+    /// where `guess` is the middle's `x` by the cubic through the window's ends (their `x` and
+    /// slopes `2 s̈`, its error of the fourth order in the window): one free RK4 step that
+    /// lands on the guess to [`STEP_TOLERANCE`] is vouched for by it (two estimates of their
+    /// own agree), 4 cone evaluations in place of step doubling's 13; elsewhere
     /// [`RowTable::step`].
-    pub(super) fn step_into(&self, s: f64, x: f64, h: f64, far: f64, edge: Arc) -> Option<f64> {
+    pub(super) fn step_into(&self, s: f64, x: f64, h: f64, guess: f64, edge: Arc) -> Option<f64> {
         let vouched = || {
-            let k1 = self.free_slope(s, x, edge)?;
-            let end = self.rk4_from(s, x, k1, 2.0 * h, edge, false)?;
-            if (end - far).abs() > STEP_TOLERANCE * (1.0 + far.abs()) {
-                return None;
-            }
-            self.rk4_from(s, x, k1, h, edge, false)
+            let end = self.rk4(s, x, h, edge, false)?;
+            ((end - guess).abs() <= STEP_TOLERANCE * (1.0 + end.abs())).then_some(end)
         };
         vouched().or_else(|| self.step(s, x, h, edge, 0))
     }
