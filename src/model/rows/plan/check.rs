@@ -32,24 +32,35 @@ fn window_worst(
     per_step: usize,
     stop_above: f64,
 ) -> f64 {
-    let h = q.s - p.s;
-    let (x0, x1) = (p.sdot * p.sdot, q.sdot * q.sdot);
-    let (m0, m1) = (2.0 * p.sddot * h, 2.0 * q.sddot * h);
     let mut worst = f64::NEG_INFINITY;
     for k in 0..per_step {
-        let w = k as f64 / per_step as f64;
-        let (w2, w3) = (w * w, w * w * w);
-        let x = (2.0 * w3 - 3.0 * w2 + 1.0) * x0
-            + (w3 - 2.0 * w2 + w) * m0
-            + (-2.0 * w3 + 3.0 * w2) * x1
-            + (w3 - w2) * m1;
-        let sddot = p.sddot + (q.sddot - p.sddot) * w;
-        worst = worst.max(problem.worst_row(p.s + w * h, x.max(0.0).sqrt(), sddot));
+        worst = worst.max(window_point(problem, p, q, k as f64 / per_step as f64));
         if worst > stop_above {
             break;
         }
     }
     worst
+}
+
+/// The largest relative row value at the fraction `w` of the window from `p` to `q`, the state
+/// there by [`window_state`].
+fn window_point(problem: &RowTable, p: &ProfileSample, q: &ProfileSample, w: f64) -> f64 {
+    let (s, x, sddot) = window_state(p, q, w);
+    problem.worst_row(s, x.max(0.0).sqrt(), sddot)
+}
+
+/// `(s, ṡ², s̈)` at the fraction `w` of the window from `p` to `q` as the check reads it: ṡ² by
+/// the cubic Hermite through the samples' values and slopes `2 s̈`, s̈ linear.
+fn window_state(p: &ProfileSample, q: &ProfileSample, w: f64) -> (f64, f64, f64) {
+    let h = q.s - p.s;
+    let (x0, x1) = (p.sdot * p.sdot, q.sdot * q.sdot);
+    let (m0, m1) = (2.0 * p.sddot * h, 2.0 * q.sddot * h);
+    let (w2, w3) = (w * w, w * w * w);
+    let x = (2.0 * w3 - 3.0 * w2 + 1.0) * x0
+        + (w3 - 2.0 * w2 + w) * m0
+        + (-2.0 * w3 + 3.0 * w2) * x1
+        + (w3 - w2) * m1;
+    (p.s + w * h, x, p.sddot + (q.sddot - p.sddot) * w)
 }
 
 /// Points per window at which [`constraint_check`] is read by the jobs, and the refinement
@@ -134,7 +145,7 @@ fn refine_worst_first(
         q: ProfileSample,
         depth: u32,
         worst: f64,
-        split: Option<(usize, ProfileSample, usize)>,
+        split: Option<(Vec<usize>, Vec<ProfileSample>)>,
     }
     let stop = if shared.is_some() {
         REFINE_TOLERANCE
@@ -172,18 +183,33 @@ fn refine_worst_first(
             break;
         }
         let (p, q, depth) = (windows[k].p, windows[k].q, windows[k].depth);
-        let Some(mid) = sample_between(problem, &p, &q) else {
+        // Worst first, the order matters, and each window is halved; else as many pieces as
+        // its readings ask for.
+        let n = if shared.is_some() {
+            pieces(problem, &p, &q).min(1 << max_depth(&p, &q).saturating_sub(depth).min(16))
+        } else {
+            2
+        };
+        let Some(inner) = samples_between(problem, &p, &q, n) else {
             continue;
         };
         if let Some((added, most)) = shared {
-            if added.fetch_add(1, std::sync::atomic::Ordering::Relaxed) >= most {
+            let more = inner.len();
+            if added.fetch_add(more, std::sync::atomic::Ordering::Relaxed) + more > most {
                 return None;
             }
         }
-        let left = add(&mut windows, &mut heap, p, mid, depth + 1);
-        let right = add(&mut windows, &mut heap, mid, q, depth + 1);
-        windows[k].split = Some((left, mid, right));
-        count += 1;
+        let below = depth + n.next_power_of_two().trailing_zeros();
+        let ends: Vec<ProfileSample> = std::iter::once(p)
+            .chain(inner.iter().copied())
+            .chain(std::iter::once(q))
+            .collect();
+        let children = ends
+            .windows(2)
+            .map(|pair| add(&mut windows, &mut heap, pair[0], pair[1], below))
+            .collect();
+        count += inner.len();
+        windows[k].split = Some((children, inner));
     }
     // The samples in order: each root window's left sample, then what splits it, in order;
     // and the largest reading of the windows left (read again whole where it stopped early).
@@ -196,11 +222,14 @@ fn refine_worst_first(
         stop: f64,
     ) {
         let window = &windows[k];
-        match window.split {
-            Some((left, mid, right)) => {
-                emit(windows, left, out, worst, read, stop);
-                out.push(mid);
-                emit(windows, right, out, worst, read, stop);
+        match &window.split {
+            Some((children, inner)) => {
+                for (j, &child) in children.iter().enumerate() {
+                    if j > 0 {
+                        out.push(inner[j - 1]);
+                    }
+                    emit(windows, child, out, worst, read, stop);
+                }
             }
             None => {
                 let whole = if window.worst > stop {
@@ -238,38 +267,89 @@ fn max_depth(p: &ProfileSample, q: &ProfileSample) -> u32 {
     }
 }
 
-/// The state halfway along the window from `p` to `q`, on its arc, with that arc's `s̈`: on `U`
-/// a step forward from `p`, on `L` a step backward from `q` (RK4, vouched for by the cubic through
-/// the window's ends or by step doubling: [`RowTable::step_into`]); on the maximum velocity curve its
-/// closed form, with the curve's slope. None where the state is lost (outside the cone at
-/// rest).
-fn sample_between(
+/// Pieces to cut a window that fails the tolerance into: where its readings rise and fall as
+/// the error of a linear `s̈` does (as `4w(1 − w)` times the middle's, within a quarter of it, at
+/// the check's points), as many as bring that error under half the tolerance (it falls with
+/// the square of the length), at most [`MAX_PIECES`]; elsewhere (a bend of `s̈` inside, an
+/// error that does not follow the model) two.
+fn pieces(problem: &RowTable, p: &ProfileSample, q: &ProfileSample) -> usize {
+    let reading: Vec<f64> = (0..CHECK_POINTS)
+        .map(|k| window_point(problem, p, q, k as f64 / CHECK_POINTS as f64))
+        .collect();
+    let middle = reading[CHECK_POINTS / 2];
+    let smooth = middle > REFINE_TOLERANCE
+        && reading.iter().enumerate().all(|(k, &r)| {
+            let w = k as f64 / CHECK_POINTS as f64;
+            (r - 4.0 * w * (1.0 - w) * middle).abs() <= 0.25 * middle
+        });
+    if !smooth {
+        return 2;
+    }
+    let worst = reading.iter().copied().fold(middle, f64::max);
+    ((worst / (0.85 * REFINE_TOLERANCE)).sqrt().ceil() as usize).clamp(2, MAX_PIECES)
+}
+
+/// Pieces a window is cut into at most at once by [`refine_arcs`].
+const MAX_PIECES: usize = 256;
+
+/// The states at `n − 1` equal steps inside the window from `p` to `q`, on its arc, with that
+/// arc's `s̈`: on `U` forward from `p`, on `L` backward from `q`, each from the one before (RK4,
+/// vouched for by the check's cubic through the window's ends or by step doubling:
+/// [`RowTable::step_into`]); on the maximum velocity curve its closed form, with the curve's
+/// slope. None where a state is lost (outside the cone at rest).
+fn samples_between(
     problem: &RowTable,
     p: &ProfileSample,
     q: &ProfileSample,
-) -> Option<ProfileSample> {
-    let s = p.s + (q.s - p.s) / 2.0;
+    n: usize,
+) -> Option<Vec<ProfileSample>> {
     let (x_p, x_q) = (p.sdot * p.sdot, q.sdot * q.sdot);
-    // The cubic of the check through the window's ends, at its middle.
-    let guess = 0.5 * (x_p + x_q) + 0.25 * (q.s - p.s) * (p.sddot - q.sddot);
-    let x = match p.arc {
-        Arc::Accelerate => problem.step_into(p.s, x_p, s - p.s, guess, p.arc)?,
-        Arc::Brake => problem.step_into(q.s, x_q, s - q.s, guess, p.arc)?,
-        Arc::Limit => problem.limit_x(s)?,
-    };
-    let (x, (lower, upper)) = problem.held_with(s, x)?;
-    let sddot = match p.arc {
-        Arc::Accelerate => upper,
-        Arc::Brake => lower,
-        // On the curve: its slope, the chord between the window's ends, kept inside the cone
-        // (on a speed limit the cone is wide there).
-        Arc::Limit => ((x_q - x_p) / (2.0 * (q.s - p.s))).clamp(lower, upper),
-    };
-    Some(ProfileSample {
-        t: 0.0,
-        s,
-        sdot: x.sqrt(),
-        sddot,
-        arc: p.arc,
-    })
+    let at = |k: usize| p.s + (q.s - p.s) * k as f64 / n as f64;
+    // The cubic of the check through the window's ends, at its k-th point.
+    let guess = |k: usize| window_state(p, q, k as f64 / n as f64).1;
+    let mut xs = vec![f64::NAN; n + 1];
+    (xs[0], xs[n]) = (x_p, x_q);
+    match p.arc {
+        Arc::Accelerate => {
+            for k in 1..n {
+                let h = at(k) - at(k - 1);
+                xs[k] = problem.step_into(at(k - 1), xs[k - 1], h, guess(k), p.arc)?;
+            }
+        }
+        Arc::Brake => {
+            for k in (1..n).rev() {
+                let (from, h) = if k + 1 == n {
+                    (q.s, at(k) - q.s)
+                } else {
+                    (at(k + 1), at(k) - at(k + 1))
+                };
+                xs[k] = problem.step_into(from, xs[k + 1], h, guess(k), p.arc)?;
+            }
+        }
+        Arc::Limit => {
+            for (k, x) in xs.iter_mut().enumerate().take(n).skip(1) {
+                *x = problem.limit_x(at(k))?;
+            }
+        }
+    }
+    (1..n)
+        .map(|k| {
+            let s = at(k);
+            let (x, (lower, upper)) = problem.held_with(s, xs[k])?;
+            let sddot = match p.arc {
+                Arc::Accelerate => upper,
+                Arc::Brake => lower,
+                // On the curve: its slope, the chord between the window's ends, kept inside
+                // the cone (on a speed limit the cone is wide there).
+                Arc::Limit => ((x_q - x_p) / (2.0 * (q.s - p.s))).clamp(lower, upper),
+            };
+            Some(ProfileSample {
+                t: 0.0,
+                s,
+                sdot: x.sqrt(),
+                sddot,
+                arc: p.arc,
+            })
+        })
+        .collect()
 }
