@@ -619,6 +619,18 @@ fn the_block_as_rows_has_its_cone_and_its_optimum() {
         let Ok(block) = phasedp::model::tipping::plan::time_optimal(&model, s) else {
             continue;
         };
+        // A problem's plan keeps ṡ within its axis (`sdot_range`, here the grid's θ̇ axis); the
+        // block's grid-free plan knows no grid. Where the block's plan is faster than the axis
+        // (a generated block at 21.5 rad/s against 20: the rows' plan 6.1e-4 slower, capped),
+        // the problem gets an axis above it.
+        let top = block.points.iter().map(|p| p.theta_dot).fold(0.0, f64::max);
+        let problem = if top >= s.grid.theta_dot[1] {
+            let mut wide = s.clone();
+            wide.grid.theta_dot[1] = 1.5 * top;
+            wide.to_problem(4001).unwrap()
+        } else {
+            problem
+        };
         let rows = phasedp::model::rows::plan::time_optimal(&problem, 4096).unwrap();
         let rel = rows.duration / block.duration() - 1.0;
         println!(
