@@ -638,3 +638,23 @@ def test_the_block_as_rows_plans_the_blocks_optimum():
         sc.with_values({"margin.speed": 0.5}).to_problem()
     with pytest.raises(ValueError, match="stages="):
         sc.to_problem(1)
+
+
+def test_random_toppra_paths_hold_their_rows_between_the_samples():
+    """TOPP-RA's usual problem (the random 6-DOF paths of scripts/toppra_compare.py, seed 7, 1001
+    stage points): a plan on each, and its constraint check at most 1e-9 on the first twelve
+    (measured on the first 100: 98 at most 1e-9, all at most 4e-8; before the switches between
+    the envelopes were read by which is the lesser, a brake-to-accelerate switch came 1e-5 early
+    at tangent points of the maximum velocity curve and 7 of these 12 read 4e-9…7e-9)."""
+    pytest.importorskip("toppra")
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+    import toppra_compare
+
+    rng = np.random.default_rng(7)
+    checks = []
+    for _ in range(12):
+        path, constraints = toppra_compare.random_path(rng)
+        plan = phasedp.plan(phasedp.Problem.from_toppra(path, constraints, 1001))
+        assert plan.no_plan_reason is None, plan.no_plan_reason
+        checks.append(plan.constraint_check)
+    assert max(checks) <= 1e-9, checks

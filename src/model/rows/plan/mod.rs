@@ -382,7 +382,7 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
             (arcs[q] != arcs[q - 1])
                 .then(|| {
                     let (a, b) = ((points[q - 1], reach[q - 1]), (points[q], control[q]));
-                    problem.switch_in_step(a, b, arcs[q - 1])
+                    problem.switch_in_step(a, b, arcs[q - 1], arcs[q])
                 })
                 .flatten()
         })
@@ -457,7 +457,29 @@ impl RowTable<'_> {
         (s_a, reach_a): (f64, f64),
         (s_b, control_b): (f64, f64),
         before: Arc,
+        after: Arc,
     ) -> Option<(f64, f64)> {
+        // Between the two envelopes' arcs the side is which envelope is the lesser, read
+        // directly: `arc_at` reads a state within 1e-9 of the curve as on it, and where the
+        // brake envelope touches the curve at a tangent point it comes within that band about
+        // 1e-5 in s before the point (it nears the curve as the square of the distance), which put
+        // a brake-to-accelerate switch that much early and the accelerate arc from it above
+        // the curve (a jump of 1e-7 in ṡ² where it met the envelope again).
+        let between = matches!(
+            (before, after),
+            (Arc::Brake, Arc::Accelerate) | (Arc::Accelerate, Arc::Brake)
+        );
+        let side = |s: f64, r: f64, c: f64| {
+            if between {
+                if r <= c {
+                    Arc::Accelerate
+                } else {
+                    Arc::Brake
+                }
+            } else {
+                self.arc_at(s, r.min(c), r, c)
+            }
+        };
         let width = s_b - s_a;
         // An envelope's step from its anchor to `s`, split to the first probe's resolution.
         let probe = |(from, x): (f64, f64), s: f64, edge: Arc| {
@@ -481,7 +503,7 @@ impl RowTable<'_> {
             let r = probe(reach, mid, Arc::Accelerate);
             let c = probe(control, mid, Arc::Brake);
             match (r, c) {
-                (Some(r), Some(c)) if self.arc_at(mid, r.min(c), r, c) == before => {
+                (Some(r), Some(c)) if side(mid, r, c) == before => {
                     lo = mid;
                     reach = (mid, r);
                 }
