@@ -183,8 +183,8 @@ fn refine_worst_first(
             break;
         }
         let (p, q, depth) = (windows[k].p, windows[k].q, windows[k].depth);
-        // Worst first, the order matters, and each window is halved; else as many pieces as
-        // its readings ask for.
+        // Refined together, worst first (the budget may run out: the order matters), a window
+        // is halved; refined on its own, it is cut into as many pieces as its readings ask for.
         let n = if shared.is_some() {
             pieces(problem, &p, &q).min(1 << max_depth(&p, &q).saturating_sub(depth).min(16))
         } else {
