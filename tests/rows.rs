@@ -437,7 +437,7 @@ fn the_maximum_velocity_curve_is_where_the_cone_test_ends() {
 }
 
 /// A plan along edges that bend and turn between its steps (rows with a small `a`) holds the
-/// rows between its samples as a robot reads them (s̈ linear, ṡ² by the cubic), and the
+/// rows between its samples as the check reads them (ṡ² and s̈ by cubics in s), and the
 /// duration does not move with the samples added.
 #[test]
 fn the_plan_holds_steep_edges_between_its_samples() {
@@ -649,4 +649,67 @@ fn the_block_as_rows_has_its_cone_and_its_optimum() {
     s.margin.speed = 0.5;
     let e = s.to_problem(4001).unwrap_err().to_string();
     assert!(e.contains("margin.speed"), "{e}");
+}
+
+/// Each sample's `ds̈/ds` is the slope of its arc's `s̈` in closed form: with the push
+/// `s̈ <= 1 + |s − 1/2| − ṡ²/2 − ṡ/5` (a kink at the stage point 1/2) and the brake `s̈ >= −2`,
+/// rest to rest over 1, the accelerate arc's `s̈ = U(s, ṡ)` has `dU/ds = ±1 − U − U/(5ṡ)`
+/// (`dṡ²/ds = 2U`): −1 before the stage point and +1 after it, where the sample is doubled
+/// (one of each), and −∞ at the start from rest; the brake arc's is 0.
+#[test]
+fn each_sample_carries_the_slope_of_its_arcs_acceleration() {
+    use phasedp::model::rows::plan::{time_optimal, Arc};
+    let stages = [0.0, 0.5, 1.0];
+    let rows = |s: f64| {
+        vec![
+            [1.0, 0.5, 0.2, -(1.0 + (s - 0.5f64).abs())],
+            [-1.0, 0.0, 0.0, -2.0],
+        ]
+    };
+    let problem = RowProblem::new(
+        arrays(&stages, rows, [0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 3.0]),
+        "arrays",
+    )
+    .unwrap();
+    let plan = time_optimal(&problem, 256).unwrap();
+    let first = plan.samples[0];
+    assert!(
+        first.sddot_slope == f64::NEG_INFINITY,
+        "{}",
+        first.sddot_slope
+    );
+    let mut at_kink = Vec::new();
+    let mut compared = 0;
+    for (k, p) in plan.samples.iter().enumerate().skip(1) {
+        match p.arc {
+            Arc::Accelerate => {
+                let side = if p.s < 0.5 {
+                    -1.0
+                } else if p.s > 0.5 {
+                    1.0
+                } else {
+                    at_kink.push(p.sddot_slope);
+                    // The first of the pair reads the interval before the point.
+                    if plan.samples[k - 1].s < 0.5 {
+                        -1.0
+                    } else {
+                        1.0
+                    }
+                };
+                let u = p.sddot;
+                let expected = side - u - u / (5.0 * p.sdot);
+                assert!(
+                    (p.sddot_slope - expected).abs() <= 1e-9 * (1.0 + expected.abs()),
+                    "s = {}: {} against {expected}",
+                    p.s,
+                    p.sddot_slope
+                );
+                compared += 1;
+            }
+            Arc::Brake => assert_eq!(p.sddot_slope, 0.0, "s = {}", p.s),
+            Arc::Limit => {}
+        }
+    }
+    assert!(compared > 50, "{compared}");
+    assert_eq!(at_kink.len(), 2, "{at_kink:?}");
 }

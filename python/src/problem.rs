@@ -193,7 +193,8 @@ pub(crate) struct ProblemPlanResult {
     /// The duration, s (None where no plan reaches the goal).
     #[pyo3(get)]
     duration_s: Option<f64>,
-    /// t, s, s_dot, s_ddot: float64 arrays of the plan's samples.
+    /// t, s, s_dot, s_ddot, s_ddot_slope (ds̈/ds, what the constraint check reads s̈ between
+    /// the samples with): float64 arrays of the plan's samples.
     #[pyo3(get)]
     trajectory: Py<PyAny>,
     /// The switch points: dicts of s, sdot, from, to.
@@ -234,7 +235,7 @@ pub(crate) fn plan(
     })?;
     let rows = inner.rows();
     let trajectory = PyDict::new(py);
-    for (k, name) in ["t", "s", "s_dot", "s_ddot"].iter().enumerate() {
+    for (k, name) in ["t", "s", "s_dot", "s_ddot", "s_ddot_slope"].iter().enumerate() {
         let column: Vec<f64> = rows.iter().map(|r| r[k]).collect();
         trajectory.set_item(*name, column.into_pyarray(py))?;
     }

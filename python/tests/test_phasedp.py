@@ -572,7 +572,7 @@ def test_the_plan_of_a_problem_is_grid_free_and_checked(tmp_path):
     assert abs(plan.duration_s - 2.5) < 1e-8
     assert [round(p["s"], 6) for p in plan.switch_points] == [0.125, 0.875]
     assert plan.constraint_check <= 1e-9
-    assert set(plan.trajectory) == {"t", "s", "s_dot", "s_ddot"}
+    assert set(plan.trajectory) == {"t", "s", "s_dot", "s_ddot", "s_ddot_slope"}
     files = {p.name for p in plan.save(tmp_path / "plan")}
     assert {"plan.csv", "plan.png", "summary.json"} <= files
     # A given duration: accelerate, cruise at v, brake; T = v + 1/v.
@@ -658,3 +658,64 @@ def test_random_toppra_paths_hold_their_rows_between_the_samples():
         assert plan.no_plan_reason is None, plan.no_plan_reason
         checks.append(plan.constraint_check)
     assert max(checks) <= 1e-9, checks
+
+
+def reread_constraint_check(problem_arrays, trajectory, points=10):
+    """The constraint check as summary.json's rule states it, from the plan's columns alone:
+    each window read at `points` fractions w (ṡ² the cubic Hermite in s through the samples'
+    values and slopes 2·s̈; s̈ the cubic through its values and slopes s_ddot_slope, each slope
+    times the window kept between 0 and three times the rise of s̈), the rows linear in s
+    between stage points, each row over its scale; then the last sample."""
+    s_st, a, b, c, d = (np.asarray(problem_arrays[k], float) for k in ("s", "a", "b", "c", "d"))
+    s, v, acc, slope = (np.asarray(trajectory[k]) for k in ("s", "s_dot", "s_ddot", "s_ddot_slope"))
+    p, q = slice(0, -1), slice(1, None)
+    h = s[q] - s[p]
+    rise = acc[q] - acc[p]
+    lo, hi = np.minimum(3 * rise, 0), np.maximum(3 * rise, 0)
+    with np.errstate(invalid="ignore"):
+        m0 = np.where(h > 0, np.clip(slope[p] * h, lo, hi), 0.0)
+        m1 = np.where(h > 0, np.clip(slope[q] * h, lo, hi), 0.0)
+    w = (np.arange(points) / points)[:, None]
+    h00, h10, h01, h11 = 2 * w**3 - 3 * w**2 + 1, w**3 - 2 * w**2 + w, -2 * w**3 + 3 * w**2, w**3 - w**2
+    x = h00 * v[p] ** 2 + h10 * 2 * acc[p] * h + h01 * v[q] ** 2 + h11 * 2 * acc[q] * h
+    u = h00 * acc[p] + h10 * m0 + h01 * acc[q] + h11 * m1
+    at = s[p] + w * h
+    at, x, u = (np.append(z.ravel(), last) for z, last in ((at, s[-1]), (x, v[-1] ** 2), (u, acc[-1])))
+    i = np.clip(np.searchsorted(s_st, at, side="right"), 1, len(s_st) - 1) - 1
+    frac = np.clip((at - s_st[i]) / (s_st[i + 1] - s_st[i]), 0, 1)[:, None]
+    row = {k: t[i] + (t[i + 1] - t[i]) * frac for k, t in (("a", a), ("b", b), ("c", c), ("d", d))}
+    sd = np.sqrt(np.maximum(x, 0))[:, None]
+    terms = [row["a"] * u[:, None], row["b"] * sd**2, row["d"] * sd, row["c"]]
+    scale = sum(np.abs(t) for t in terms)
+    value = np.where(scale > 0, sum(terms) / np.where(scale > 0, scale, 1), 0.0)
+    return value.max()
+
+
+def test_the_constraint_check_is_what_its_rule_says_read_from_the_plan_alone():
+    """A problem with steep and damped rows (a `d·ṡ` term, small `a`): the check recomputed in
+    numpy from plan.trajectory by the rule summary.json states equals the plan's own."""
+    rng = np.random.default_rng(11)
+    stages = np.linspace(0.0, 1.0, 9)
+    m = 6
+    sign = np.where(np.arange(m) % 2 == 0, 1.0, -1.0)
+    a = sign * rng.uniform(0.05, 2.0, (9, m))
+    b = rng.uniform(-1.0, 1.0, (9, m))
+    c = -rng.uniform(0.5, 3.0, (9, m))
+    d = rng.uniform(0.0, 0.5, (9, m))
+    cap = np.zeros((9, 1))
+    arrays = dict(
+        s=stages,
+        a=np.hstack([a, cap]),
+        b=np.hstack([b, cap + 1.0]),
+        c=np.hstack([c, cap - 0.8**2]),
+        d=np.hstack([d, cap]),
+    )
+    problem = phasedp.Problem(
+        arrays["s"], arrays["a"], arrays["b"], arrays["c"], d=arrays["d"],
+        start=(0.0, 0.0), goal=(1.0, 0.0, 0.0), sdot_range=(0.0, 2.0),
+    )
+    plan = phasedp.plan(problem)
+    assert plan.no_plan_reason is None, plan.no_plan_reason
+    again = reread_constraint_check(arrays, plan.trajectory)
+    assert abs(again - plan.constraint_check) <= 1e-12, (again, plan.constraint_check)
+    assert plan.constraint_check <= 1e-9

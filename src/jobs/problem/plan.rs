@@ -129,19 +129,20 @@ impl ProblemPlanResult {
         }
     }
 
-    /// The plan's samples as `(t, s, ṡ, s̈)`.
-    pub fn rows(&self) -> Vec<[f64; 4]> {
+    /// The plan's samples as `(t, s, ṡ, s̈, ds̈/ds)` (the rollout's `ds̈/ds` is 0: it holds each
+    /// control over a step).
+    pub fn rows(&self) -> Vec<[f64; 5]> {
         match (&self.profile, &self.fallback) {
             (Some(p), _) => p
                 .samples
                 .iter()
-                .map(|q| [q.t, q.s, q.sdot, q.sddot])
+                .map(|q| [q.t, q.s, q.sdot, q.sddot, q.sddot_slope])
                 .collect(),
             (None, Some(f)) => f
                 .rollout
                 .samples
                 .iter()
-                .map(|q| [q.t, q.theta, q.theta_dot, q.theta_ddot])
+                .map(|q| [q.t, q.theta, q.theta_dot, q.theta_ddot, 0.0])
                 .collect(),
             _ => Vec::new(),
         }
@@ -183,7 +184,7 @@ impl ProblemPlanResult {
                 points_per_step: CHECK_POINTS_PER_STEP,
                 tolerance: CHECK_TOLERANCE,
                 passed: worst <= CHECK_TOLERANCE,
-                rule: "the largest row value a·s̈ + b·ṡ² + d·ṡ + c along the plan, over |a·s̈| + |b·ṡ²| + |d·ṡ| + |c|, at points between the samples (ṡ² by the cubic through the samples' values and slopes, s̈ linear)",
+                rule: "the largest row value a·s̈ + b·ṡ² + d·ṡ + c along the plan, over |a·s̈| + |b·ṡ²| + |d·ṡ| + |c|, at points between the samples, each a cubic Hermite in s: ṡ² through the samples' values and slopes 2·s̈, s̈ through its values and slopes s_ddot_slope = ds̈/ds, each slope kept between 0 and 3 times the chord's (Fritsch–Carlson)",
             }),
             unreachable_reason: self.no_profile.as_deref(),
         })
@@ -260,14 +261,14 @@ impl ProblemPlanResult {
         Ok(self.field.get_or_init(|| field))
     }
 
-    /// Writes plan.csv (`t, s, s_dot, s_ddot`), plan.png and summary.json.
+    /// Writes plan.csv (`t, s, s_dot, s_ddot, s_ddot_slope`), plan.png and summary.json.
     pub fn save(&self, dir: &Path) -> Result<Saved> {
         let t = Instant::now();
         let png = self.figure()?;
         let t_render = secs(t);
         let t = Instant::now();
         let mut out = Staged::new(dir)?;
-        let header = ["t", "s", "s_dot", "s_ddot"].map(String::from);
+        let header = ["t", "s", "s_dot", "s_ddot", "s_ddot_slope"].map(String::from);
         crate::output::write_csv(
             &mut out,
             "plan.csv",

@@ -185,6 +185,44 @@ impl<'p> RowTable<'p> {
         count
     }
 
+    /// The stage interval `i` (from stage point `i` to `i + 1`) that holds `s`; at a stage
+    /// point the one before it where `before`, else the one after.
+    pub(crate) fn interval_of(&self, s: f64, before: bool) -> usize {
+        let n = self.problem.s.len();
+        let count = self.points_up_to(s);
+        let at_point = count > 0 && self.problem.s[count - 1] == s;
+        let count = if before && at_point { count - 1 } else { count };
+        count.clamp(1, n - 1) - 1
+    }
+
+    /// `ds̈/ds` at `(s, ṡ)` along the arc that follows the edge of row `k` (`s̈` its bound,
+    /// `a s̈ + b ṡ² + d ṡ + c = 0` along it), the row's coefficients on stage interval `i`: `d/ds`
+    /// of the row is `a' s̈ + b' ṡ² + d' ṡ + c' + a s̈' + (2 b + d / ṡ) s̈ = 0` (`dṡ²/ds = 2 s̈`,
+    /// each coefficient linear in `s` on the interval); infinite at rest where `d s̈ ≠ 0`.
+    pub(crate) fn edge_slope(&self, k: usize, i: usize, s: f64, sdot: f64) -> f64 {
+        let stages = &self.problem.s;
+        let span = stages[i + 1] - stages[i];
+        let w = (s - stages[i]) / span;
+        let block = 4 * self.width;
+        let (left, right) = (
+            &self.coefficients[i * block..(i + 1) * block],
+            &self.coefficients[(i + 1) * block..(i + 2) * block],
+        );
+        let [(a, da), (b, db), (d, dd), (c, dc)] = [0, 1, 2, 3].map(|field| {
+            let j = field * self.width + k;
+            let rise = right[j] - left[j];
+            (left[j] + rise * w, rise / span)
+        });
+        let sddot = -((b * sdot + d) * sdot + c) / a;
+        let along = da * sddot + (db * sdot + dd) * sdot + dc;
+        let damping = match d * sddot {
+            0.0 => 0.0,
+            v if sdot > 0.0 => v / sdot,
+            v => v.signum() * f64::INFINITY,
+        };
+        -(along + 2.0 * b * sddot + damping) / a
+    }
+
     /// Calls `f` with each row `[a, b, d, c]` at `s`, as [`RowProblem::each_row_at`] does;
     /// stops where `f` returns false.
     pub(crate) fn each_row_at(&self, s: f64, mut f: impl FnMut([f64; 4]) -> bool) {

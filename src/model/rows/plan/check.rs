@@ -4,9 +4,8 @@
 use super::{Arc, Profile, ProfileSample, RowProblem, RowTable};
 
 /// The constraint check of a profile: the largest row value, relative to the row's scale,
-/// along the profile at `per_step` points in each step (the velocity by the cubic through the
-/// samples' `x` and slopes `2 s̈`, the acceleration linear between them). ≤ 0 where every row
-/// holds.
+/// along the profile at `per_step` points in each step (the state there by [`window_state`]);
+/// ≤ 0 where every row holds.
 pub fn constraint_check(problem: &RowProblem, profile: &Profile, per_step: usize) -> f64 {
     let table = RowTable::new(problem);
     let problem = &table;
@@ -23,8 +22,8 @@ pub fn constraint_check(problem: &RowProblem, profile: &Profile, per_step: usize
 }
 
 /// The largest relative row value at `per_step` points of the window from `p` to `q` (from `p`
-/// on, `q` excluded): ṡ² by the cubic Hermite through the samples' values and slopes, s̈ linear;
-/// the first one above `stop_above` once one is.
+/// on, `q` excluded), the state there by [`window_state`]; the first one above `stop_above`
+/// once one is.
 fn window_worst(
     problem: &RowTable,
     p: &ProfileSample,
@@ -50,17 +49,60 @@ fn window_point(problem: &RowTable, p: &ProfileSample, q: &ProfileSample, w: f64
 }
 
 /// `(s, ṡ², s̈)` at the fraction `w` of the window from `p` to `q` as the check reads it: ṡ² by
-/// the cubic Hermite through the samples' values and slopes `2 s̈`, s̈ linear.
+/// the cubic Hermite in `s` through the samples' values and slopes `2 s̈`; s̈ by the cubic
+/// Hermite through its values and [`sddot_slopes`].
 fn window_state(p: &ProfileSample, q: &ProfileSample, w: f64) -> (f64, f64, f64) {
     let h = q.s - p.s;
-    let (x0, x1) = (p.sdot * p.sdot, q.sdot * q.sdot);
-    let (m0, m1) = (2.0 * p.sddot * h, 2.0 * q.sddot * h);
+    let (m0, m1) = sddot_slopes(p, q);
+    let [h00, h10, h01, h11] = cubic_hermite(w);
+    let x = h00 * p.sdot * p.sdot
+        + h10 * 2.0 * p.sddot * h
+        + h01 * q.sdot * q.sdot
+        + h11 * 2.0 * q.sddot * h;
+    let sddot = h00 * p.sddot + h10 * m0 + h01 * q.sddot + h11 * m1;
+    (p.s + w * h, x, sddot)
+}
+
+/// The cubic Hermite basis at `w`: the weights of the value and the slope at 0, then at 1.
+fn cubic_hermite(w: f64) -> [f64; 4] {
     let (w2, w3) = (w * w, w * w * w);
-    let x = (2.0 * w3 - 3.0 * w2 + 1.0) * x0
-        + (w3 - 2.0 * w2 + w) * m0
-        + (-2.0 * w3 + 3.0 * w2) * x1
-        + (w3 - w2) * m1;
-    (p.s + w * h, x, p.sddot + (q.sddot - p.sddot) * w)
+    [
+        2.0 * w3 - 3.0 * w2 + 1.0,
+        w3 - 2.0 * w2 + w,
+        -2.0 * w3 + 3.0 * w2,
+        w3 - w2,
+    ]
+}
+
+/// The slopes of `s̈` over the window from `p` to `q` in its fraction `w` (`h ds̈/ds` at each
+/// end), each kept between 0 and three times the chord's (the monotone cubic's condition,
+/// Fritsch and Carlson 1980), so that where `s̈` bends steeply (a row whose `a` nears 0, or a
+/// `d·ṡ` row at rest, where `ds̈/ds` is infinite) the cubic does not overshoot.
+fn sddot_slopes(p: &ProfileSample, q: &ProfileSample) -> (f64, f64) {
+    let h = q.s - p.s;
+    if h <= 0.0 || h.is_nan() {
+        return (0.0, 0.0);
+    }
+    let rise = q.sddot - p.sddot;
+    let (lo, hi) = ((3.0 * rise).min(0.0), (3.0 * rise).max(0.0));
+    let slope = |sample: &ProfileSample| (sample.sddot_slope * h).clamp(lo, hi);
+    (slope(p), slope(q))
+}
+
+/// `ṡ²` at the fraction `w` of the window from `p` to `q` by the quintic Hermite in `s` through
+/// the samples' values, slopes `2 s̈` and curvatures `2 ds̈/ds` (the slopes of
+/// [`sddot_slopes`]): what the plan's times are integrated over ([`super::times`]).
+pub(super) fn window_x_for_time(p: &ProfileSample, q: &ProfileSample, w: f64) -> f64 {
+    let h = q.s - p.s;
+    let (m0, m1) = sddot_slopes(p, q);
+    let (w2, w3) = (w * w, w * w * w);
+    let (w4, w5) = (w3 * w, w3 * w2);
+    (1.0 - 10.0 * w3 + 15.0 * w4 - 6.0 * w5) * p.sdot * p.sdot
+        + (w - 6.0 * w3 + 8.0 * w4 - 3.0 * w5) * 2.0 * p.sddot * h
+        + (0.5 * w2 - 1.5 * w3 + 1.5 * w4 - 0.5 * w5) * 2.0 * m0 * h
+        + (0.5 * w3 - w4 + 0.5 * w5) * 2.0 * m1 * h
+        + (-4.0 * w3 + 7.0 * w4 - 3.0 * w5) * 2.0 * q.sddot * h
+        + (10.0 * w3 - 15.0 * w4 + 6.0 * w5) * q.sdot * q.sdot
 }
 
 /// Points per window at which [`constraint_check`] is read by the jobs, and the refinement
@@ -71,7 +113,7 @@ pub const CHECK_POINTS: usize = 10;
 const REFINE_DEPTH: u32 = 24;
 
 /// Halvings of a window near rest (`ṡ²` changing by more than a tenth across it): with a `d·ṡ`
-/// row the cone changes as `√s` there (`ṡ ≈ √(2 U s)`), which no linear `s̈` follows, so the
+/// row the cone changes as `√s` there (`ṡ ≈ √(2 U s)`), which no cubic `s̈` follows, so the
 /// windows next to rest need far smaller steps (a damped arm's first windows held their rows to
 /// 4.6e-7 at 24 halvings).
 const REST_REFINE_DEPTH: u32 = 52;
@@ -83,7 +125,7 @@ const REFINE_TOLERANCE: f64 = 1e-9;
 const REFINE_BUDGET: usize = 1 << 16;
 
 /// Samples added inside the windows of the profile (the same arc at both ends) until the plan
-/// as the samples give it (ṡ² by the cubic through their values and slopes, s̈ linear, as
+/// as the samples give it (ṡ² and s̈ by [`window_state`], as
 /// [`constraint_check`] reads it) holds every row there to [`REFINE_TOLERANCE`], the worst
 /// window split first, within [`REFINE_BUDGET`] samples. Each added sample is a state on the
 /// window's own arc (forward from the left sample on `U`, backward from the right one on `L`,
@@ -268,10 +310,10 @@ fn max_depth(p: &ProfileSample, q: &ProfileSample) -> u32 {
 }
 
 /// Pieces to cut a window that fails the tolerance into: where its readings rise and fall as
-/// the error of a linear `s̈` does (as `4w(1 − w)` times the middle's, within a quarter of it, at
-/// the check's points), as many as bring that error under half the tolerance (it falls with
-/// the square of the length), at most [`MAX_PIECES`]; elsewhere (a bend of `s̈` inside, an
-/// error that does not follow the model) two.
+/// the error of a cubic Hermite does (as `16 w²(1 − w)²` times the middle's, within a quarter of
+/// it, at the check's points), as many as bring that error under 0.85 of the tolerance (it
+/// falls with the fourth power of the length), at most [`MAX_PIECES`]; elsewhere (a bend of
+/// `s̈` inside, an error that does not follow the model) two.
 fn pieces(problem: &RowTable, p: &ProfileSample, q: &ProfileSample) -> usize {
     let reading: Vec<f64> = (0..CHECK_POINTS)
         .map(|k| window_point(problem, p, q, k as f64 / CHECK_POINTS as f64))
@@ -280,13 +322,13 @@ fn pieces(problem: &RowTable, p: &ProfileSample, q: &ProfileSample) -> usize {
     let smooth = middle > REFINE_TOLERANCE
         && reading.iter().enumerate().all(|(k, &r)| {
             let w = k as f64 / CHECK_POINTS as f64;
-            (r - 4.0 * w * (1.0 - w) * middle).abs() <= 0.25 * middle
+            (r - 16.0 * (w * (1.0 - w)).powi(2) * middle).abs() <= 0.25 * middle
         });
     if !smooth {
         return 2;
     }
     let worst = reading.iter().copied().fold(middle, f64::max);
-    ((worst / (0.85 * REFINE_TOLERANCE)).sqrt().ceil() as usize).clamp(2, MAX_PIECES)
+    ((worst / (0.85 * REFINE_TOLERANCE)).powf(0.25).ceil() as usize).clamp(2, MAX_PIECES)
 }
 
 /// Pieces a window is cut into at most at once by [`refine_arcs`].
@@ -348,6 +390,7 @@ fn samples_between(
                 s,
                 sdot: x.sqrt(),
                 sddot,
+                sddot_slope: problem.slope_on(p.arc, s, x, false),
                 arc: p.arc,
             })
         })

@@ -50,6 +50,12 @@ pub struct ProfileSample {
     pub sdot: f64,
     /// Path acceleration at this sample (the cone's edge the profile follows).
     pub sddot: f64,
+    /// `ds̈/ds` at this sample along the arc it follows (the path jerk `s⃛` is `ṡ` times it), one-sided:
+    /// the samples where it jumps (a stage point, where the rows' slopes change) are doubled,
+    /// the first with the slope before, the second with the slope after. 0 on the maximum
+    /// velocity curve (`s̈` held between its samples there); infinite at rest where a `d·ṡ`
+    /// row sets the edge (`ṡ ≈ √s` there).
+    pub sddot_slope: f64,
     /// What the profile follows from here: [`Arc::Accelerate`], [`Arc::Brake`] or
     /// [`Arc::Limit`] (the maximum velocity curve).
     pub arc: Arc,
@@ -113,6 +119,19 @@ impl RowTable<'_> {
             (Arc::Brake, Some((lower, _))) => lower,
             // On the curve: the slope of the curve, set from the samples beside it.
             _ => bounds.map_or(0.0, |(l, u)| 0.0f64.clamp(l, u)),
+        }
+    }
+
+    /// `ds̈/ds` of the profile on `arc` at `(s, x)`, on the stage interval before `s` where
+    /// `before` (else after): the binding row's [`RowTable::edge_slope`]; 0 on the maximum
+    /// velocity curve and where no row binds.
+    pub(super) fn slope_on(&self, arc: Arc, s: f64, x: f64, before: bool) -> f64 {
+        if arc == Arc::Limit {
+            return 0.0;
+        }
+        match self.binding_row(s, x, arc) {
+            Some(k) => self.edge_slope(k, self.interval_of(s, before), s, x.max(0.0).sqrt()),
+            None => 0.0,
         }
     }
 
@@ -367,6 +386,7 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
             s,
             sdot,
             sddot: problem.sddot_on(arc, s, x),
+            sddot_slope: problem.slope_on(arc, s, x, false),
             arc,
         });
     };
@@ -405,6 +425,7 @@ pub fn time_optimal(problem: &RowProblem, steps: usize) -> Result<Profile, NoPro
     }
     split_at_row_changes(problem, &mut samples);
     limit_slopes(problem, &mut samples);
+    split_slopes_at_stage_points(problem, &mut samples);
     let check = refine_arcs(problem, &mut samples);
     set_times(&mut samples);
     let envelopes = {
@@ -574,6 +595,29 @@ fn limit_slopes(problem: &RowTable, samples: &mut Vec<ProfileSample>) {
     *samples = out;
 }
 
+/// Each sample at a stage point on an envelope's arc doubled where its `ds̈/ds` before the point
+/// differs from the one after (the rows' slopes change there): the first copy with the slope
+/// before, so that each window reads the slopes of its own stage interval.
+fn split_slopes_at_stage_points(problem: &RowTable, samples: &mut Vec<ProfileSample>) {
+    let stages = &problem.s;
+    let mut out = Vec::with_capacity(samples.len() + stages.len());
+    for (q, p) in samples.iter().enumerate() {
+        let at_point = stages.binary_search_by(|x| x.total_cmp(&p.s)).is_ok();
+        let follows_window = q > 0 && samples[q - 1].s < p.s;
+        if at_point && follows_window && p.arc != Arc::Limit {
+            let before = problem.slope_on(p.arc, p.s, p.sdot * p.sdot, true);
+            if before != p.sddot_slope {
+                out.push(ProfileSample {
+                    sddot_slope: before,
+                    ..*p
+                });
+            }
+        }
+        out.push(*p);
+    }
+    *samples = out;
+}
+
 /// Samples added where the row that sets the profile's acceleration changes inside a step (by
 /// bisection along the arc's envelope), so that between two samples `s̈` follows one row: the
 /// plan's samples, interpolated, keep to the cone (a row with a small `a` changes `U` or `L`
@@ -635,6 +679,7 @@ fn row_change_between(
                     s,
                     sdot: xs.sqrt(),
                     sddot: problem.sddot_on(r.arc, s, xs),
+                    sddot_slope: problem.slope_on(r.arc, s, xs, false),
                     arc: r.arc,
                 });
             }

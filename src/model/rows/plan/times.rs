@@ -1,5 +1,6 @@
 //! The times of a profile's samples: each step's `∫ ds / ṡ`.
 
+use super::check::window_x_for_time;
 use super::ProfileSample;
 
 /// Gauss–Legendre nodes and weights on [0, 1], four points.
@@ -11,19 +12,25 @@ const GAUSS: [(f64, f64); 4] = [
 ];
 
 /// The time of a step of length `h` from `x0 = ṡ²` to `x1` with accelerations `a0`, `a1` at its
-/// ends: `∫ ds / ṡ` over the cubic Hermite of `x` (slopes `2 s̈`), by four-point Gauss–Legendre;
-/// where one end is much slower the variable is `w = z²` from that end, so that the `1 / √x` of a
-/// start or stop at rest is integrated exactly (`x ≈ c·w` there).
+/// ends: `∫ ds / ṡ` over the cubic Hermite of `x` (slopes `2 s̈`), by [`time_over`].
 pub fn step_time(h: f64, x0: f64, x1: f64, a0: f64, a1: f64) -> f64 {
     let (m0, m1) = (2.0 * a0 * h, 2.0 * a1 * h);
     let x = |w: f64| {
         let (w2, w3) = (w * w, w * w * w);
-        ((2.0 * w3 - 3.0 * w2 + 1.0) * x0
+        (2.0 * w3 - 3.0 * w2 + 1.0) * x0
             + (w3 - 2.0 * w2 + w) * m0
             + (-2.0 * w3 + 3.0 * w2) * x1
-            + (w3 - w2) * m1)
-            .max(0.0)
+            + (w3 - w2) * m1
     };
+    time_over(h, x0, x1, x)
+}
+
+/// `∫ ds / ṡ` over a step of length `h` from `x0 = ṡ²` to `x1`, `x(w)` at the fraction `w` of
+/// it, by four-point Gauss–Legendre; where one end is much slower the variable is `w = z²`
+/// from that end, so that the `1 / √x` of a start or stop at rest is integrated exactly
+/// (`x ≈ c·w` there).
+fn time_over(h: f64, x0: f64, x1: f64, x: impl Fn(f64) -> f64) -> f64 {
+    let x = |w: f64| x(w).max(0.0);
     let integral = if x0 < 0.25 * x1 {
         GAUSS
             .iter()
@@ -43,7 +50,8 @@ pub fn step_time(h: f64, x0: f64, x1: f64, a0: f64, a1: f64) -> f64 {
     h * integral
 }
 
-/// Each sample's time from the start, by [`step_time`] over the steps before it.
+/// Each sample's time from the start: the time of each window before it, over the quintic of
+/// `ṡ²` through its ends ([`window_x_for_time`]).
 pub(super) fn set_times(samples: &mut [ProfileSample]) {
     let mut t = 0.0;
     for q in 0..samples.len() {
@@ -51,7 +59,8 @@ pub(super) fn set_times(samples: &mut [ProfileSample]) {
             let (p, r) = (samples[q - 1], samples[q]);
             let h = r.s - p.s;
             if h > 0.0 {
-                t += step_time(h, p.sdot * p.sdot, r.sdot * r.sdot, p.sddot, r.sddot);
+                let (x0, x1) = (p.sdot * p.sdot, r.sdot * r.sdot);
+                t += time_over(h, x0, x1, |w| window_x_for_time(&p, &r, w));
             }
         }
         samples[q].t = t;
