@@ -180,7 +180,8 @@ def plan(
 class ProblemPlanResult:
     duration_s: Optional[float]
     trajectory: Dict[str, npt.NDArray[np.float64]]
-    """t, s, s_dot, s_ddot."""
+    """t, s, s_dot, s_ddot, s_ddot_slope (ds̈/ds along the arc: the check reads s̈ between the
+    samples as the cubic through their values and these slopes; 0 for the DP's rollout)."""
     switch_points: List[Dict[str, Any]]
     """s, sdot, from, to (arcs: accelerate, brake, limit)."""
     constraint_check: Optional[float]
