@@ -660,15 +660,43 @@ fn row_change_between(
         Arc::Accelerate => problem.step(p.s, x(p.sdot), s - p.s, r.arc, 0),
         _ => problem.step(r.s, x(r.sdot), s - r.s, r.arc, 0),
     };
+    // A probe: a step from the bracket's end on the arc's side (carried along as the bracket
+    // narrows: forward from its low end on U, backward from its high end on L), split to the
+    // resolution of the whole window's ([`RowTable::step`]'s depth grows as the probes shrink).
+    let forward = r.arc == Arc::Accelerate;
+    let width = r.s - p.s;
+    let mut anchor = if forward {
+        (p.s, x(p.sdot))
+    } else {
+        (r.s, x(r.sdot))
+    };
+    let probe = |(from, x_from): (f64, f64), s: f64| {
+        let h = s - from;
+        let depth = (width / h.abs())
+            .log2()
+            .floor()
+            .clamp(0.0, MAX_DEPTH as f64) as u32;
+        problem.step(from, x_from, h, r.arc, depth)
+    };
     let (mut lo, mut hi) = (p.s, r.s);
     for _ in 0..40 {
         let mid = 0.5 * (lo + hi);
         if mid <= lo || mid >= hi {
             break;
         }
-        match at(mid) {
-            Some(xm) if row(mid, xm) == row_p => lo = mid,
-            _ => hi = mid,
+        match probe(anchor, mid) {
+            Some(xm) if row(mid, xm) == row_p => {
+                lo = mid;
+                if forward {
+                    anchor = (mid, xm);
+                }
+            }
+            found => {
+                hi = mid;
+                if let (false, Some(xm)) = (forward, found) {
+                    anchor = (mid, xm);
+                }
+            }
         }
     }
     for s in [lo, hi] {
