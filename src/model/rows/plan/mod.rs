@@ -310,15 +310,55 @@ impl RowTable<'_> {
             return out;
         };
         out[0] = x;
+        // The arc's slope and binding row at the point reached, where its last step was free.
+        let mut carried: Option<(f64, Option<usize>)> = None;
         for q in 1..points.len() {
-            let h = points[q] - points[q - 1];
-            match self.step(points[q - 1], x, h, edge, 0) {
-                Some(next) => x = next,
+            let (s, h) = (points[q - 1], points[q] - points[q - 1]);
+            let fast = self.free_step(s, x, h, edge, carried);
+            carried = fast.map(|(_, at_end)| at_end);
+            let next = match fast
+                .map(|(end, _)| end)
+                .or_else(|| self.step(s, x, h, edge, 0))
+            {
+                Some(next) => next,
                 None => return out,
-            }
+            };
+            x = next;
             out[q] = x;
         }
         out
+    }
+
+    /// One free RK4 step of `h` from `(s, x)` on `edge` (its first slope and binding row
+    /// `carried` from the step before, where there was one), where it is vouched for: every
+    /// stage inside the cone, the end too, the embedded third-order estimate (the same stages
+    /// and the end's slope, weights 1/6, 1/3, 1/3, 0, 1/6) within [`STEP_TOLERANCE`] of it, and
+    /// one row binding at both ends (a change of row inside the step bends the slope where no
+    /// stage sees it when the rows do not depend on ṡ). 4 cone evaluations and 2 binding rows in
+    /// place of step doubling's 13; the end's `x`, its slope and its binding row.
+    fn free_step(
+        &self,
+        s: f64,
+        x: f64,
+        h: f64,
+        edge: Arc,
+        carried: Option<(f64, Option<usize>)>,
+    ) -> Option<(f64, (f64, Option<usize>))> {
+        let (k1, row) = match carried {
+            Some(pair) => pair,
+            None => (self.free_slope(s, x, edge)?, self.binding_row(s, x, edge)),
+        };
+        let k2 = self.free_slope(s + h / 2.0, x + h / 2.0 * k1, edge)?;
+        let k3 = self.free_slope(s + h / 2.0, x + h / 2.0 * k2, edge)?;
+        let k4 = self.free_slope(s + h, x + h * k3, edge)?;
+        let end = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        let k5 = self.free_slope(s + h, end, edge)?;
+        let estimate = (h / 6.0 * (k4 - k5)).abs();
+        if estimate > STEP_TOLERANCE * (1.0 + end.abs()) {
+            return None;
+        }
+        let row_end = self.binding_row(s + h, end, edge);
+        (row_end == row && row.is_some()).then_some((end, (k5, row_end)))
     }
 }
 
