@@ -713,3 +713,51 @@ fn each_sample_carries_the_slope_of_its_arcs_acceleration() {
     assert!(compared > 50, "{compared}");
     assert_eq!(at_kink.len(), 2, "{at_kink:?}");
 }
+
+/// The envelope from the start across a change of binding row inside a step, where the rows do
+/// not depend on ṡ (`s̈ <= 1 + 2s` and `s̈ <= 2.5 − s`, crossing at s = 1/2, inside the step from
+/// 1/3 to 2/3 of a 3-step plan): a single RK4 step there is Simpson's rule on a kinked `U` (ṡ²
+/// at 2/3 off by 0.028, and an embedded error estimate reads 0 where `U` does not depend on
+/// `ṡ`), so the step must be split; `R(s)² = 2 ∫ U ds` in closed form at the step points.
+#[test]
+fn an_envelope_steps_across_a_change_of_row_inside_a_step() {
+    use phasedp::model::rows::plan::time_optimal;
+    let stages = [0.0, 1.0];
+    let rows = |s: f64| {
+        vec![
+            [1.0, 0.0, 0.0, -(1.0 + 2.0 * s)],
+            [1.0, 0.0, 0.0, -(2.5 - s)],
+            [-1.0, 0.0, 0.0, -3.0],
+        ]
+    };
+    let problem = RowProblem::new(
+        arrays(&stages, rows, [0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 5.0]),
+        "arrays",
+    )
+    .unwrap();
+    let plan = time_optimal(&problem, 3).unwrap();
+    // 2 ∫ U ds from 0 to s.
+    let exact = |s: f64| {
+        let first = |s: f64| s + s * s;
+        let second = |s: f64| 2.5 * s - 0.5 * s * s;
+        2.0 * if s <= 0.5 {
+            first(s)
+        } else {
+            first(0.5) + second(s) - second(0.5)
+        }
+    };
+    let mut compared = 0;
+    for (p, reach) in plan.samples.iter().zip(&plan.envelopes[0]) {
+        if reach.is_finite() && p.s > 0.0 {
+            let x = reach * reach;
+            assert!(
+                (x - exact(p.s)).abs() <= 1e-10 * (1.0 + x),
+                "s = {}: R² {x}, closed form {}",
+                p.s,
+                exact(p.s)
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared >= 3, "{compared}");
+}
