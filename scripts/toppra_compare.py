@@ -13,14 +13,22 @@ Usage: python scripts/toppra_compare.py [--paths 5] [--seed 1] [--quick] [--repe
 """
 
 import argparse
+import os
 import time
 
-import numpy as np
-import toppra
-import toppra.algorithm as algo
-import toppra.constraint as constraint
+# One BLAS thread (unless the caller says otherwise), set before numpy loads it: after toppra's
+# numpy calls OpenBLAS's idle workers spin for a while on the cores phasedp's threads then plan
+# on (measured on 2 cores: phasedp at 1000 stages 0.017-0.020 s with one BLAS thread, 0.021-0.027 s
+# with OpenBLAS's default; toppra's own times the same either way, BENCHMARKS.md).
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
-import phasedp
+import numpy as np  # noqa: E402
+import toppra  # noqa: E402
+import toppra.algorithm as algo  # noqa: E402
+import toppra.constraint as constraint  # noqa: E402
+
+import phasedp  # noqa: E402
 
 
 def random_path(rng, dof=6, waypoints=6):
