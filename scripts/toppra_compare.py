@@ -3,7 +3,8 @@
 Random 6-DOF spline paths (seeded) with joint velocity and acceleration limits, built with
 toppra and converted through toppra's canonical linear form (`phasedp.Problem.from_toppra`). For
 each path: toppra's TOPPRA (Seidel LP, its default) at 100, 1000 and 10000 stages; phasedp's
-grid-free `plan` on the rows at 1000 and 10000 stage points; and, as the converged reference,
+grid-free `plan` on the rows at 1000 and 10000 stage points, and its grid DP (`solve`, 1025²) at
+1000; and, as the converged reference,
 phasedp's plan on 100000 stage points (the rows are linear in s between stage points, so the
 reference is the smooth path's optimum to second order in the stage spacing). Prints a markdown
 table; `--paths N --quick` for CI.
@@ -68,6 +69,18 @@ def phasedp_duration(path, constraints, stages):
     return plan.duration_s, min(walls), plan.constraint_check
 
 
+def phasedp_solve(path, constraints, stages):
+    """The grid DP's V(start) on the same rows (march, CPU, the problem's 1025² grid: an upper
+    bound of the optimum by construction) and its wall time."""
+    problem = phasedp.Problem.from_toppra(path, constraints, stages + 1)
+    walls = []
+    for _ in range(REPEAT):
+        t = time.perf_counter()
+        solved = phasedp.solve(problem, backend="cpu")
+        walls.append(time.perf_counter() - t)
+    return solved.start_cost_s, min(walls)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--paths", type=int, default=5)
@@ -92,6 +105,7 @@ def main():
     print("| path | reference T (s) | solver | stages | T (s) | error vs reference | wall (s) |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     worst = 0.0
+    gaps = []
     for k in range(args.paths):
         path, constraints = random_path(rng)
         reference = phasedp.plan(
@@ -106,11 +120,21 @@ def main():
             rows.append((f"phasedp plan (check {check:.0e})", n, t, wall))
             if n == stage_counts[-1]:
                 worst = max(worst, abs(t / reference - 1))
+            if n == 1000:
+                v, wall = phasedp_solve(path, constraints, n)
+                rows.append(("phasedp solve 1025² (DP)", n, v, wall))
+                gaps.append(v / t - 1)
         for solver, n, t, wall in rows:
             print(
                 f"| {k} | {reference:.9f} | {solver} | {n} | {t:.9f} | {t / reference - 1:+.2e} | {wall:.4f} |"
             )
     print(f"\nworst relative difference of phasedp at {stage_counts[-1]} stages: {worst:.2e}")
+    print(
+        "solve 1025² V(start) against the plan on the same 1000-stage rows: "
+        + ", ".join(f"{g:+.3%}" for g in gaps)
+    )
+    if min(gaps) < -1e-9:
+        raise SystemExit("the DP's V(start) is below the plan on the same rows: not an upper bound")
     if not worst < 1e-3:
         raise SystemExit("phasedp's plan is off the converged reference by more than 1e-3")
 

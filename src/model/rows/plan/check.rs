@@ -4,8 +4,11 @@
 use super::{Arc, Profile, ProfileSample, RowProblem, RowTable};
 
 /// The constraint check of a profile: the largest row value, relative to the row's scale,
-/// along the profile at `per_step` points in each step (the state there by [`window_state`]);
-/// ≤ 0 where every row holds.
+/// along the profile at `per_step` points in each step, ≤ 0 where every row holds. Between two
+/// samples the state is read as cubic Hermites in `s`: ṡ² through the samples' values and slopes
+/// `2 s̈`; s̈ through its values and slopes `ds̈/ds` ([`ProfileSample::sddot_slope`]), each slope
+/// times the window kept between 0 and three times the rise of s̈ across it (Fritsch and
+/// Carlson's monotone condition).
 pub fn constraint_check(problem: &RowProblem, profile: &Profile, per_step: usize) -> f64 {
     let table = RowTable::new(problem);
     let problem = &table;

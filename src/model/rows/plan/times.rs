@@ -12,7 +12,9 @@ const GAUSS: [(f64, f64); 4] = [
 ];
 
 /// The time of a step of length `h` from `x0 = ṡ²` to `x1` with accelerations `a0`, `a1` at its
-/// ends: `∫ ds / ṡ` over the cubic Hermite of `x` (slopes `2 s̈`), by [`time_over`].
+/// ends: `∫ ds / ṡ` over the cubic Hermite of `x` (slopes `2 s̈`), by four-point Gauss–Legendre;
+/// where one end is much slower the variable is `w = z²` from that end, so that the `1 / √x` of
+/// a start or stop at rest is integrated exactly (`x ≈ c·w` there).
 pub fn step_time(h: f64, x0: f64, x1: f64, a0: f64, a1: f64) -> f64 {
     let (m0, m1) = (2.0 * a0 * h, 2.0 * a1 * h);
     let x = |w: f64| {
