@@ -640,6 +640,18 @@ def test_the_block_as_rows_plans_the_blocks_optimum():
         sc.to_problem(1)
 
 
+def test_the_block_as_rows_solves_to_the_blocks_value():
+    """The grid DP on the block as rows (Scenario.to_problem(4097), the same 1025² grid) gives
+    the native model's V(start) within 1e-5 relative (measured: equal on the canonical block and
+    a narrow one, 6.4e-8 apart at g = 7)."""
+    for changes in ({}, {"block.width": 0.09}, {"world.gravity": 7.0}):
+        sc = phasedp.Scenario().with_values(changes)
+        native = phasedp.solve(sc, backend="cpu").start_cost_s
+        rows = phasedp.solve(sc.to_problem(4097), backend="cpu").start_cost_s
+        assert native is not None and rows is not None, changes
+        assert abs(rows / native - 1) <= 1e-5, (changes, rows, native)
+
+
 def test_random_toppra_paths_hold_their_rows_between_the_samples():
     """TOPP-RA's usual problem (the random 6-DOF paths of scripts/toppra_compare.py, seed 7, 1001
     stage points): a plan on each, and its constraint check at most 1e-9 on the first twelve
