@@ -251,6 +251,12 @@ impl<'p> RowTable<'p> {
             .then_some((lower, upper))
     }
 
+    /// The row that sets `U` (`upper`) or `L` at `(s, ṡ)`, the first of those that give the same
+    /// bound, None where no row bounds that side: [`edge_row_lanes`].
+    pub(crate) fn edge_row(&self, s: f64, sdot: f64, upper: bool) -> Option<usize> {
+        edge_row_lanes(&self.at(s), sdot, upper)
+    }
+
     /// [`RowProblem::worst_row`]: the largest relative row value at `(s, ṡ, s̈)`; the same
     /// value, the rows [`LANES`] at a time.
     pub(crate) fn worst_row(&self, s: f64, sdot: f64, sddot: f64) -> f64 {
@@ -293,6 +299,41 @@ fn bounds_lanes(at: &At, sdot: f64) -> (f64, f64, bool) {
         upper.into_iter().fold(f64::INFINITY, f64::min),
         empty.into_iter().any(|e| e),
     )
+}
+
+/// The row that sets `U` (`upper`: the least bound of the rows with `a > 0`) or `L` (the greatest
+/// of those with `a < 0`) at `at`, the first such row where several give the same bound, as a
+/// scan of the rows in order finds it; [`LANES`] rows at a time.
+fn edge_row_lanes(at: &At, sdot: f64, upper: bool) -> Option<usize> {
+    // Per lane the best `±bound` so far and its row (a strict improvement keeps the first).
+    let mut best = [f64::INFINITY; LANES];
+    let mut row = [usize::MAX; LANES];
+    for group in 0..at.width / LANES {
+        let [a, b, d, c] = at.group(group);
+        for lane in 0..LANES {
+            let a = a[lane];
+            let bound = -((b[lane] * sdot + d[lane]) * sdot + c[lane]) / a;
+            let (wanted, value) = if upper {
+                (a > 0.0, bound)
+            } else {
+                (a < 0.0, -bound)
+            };
+            if wanted && value < best[lane] {
+                (best[lane], row[lane]) = (value, group * LANES + lane);
+            }
+        }
+    }
+    let mut found: Option<(f64, usize)> = None;
+    for lane in 0..LANES {
+        if row[lane] == usize::MAX {
+            continue;
+        }
+        found = match found {
+            Some((v, k)) if v < best[lane] || (v == best[lane] && k < row[lane]) => Some((v, k)),
+            _ => Some((best[lane], row[lane])),
+        };
+    }
+    found.map(|(_, k)| k)
 }
 
 /// The largest relative row value at `at`, [`LANES`] rows at a time.
@@ -522,6 +563,18 @@ mod tests {
                     assert_eq!(kernel(bounds_lanes(&at, sdot)), expected);
                     assert_eq!(table.bounds(s, sdot), expected);
                     assert_eq!(worst_row_lanes(&at, sdot, sddot).to_bits(), worst.to_bits());
+                    // The binding rows, against a scan of the problem's rows in order.
+                    for upper in [true, false] {
+                        let mut scan: (f64, Option<usize>) = (f64::INFINITY, None);
+                        for (k, [a, b, d, c]) in problem.rows_at(s).into_iter().enumerate() {
+                            let bound = -((b * sdot + d) * sdot + c) / a;
+                            let value = if upper { bound } else { -bound };
+                            if (if upper { a > 0.0 } else { a < 0.0 }) && value < scan.0 {
+                                scan = (value, Some(k));
+                            }
+                        }
+                        assert_eq!(table.edge_row(s, sdot, upper), scan.1);
+                    }
                     assert_eq!(table.worst_row(s, sdot, sddot).to_bits(), worst.to_bits());
                     #[cfg(target_arch = "x86_64")]
                     if std::arch::is_x86_feature_detected!("avx") {

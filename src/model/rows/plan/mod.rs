@@ -138,23 +138,7 @@ impl RowTable<'_> {
     /// The row that sets `edge` (`U` for [`Arc::Accelerate`], `L` for [`Arc::Brake`]) at
     /// `(s, x)`, if any.
     fn binding_row(&self, s: f64, x: f64, edge: Arc) -> Option<usize> {
-        let sdot = x.max(0.0).sqrt();
-        let (mut best, mut at) = (f64::INFINITY, None);
-        let mut k = 0;
-        self.each_row_at(s, |[a, b, d, c]| {
-            let rest = (b * sdot + d) * sdot + c;
-            let bound = -rest / a;
-            let (wanted, value) = match edge {
-                Arc::Accelerate => (a > 0.0, bound),
-                _ => (a < 0.0, -bound),
-            };
-            if wanted && value < best {
-                (best, at) = (value, Some(k));
-            }
-            k += 1;
-            true
-        });
-        at
+        self.edge_row(s, x.max(0.0).sqrt(), edge == Arc::Accelerate)
     }
 
     /// `x` held within `[0, limit]` at `s`, with the cone there.
