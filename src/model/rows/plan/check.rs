@@ -67,7 +67,7 @@ fn window_state(p: &ProfileSample, q: &ProfileSample, w: f64) -> (f64, f64, f64)
 }
 
 /// The cubic Hermite basis at `w`: the weights of the value and the slope at 0, then at 1.
-fn cubic_hermite(w: f64) -> [f64; 4] {
+pub(super) fn cubic_hermite(w: f64) -> [f64; 4] {
     let (w2, w3) = (w * w, w * w * w);
     [
         2.0 * w3 - 3.0 * w2 + 1.0,
@@ -88,7 +88,11 @@ fn sddot_slopes(p: &ProfileSample, q: &ProfileSample) -> (f64, f64) {
     }
     let rise = q.sddot - p.sddot;
     let (lo, hi) = ((3.0 * rise).min(0.0), (3.0 * rise).max(0.0));
-    let slope = |sample: &ProfileSample| (sample.sddot_slope * h).clamp(lo, hi);
+    // (A slope that is not a number reads as none: the chord's cubic from 0.)
+    let slope = |sample: &ProfileSample| match sample.sddot_slope * h {
+        m if m.is_nan() => 0.0,
+        m => m.clamp(lo, hi),
+    };
     (slope(p), slope(q))
 }
 

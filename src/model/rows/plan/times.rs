@@ -1,6 +1,6 @@
 //! The times of a profile's samples: each step's `∫ ds / ṡ`.
 
-use super::check::window_x_for_time;
+use super::check::{cubic_hermite, window_x_for_time};
 use super::ProfileSample;
 
 /// Gauss–Legendre nodes and weights on [0, 1], four points.
@@ -18,11 +18,8 @@ const GAUSS: [(f64, f64); 4] = [
 pub fn step_time(h: f64, x0: f64, x1: f64, a0: f64, a1: f64) -> f64 {
     let (m0, m1) = (2.0 * a0 * h, 2.0 * a1 * h);
     let x = |w: f64| {
-        let (w2, w3) = (w * w, w * w * w);
-        (2.0 * w3 - 3.0 * w2 + 1.0) * x0
-            + (w3 - 2.0 * w2 + w) * m0
-            + (-2.0 * w3 + 3.0 * w2) * x1
-            + (w3 - w2) * m1
+        let [h00, h10, h01, h11] = cubic_hermite(w);
+        h00 * x0 + h10 * m0 + h01 * x1 + h11 * m1
     };
     time_over(h, x0, x1, x)
 }
