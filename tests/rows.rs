@@ -761,3 +761,55 @@ fn an_envelope_steps_across_a_change_of_row_inside_a_step() {
     }
     assert!(compared >= 3, "{compared}");
 }
+
+/// A zero-inertia point: the row `(s − 1/2)·s̈ + ṡ² − 1/4 <= 0` with `|s̈| <= 1`, rest to rest
+/// over 1. Its `a` vanishes at s = 1/2, where it is the speed limit ṡ <= 1/2; on either side any
+/// state above ṡ = 1/2 must push away from it ever harder as s nears 1/2 (`s̈ >= (ṡ² − 1/4) /
+/// (1/2 − s)` before, `s̈ <= (1/4 − ṡ²) / (s − 1/2)` after), so the row acts as the cap ṡ <= 1/2
+/// over the whole path: the capped double integrator's T = 1/v + v = 2.5 s, with switches at
+/// 1/8 (onto the cap), 1/2 (the zero-inertia point, through the maximum velocity curve's dip)
+/// and 7/8 (onto the brake). The DP at 513² is above it and within 0.5%.
+#[test]
+fn a_zero_inertia_point_caps_the_plan_at_its_closed_form() {
+    use phasedp::model::rows::plan::time_optimal;
+    let rows = |s: f64| {
+        vec![
+            [1.0, 0.0, 0.0, -1.0],
+            [-1.0, 0.0, 0.0, -1.0],
+            [s - 0.5, 1.0, 0.0, -0.25],
+        ]
+    };
+    let problem = RowProblem::new(
+        arrays(&[0.0, 1.0], rows, [0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.5]),
+        "arrays",
+    )
+    .unwrap();
+    let exact = capped_rest_to_rest(1.0, 1.0, 0.5);
+    let plan = time_optimal(&problem, 4096).unwrap();
+    let switches: Vec<f64> = plan.switches.iter().map(|w| w.s).collect();
+    println!(
+        "duration {} (closed form {exact}), check {:e}, switches {switches:?}",
+        plan.duration, plan.check
+    );
+    assert!(
+        (plan.duration / exact - 1.0).abs() < 1e-8,
+        "{}",
+        plan.duration
+    );
+    assert!(plan.check <= 1e-9, "{:e}", plan.check);
+    for at in [0.125, 0.5, 0.875] {
+        assert!(
+            switches.iter().any(|&s| (s - at).abs() < 1e-6),
+            "no switch at {at}: {switches:?}"
+        );
+    }
+    let grid = problem.grid_of(Some([513, 513]));
+    let field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
+    let (dp_problem, _) = Problem::of_model(&problem, problem.dp_params(10), field).unwrap();
+    let solution = Backend::Cpu
+        .solve(&dp_problem, &SolveOptions::default(), |_, _| {})
+        .unwrap();
+    let v = start_cost_at(&dp_problem, &solution, problem.start).unwrap();
+    println!("513²: V(start) {v}");
+    assert!(v >= exact * (1.0 - 1e-6) && v <= exact * 1.005, "{v}");
+}
