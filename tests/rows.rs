@@ -22,6 +22,17 @@ fn capped_integrator(accel: f64, cap: f64) -> impl Fn(f64) -> Vec<[f64; 4]> {
     }
 }
 
+/// V(start) of the march on the CPU at `n`² nodes (10 controls), the problem's own start.
+fn march_start_cost(problem: &RowProblem, n: usize) -> f64 {
+    let grid = problem.grid_of(Some([n, n]));
+    let field = Backend::Cpu.cone_field(problem, &grid).unwrap();
+    let (dp_problem, _) = Problem::of_model(problem, problem.dp_params(10), field).unwrap();
+    let solution = Backend::Cpu
+        .solve(&dp_problem, &SolveOptions::default(), |_, _| {})
+        .unwrap();
+    start_cost_at(&dp_problem, &solution, problem.start).unwrap()
+}
+
 /// The least time from rest to rest over `length` with `|s̈| <= accel`, `ṡ <= cap`.
 fn capped_rest_to_rest(length: f64, accel: f64, cap: f64) -> f64 {
     if length >= cap * cap / accel {
@@ -123,13 +134,7 @@ fn the_capped_double_integrator_solves_to_its_closed_form_from_above() {
             "arrays",
         )
         .unwrap();
-        let grid = problem.grid_of(Some([n, n]));
-        let field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
-        let (dp_problem, _) = Problem::of_model(&problem, problem.dp_params(10), field).unwrap();
-        let solution = Backend::Cpu
-            .solve(&dp_problem, &SolveOptions::default(), |_, _| {})
-            .unwrap();
-        let v = start_cost_at(&dp_problem, &solution, problem.start).unwrap();
+        let v = march_start_cost(&problem, n);
         let error = v / exact - 1.0;
         println!("{n}²: V(start) {v:.6} s against {exact:.6} s ({error:+.3e})");
         assert!(error >= -1e-6, "{n}²: below the optimum");
@@ -252,13 +257,7 @@ fn the_grid_free_plan_is_below_the_dp_and_close_to_it() {
         )
         .unwrap();
         let profile = time_optimal(&problem, 4096).unwrap();
-        let grid = problem.grid_of(Some([513, 513]));
-        let field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
-        let (dp_problem, _) = Problem::of_model(&problem, problem.dp_params(10), field).unwrap();
-        let solution = Backend::Cpu
-            .solve(&dp_problem, &SolveOptions::default(), |_, _| {})
-            .unwrap();
-        let v = start_cost_at(&dp_problem, &solution, problem.start).unwrap();
+        let v = march_start_cost(&problem, 513);
         println!(
             "problem {k}: plan {:.6} s, DP at 513² {v:.6} s ({:+.3e}), {} switch points",
             profile.duration,
@@ -803,13 +802,7 @@ fn a_zero_inertia_point_caps_the_plan_at_its_closed_form() {
             "no switch at {at}: {switches:?}"
         );
     }
-    let grid = problem.grid_of(Some([513, 513]));
-    let field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
-    let (dp_problem, _) = Problem::of_model(&problem, problem.dp_params(10), field).unwrap();
-    let solution = Backend::Cpu
-        .solve(&dp_problem, &SolveOptions::default(), |_, _| {})
-        .unwrap();
-    let v = start_cost_at(&dp_problem, &solution, problem.start).unwrap();
+    let v = march_start_cost(&problem, 513);
     println!("513²: V(start) {v}");
     assert!(v >= exact * (1.0 - 1e-6) && v <= exact * 1.005, "{v}");
 }
