@@ -4,10 +4,11 @@
 mod common;
 
 use common::{random_rows as random_problem, rows_arrays as arrays};
+use phasedp::model::rows::plan::time_optimal;
 use phasedp::model::rows::{npz, RowProblem};
 use phasedp::solver::backend::Backend;
 use phasedp::solver::cone::ConeModel;
-use phasedp::solver::dp::{Problem, SolveOptions};
+use phasedp::solver::dp::{default_dt, Method, Problem, SolveOptions};
 use phasedp::solver::rollout::start_cost_at;
 use rand::SeedableRng;
 
@@ -142,13 +143,26 @@ fn the_capped_double_integrator_solves_to_its_closed_form_from_above() {
     }
 }
 
+/// Random rows by both methods, and value iteration on a drag problem that stops at its end
+/// (its nodes enter the goal along [`goal_arc`]'s exact arcs too).
+///
+/// [`goal_arc`]: phasedp::solver::cpu::value_iteration::goal_arc
 #[test]
 fn gpu_and_cpu_agree_to_the_bit_on_rows() {
     let Some(gpu) = common::gpu() else { return };
     let gpu = Backend::Gpu(Box::new(gpu));
     let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-    for _ in 0..3 {
-        let problem = random_problem(&mut rng);
+    let drag = |_: f64| vec![[1.0, 0.0, 0.8, -1.0], [-1.0, 0.0, -0.8, -1.0]];
+    let stops = RowProblem::new(
+        arrays(&[0.0, 1.0], drag, [0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0]),
+        "arrays",
+    )
+    .unwrap();
+    let mut cases: Vec<(RowProblem, Vec<Method>)> = (0..3)
+        .map(|_| (random_problem(&mut rng), Method::ALL.to_vec()))
+        .collect();
+    cases.push((stops, vec![Method::ValueIteration]));
+    for (problem, methods) in cases {
         let grid = problem.grid_of(Some([65, 49]));
         let cpu_field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
         let gpu_field = gpu.cone_field(&problem, &grid).unwrap();
@@ -157,14 +171,29 @@ fn gpu_and_cpu_agree_to_the_bit_on_rows() {
         assert_eq!(bits(&cpu_field.upper), bits(&gpu_field.upper));
         let (dp_problem, _) =
             Problem::of_model(&problem, problem.dp_params(10), cpu_field).unwrap();
-        let options = SolveOptions::default();
-        let cpu = Backend::Cpu
-            .solve(&dp_problem, &options, |_, _| {})
-            .unwrap();
-        let on_gpu = gpu.solve(&dp_problem, &options, |_, _| {}).unwrap();
-        assert_eq!(bits(&cpu.value), bits(&on_gpu.value));
-        assert_eq!(cpu.policy, on_gpu.policy);
-        assert!(cpu.value.iter().any(|v| v.is_finite() && *v > 0.0));
+        for method in methods {
+            let options = SolveOptions::for_method(method);
+            let cpu = Backend::Cpu
+                .solve(&dp_problem, &options, |_, _| {})
+                .unwrap();
+            let on_gpu = gpu.solve(&dp_problem, &options, |_, _| {}).unwrap();
+            assert_eq!(bits(&cpu.value), bits(&on_gpu.value), "{method}");
+            assert_eq!(cpu.policy, on_gpu.policy, "{method}");
+            assert!(
+                cpu.value
+                    .iter()
+                    .filter(|v| v.is_finite() && **v > 0.0)
+                    .count()
+                    > 100,
+                "{method}"
+            );
+            if method == Method::ValueIteration && problem.goal[1] == problem.goal[2] {
+                assert!(
+                    cpu.policy.contains(&dp_problem.dp.controls),
+                    "no arc chosen"
+                );
+            }
+        }
     }
 }
 
@@ -239,7 +268,6 @@ fn the_grid_free_plan_of_the_capped_integrator_is_its_closed_form() {
 /// an upper bound of the optimum, so the plan is at most it, and within 1% of it at 513².
 #[test]
 fn the_grid_free_plan_is_below_the_dp_and_close_to_it() {
-    use phasedp::model::rows::plan::time_optimal;
     let stages: Vec<f64> = (0..=40).map(|i| i as f64 / 40.0).collect();
     for (k, (wave, dip)) in [(0.5, 0.2), (0.3, 0.6), (0.7, 0.4)].into_iter().enumerate() {
         let rows = move |s: f64| {
@@ -317,13 +345,45 @@ fn the_plan_converges_in_its_steps() {
     assert!(checks.iter().all(|&c| c <= 1e-9), "{checks:?}");
 }
 
+/// The least time from rest to rest over `length` with `|s̈ + k ṡ| <= accel`: full push, then
+/// full brake (a linear system with real eigenvalues switches once). Over a push from rest to
+/// `v` the path covers `∫ w dw / (A − k w) = −v/k − (A/k²) ln(1 − k v / A)` in
+/// `−ln(1 − k v / A) / k`; a brake from `v` to rest `v/k − (A/k²) ln(1 + k v / A)` in
+/// `ln(1 + k v / A) / k`; the switch speed where the two lengths add to `length`, by bisection.
+fn drag_rest_to_rest(length: f64, accel: f64, k: f64) -> f64 {
+    let push = |v: f64| -v / k - accel / (k * k) * (1.0 - k * v / accel).ln();
+    let brake = |v: f64| v / k - accel / (k * k) * (1.0 + k * v / accel).ln();
+    let (mut lo, mut hi) = (0.0, accel / k);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if push(mid) + brake(mid) < length {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let v = 0.5 * (lo + hi);
+    (-(1.0 - k * v / accel).ln() + (1.0 + k * v / accel).ln()) / k
+}
+
+/// V(start) by `method` on the CPU at `n`² nodes (10 controls); value iteration's step is
+/// `dt_scale` times the default rule's.
+fn start_cost(problem: &RowProblem, n: usize, method: Method, dt_scale: f32) -> Option<f64> {
+    let grid = problem.grid_of(Some([n, n]));
+    let field = Backend::Cpu.cone_field(problem, &grid).unwrap();
+    let (mut p, _) = Problem::of_model(problem, problem.dp_params(10), field).unwrap();
+    p.dp.dt = default_dt(&grid, Some(p.dp.goal_theta_dot())) * dt_scale;
+    let options = SolveOptions::for_method(method);
+    let solution = Backend::Cpu.solve(&p, &options, |_, _| {}).unwrap();
+    start_cost_at(&p, &solution, problem.start)
+}
+
 /// A `d·ṡ` term (viscous drag: `|s̈ + k ṡ| <= A`), which TOPP's `x = ṡ²` form cannot hold: the
-/// grid-free plan against the march on a fine grid: the plan is at most the march's V(start)
-/// (an upper bound) and within 1% of it at 1025² (measured: 2.108 s against 2.111 s).
+/// grid-free plan against the closed form of [`drag_rest_to_rest`], and the march on a fine grid
+/// an upper bound within 1% (measured: plan 2.1081756518 s, closed form 2.1081756580 s, march at
+/// 1025² 2.1098 s).
 #[test]
-fn a_drag_term_is_solved_alike_by_the_plan_and_the_march() {
-    use phasedp::model::rows::plan::time_optimal;
-    use phasedp::solver::dp::{default_dt, Method};
+fn a_drag_term_is_solved_alike_by_the_plan_the_closed_form_and_the_march() {
     let (accel, drag) = (1.0, 0.8);
     let rows = move |_: f64| vec![[1.0, 0.0, drag, -accel], [-1.0, 0.0, -drag, -accel]];
     let problem = RowProblem::new(
@@ -331,30 +391,57 @@ fn a_drag_term_is_solved_alike_by_the_plan_and_the_march() {
         "arrays",
     )
     .unwrap();
+    let exact = drag_rest_to_rest(1.0, accel, drag);
     let plan = time_optimal(&problem, 4096).unwrap().duration;
-    let solve = |n: usize, method: Method| {
-        let grid = problem.grid_of(Some([n, n]));
-        let field = Backend::Cpu.cone_field(&problem, &grid).unwrap();
-        let (mut p, _) = Problem::of_model(&problem, problem.dp_params(10), field).unwrap();
-        p.dp.dt = default_dt(&grid, Some(p.dp.goal_theta_dot()));
-        let options = SolveOptions {
-            method,
-            max_passes: if method == Method::March { 50 } else { 100_000 },
-            ..Default::default()
-        };
-        let solution = Backend::Cpu.solve(&p, &options, |_, _| {}).unwrap();
-        start_cost_at(&p, &solution, problem.start).unwrap()
+    let march = start_cost(&problem, 1025, Method::March, 1.0).unwrap();
+    println!("drag: plan {plan:.10} s, closed form {exact:.10} s, march 1025² {march:.6} s");
+    assert!(
+        (plan / exact - 1.0).abs() < 1e-7,
+        "plan {plan} against the closed form {exact}"
+    );
+    assert!(
+        exact <= march * (1.0 + 1e-6),
+        "closed form {exact} above the march {march}"
+    );
+    assert!(
+        march <= exact * 1.01,
+        "march {march} against the closed form {exact}"
+    );
+}
+
+/// Drag, push and a speed cap that all vary along s (no closed form): the plan against value
+/// iteration, the paper's fixed-step method, which shares with the plan only the rows' cone, and
+/// against the march. Value iteration is first order in its step (here half the default
+/// rule's) and not monotone in the grid; measured +1.25% at 513² and +0.83% at 1025², both
+/// above the plan, the march +0.096% at 1025².
+#[test]
+fn a_drag_that_varies_along_s_is_planned_to_what_value_iteration_converges_to() {
+    let rows = |s: f64| {
+        let drag = 0.4 + 0.8 * s;
+        let push = 1.2 - 0.5 * s;
+        let cap: f64 = 0.75;
+        vec![
+            [1.0, 0.0, drag, -push],
+            [-1.0, 0.0, -drag, -push],
+            [0.0, 1.0, 0.0, -cap * cap],
+        ]
     };
-    let march = solve(1025, Method::March);
-    println!("drag: plan {plan:.6} s, march 1025² {march:.6} s");
-    assert!(
-        plan <= march * (1.0 + 1e-6),
-        "plan {plan} above the march {march}"
-    );
-    assert!(
-        march <= plan * 1.01,
-        "march {march} against the plan {plan}"
-    );
+    let stages: Vec<f64> = (0..=8).map(|i| i as f64 / 8.0).collect();
+    let problem = RowProblem::new(
+        arrays(&stages, rows, [0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0]),
+        "arrays",
+    )
+    .unwrap();
+    let plan = time_optimal(&problem, 4096).unwrap().duration;
+    let vi: Vec<f64> = [513, 1025]
+        .iter()
+        .map(|&n| start_cost(&problem, n, Method::ValueIteration, 0.5).unwrap() / plan - 1.0)
+        .collect();
+    let march = start_cost(&problem, 1025, Method::March, 1.0).unwrap() / plan - 1.0;
+    println!("plan {plan:.6} s; value iteration at 513², 1025² {vi:?}, march at 1025² {march:+.2e}, relative");
+    assert!(vi.iter().all(|e| (0.0..0.02).contains(e)), "{vi:?}");
+    assert!(vi[1] < 0.015, "{vi:?}");
+    assert!((-1e-6..0.005).contains(&march), "{march}");
 }
 
 /// Rows without a `d·ṡ` term, varying along s, some with a small `a` (steep edges).
@@ -720,7 +807,6 @@ fn each_sample_carries_the_slope_of_its_arcs_acceleration() {
 /// `ṡ`), so the step must be split; `R(s)² = 2 ∫ U ds` in closed form at the step points.
 #[test]
 fn an_envelope_steps_across_a_change_of_row_inside_a_step() {
-    use phasedp::model::rows::plan::time_optimal;
     let stages = [0.0, 1.0];
     let rows = |s: f64| {
         vec![
@@ -770,7 +856,6 @@ fn an_envelope_steps_across_a_change_of_row_inside_a_step() {
 /// and 7/8 (onto the brake). The DP at 513² is above it and within 0.5%.
 #[test]
 fn a_zero_inertia_point_caps_the_plan_at_its_closed_form() {
-    use phasedp::model::rows::plan::time_optimal;
     let rows = |s: f64| {
         vec![
             [1.0, 0.0, 0.0, -1.0],

@@ -376,7 +376,9 @@ impl Solution {
 
     /// θ̈ of policy index `k` at node `c`: one of the K spread controls, or (index K) the march's
     /// control that lands exactly on the next column's reachable edge
-    /// ([`crate::solver::cpu::march::edge_control`], from the converged rims).
+    /// ([`crate::solver::cpu::march::edge_control`], from the converged rims), value
+    /// iteration's exact arc onto a goal at one speed
+    /// ([`crate::solver::cpu::value_iteration::goal_arc`]).
     fn control_of(&self, problem: &Problem, c: usize, k: u32) -> f32 {
         let g = &problem.grid_params;
         let nd = g.nd as usize;
@@ -399,6 +401,17 @@ impl Solution {
         let controls = problem.dp.controls;
         match k {
             k if k < controls => crate::solver::cpu::common::control(lower, upper, k, controls),
+            _ if self.method == Method::ValueIteration => {
+                let theta =
+                    crate::solver::cpu::common::grid_coord(g.theta_min, g.theta_step, i as u32);
+                // The node chose the arc, so its duration held: only its θ̈ is asked for.
+                let dp = DpParams {
+                    dt: f32::INFINITY,
+                    ..problem.value_iteration_dp()
+                };
+                crate::solver::cpu::value_iteration::goal_arc(g, &dp, theta, v0, lower, upper)
+                    .map_or(f32::NAN, |(u, _)| u)
+            }
             _ => {
                 let rim = |col: usize| self.rims.get(col).copied();
                 let next = if v0 > 0.0 {
@@ -576,9 +589,9 @@ impl SolveOptions {
 
 /// The least value-iteration step a user may ask for: the time a state entering the goal at the
 /// goal's fastest θ̇ takes to cross one θ cell (the grid's fastest θ̇ when the goal is at rest).
-/// With a shorter step the states beside the goal land inside their own cell, whose +inf corner
-/// keeps the bilinear sample infinite, and the values hardly leave the goal (canonical 257²,
-/// dt = 1 ms: 42 finite nodes, V(start) unreachable).
+/// With a shorter step the states beside the goal land inside their own cell, whose +inf corners
+/// outweigh its reachable ones, and the values hardly leave the goal (canonical 257², dt = 1 ms:
+/// 132 finite nodes, V(start) unreachable).
 pub fn least_dt(grid: &Grid, goal_theta_dot: [f64; 2]) -> f64 {
     let fastest = grid.theta_dot.min.abs().max(grid.theta_dot.max.abs());
     let entry = goal_theta_dot[0].abs().max(goal_theta_dot[1].abs());
@@ -597,7 +610,8 @@ pub fn least_dt(grid: &Grid, goal_theta_dot: [f64; 2]) -> f64 {
 /// smears the value by a fraction of a cell at every step, so the step must span many cells, but
 /// holding a control for `dt` costs O(dt) at the switch; growing the step like the square root of
 /// the resolution lets both errors fall as the grid is refined (canonical scenario, V(0,0) − T*:
-/// +2.8% at 257², +1.6% at 513², +0.96% at 1025²; with half this step +4.9%, +2.8%, +1.5%). On
+/// +1.4% at 257², +1.0% at 513², +0.70% at 1025²; half this step, +0.77% and +0.55% at 513²
+/// and 1025² in twice the sweeps, and at 257² below the least step). On
 /// coarse grids with a fast goal the least step is the larger (canonical 65²: 2.454e-2 s against
 /// 1.979e-2 s).
 pub fn default_dt(grid: &Grid, goal_theta_dot: Option<[f64; 2]>) -> f32 {

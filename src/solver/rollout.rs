@@ -2,11 +2,15 @@
 //! control is chosen by the same backup the solver uses, evaluated at that state (not at the
 //! nearest node), and applied with exact constant-acceleration kinematics.
 
+use crate::solver::cpu::common::GridParams;
 use crate::solver::cpu::common::{
     control, follow_stage, goal_entry, grid_coord, in_goal, march_stage,
 };
 use crate::solver::cpu::march::MarchState;
 use crate::solver::cpu::march::{may_enter_goal, narrow_cone, stage_brake};
+use crate::solver::cpu::value_iteration::{
+    bilinear_sample, edge_sample, goal_arc, held_stage_cost,
+};
 use crate::solver::dp::{Problem, Solution, SolutionState};
 
 /// One row of `trajectory.csv`: the state at `t` and the θ̈ applied from there on.
@@ -247,13 +251,40 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
     best
 }
 
-/// Rolls the controller out from `start` until the goal is entered, contact would be lost, or
-/// Value iteration's backup at a continuous state.
+/// Value iteration's backup at a continuous state: the K spread controls held for `dt`, and the
+/// exact arc onto a goal at one speed ([`goal_arc`]), the landings read as the solve reads them
+/// ([`edge_sample`]).
 pub fn vi_choice(
     problem: &Problem,
     solution: &Solution,
     theta: f32,
     theta_dot: f32,
+) -> Option<Choice> {
+    vi_choice_read(problem, solution, theta, theta_dot, edge_sample)
+}
+
+/// The rollout's choice on value iteration's solution: the best landing read conservatively
+/// ([`bilinear_sample`]: a cell of room from the edge of the reachable set), and the solve's
+/// own reading only where every control lands within a cell of that edge. Read as the solve
+/// reads, the rollout rides the edge and, between nodes, can land where no control is left
+/// (canonical 65²: stuck at 0.17 s, short of the goal).
+pub fn vi_rollout_choice(
+    problem: &Problem,
+    solution: &Solution,
+    theta: f32,
+    theta_dot: f32,
+) -> Option<Choice> {
+    vi_choice_read(problem, solution, theta, theta_dot, bilinear_sample)
+        .or_else(|| vi_choice(problem, solution, theta, theta_dot))
+}
+
+/// [`vi_choice`] with the landings read by `sample`.
+fn vi_choice_read(
+    problem: &Problem,
+    solution: &Solution,
+    theta: f32,
+    theta_dot: f32,
+    sample: fn(&GridParams, &[f32], f32, f32) -> f32,
 ) -> Option<Choice> {
     let dp = &problem.dp;
     if in_goal(dp, theta, theta_dot) {
@@ -272,14 +303,10 @@ pub fn vi_choice(
     let mut best: Option<Choice> = None;
     for k in 0..dp.controls {
         let u = control(bounds.lower, bounds.upper, k, dp.controls);
-        let (cost, next, enters_goal) = crate::solver::cpu::value_iteration::vi_stage_cost(
-            &problem.grid_params,
-            dp,
-            &solution.value,
-            theta,
-            theta_dot,
-            u,
-        );
+        let grid = &problem.grid_params;
+        let (cost, next, enters_goal) = held_stage_cost(grid, dp, theta, theta_dot, u, |x, y| {
+            sample(grid, &solution.value, x, y)
+        });
         let time = if enters_goal { cost } else { dp.dt };
         if cost < best.map_or(f32::INFINITY, |b| b.cost) {
             best = Some(Choice {
@@ -291,9 +318,29 @@ pub fn vi_choice(
             });
         }
     }
+    let arc = goal_arc(
+        &problem.grid_params,
+        dp,
+        theta,
+        theta_dot,
+        bounds.lower,
+        bounds.upper,
+    );
+    if let Some((u, time)) = arc {
+        if time < best.map_or(f32::INFINITY, |b| b.cost) {
+            best = Some(Choice {
+                cost: time,
+                theta_ddot: u,
+                time,
+                next: (dp.goal_theta, dp.goal_theta_dot_lo),
+                enters_goal: true,
+            });
+        }
+    }
     best
 }
 
+/// Rolls the controller out from `start` until the goal is entered, contact would be lost, or
 /// `max_steps` decisions were made.
 pub fn rollout(
     start: [f64; 2],
@@ -381,14 +428,10 @@ pub fn period_choice(
     let mut best: Option<(f32, f32)> = None;
     for k in 0..PERIOD_CONTROLS {
         let u = control(lower, upper, k, PERIOD_CONTROLS);
-        let (cost, _, _) = crate::solver::cpu::value_iteration::vi_stage_cost(
-            &problem.grid_params,
-            &dp,
-            &solution.value,
-            theta,
-            theta_dot,
-            u,
-        );
+        let (cost, _, _) =
+            held_stage_cost(&problem.grid_params, &dp, theta, theta_dot, u, |x, y| {
+                bilinear_sample(&problem.grid_params, &solution.value, x, y)
+            });
         if cost.is_finite() && best.is_none_or(|(c, _)| cost < c) {
             best = Some((cost, u));
         }
@@ -402,7 +445,10 @@ pub fn rollout_solution(problem: &Problem, solution: &Solution, start: [f64; 2])
         crate::solver::dp::Method::March => 8 * (problem.grid.nt() + problem.grid.nd()),
         crate::solver::dp::Method::ValueIteration => 200_000,
     };
-    rollout(start, steps, |theta, v| choice(problem, solution, theta, v))
+    rollout(start, steps, |theta, v| match solution.method {
+        crate::solver::dp::Method::March => march_choice(problem, solution, theta, v),
+        crate::solver::dp::Method::ValueIteration => vi_rollout_choice(problem, solution, theta, v),
+    })
 }
 
 /// V(start) by the controller's own interpolation, where finite (the block's, which knows
