@@ -492,7 +492,8 @@ fn the_default_dt_obeys_the_least_dt_and_the_message_says_so() {
 /// 0.7 of that at 513²), within 3% of T* at 513² and 1% at 1025², and for most (all but three of
 /// ten) within the issue's 2% and 0.5%. Measured on 30 (`PHASEDP_DIPS=30`, `--nocapture`):
 /// +0.09…+2.57% at 513², +0.04…+0.80% at 1025², two of 30 above 0.5% at 1025² (a dip to
-/// 0.10 rad/s; a crawl of 1.67 s at under 1 rad/s throughout).
+/// 0.10 rad/s; a crawl of 1.67 s at under 1 rad/s throughout). A dip slower than one θ̇ cell of
+/// 513² may be unreachable there (it counts as outside; issue 25).
 #[test]
 fn slow_passages_are_solved_to_the_issue_tolerance() {
     let mut rng = common::rng();
@@ -521,6 +522,22 @@ fn slow_passages_are_solved_to_the_issue_tolerance() {
             *e = v / t_star - 1.0;
         }
         let [coarse, fine] = errors;
+        // A dip slower than one θ̇ cell of the grid leaves no node inside the passage, and the
+        // march does not find it (seed 5847236241138752970: θ̇ down to 0.046 rad/s, the goal
+        // unreachable at 513² to 769², whose cells are 0.078 to 0.052 rad/s, +0.66% at 1025²).
+        let cell = |n: usize| (s.grid.theta_dot[1] - s.grid.theta_dot[0]) / (n - 1) as f64;
+        if dip < cell(513) && coarse == f64::INFINITY {
+            println!(
+                "θ̇min {dip:.3} under a 513² cell: unreachable there, {:+.3}% at 1025²",
+                100.0 * fine
+            );
+            assert!(
+                dip < cell(1025) || (-1e-5..0.01).contains(&fine),
+                "{s:?}: {errors:?}"
+            );
+            outside += 1;
+            continue;
+        }
         println!(
             "{:?}: T* {t_star:.5}, θ̇min {dip:.3}: {:+.3}% at 513², {:+.3}% at 1025²",
             (

@@ -67,7 +67,9 @@ pub fn bilinear_sample(grid: &GridParams, value: &[f32], theta: f32, theta_dot: 
 /// and +inf where those weights sum to less than ½. Read conservatively
 /// ([`bilinear_sample`]), the reachable set shrinks by a cell at every step along its edge,
 /// where a time-optimal path runs (canonical scenario, default step, V(start) − T*: +2.8%,
-/// +1.6%, +0.96% at 257², 513², 1025² that way; +1.4%, +1.0%, +0.70% this way).
+/// +1.6%, +0.96% at 257², 513², 1025² that way; +1.4%, +1.0%, +0.70% this way). This way errs
+/// the other way, by up to about half a cell a step: values may reach a little past the true
+/// edge, where a rollout can find no control left.
 pub fn edge_sample(grid: &GridParams, value: &[f32], theta: f32, theta_dot: f32) -> f32 {
     let Some((i, j, fx, fy)) = cell_of(grid, theta, theta_dot) else {
         return f32::INFINITY;
