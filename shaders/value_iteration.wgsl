@@ -99,7 +99,9 @@ fn vi_stage_cost(theta: f32, theta_dot: f32, u: f32) -> f32 {
 fn goal_arc(theta: f32, theta_dot: f32, lower: f32, upper: f32) -> f32 {
     let speed = dp.goal_theta_dot_lo;
     let to_goal = dp.goal_theta - theta;
-    if (dp.goal_theta_dot_hi != speed || to_goal <= 0.0 || theta_dot < 0.0 || speed < 0.0) {
+    // At rest onto a goal at rest no arc moves (and WGSL leaves x / 0 indeterminate).
+    let moving = theta_dot + speed > 0.0;
+    if (dp.goal_theta_dot_hi != speed || to_goal <= 0.0 || theta_dot < 0.0 || speed < 0.0 || !moving) {
         return -1.0;
     }
     let time = 2.0 * to_goal / (theta_dot + speed);

@@ -127,7 +127,9 @@ pub fn goal_arc(
 ) -> Option<(f32, f32)> {
     let speed = dp.goal_theta_dot_lo;
     let to_goal = dp.goal_theta - theta;
-    if dp.goal_theta_dot_hi != speed || to_goal <= 0.0 || theta_dot < 0.0 || speed < 0.0 {
+    let moving = theta_dot + speed > 0.0;
+    if dp.goal_theta_dot_hi != speed || to_goal <= 0.0 || theta_dot < 0.0 || speed < 0.0 || !moving
+    {
         return None;
     }
     let time = 2.0 * to_goal / (theta_dot + speed);
