@@ -60,8 +60,9 @@ override WG_SIZE: u32 = 64u;
 
 const HALF_POSITIVE: u32 = 0u;
 const HALF_NEGATIVE: u32 = 1u;
-// Keep in sync with src/solver/cpu/march.rs: RIM_LEVELS.
-const RIM_LEVELS: u32 = 24u;
+// The bits of the largest subnormal f32: largest_speed's "none". Keep in sync with
+// src/solver/cpu/march.rs: BELOW_NORMAL.
+const BELOW_NORMAL: u32 = 0x007fffffu;
 // Added to the residual when the loops ended before the last column (a driver's limit on loop
 // iterations per invocation). Keep in sync with src/solver/gpu/march.rs: CUT_SHORT.
 const CUT_SHORT: u32 = 0xffffffffu;
@@ -373,29 +374,100 @@ fn backup(i: u32, rims: Rims, v0: f32, lo_in: f32, up_in: f32) -> Best {
             best = Best(cost, dp.controls);
         }
     }
+    // And the braking bound followed into the goal.
+    let f = goal_follow(i, v0, lo_in);
+    if (f.time >= 0.0 && goal_follow_enters(f) && f.time < best.cost) {
+        best = Best(f.time, dp.controls + 1u);
+    }
     return best;
 }
 
+// The braking bound followed into the goal (time < 0: none). Twin: src/solver/cpu/march.rs,
+// GoalFollow.
+struct GoalFollow {
+    theta_ddot: f32,
+    theta_dot: f32,
+    time: f32,
+}
+
+// Within rounding as goal_entry has it.
+fn goal_follow_enters(f: GoalFollow) -> bool {
+    let tol = 1e-5 * (1.0 + abs(f.theta_dot));
+    return f.theta_dot >= dp.goal_theta_dot_lo - tol && f.theta_dot <= dp.goal_theta_dot_hi + tol;
+}
+
+// In the column right before the goal, moving right towards a goal at positive speeds: the
+// braking bound followed from lower here to its value at θg (twin: src/solver/cpu/march.rs,
+// MarchInputs::goal_follow).
+fn goal_follow(i: u32, v0: f32, lower: f32) -> GoalFollow {
+    let end = stage_end_bounds(i, v0, lower).x;
+    return follow_into_goal(theta_of(i), grid.theta_step, v0, lower, end);
+}
+
+// Twin: src/solver/cpu/march.rs, follow_into_goal.
+fn follow_into_goal(theta: f32, dtheta: f32, v0: f32, lower: f32, end_lower: f32) -> GoalFollow {
+    let none = GoalFollow(nan_f32(), nan_f32(), -1.0);
+    if (dp.goal_point == 1u || v0 <= 0.0 || theta >= dp.goal_theta || theta + dtheta < dp.goal_theta || dp.goal_theta_dot_hi <= 0.0) {
+        return none;
+    }
+    let reach = dp.goal_theta - theta;
+    let at_goal = lower + (end_lower - lower) * (reach / dtheta);
+    let rise = 0.5 * (at_goal - lower);
+    // NaN (an end off the grid) or a bound that does not rise: the held controls do as well.
+    if (!(rise > 0.0)) {
+        return none;
+    }
+    let mean = lower + rise;
+    let disc = v0 * v0 + 2.0 * mean * reach;
+    if (!tangents_hold(reach, v0, mean, rise) || disc < 0.0) {
+        return none;
+    }
+    let v1 = sqrt(disc);
+    return GoalFollow(mean, v1, rising_stage_time(reach, v0, v1, mean, rise));
+}
+
+// Whether (θ_i, speed) crosses θg no faster than limit following the braking bound (twin:
+// src/solver/cpu/rim.rs, follows_into_goal).
+fn follows_into_goal(i: u32, speed: f32, limit: f32) -> bool {
+    let b = column_cone(cone, rim_base + i, speed);
+    if (b.feasible == 0u) {
+        return false;
+    }
+    let f = goal_follow(i, speed, b.lower);
+    return f.time >= 0.0 && f.theta_dot <= limit;
+}
+
 // The control within [lo, up] that takes (θ_i, v0) exactly to the next column's reachable edge
-// in the direction of motion; NaN at θ̇ = 0 or when none lies in the cone.
+// in the direction of motion; at rest, the push onto the next column's positive edge where it
+// lies in the cone, else the pull onto the previous column's negative edge; NaN where none lies
+// in the cone. Twin: src/solver/cpu/march.rs, edge_control.
 fn edge_control(rims: Rims, v0: f32, lo: f32, up: f32, dtheta: f32) -> f32 {
-    var u = nan_f32();
     if (v0 > 0.0) {
         let e = rims.next.edge_pos;
-        u = (e * e - v0 * v0) / (2.0 * dtheta);
-    } else if (v0 < 0.0) {
-        let e = rims.prev.edge_neg;
-        u = (v0 * v0 - e * e) / (2.0 * dtheta);
+        return in_cone((e * e - v0 * v0) / (2.0 * dtheta), lo, up);
     }
+    if (v0 < 0.0) {
+        let e = rims.prev.edge_neg;
+        return in_cone((v0 * v0 - e * e) / (2.0 * dtheta), lo, up);
+    }
+    let right = rims.next.edge_pos;
+    let left = rims.prev.edge_neg;
+    var push = nan_f32();
+    if (right > 0.0) {
+        push = in_cone(right * right / (2.0 * dtheta), lo, up);
+    }
+    if (!is_nan(push) || left >= 0.0) {
+        return push;
+    }
+    return in_cone(-(left * left) / (2.0 * dtheta), lo, up);
+}
+
+// u where it lies within [lo, up], else NaN.
+fn in_cone(u: f32, lo: f32, up: f32) -> f32 {
     if (u >= lo && u <= up) {
         return u;
     }
     return nan_f32();
-}
-
-// The m-th of the 2^RIM_LEVELS steps from 0 to s_max. Twin: src/solver/cpu/march.rs, rim_speed.
-fn rim_speed(s_max: f32, m: u32) -> f32 {
-    return s_max * (f32(m) * (1.0 / f32(1u << RIM_LEVELS)));
 }
 
 fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
@@ -417,21 +489,53 @@ fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
     return land.dcol == 0 || (half == HALF_POSITIVE && land.v1 <= limit) || (half == HALF_NEGATIVE && land.v1 >= limit);
 }
 
+// The largest speed in [0, s_max] at which brakes_into holds, by bisection over the bits of the
+// positive normal floats (twin: src/solver/cpu/rim.rs, largest_speed_where).
 fn largest_speed(i: u32, half: u32, s_max: f32, limit: f32, dtheta: f32) -> f32 {
     if (brakes_into(i, half, s_max, limit, dtheta)) {
         return s_max;
     }
-    var lo = 0u;
-    var hi = 1u << RIM_LEVELS;
-    for (var n = 0u; n < RIM_LEVELS; n++) {
-        let mid = (lo + hi) / 2u;
-        if (brakes_into(i, half, rim_speed(s_max, mid), limit, dtheta)) {
+    if (!(s_max > 1.17549435e-38)) {
+        return 0.0;
+    }
+    var lo = BELOW_NORMAL;
+    var hi = bitcast<u32>(s_max);
+    while (hi - lo > 1u) {
+        let mid = lo + (hi - lo) / 2u;
+        if (brakes_into(i, half, bitcast<f32>(mid), limit, dtheta)) {
             lo = mid;
         } else {
             hi = mid;
         }
     }
-    return rim_speed(s_max, lo);
+    if (lo == BELOW_NORMAL) {
+        return 0.0;
+    }
+    return bitcast<f32>(lo);
+}
+
+// The same bisection for follows_into_goal (WGSL has no closures).
+fn largest_follow_speed(i: u32, s_max: f32, limit: f32) -> f32 {
+    if (follows_into_goal(i, s_max, limit)) {
+        return s_max;
+    }
+    if (!(s_max > 1.17549435e-38)) {
+        return 0.0;
+    }
+    var lo = BELOW_NORMAL;
+    var hi = bitcast<u32>(s_max);
+    while (hi - lo > 1u) {
+        let mid = lo + (hi - lo) / 2u;
+        if (follows_into_goal(i, bitcast<f32>(mid), limit)) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    if (lo == BELOW_NORMAL) {
+        return 0.0;
+    }
+    return bitcast<f32>(lo);
 }
 
 fn point_value(i: u32, r: Rim, v: f32) -> f32 {
@@ -456,14 +560,21 @@ fn crease_speed(i: u32, top: f32, edge: f32) -> f32 {
     }
     var limit = rim[rim_base + i + 1u].crease;
     var reach = dtheta;
-    if (theta_of(i + 1u) >= dp.goal_theta) {
+    let into_goal = theta_of(i + 1u) >= dp.goal_theta;
+    if (into_goal) {
         limit = dp.goal_theta_dot_hi;
         reach = dp.goal_theta - theta;
     }
     if (is_nan(limit)) {
         return nan_f32();
     }
-    let crease = largest_speed(i, HALF_POSITIVE, top, limit, reach);
+    // Into the goal the arc is the goal corner's (held or followed), as the edge's.
+    var crease = 0.0;
+    if (into_goal) {
+        crease = goal_corner_speed(i, top);
+    } else {
+        crease = largest_speed(i, HALF_POSITIVE, top, limit, reach);
+    }
     let b = column_cone(cone, rim_base + i, crease);
     let narrowed = stage_cone(i, crease, b.lower, b.upper);
     let land = follow_stage(crease, narrowed.x, narrowed.z, reach).land;
@@ -479,8 +590,11 @@ fn goal_corner_speed(i: u32, top: f32) -> f32 {
     if (dp.goal_theta_dot_hi < 0.0 || dp.goal_point == 1u) {
         return 0.0;
     }
+    let hi = dp.goal_theta_dot_hi;
     let reach = dp.goal_theta - theta_of(i);
-    return largest_speed(i, HALF_POSITIVE, top, dp.goal_theta_dot_hi, reach);
+    let held = largest_speed(i, HALF_POSITIVE, top, hi, reach);
+    let followed = largest_follow_speed(i, top, hi);
+    return max(held, followed);
 }
 
 // Only the other half's points are read from rim[i]: they are not written during this pass.

@@ -487,13 +487,11 @@ fn the_default_dt_obeys_the_least_dt_and_the_message_says_so() {
 }
 
 /// Issue 25's accuracy through slow passages: on random blocks whose optimum dips on its way
-/// into the goal ([`common::dip_speed`], however slow) and the block that slows to 0.1 rad/s
-/// ([`common::slow_dip`]), V(start) is never below T*, first order (the error at 1025² at most
-/// 0.7 of that at 513²), within 3% of T* at 513² and 1% at 1025², and for most (all but three of
-/// ten) within the issue's 2% and 0.5%. Measured on 30 (`PHASEDP_DIPS=30`, `--nocapture`):
-/// +0.09…+2.57% at 513², +0.04…+0.80% at 1025², two of 30 above 0.5% at 1025² (a dip to
-/// 0.10 rad/s; a crawl of 1.67 s at under 1 rad/s throughout). A dip slower than one θ̇ cell of
-/// 513² is held only to never below T* (the march may not find it at 513²; issue 25).
+/// into the goal ([`common::dip_speed`], however slow), the block that slows to 0.1 rad/s
+/// ([`common::slow_dip`]) and the one that slows to 0.046 rad/s, under one θ̇ cell of 513²
+/// ([`common::sub_cell_dip`]), V(start) is never below T* and within the issue's 2% at 513²
+/// and 0.5% at 1025², and no worse at 1025² than at 513² (it need not halve: the errors are
+/// now small enough that f32's and the bound's curvature show). MEASURED
 #[test]
 fn slow_passages_are_solved_to_the_issue_tolerance() {
     let mut rng = common::rng();
@@ -501,14 +499,13 @@ fn slow_passages_are_solved_to_the_issue_tolerance() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(10);
-    let mut cases = vec![common::slow_dip()];
+    let mut cases = vec![common::slow_dip(), common::sub_cell_dip()];
     while cases.len() < count {
         let s = common::random_scenario(&mut rng);
         if common::dip_speed(&s).is_some() {
             cases.push(s);
         }
     }
-    let (mut outside, mut deep) = (0, 0);
     for mut s in cases.iter().cloned() {
         let dip = common::dip_speed(&s).unwrap_or(f64::NAN);
         let (t_star, _, _) = common::bang_bang_optimum(&s).unwrap();
@@ -522,27 +519,8 @@ fn slow_passages_are_solved_to_the_issue_tolerance() {
             *e = v / t_star - 1.0;
         }
         let [coarse, fine] = errors;
-        // A dip slower than one θ̇ cell of 513² leaves no node inside the passage there, and
-        // the march may not find it (issue 25): seed 5847236241138752970, θ̇ down to 0.046 rad/s,
-        // unreachable at 513² to 769² (cells 0.078 to 0.052 rad/s), +0.66% at 1025²; seed
-        // 11480671048088677933, 0.057 rad/s, unreachable at 513², +1.2% at 1025². Such a dip is
-        // held only to never below T*, and is not counted.
-        let cell = (s.grid.theta_dot[1] - s.grid.theta_dot[0]) / 512.0;
-        if dip < cell {
-            println!(
-                "θ̇min {dip:.3} under a 513² cell: {:+.3}% at 513², {:+.3}% at 1025²",
-                100.0 * coarse,
-                100.0 * fine
-            );
-            assert!(
-                coarse > -1e-5 && fine > -1e-5,
-                "{s:?}: below T*: {errors:?}"
-            );
-            deep += 1;
-            continue;
-        }
         println!(
-            "{:?}: T* {t_star:.5}, θ̇min {dip:.3}: {:+.3}% at 513², {:+.3}% at 1025²",
+            "{:?}: T* {t_star:.5}, θ̇min {dip:.3}: {:+.4}% at 513², {:+.4}% at 1025²",
             (
                 &s.block,
                 s.contact.friction,
@@ -556,15 +534,7 @@ fn slow_passages_are_solved_to_the_issue_tolerance() {
             coarse > -1e-5 && fine > -1e-5,
             "{s:?}: below T*: {errors:?}"
         );
-        assert!(coarse < 0.03 && fine < 0.01, "{s:?}: {errors:?}");
-        // First order: about half; up to 0.65 measured where the dip is slower than 0.1 rad/s
-        // (seed 18135741933483992497: θ̇ down to 0.094, +0.301% at 513², +0.195% at 1025²).
-        assert!(fine <= 0.7 * coarse + 1e-4, "{s:?}: {errors:?}");
-        outside += usize::from(coarse >= 0.02 || fine >= 0.005);
+        assert!(coarse < 0.02 && fine < 0.005, "{s:?}: {errors:?}");
+        assert!(fine <= coarse.max(0.0) + 2e-4, "{s:?}: {errors:?}");
     }
-    assert!(
-        outside * 10 <= 3 * (cases.len() - deep),
-        "{outside} of {}",
-        cases.len() - deep
-    );
 }

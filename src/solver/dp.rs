@@ -378,7 +378,9 @@ impl Solution {
     /// control that lands exactly on the next column's reachable edge
     /// ([`crate::solver::cpu::march::edge_control`], from the converged rims), value
     /// iteration's exact arc onto a goal at one speed
-    /// ([`crate::solver::cpu::value_iteration::goal_arc`]).
+    /// ([`crate::solver::cpu::value_iteration::goal_arc`]); or (index K + 1, the march's) the
+    /// braking bound followed into the goal, its mean
+    /// ([`crate::solver::cpu::march::MarchInputs::goal_follow`]).
     fn control_of(&self, problem: &Problem, c: usize, k: u32) -> f32 {
         let g = &problem.grid_params;
         let nd = g.nd as usize;
@@ -412,23 +414,17 @@ impl Solution {
                 crate::solver::cpu::value_iteration::goal_arc(g, &dp, theta, v0, lower, upper)
                     .map_or(f32::NAN, |(u, _)| u)
             }
+            k if k == controls + 1 => problem
+                .march_inputs()
+                .goal_follow(i as u32, v0, problem.lower[c])
+                .map_or(f32::NAN, |f| f.theta_ddot),
             _ => {
-                let rim = |col: usize| self.rims.get(col).copied();
-                let next = if v0 > 0.0 {
-                    i.checked_add(1)
-                } else {
-                    i.checked_sub(1)
+                let rim = |col: Option<usize>| {
+                    col.and_then(|col| self.rims.get(col).copied())
+                        .unwrap_or(crate::solver::cpu::march::Rim::UNREACHED)
                 };
-                match next.and_then(rim) {
-                    Some(r) => crate::solver::cpu::march::edge_control(
-                        &[r; 3],
-                        v0,
-                        lower,
-                        upper,
-                        g.theta_step,
-                    ),
-                    None => f32::NAN,
-                }
+                let rims = [rim(i.checked_sub(1)), rim(Some(i)), rim(i.checked_add(1))];
+                crate::solver::cpu::march::edge_control(&rims, v0, lower, upper, g.theta_step)
             }
         }
     }

@@ -7,7 +7,9 @@ use crate::solver::cpu::common::{
     control, follow_stage, goal_entry, grid_coord, in_goal, march_stage,
 };
 use crate::solver::cpu::march::MarchState;
-use crate::solver::cpu::march::{may_enter_goal, narrow_cone, stage_brake};
+use crate::solver::cpu::march::{
+    edge_control, follow_into_goal, may_enter_goal, narrow_cone, stage_brake, Rim,
+};
 use crate::solver::cpu::value_iteration::{
     bilinear_sample, edge_sample, goal_arc, held_stage_cost,
 };
@@ -163,18 +165,39 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
         (lower, upper),
         ends,
     );
-    let edge_u = if (0..g.nt as i64).contains(&next_column) {
-        let rim = state.rim(next_column as u32);
+    // Within rounding of the cone: the march found its edges with its own rounding.
+    let slack = 1e-5 * (lower.abs() + upper.abs());
+    let rim_of = |c: i64| {
+        if (0..g.nt as i64).contains(&c) {
+            state.rim(c as u32)
+        } else {
+            Rim::UNREACHED
+        }
+    };
+    // The control onto `rims`' edge over the stage to `target` (`target_of`'s length).
+    let edge_onto = |rims: [Rim; 3], target: i64| {
+        if !(0..g.nt as i64).contains(&target) {
+            return f32::NAN;
+        }
         let dtheta = if on_column {
             g.theta_step
         } else {
-            (col(next_column) - theta).abs()
+            (col(target) - theta).abs()
         };
-        // Within rounding of the cone: the march found this edge with its own rounding.
-        let slack = 1e-5 * (lower.abs() + upper.abs());
-        crate::solver::cpu::march::edge_control(&[rim; 3], v0, lower - slack, upper + slack, dtheta)
+        edge_control(&rims, v0, lower - slack, upper + slack, dtheta)
+    };
+    let none = Rim::UNREACHED;
+    let edge_u = if v0 != 0.0 {
+        edge_onto([rim_of(next_column); 3], next_column)
     } else {
-        f32::NAN
+        // At rest the push onto the right's edge, else the pull onto the left's (as the march).
+        let right = edge_onto([none, none, rim_of(c_left + 1)], c_left + 1);
+        let left_column = if on_column { c_left - 1 } else { c_left };
+        if right.is_nan() {
+            edge_onto([rim_of(left_column), none, none], left_column)
+        } else {
+            right
+        }
     };
     for k in 0..=dp.controls {
         let u = if k < dp.controls {
@@ -248,7 +271,21 @@ pub fn march_choice(problem: &Problem, solution: &Solution, theta: f32, v0: f32)
             best = Some(choice);
         }
     }
-    best
+    // The braking bound followed into the goal (policy index K + 1, as the march).
+    let (_, dtheta) = target_of(bounds.lower);
+    let end_lower = end(bounds.lower).0;
+    match follow_into_goal(dp, theta, dtheta, v0, bounds.lower, end_lower) {
+        Some(f) if f.enters(dp) && f.time < best.map_or(f32::INFINITY, |b| b.cost) => {
+            Some(Choice {
+                cost: f.time,
+                theta_ddot: f.theta_ddot,
+                time: f.time,
+                next: (dp.goal_theta, f.theta_dot),
+                enters_goal: true,
+            })
+        }
+        _ => best,
+    }
 }
 
 /// Value iteration's backup at a continuous state: the K spread controls held for `dt`, and the

@@ -148,6 +148,20 @@ pub fn slow_dip() -> Scenario {
     s
 }
 
+/// A block whose optimum slows to 0.046 rad/s at θ ≈ 1.455 (where `L` rises through 0), slower
+/// than one θ̇ cell of 513² (0.078 rad/s): T* 1.13334 s. CI's draw of seed 5847236241138752970:
+/// unreachable for the march at 257² to 769² and +0.66% at 1025² before the edge-landing control
+/// from rest and the braking bound followed into the goal.
+pub fn sub_cell_dip() -> Scenario {
+    let mut s = Scenario::default();
+    s.block.length = 0.08522193264181697;
+    s.block.width = 0.1310130241920796;
+    s.contact.friction = 1.2045435156944304;
+    s.palm.max_accel = [3.679239094901183, 5.5117432251047385];
+    s.world.gravity = 7.7587742862274816;
+    s
+}
+
 /// A block whose time-optimal plan rides the normal-force floor along the maximum velocity
 /// curve and then brakes at up to −294 rad/s² (a generated one: l 0.168, w 0.048, μ 5.60,
 /// a (34.7, 5.69), g 9.08): with the recommended margins but no speed margin, the tracked block

@@ -18,7 +18,7 @@
 
 use super::common::{
     column_cone, column_index, control, follow_stage, goal_entry, grid_coord, in_goal, point_entry,
-    ConeParams, DpParams, GridParams, Landing, LANES,
+    rising_stage_time, tangents_hold, ConeParams, DpParams, GridParams, Landing, LANES,
 };
 use bytemuck::{Pod, Zeroable};
 
@@ -95,17 +95,13 @@ impl Rim {
     };
 }
 
-/// Bisection levels of the rim's edges: the speeds searched are the lattice
-/// [`rim_speed`]`(s_max, m)`, m in `0..=2²⁴` (2⁻²⁴ of the range: f32's resolution of θ̇ there),
-/// so the shader, which walks the same bisection several levels at a time, probes the same
-/// speeds.
-pub const RIM_LEVELS: u32 = 24;
+/// The most bisection levels of a rim's point: every normal f32 speed in `(0, s_max]` is a
+/// candidate, searched by its bits ([`largest_speed_where`]), 30 levels below 20 rad/s.
+pub const RIM_LEVELS: u32 = 31;
 
-/// The `m`-th of the `2^RIM_LEVELS` steps from 0 to `s_max`: `s_max · (m / 2²⁴)`, the quotient
-/// exact in f32 (m ≤ 2²⁴), one rounding in all. Twin: shaders/march.wgsl, `rim_speed`.
-pub fn rim_speed(s_max: f32, m: u32) -> f32 {
-    s_max * (m as f32 * (1.0 / (1u32 << RIM_LEVELS) as f32))
-}
+/// The bits of the largest subnormal f32: [`largest_speed_where`]'s "none" (its probes are
+/// normal floats, whose arithmetic a GPU does not flush to zero).
+pub const BELOW_NORMAL: u32 = 0x007f_ffff;
 
 /// The read-only inputs of the march, in the shader's binding order.
 #[derive(Clone, Copy, Debug)]
@@ -309,7 +305,28 @@ impl MarchInputs<'_> {
     ) -> (f32, u32) {
         let cone = self.stage_cone(i, v0, lower, upper);
         let best = self.spread_backup(state, i, rims, v0, &cone);
-        self.edge_backup(state, i, rims, v0, &cone, best)
+        let best = self.edge_backup(state, i, rims, v0, &cone, best);
+        match self.goal_follow(i, v0, lower) {
+            Some(f) if f.enters(self.dp) && f.time < best.0 => (f.time, self.dp.controls + 1),
+            _ => best,
+        }
+    }
+
+    /// In the column right before the goal (`θ_i < θg <= θ_{i+1}`), moving right towards a goal
+    /// at positive speeds: the braking bound followed into the goal, from `lower` (`L` here)
+    /// rising linearly to its value at θg (the stage's end bound, [`MarchInputs::stage_end_bounds`],
+    /// interpolated there), as [`follow_stage`] follows it over a whole stage: it crosses θg as
+    /// its mean does and takes [`rising_stage_time`]. `None` where the bound does not rise over
+    /// the stretch or where the tangents fail; it enters the goal where it crosses θg within the
+    /// goal's speeds ([`GoalFollow::enters`]). Policy index K + 1 stands for it.
+    ///
+    /// A stage that may enter the goal holds a constant control, and its lowest, the end's
+    /// bound, gave away `2 (L1 − L0)(θg − θ_i)` of `v²` there, which every braking curve into the
+    /// goal carries unchanged back to its slowest point: the edge 3.5% slow at a dip to
+    /// 0.046 rad/s (1025²), +0.66% of T* in all.
+    pub fn goal_follow(&self, i: u32, v0: f32, lower: f32) -> Option<GoalFollow> {
+        let end = self.stage_end_bounds(i, v0, lower).0;
+        follow_into_goal(self.dp, self.theta(i), self.grid.theta_step, v0, lower, end)
     }
 
     /// The best of the K spread controls over the stage cone by the scalar `stage_cost`.
@@ -569,18 +586,38 @@ pub fn half_step(column: u32, half: u32, first_positive: u32, nd: u32) -> MarchS
 
 /// The control (rad/s², within `[lower, upper]`) that takes `(θ_i, v0)` exactly to the reachable
 /// edge of the next column in the direction of motion (`rims[2].edge_pos` moving right,
-/// `rims[0].edge_neg` moving left); NaN at θ̇ = 0 or when no such control lies in the cone.
+/// `rims[0].edge_neg` moving left); at rest, the push onto `rims[2].edge_pos` where it lies in
+/// the cone, else the pull onto `rims[0].edge_neg`; NaN where no such control lies in the cone.
 /// Policy index K (one past the spread controls) stands for it.
+///
+/// From rest it is often the only way in: where the reachable set narrows to a passage slower
+/// than the K controls' spacing can land in (`sqrt(2 u Δθ)` for the least positive control),
+/// every spread control overshoots it, and a dip slower than one θ̇ cell was unreachable.
 pub fn edge_control(rims: &[Rim; 3], v0: f32, lower: f32, upper: f32, dtheta: f32) -> f32 {
-    let u = if v0 > 0.0 {
+    let in_cone = |u: f32| in_cone(u, lower, upper);
+    if v0 > 0.0 {
         let e = rims[2].edge_pos;
-        (e * e - v0 * v0) / (2.0 * dtheta)
+        in_cone((e * e - v0 * v0) / (2.0 * dtheta))
     } else if v0 < 0.0 {
         let e = rims[0].edge_neg;
-        (v0 * v0 - e * e) / (2.0 * dtheta)
+        in_cone((v0 * v0 - e * e) / (2.0 * dtheta))
     } else {
-        f32::NAN
-    };
+        let (right, left) = (rims[2].edge_pos, rims[0].edge_neg);
+        let push = if right > 0.0 {
+            in_cone(right * right / (2.0 * dtheta))
+        } else {
+            f32::NAN
+        };
+        if !push.is_nan() || left >= 0.0 {
+            push
+        } else {
+            in_cone(-(left * left) / (2.0 * dtheta))
+        }
+    }
+}
+
+/// `u` where it lies within `[lower, upper]`, else NaN.
+pub fn in_cone(u: f32, lower: f32, upper: f32) -> f32 {
     if u >= lower && u <= upper {
         u
     } else {
@@ -655,6 +692,63 @@ pub fn may_enter_goal(dp: &DpParams, theta: f32, dtheta: f32) -> bool {
         to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta
     } else {
         theta + dtheta >= dp.goal_theta
+    }
+}
+
+/// The braking bound followed into the goal ([`MarchInputs::goal_follow`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalFollow {
+    /// Its mean, rad/s² (the constant control that crosses θg at the same speed).
+    pub theta_ddot: f32,
+    /// θ̇ where it crosses θg, rad/s.
+    pub theta_dot: f32,
+    /// The time to θg, s.
+    pub time: f32,
+}
+
+/// [`MarchInputs::goal_follow`] from `(theta, v0)` over a stage of `dtheta` (rad) whose braking
+/// bound goes from `lower` to `end_lower` at its end.
+pub fn follow_into_goal(
+    dp: &DpParams,
+    theta: f32,
+    dtheta: f32,
+    v0: f32,
+    lower: f32,
+    end_lower: f32,
+) -> Option<GoalFollow> {
+    if dp.goal_point == 1
+        || v0 <= 0.0
+        || theta >= dp.goal_theta
+        || theta + dtheta < dp.goal_theta
+        || dp.goal_theta_dot_hi <= 0.0
+    {
+        return None;
+    }
+    let reach = dp.goal_theta - theta;
+    let at_goal = lower + (end_lower - lower) * (reach / dtheta);
+    let rise = 0.5 * (at_goal - lower);
+    // NaN (an end off the grid) or a bound that does not rise: the held controls do as well.
+    if rise.is_nan() || rise <= 0.0 {
+        return None;
+    }
+    let mean = lower + rise;
+    let disc = v0 * v0 + 2.0 * mean * reach;
+    if !tangents_hold(reach, v0, mean, rise) || disc < 0.0 {
+        return None;
+    }
+    let v1 = disc.sqrt();
+    Some(GoalFollow {
+        theta_ddot: mean,
+        theta_dot: v1,
+        time: rising_stage_time(reach, v0, v1, mean, rise),
+    })
+}
+
+impl GoalFollow {
+    /// Whether it crosses θg within the goal's speeds, within rounding as [`goal_entry`] has it.
+    pub fn enters(&self, dp: &DpParams) -> bool {
+        let tol = 1e-5 * (1.0 + self.theta_dot.abs());
+        self.theta_dot >= dp.goal_theta_dot_lo - tol && self.theta_dot <= dp.goal_theta_dot_hi + tol
     }
 }
 

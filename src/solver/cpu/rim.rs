@@ -2,9 +2,7 @@
 //! reached, found by braking (WGSL: the functions of the same names in `march.wgsl`).
 
 use super::common::follow_stage;
-use super::march::{
-    rim_speed, MarchInputs, MarchState, Rim, HALF_NEGATIVE, HALF_POSITIVE, RIM_LEVELS,
-};
+use super::march::{MarchInputs, MarchState, Rim, BELOW_NORMAL, HALF_NEGATIVE, HALF_POSITIVE};
 
 impl MarchInputs<'_> {
     /// Whether the state at column `i` moving in `half`'s direction at `speed` (rad/s) can brake
@@ -30,21 +28,19 @@ impl MarchInputs<'_> {
     }
 
     /// The largest speed in `[0, s_max]` for which [`MarchInputs::brakes_into`] holds (it holds
-    /// below a threshold and fails above it), by bisection over the lattice of [`rim_speed`].
+    /// below a threshold and fails above it), by [`largest_speed_where`].
     pub fn largest_speed(&self, i: u32, half: u32, s_max: f32, limit: f32, dtheta: f32) -> f32 {
-        if self.brakes_into(i, half, s_max, limit, dtheta) {
-            return s_max;
-        }
-        let (mut lo, mut hi) = (0u32, 1u32 << RIM_LEVELS);
-        for _ in 0..RIM_LEVELS {
-            let mid = (lo + hi) / 2;
-            if self.brakes_into(i, half, rim_speed(s_max, mid), limit, dtheta) {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        rim_speed(s_max, lo)
+        largest_speed_where(s_max, |v| self.brakes_into(i, half, v, limit, dtheta))
+    }
+
+    /// Whether the state at column `i` (right before the goal) moving right at `speed` crosses θg
+    /// no faster than `limit` following the braking bound ([`MarchInputs::goal_follow`]).
+    pub fn follows_into_goal(&self, i: u32, speed: f32, limit: f32) -> bool {
+        let b = self.cone_at(i, speed);
+        b.feasible != 0
+            && self
+                .goal_follow(i, speed, b.lower)
+                .is_some_and(|f| f.theta_dot <= limit)
     }
 
     /// Column `i`'s rim for a pass over `half`.
@@ -136,8 +132,10 @@ impl MarchInputs<'_> {
         if dp.goal_theta_dot_hi < 0.0 || dp.goal_point == 1 {
             return 0.0;
         }
-        let reach = dp.goal_theta - self.theta(i);
-        self.largest_speed(i, HALF_POSITIVE, top, dp.goal_theta_dot_hi, reach)
+        let (hi, reach) = (dp.goal_theta_dot_hi, dp.goal_theta - self.theta(i));
+        let held = self.largest_speed(i, HALF_POSITIVE, top, hi, reach);
+        let followed = largest_speed_where(top, |v| self.follows_into_goal(i, v, hi));
+        held.max(followed)
     }
 
     /// Column `i`'s crease (the full-L arc that enters the goal exactly at its corner) below the
@@ -150,14 +148,20 @@ impl MarchInputs<'_> {
         }
         let mut limit = state.rim(i + 1).crease;
         let mut reach = dtheta;
-        if self.theta(i + 1) >= dp.goal_theta {
+        let into_goal = self.theta(i + 1) >= dp.goal_theta;
+        if into_goal {
             limit = dp.goal_theta_dot_hi;
             reach = dp.goal_theta - theta;
         }
         if limit.is_nan() {
             return f32::NAN;
         }
-        let crease = self.largest_speed(i, HALF_POSITIVE, top, limit, reach);
+        // Into the goal the arc is the goal corner's (held or followed), as the edge's.
+        let crease = if into_goal {
+            self.goal_corner_speed(i, top)
+        } else {
+            self.largest_speed(i, HALF_POSITIVE, top, limit, reach)
+        };
         let b = self.cone_at(i, crease);
         let cone = self.stage_cone(i, crease, b.lower, b.upper);
         let (_, land) = follow_stage(crease, cone.lower, cone.brake, reach);
@@ -171,5 +175,34 @@ impl MarchInputs<'_> {
         } else {
             f32::NAN
         }
+    }
+}
+
+/// The largest speed in `[0, s_max]` for which `holds` holds (it holds below a threshold and
+/// fails above it; 0 where it holds at no normal float), by bisection over the bits of the
+/// positive floats, which order them: the edge to f32's resolution at every speed. A lattice of
+/// `s_max / 2²⁴` steps instead rounded each column's edge down by half a step on average, and
+/// along a braking curve of 85 columns into a dip to 0.047 rad/s (2049²) that put the edge
+/// 1.5% slow there. Twin: shaders/march.wgsl, `largest_speed`.
+pub fn largest_speed_where(s_max: f32, holds: impl Fn(f32) -> bool) -> f32 {
+    if holds(s_max) {
+        return s_max;
+    }
+    if s_max.is_nan() || s_max <= f32::MIN_POSITIVE {
+        return 0.0;
+    }
+    let (mut lo, mut hi) = (BELOW_NORMAL, s_max.to_bits());
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if holds(f32::from_bits(mid)) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    if lo == BELOW_NORMAL {
+        0.0
+    } else {
+        f32::from_bits(lo)
     }
 }
