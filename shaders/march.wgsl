@@ -60,9 +60,6 @@ override WG_SIZE: u32 = 64u;
 
 const HALF_POSITIVE: u32 = 0u;
 const HALF_NEGATIVE: u32 = 1u;
-// The bits of the largest subnormal f32: largest_speed's "none". Keep in sync with
-// src/solver/cpu/march.rs: BELOW_NORMAL.
-const BELOW_NORMAL: u32 = 0x007fffffu;
 // Added to the residual when the loops ended before the last column (a driver's limit on loop
 // iterations per invocation). Keep in sync with src/solver/gpu/march.rs: CUT_SHORT.
 const CUT_SHORT: u32 = 0xffffffffu;
@@ -319,15 +316,6 @@ fn stage_end_bounds(i: u32, v0: f32, u: f32) -> vec2<f32> {
     return here + (there - here) * turn;
 }
 
-// Whether a stage from theta over dtheta may enter the goal. Twin: src/solver/cpu/march.rs.
-fn may_enter_goal(theta: f32, dtheta: f32) -> bool {
-    if (dp.goal_point == 1u) {
-        let to_goal = abs(dp.goal_theta - theta);
-        return to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta;
-    }
-    return theta + dtheta >= dp.goal_theta;
-}
-
 // The cone a stage from (θ_i, v0) spreads its controls over (x, y) and the braking bound at its
 // end that its lowest controls follow (z, NaN where none does): [lower, upper] narrowed towards
 // L where lower lands and U where upper lands on the next column, halfway where the stage moves
@@ -382,61 +370,6 @@ fn backup(i: u32, rims: Rims, v0: f32, lo_in: f32, up_in: f32) -> Best {
     return best;
 }
 
-// The braking bound followed into the goal (time < 0: none). Twin: src/solver/cpu/march.rs,
-// GoalFollow.
-struct GoalFollow {
-    theta_ddot: f32,
-    theta_dot: f32,
-    time: f32,
-}
-
-// Within rounding as goal_entry has it.
-fn goal_follow_enters(f: GoalFollow) -> bool {
-    let tol = 1e-5 * (1.0 + abs(f.theta_dot));
-    return f.theta_dot >= dp.goal_theta_dot_lo - tol && f.theta_dot <= dp.goal_theta_dot_hi + tol;
-}
-
-// In the column right before the goal, moving right towards a goal at positive speeds: the
-// braking bound followed from lower here to its value at θg (twin: src/solver/cpu/march.rs,
-// MarchInputs::goal_follow).
-fn goal_follow(i: u32, v0: f32, lower: f32) -> GoalFollow {
-    let end = stage_end_bounds(i, v0, lower).x;
-    return follow_into_goal(theta_of(i), grid.theta_step, v0, lower, end);
-}
-
-// Twin: src/solver/cpu/march.rs, follow_into_goal.
-fn follow_into_goal(theta: f32, dtheta: f32, v0: f32, lower: f32, end_lower: f32) -> GoalFollow {
-    let none = GoalFollow(nan_f32(), nan_f32(), -1.0);
-    if (dp.goal_point == 1u || v0 <= 0.0 || theta >= dp.goal_theta || theta + dtheta < dp.goal_theta || dp.goal_theta_dot_hi <= 0.0) {
-        return none;
-    }
-    let reach = dp.goal_theta - theta;
-    let at_goal = lower + (end_lower - lower) * (reach / dtheta);
-    let rise = 0.5 * (at_goal - lower);
-    // NaN (an end off the grid) or a bound that does not rise: the held controls do as well.
-    if (!(rise > 0.0)) {
-        return none;
-    }
-    let mean = lower + rise;
-    let disc = v0 * v0 + 2.0 * mean * reach;
-    if (!tangents_hold(reach, v0, mean, rise) || disc < 0.0) {
-        return none;
-    }
-    let v1 = sqrt(disc);
-    return GoalFollow(mean, v1, rising_stage_time(reach, v0, v1, mean, rise));
-}
-
-// Whether (θ_i, speed) crosses θg no faster than limit following the braking bound (twin:
-// src/solver/cpu/rim.rs, follows_into_goal).
-fn follows_into_goal(i: u32, speed: f32, limit: f32) -> bool {
-    let b = column_cone(cone, rim_base + i, speed);
-    if (b.feasible == 0u) {
-        return false;
-    }
-    let f = goal_follow(i, speed, b.lower);
-    return f.time >= 0.0 && f.theta_dot <= limit;
-}
-
 // The control within [lo, up] that takes (θ_i, v0) exactly to the next column's reachable edge
 // in the direction of motion; at rest, the push onto the next column's positive edge where it
 // lies in the cone, else the pull onto the previous column's negative edge; NaN where none lies
@@ -470,74 +403,6 @@ fn in_cone(u: f32, lo: f32, up: f32) -> f32 {
     return nan_f32();
 }
 
-fn brakes_into(i: u32, half: u32, speed: f32, limit: f32, dtheta: f32) -> bool {
-    var v = speed;
-    if (half == HALF_NEGATIVE) {
-        v = -speed;
-    }
-    let b = column_cone(cone, rim_base + i, v);
-    if (b.feasible == 0u) {
-        return false;
-    }
-    let narrowed = stage_cone(i, v, b.lower, b.upper);
-    var brake = narrowed.x;
-    if (half == HALF_NEGATIVE) {
-        brake = narrowed.y;
-    }
-    // As the stage costs take it: following the braking bound, or holding the end's.
-    let land = follow_stage(v, brake, narrowed.z, dtheta).land;
-    return land.dcol == 0 || (half == HALF_POSITIVE && land.v1 <= limit) || (half == HALF_NEGATIVE && land.v1 >= limit);
-}
-
-// The largest speed in [0, s_max] at which brakes_into holds, by bisection over the bits of the
-// positive normal floats (twin: src/solver/cpu/rim.rs, largest_speed_where).
-fn largest_speed(i: u32, half: u32, s_max: f32, limit: f32, dtheta: f32) -> f32 {
-    if (brakes_into(i, half, s_max, limit, dtheta)) {
-        return s_max;
-    }
-    if (!(s_max > 1.17549435e-38)) {
-        return 0.0;
-    }
-    var lo = BELOW_NORMAL;
-    var hi = bitcast<u32>(s_max);
-    while (hi - lo > 1u) {
-        let mid = lo + (hi - lo) / 2u;
-        if (brakes_into(i, half, bitcast<f32>(mid), limit, dtheta)) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    if (lo == BELOW_NORMAL) {
-        return 0.0;
-    }
-    return bitcast<f32>(lo);
-}
-
-// The same bisection for follows_into_goal (WGSL has no closures).
-fn largest_follow_speed(i: u32, s_max: f32, limit: f32) -> f32 {
-    if (follows_into_goal(i, s_max, limit)) {
-        return s_max;
-    }
-    if (!(s_max > 1.17549435e-38)) {
-        return 0.0;
-    }
-    var lo = BELOW_NORMAL;
-    var hi = bitcast<u32>(s_max);
-    while (hi - lo > 1u) {
-        let mid = lo + (hi - lo) / 2u;
-        if (follows_into_goal(i, bitcast<f32>(mid), limit)) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    if (lo == BELOW_NORMAL) {
-        return 0.0;
-    }
-    return bitcast<f32>(lo);
-}
-
 fn point_value(i: u32, r: Rim, v: f32) -> f32 {
     let theta = theta_of(i);
     if (in_goal(dp, theta, v)) {
@@ -548,123 +413,6 @@ fn point_value(i: u32, r: Rim, v: f32) -> f32 {
         return inf_f32();
     }
     return backup(i, neighbour_rims(i, r), v, b.lower, b.upper).cost;
-}
-
-// Column i's crease (the full-L arc that enters the goal exactly at its corner) below the
-// column's edge, or NaN where there is none.
-fn crease_speed(i: u32, top: f32, edge: f32) -> f32 {
-    let theta = theta_of(i);
-    let dtheta = grid.theta_step;
-    if (theta >= dp.goal_theta || dp.goal_theta_dot_hi <= 0.0 || i >= grid.nt - 1u) {
-        return nan_f32();
-    }
-    var limit = rim[rim_base + i + 1u].crease;
-    var reach = dtheta;
-    let into_goal = theta_of(i + 1u) >= dp.goal_theta;
-    if (into_goal) {
-        limit = dp.goal_theta_dot_hi;
-        reach = dp.goal_theta - theta;
-    }
-    if (is_nan(limit)) {
-        return nan_f32();
-    }
-    // Into the goal the arc is the goal corner's (held or followed), as the edge's.
-    var crease = 0.0;
-    if (into_goal) {
-        crease = goal_corner_speed(i, top);
-    } else {
-        crease = largest_speed(i, HALF_POSITIVE, top, limit, reach);
-    }
-    let b = column_cone(cone, rim_base + i, crease);
-    let narrowed = stage_cone(i, crease, b.lower, b.upper);
-    let land = follow_stage(crease, narrowed.x, narrowed.z, reach).land;
-    if (crease < top && crease < edge && land.dcol == 1 && abs(land.v1 - limit) <= 1e-3 * (1.0 + limit)) {
-        return crease;
-    }
-    return nan_f32();
-}
-
-// In the column right before the goal: the fastest state that enters the goal at or below its
-// corner (θg, hi), a stage of θg − θ_i (see the twin, src/solver/cpu/march.rs: goal_corner_speed).
-fn goal_corner_speed(i: u32, top: f32) -> f32 {
-    if (dp.goal_theta_dot_hi < 0.0 || dp.goal_point == 1u) {
-        return 0.0;
-    }
-    let hi = dp.goal_theta_dot_hi;
-    let reach = dp.goal_theta - theta_of(i);
-    let held = largest_speed(i, HALF_POSITIVE, top, hi, reach);
-    let followed = largest_follow_speed(i, top, hi);
-    return max(held, followed);
-}
-
-// Only the other half's points are read from rim[i]: they are not written during this pass.
-// A half whose edge and crease are known (rim[i].geometry) takes them as they are.
-fn column_rim(i: u32, half: u32) -> Rim {
-    let old = rim[rim_base + i];
-    var r = unreached();
-    if (half == HALF_POSITIVE) {
-        r.edge_neg = old.edge_neg;
-        r.edge_neg_value = old.edge_neg_value;
-    } else {
-        r.edge_pos = old.edge_pos;
-        r.edge_pos_value = old.edge_pos_value;
-        r.crease = old.crease;
-        r.crease_value = old.crease_value;
-    }
-    let bit = 1u << half;
-    let known = (old.geometry & bit) != 0u;
-    r.geometry = old.geometry | bit;
-    let theta = theta_of(i);
-    let last = grid.nt - 1u;
-    let dtheta = grid.theta_step;
-    let goal_column = theta >= dp.goal_theta;
-
-    r.zero_value = point_value(i, r, 0.0);
-
-    if (half == HALF_POSITIVE) {
-        let top = max(theta_dot_of(grid.nd - 1u), 0.0);
-        var edge = 0.0;
-        if (known) {
-            edge = old.edge_pos;
-        } else {
-            if (i < last) {
-                edge = largest_speed(i, half, top, rim[rim_base + i + 1u].edge_pos, dtheta);
-                if (theta_of(i + 1u) >= dp.goal_theta && !goal_column) {
-                    edge = max(edge, goal_corner_speed(i, top));
-                }
-            }
-            if (goal_column && dp.goal_theta_dot_hi >= 0.0) {
-                edge = max(edge, min(dp.goal_theta_dot_hi, top));
-            }
-        }
-        r.edge_pos = edge;
-        r.edge_pos_value = point_value(i, r, edge);
-
-        var crease = old.crease;
-        if (!known) {
-            crease = crease_speed(i, top, edge);
-        }
-        if (!is_nan(crease)) {
-            r.crease = crease;
-            r.crease_value = point_value(i, r, crease);
-        }
-    } else {
-        let bottom = max(-grid.theta_dot_min, 0.0);
-        var edge = 0.0;
-        if (known) {
-            edge = old.edge_neg;
-        } else {
-            if (i > 0u) {
-                edge = -largest_speed(i, half, bottom, rim[rim_base + i - 1u].edge_neg, dtheta);
-            }
-            if (goal_column && dp.goal_theta_dot_lo <= 0.0) {
-                edge = min(edge, max(dp.goal_theta_dot_lo, -bottom));
-            }
-        }
-        r.edge_neg = edge;
-        r.edge_neg_value = point_value(i, r, edge);
-    }
-    return r;
 }
 
 // Backs up node j of column i (in the half `step.half`), returns how much its value changed

@@ -80,12 +80,18 @@ pub const CONE_FIELD: Stage = Stage {
     ],
 };
 
-/// The march: the backup of one half-column of each instance of a batch (`step` changes per
+/// The march (`march.wgsl`, then `goal.wgsl` and `rim.wgsl`): the backup of one half-column of each instance of a batch (`step` changes per
 /// dispatch, `instances` per pass).
 pub const MARCH_COLUMN: Stage = Stage {
     name: "march",
     entry_point: "march_column",
-    source: include_str!("../../shaders/march.wgsl"),
+    source: concat!(
+        include_str!("../../shaders/march.wgsl"),
+        "\n",
+        include_str!("../../shaders/goal.wgsl"),
+        "\n",
+        include_str!("../../shaders/rim.wgsl"),
+    ),
     bindings: &[
         binding("grid", Access::Uniform),
         binding("step", Access::ReadOnlyPerDispatch),

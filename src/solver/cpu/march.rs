@@ -18,7 +18,7 @@
 
 use super::common::{
     column_cone, column_index, control, follow_stage, goal_entry, grid_coord, in_goal, point_entry,
-    rising_stage_time, tangents_hold, ConeParams, DpParams, GridParams, Landing, LANES,
+    ConeParams, DpParams, GridParams, Landing, LANES,
 };
 use bytemuck::{Pod, Zeroable};
 
@@ -54,6 +54,8 @@ pub const HALF_POSITIVE: u32 = 0;
 /// The θ̇ < 0 nodes (marched left to right).
 pub const HALF_NEGATIVE: u32 = 1;
 pub use super::common::NO_CONTROL;
+pub use super::goal::{follow_into_goal, may_enter_goal, GoalFollow};
+pub use super::rim::{largest_speed_where, BELOW_NORMAL, RIM_LEVELS};
 
 /// The special points of one column (θ̇ in rad/s, values in s; +inf: unreachable, NaN: absent).
 /// Keep in sync with shaders/march.wgsl: Rim.
@@ -94,14 +96,6 @@ impl Rim {
         geometry: 0,
     };
 }
-
-/// The most bisection levels of a rim's point: every normal f32 speed in `(0, s_max]` is a
-/// candidate, searched by its bits ([`largest_speed_where`]), 30 levels below 20 rad/s.
-pub const RIM_LEVELS: u32 = 31;
-
-/// The bits of the largest subnormal f32: [`largest_speed_where`]'s "none" (its probes are
-/// normal floats, whose arithmetic a GPU does not flush to zero).
-pub const BELOW_NORMAL: u32 = 0x007f_ffff;
 
 /// The read-only inputs of the march, in the shader's binding order.
 #[derive(Clone, Copy, Debug)]
@@ -310,23 +304,6 @@ impl MarchInputs<'_> {
             Some(f) if f.enters(self.dp) && f.time < best.0 => (f.time, self.dp.controls + 1),
             _ => best,
         }
-    }
-
-    /// In the column right before the goal (`θ_i < θg <= θ_{i+1}`), moving right towards a goal
-    /// at positive speeds: the braking bound followed into the goal, from `lower` (`L` here)
-    /// rising linearly to its value at θg (the stage's end bound, [`MarchInputs::stage_end_bounds`],
-    /// interpolated there), as [`follow_stage`] follows it over a whole stage: it crosses θg as
-    /// its mean does and takes [`rising_stage_time`]. `None` where the bound does not rise over
-    /// the stretch or where the tangents fail; it enters the goal where it crosses θg within the
-    /// goal's speeds ([`GoalFollow::enters`]). Policy index K + 1 stands for it.
-    ///
-    /// A stage that may enter the goal holds a constant control, and its lowest, the end's
-    /// bound, gave away `2 (L1 − L0)(θg − θ_i)` of `v²` there, which every braking curve into the
-    /// goal carries unchanged back to its slowest point: the edge 3.5% slow at a dip to
-    /// 0.046 rad/s (1025²), +0.66% of T* in all.
-    pub fn goal_follow(&self, i: u32, v0: f32, lower: f32) -> Option<GoalFollow> {
-        let end = self.stage_end_bounds(i, v0, lower).0;
-        follow_into_goal(self.dp, self.theta(i), self.grid.theta_step, v0, lower, end)
     }
 
     /// The best of the K spread controls over the stage cone by the scalar `stage_cost`.
@@ -681,74 +658,6 @@ pub fn stage_brake(
         end_upper
     } else {
         f32::NAN
-    }
-}
-
-/// Whether a stage from `theta` over `dtheta` (rad) may enter the goal: the goal lies within
-/// the stage (for a point goal, it is the next column either way).
-pub fn may_enter_goal(dp: &DpParams, theta: f32, dtheta: f32) -> bool {
-    if dp.goal_point == 1 {
-        let to_goal = (dp.goal_theta - theta).abs();
-        to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta
-    } else {
-        theta + dtheta >= dp.goal_theta
-    }
-}
-
-/// The braking bound followed into the goal ([`MarchInputs::goal_follow`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct GoalFollow {
-    /// Its mean, rad/s² (the constant control that crosses θg at the same speed).
-    pub theta_ddot: f32,
-    /// θ̇ where it crosses θg, rad/s.
-    pub theta_dot: f32,
-    /// The time to θg, s.
-    pub time: f32,
-}
-
-/// [`MarchInputs::goal_follow`] from `(theta, v0)` over a stage of `dtheta` (rad) whose braking
-/// bound goes from `lower` to `end_lower` at its end.
-pub fn follow_into_goal(
-    dp: &DpParams,
-    theta: f32,
-    dtheta: f32,
-    v0: f32,
-    lower: f32,
-    end_lower: f32,
-) -> Option<GoalFollow> {
-    if dp.goal_point == 1
-        || v0 <= 0.0
-        || theta >= dp.goal_theta
-        || theta + dtheta < dp.goal_theta
-        || dp.goal_theta_dot_hi <= 0.0
-    {
-        return None;
-    }
-    let reach = dp.goal_theta - theta;
-    let at_goal = lower + (end_lower - lower) * (reach / dtheta);
-    let rise = 0.5 * (at_goal - lower);
-    // NaN (an end off the grid) or a bound that does not rise: the held controls do as well.
-    if rise.is_nan() || rise <= 0.0 {
-        return None;
-    }
-    let mean = lower + rise;
-    let disc = v0 * v0 + 2.0 * mean * reach;
-    if !tangents_hold(reach, v0, mean, rise) || disc < 0.0 {
-        return None;
-    }
-    let v1 = disc.sqrt();
-    Some(GoalFollow {
-        theta_ddot: mean,
-        theta_dot: v1,
-        time: rising_stage_time(reach, v0, v1, mean, rise),
-    })
-}
-
-impl GoalFollow {
-    /// Whether it crosses θg within the goal's speeds, within rounding as [`goal_entry`] has it.
-    pub fn enters(&self, dp: &DpParams) -> bool {
-        let tol = 1e-5 * (1.0 + self.theta_dot.abs());
-        self.theta_dot >= dp.goal_theta_dot_lo - tol && self.theta_dot <= dp.goal_theta_dot_hi + tol
     }
 }
 

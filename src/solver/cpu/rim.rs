@@ -1,8 +1,16 @@
 //! The march's rims: each half-column's fastest state from which the goal can still be
-//! reached, found by braking (WGSL: the functions of the same names in `march.wgsl`).
+//! reached, found by braking (WGSL: the functions of the same names in `shaders/rim.wgsl`).
 
 use super::common::follow_stage;
-use super::march::{MarchInputs, MarchState, Rim, BELOW_NORMAL, HALF_NEGATIVE, HALF_POSITIVE};
+use super::march::{MarchInputs, MarchState, Rim, HALF_NEGATIVE, HALF_POSITIVE};
+
+/// The most bisection levels of a rim's point: every normal f32 speed in `(0, s_max]` is a
+/// candidate, searched by its bits ([`largest_speed_where`]), 30 levels below 20 rad/s.
+pub const RIM_LEVELS: u32 = 31;
+
+/// The bits of the largest subnormal f32: [`largest_speed_where`]'s "none" (its probes are
+/// normal floats, whose arithmetic a GPU does not flush to zero).
+pub const BELOW_NORMAL: u32 = 0x007f_ffff;
 
 impl MarchInputs<'_> {
     /// Whether the state at column `i` moving in `half`'s direction at `speed` (rad/s) can brake
@@ -183,7 +191,7 @@ impl MarchInputs<'_> {
 /// positive floats, which order them: the edge to f32's resolution at every speed. A lattice of
 /// `s_max / 2²⁴` steps instead rounded each column's edge down by half a step on average, and
 /// along a braking curve of 85 columns into a dip to 0.047 rad/s (2049²) that put the edge
-/// 1.5% slow there. Twin: shaders/march.wgsl, `largest_speed`.
+/// 1.5% slow there. Twin: shaders/rim.wgsl, `largest_speed_where`.
 pub fn largest_speed_where(s_max: f32, holds: impl Fn(f32) -> bool) -> f32 {
     if holds(s_max) {
         return s_max;
