@@ -1,15 +1,5 @@
-// The stage into the goal (part of stage `march_column`, appended to march.wgsl): whether a
-// stage may enter it, and the braking bound followed into it (policy K + 1). Twin:
-// src/solver/cpu/goal.rs, same names.
-
-// Whether a stage from theta over dtheta may enter the goal. Twin: src/solver/cpu/goal.rs.
-fn may_enter_goal(theta: f32, dtheta: f32) -> bool {
-    if (dp.goal_point == 1u) {
-        let to_goal = abs(dp.goal_theta - theta);
-        return to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta;
-    }
-    return theta + dtheta >= dp.goal_theta;
-}
+// The stage into the goal (part of stage `march_column`, appended to march.wgsl): the braking
+// bound followed into it (policy K + 1). Twin: src/solver/cpu/goal.rs, same names.
 
 // The braking bound followed into the goal (time < 0: none). Twin: src/solver/cpu/goal.rs,
 // GoalFollow.

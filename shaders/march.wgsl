@@ -316,6 +316,15 @@ fn stage_end_bounds(i: u32, v0: f32, u: f32) -> vec2<f32> {
     return here + (there - here) * turn;
 }
 
+// Whether a stage from theta over dtheta may enter the goal. Twin: src/solver/cpu/march.rs.
+fn may_enter_goal(theta: f32, dtheta: f32) -> bool {
+    if (dp.goal_point == 1u) {
+        let to_goal = abs(dp.goal_theta - theta);
+        return to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta;
+    }
+    return theta + dtheta >= dp.goal_theta;
+}
+
 // The cone a stage from (θ_i, v0) spreads its controls over (x, y) and the braking bound at its
 // end that its lowest controls follow (z, NaN where none does): [lower, upper] narrowed towards
 // L where lower lands and U where upper lands on the next column, halfway where the stage moves

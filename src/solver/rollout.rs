@@ -6,10 +6,9 @@ use crate::solver::cpu::common::GridParams;
 use crate::solver::cpu::common::{
     control, follow_stage, goal_entry, grid_coord, in_goal, march_stage,
 };
+use crate::solver::cpu::goal::follow_into_goal;
 use crate::solver::cpu::march::MarchState;
-use crate::solver::cpu::march::{
-    edge_control, follow_into_goal, may_enter_goal, narrow_cone, stage_brake, Rim,
-};
+use crate::solver::cpu::march::{edge_control, may_enter_goal, narrow_cone, stage_brake, Rim};
 use crate::solver::cpu::value_iteration::{
     bilinear_sample, edge_sample, goal_arc, held_stage_cost,
 };

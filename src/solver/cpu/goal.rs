@@ -1,5 +1,6 @@
-//! The stage into the goal (WGSL: the functions of the same names in `shaders/goal.wgsl`):
-//! whether a stage may enter it, and the braking bound followed into it (policy K + 1).
+//! The stage into the goal (WGSL: the functions of the same names in `shaders/goal.wgsl`): the
+//! braking bound followed into it (policy K + 1). Whether a stage may enter the goal at all is
+//! the march's (`may_enter_goal`).
 
 use super::common::{rising_stage_time, tangents_hold, DpParams};
 use super::march::MarchInputs;
@@ -20,17 +21,6 @@ impl MarchInputs<'_> {
     pub fn goal_follow(&self, i: u32, v0: f32, lower: f32) -> Option<GoalFollow> {
         let end = self.stage_end_bounds(i, v0, lower).0;
         follow_into_goal(self.dp, self.theta(i), self.grid.theta_step, v0, lower, end)
-    }
-}
-
-/// Whether a stage from `theta` over `dtheta` (rad) may enter the goal: the goal lies within
-/// the stage (for a point goal, it is the next column either way).
-pub fn may_enter_goal(dp: &DpParams, theta: f32, dtheta: f32) -> bool {
-    if dp.goal_point == 1 {
-        let to_goal = (dp.goal_theta - theta).abs();
-        to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta
-    } else {
-        theta + dtheta >= dp.goal_theta
     }
 }
 

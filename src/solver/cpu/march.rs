@@ -54,8 +54,6 @@ pub const HALF_POSITIVE: u32 = 0;
 /// The θ̇ < 0 nodes (marched left to right).
 pub const HALF_NEGATIVE: u32 = 1;
 pub use super::common::NO_CONTROL;
-pub use super::goal::{follow_into_goal, may_enter_goal, GoalFollow};
-pub use super::rim::{largest_speed_where, BELOW_NORMAL, RIM_LEVELS};
 
 /// The special points of one column (θ̇ in rad/s, values in s; +inf: unreachable, NaN: absent).
 /// Keep in sync with shaders/march.wgsl: Rim.
@@ -96,6 +94,16 @@ impl Rim {
         geometry: 0,
     };
 }
+
+/// The most bisection levels of a rim's point: every normal f32 speed in `(0, s_max]` is a
+/// candidate, searched by its bits
+/// ([`largest_speed_where`](super::rim::largest_speed_where)), 30 levels below 20 rad/s.
+pub const RIM_LEVELS: u32 = 31;
+
+/// The bits of the largest subnormal f32: the "none" of
+/// [`largest_speed_where`](super::rim::largest_speed_where) (its probes are normal floats,
+/// whose arithmetic a GPU does not flush to zero).
+pub const BELOW_NORMAL: u32 = 0x007f_ffff;
 
 /// The read-only inputs of the march, in the shader's binding order.
 #[derive(Clone, Copy, Debug)]
@@ -658,6 +666,17 @@ pub fn stage_brake(
         end_upper
     } else {
         f32::NAN
+    }
+}
+
+/// Whether a stage from `theta` over `dtheta` (rad) may enter the goal: the goal lies within
+/// the stage (for a point goal, it is the next column either way).
+pub fn may_enter_goal(dp: &DpParams, theta: f32, dtheta: f32) -> bool {
+    if dp.goal_point == 1 {
+        let to_goal = (dp.goal_theta - theta).abs();
+        to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta
+    } else {
+        theta + dtheta >= dp.goal_theta
     }
 }
 

@@ -8,10 +8,10 @@
 
 pub mod common;
 pub mod cone;
-mod goal;
+pub mod goal;
 pub mod lanes;
 pub mod march;
 pub mod march_init;
-mod rim;
+pub mod rim;
 pub mod runtime;
 pub mod value_iteration;

@@ -2,15 +2,7 @@
 //! reached, found by braking (WGSL: the functions of the same names in `shaders/rim.wgsl`).
 
 use super::common::follow_stage;
-use super::march::{MarchInputs, MarchState, Rim, HALF_NEGATIVE, HALF_POSITIVE};
-
-/// The most bisection levels of a rim's point: every normal f32 speed in `(0, s_max]` is a
-/// candidate, searched by its bits ([`largest_speed_where`]), 30 levels below 20 rad/s.
-pub const RIM_LEVELS: u32 = 31;
-
-/// The bits of the largest subnormal f32: [`largest_speed_where`]'s "none" (its probes are
-/// normal floats, whose arithmetic a GPU does not flush to zero).
-pub const BELOW_NORMAL: u32 = 0x007f_ffff;
+use super::march::{MarchInputs, MarchState, Rim, BELOW_NORMAL, HALF_NEGATIVE, HALF_POSITIVE};
 
 impl MarchInputs<'_> {
     /// Whether the state at column `i` moving in `half`'s direction at `speed` (rad/s) can brake
