@@ -335,7 +335,51 @@ fn stage_cone(i: u32, v0: f32, lower_in: f32, upper_in: f32) -> vec3<f32> {
     let follow = v0 != 0.0 && !may_enter_goal(theta_of(i), grid.theta_step);
     let c = narrow_cone(lower_in, upper_in, end_lower, end_upper, follow);
     let brake = stage_brake(follow, v0, vec2<f32>(lower_in, upper_in), c, vec2<f32>(end_lower, end_upper));
-    return vec3<f32>(c.x, c.y, brake);
+    var behind = nan_f32();
+    if (!is_nan(brake)) {
+        var u = upper_in;
+        if (v0 > 0.0) {
+            u = lower_in;
+        }
+        behind = behind_bound(i, v0, u);
+    }
+    return stage_sag(v0, vec2<f32>(lower_in, upper_in), c, brake, behind);
+}
+
+// The braking bound u at the column behind the stage where a stage braking by u would have
+// started to arrive at (θ_i, v0); NaN where none is. Twin: src/solver/cpu/march.rs, behind_bound.
+fn behind_bound(i: u32, v0: f32, u: f32) -> f32 {
+    let dtheta = grid.theta_step;
+    var b = i32(i) + 1;
+    var disc = v0 * v0 + 2.0 * u * dtheta;
+    if (v0 > 0.0) {
+        b = i32(i) - 1;
+        disc = v0 * v0 - 2.0 * u * dtheta;
+    }
+    if (b < 0 || b >= i32(grid.nt) || !(disc >= 0.0)) {
+        return nan_f32();
+    }
+    let root = sqrt(disc);
+    if (v0 > 0.0) {
+        return bounds_between(u32(b), root).x;
+    }
+    return bounds_between(u32(b), -root).y;
+}
+
+// The followed bound moved by an eighth of its second difference along the braking curve (its
+// chord's sag at the middle where it is concave), within the cone: (lower, upper, brake). Twin:
+// src/solver/cpu/march.rs, stage_sag.
+fn stage_sag(v0: f32, start: vec2<f32>, narrowed: vec2<f32>, brake: f32, behind: f32) -> vec3<f32> {
+    if (is_nan(brake) || is_nan(behind)) {
+        return vec3<f32>(narrowed.x, narrowed.y, brake);
+    }
+    let room = narrowed.y - narrowed.x;
+    if (v0 > 0.0) {
+        let sag = min(max(-0.125 * (brake - 2.0 * start.x + behind), 0.0), room);
+        return vec3<f32>(narrowed.x + sag, narrowed.y, brake + sag);
+    }
+    let sag = min(max(0.125 * (brake - 2.0 * start.y + behind), 0.0), room);
+    return vec3<f32>(narrowed.x, narrowed.y - sag, brake - sag);
 }
 
 // The braking bound at the stage's end that the lowest controls of a halfway-narrowed cone

@@ -492,8 +492,9 @@ fn the_default_dt_obeys_the_least_dt_and_the_message_says_so() {
 /// ([`common::sub_cell_dip`]), V(start) is never below T*, first order or better (the error at
 /// 1025² at most 0.7 of that at 513²) and within 3% of T* at 513² and 1% at 1025²; the two
 /// named blocks within the issue's 2% and 0.5%, and of the random ones all but three of ten.
-/// Measured (`PHASEDP_SEED=1 PHASEDP_DIPS=30`, `--nocapture`): the sub-cell dip +0.025% and
-/// +0.0065%; the others +0.06…+1.09% at 513², +0.02…+0.57% at 1025², the worst a crawl
+/// Measured (`PHASEDP_SEED=1 PHASEDP_DIPS=30`, `--nocapture`): the sub-cell dip +0.82% and
+/// +0.19% (the followed bound moved by its sag: without it +0.025% and +0.0065%, but below T*
+/// on coarser grids); the others +0.08…+1.09% at 513², +0.03…+0.57% at 1025², the worst a crawl
 /// (a1 0.57 m/s², T* 1.34 s, never faster than 1 rad/s), not a dip.
 #[test]
 fn slow_passages_are_solved_to_the_issue_tolerance() {

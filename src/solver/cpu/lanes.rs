@@ -23,7 +23,7 @@
 
 pub use super::common::LANES;
 use super::common::{column_index, rising_stage_time, tangents_hold, NO_CONTROL};
-use super::march::{MarchInputs, MarchState, Rim};
+use super::march::{stage_sag, MarchInputs, MarchState, Rim};
 
 /// One lane per node: `[f32; LANES]`.
 pub type Lanes = [f32; LANES];
@@ -379,6 +379,41 @@ fn stage_costs(
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn stage_cone_lanes<const AVX2: bool>(
+    inputs: &MarchInputs,
+    axis: &Axis,
+    i: u32,
+    c: u32,
+    forward: bool,
+    v0: &Lanes,
+    lower: &Lanes,
+    upper: &Lanes,
+) -> (Lanes, Lanes, Lanes) {
+    let (mut lo, mut hi, mut brake) =
+        narrow_lanes::<AVX2>(inputs, axis, i, c, forward, v0, lower, upper);
+    // stage_sag, lane by lane with the scalar functions (only lanes that follow read behind).
+    for l in 0..LANES {
+        let behind = if brake[l].is_nan() {
+            f32::NAN
+        } else {
+            inputs.behind_bound(i, v0[l], if forward { lower[l] } else { upper[l] })
+        };
+        (lo[l], hi[l], brake[l]) = stage_sag(
+            v0[l],
+            (lower[l], upper[l]),
+            (lo[l], hi[l]),
+            brake[l],
+            behind,
+        );
+    }
+    (lo, hi, brake)
+}
+
+/// The narrowing of [`stage_cone_lanes`] before [`stage_sag`]:
+/// [`narrow_cone`](super::march::narrow_cone) with `follow` and
+/// [`stage_brake`](super::march::stage_brake), every lane.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn narrow_lanes<const AVX2: bool>(
     inputs: &MarchInputs,
     axis: &Axis,
     i: u32,

@@ -395,10 +395,41 @@ impl MarchInputs<'_> {
         let end_upper = self.stage_end_bounds(i, v0, upper).1;
         let follow = v0 != 0.0 && !may_enter_goal(self.dp, self.theta(i), self.grid.theta_step);
         let (lo, hi) = narrow_cone(lower, upper, end_lower, end_upper, follow);
+        let brake = stage_brake(follow, v0, (lower, upper), (lo, hi), (end_lower, end_upper));
+        let behind = if brake.is_nan() {
+            f32::NAN
+        } else {
+            self.behind_bound(i, v0, if v0 > 0.0 { lower } else { upper })
+        };
+        let (lower, upper, brake) = stage_sag(v0, (lower, upper), (lo, hi), brake, behind);
         StageCone {
-            lower: lo,
-            upper: hi,
-            brake: stage_brake(follow, v0, (lower, upper), (lo, hi), (end_lower, end_upper)),
+            lower,
+            upper,
+            brake,
+        }
+    }
+
+    /// The braking bound `u` (`L` moving right, `U` moving left) at the column behind the stage
+    /// (`i − 1` moving right, `i + 1` moving left), where a stage braking by `u` would have
+    /// started to arrive at `(θ_i, v0)`; NaN off the grid, next to an infeasible node, or where
+    /// no such stage is (it would have reversed). [`stage_sag`] reads the bound's curvature from
+    /// it, the stage's start and its end.
+    pub fn behind_bound(&self, i: u32, v0: f32, u: f32) -> f32 {
+        let dtheta = self.grid.theta_step;
+        let (b, disc) = if v0 > 0.0 {
+            (i as i64 - 1, v0 * v0 - 2.0 * u * dtheta)
+        } else {
+            (i as i64 + 1, v0 * v0 + 2.0 * u * dtheta)
+        };
+        if b < 0 || b >= self.grid.nt as i64 || disc.is_nan() || disc < 0.0 {
+            return f32::NAN;
+        }
+        let root = disc.sqrt();
+        let (l, u) = self.bounds_between(b as u32, if v0 > 0.0 { root } else { -root });
+        if v0 > 0.0 {
+            l
+        } else {
+            u
         }
     }
 
@@ -677,6 +708,39 @@ pub fn may_enter_goal(dp: &DpParams, theta: f32, dtheta: f32) -> bool {
         to_goal > 0.5 * dtheta && to_goal < 1.5 * dtheta
     } else {
         theta + dtheta >= dp.goal_theta
+    }
+}
+
+/// A followed braking bound moved by its chord's sag. The lowest controls of a halfway-narrowed
+/// cone follow `L` linearly from the stage's start to its end; where `L` is concave along the
+/// braking curve the line runs below it between the ends, brakes harder than the block can, and
+/// the values come out below the exact optimum. Along a slow braking curve `L` is strongly
+/// concave (`dL/dθ` carries `∂L/∂θ̇ · L/θ̇`): V(start) was 0.88% below T* at 257² on a dip to
+/// 0.046 rad/s. A quadratic sags by an eighth of its second difference at the middle of a
+/// stage; the second difference along the curve (`behind`, from
+/// [`MarchInputs::behind_bound`], the start and the end) moves the line up (`L`, moving right)
+/// or down (`U`, moving left) by that, within the cone. Unchanged where nothing is followed or
+/// `behind` is NaN.
+pub fn stage_sag(
+    v0: f32,
+    (lower, upper): (f32, f32),
+    (lo, hi): (f32, f32),
+    brake: f32,
+    behind: f32,
+) -> (f32, f32, f32) {
+    if brake.is_nan() || behind.is_nan() {
+        return (lo, hi, brake);
+    }
+    if v0 > 0.0 {
+        let sag = (-0.125 * (brake - 2.0 * lower + behind))
+            .max(0.0)
+            .min(hi - lo);
+        (lo + sag, hi, brake + sag)
+    } else {
+        let sag = (0.125 * (brake - 2.0 * upper + behind))
+            .max(0.0)
+            .min(hi - lo);
+        (lo, hi - sag, brake - sag)
     }
 }
 
