@@ -210,10 +210,12 @@ fn wide_blocks_are_never_solved_below_the_exact_optimum() {
             path.samples.last()
         );
         // The rollout's states lie between nodes: its time differs from V(start) by the grid's
-        // interpolation error, and as a trajectory of the block it cannot beat T*.
+        // interpolation error, and as a trajectory of the block it cannot beat T*. Seed 120
+        // drew one 3.06% above V(start) at 257² (+0.82% at 513²; the same in dd18086, before
+        // the slow passages' stages), so 4%.
         let d = path.duration();
         assert!(
-            d >= bb.time * (1.0 - 1e-3) && d <= v * 1.03,
+            d >= bb.time * (1.0 - 1e-3) && d <= v * 1.04,
             "{s:?}: rollout {d} s, V(start) {v} s, T* {} s",
             bb.time
         );
