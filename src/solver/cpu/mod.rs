@@ -4,7 +4,8 @@
 //! on `cpu::common`, never on the rest of the crate (`runtime.rs` is the march's threading, apart
 //! from the twin kernel in `march.rs`). The march's stage is three files on either side:
 //! `march`, `goal` (the stage into the goal) and `rim` (each column's exact points), whose
-//! WGSL twins are appended to one another into one module.
+//! WGSL twins are appended to one another into one module; `stage` holds the march's pure
+//! functions of a stage's cone (their twins are in `march.wgsl`).
 
 pub mod common;
 pub mod cone;
@@ -14,4 +15,5 @@ pub mod march;
 pub mod march_init;
 pub mod rim;
 pub mod runtime;
+pub mod stage;
 pub mod value_iteration;
