@@ -374,8 +374,8 @@ fn stage_costs(
 
 /// [`MarchInputs::stage_cone`] of every lane: the start's cone narrowed halfway to the bounds
 /// where its ends land on column `c` (the next column in the direction of motion, on the grid),
-/// and the brake its lowest controls follow (every lane moves, in a column whose stages cannot
-/// enter the goal: `follow`).
+/// and the brake its lowest controls follow, both moved by the brake's sag ([`stage_sag`])
+/// (every lane moves, in a column whose stages cannot enter the goal: `follow`).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn stage_cone_lanes<const AVX2: bool>(

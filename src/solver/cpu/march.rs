@@ -389,8 +389,9 @@ impl MarchInputs<'_> {
     /// along the stage, from the start's to the end's (`brake`), which lands them as their mean
     /// does ([`follow_stage`]). Holding the end's bound throughout instead gave away
     /// `(L1 − L0) Δθ` of `v²` per column, whole cells of θ̇ where the motion is slow (docs/model.md,
-    /// "Slow passages"). Stages that may enter the goal, and stages from rest, hold a constant
-    /// control within both ends' bounds.
+    /// "Slow passages"). The followed line is moved by its chord's sag where the bound is
+    /// concave ([`stage_sag`], from [`MarchInputs::behind_bound`]). Stages that may enter the
+    /// goal, and stages from rest, hold a constant control within both ends' bounds.
     pub fn stage_cone(&self, i: u32, v0: f32, lower: f32, upper: f32) -> StageCone {
         let end_lower = self.stage_end_bounds(i, v0, lower).0;
         let end_upper = self.stage_end_bounds(i, v0, upper).1;
